@@ -1,0 +1,5 @@
+import sys
+
+from gyrofit.cli import main
+
+sys.exit(main())

@@ -1,0 +1,134 @@
+"""The study's four Newton–Euler equations (1)–(4), solved for the accelerations.
+
+Unknowns, twelve in all: the frame's angular acceleration in {3} (three), the rotor's relative
+acceleration delta_ddot (one), the force of the frame on the rotor at G in {4} (three), the moment of
+the frame on the rotor about G in {4}, x and y (two; its z part is the bearing torque, zero without
+friction), and the force of the ground on the frame at O in {3} (three). Equations, twelve in all:
+
+1. rotor, linear:   F_rotor + 4_0R W_rotor = m_rotor a_G
+2. rotor, angular:  M_rotor = I_rotor dw4/dt + w4 x I_rotor w4           (z part: the first EOM)
+3. frame, linear:   F_frame + 3_0R W_frame - 3_4R F_rotor = m_frame a_G
+4. frame, angular:  0 = M_O = dh_G/dt + 3_4R M_rotor + r_OG x F_frame      (three more EOMs)
+
+The residuals are affine in the unknowns, so one Jacobian (forward-mode autodiff, the JAX analogue of
+the study's ``equationsToMatrix``) and one 12 x 12 solve give the accelerations and the constraint
+forces together. Written with the frame's body rates as generalised speeds, the system is regular at
+every attitude; :func:`euler_rhs` maps it to the study's Euler-angle state (singular at beta = 0, pi).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._params import GyroParams
+from ._rotation import body_rates, frame_matrix, rot_z
+
+E_Z = jnp.array([0.0, 0.0, 1.0])
+
+
+class NewtonEuler(NamedTuple):
+    """Solution of the Newton–Euler system at one state.
+
+    Attributes:
+        omega_dot: the frame's angular acceleration in {3}, rad/s^2.
+        delta_ddot: the rotor's acceleration relative to the frame, rad/s^2.
+        rotor_force: force of the frame on the rotor at G, in {4}, N.
+        rotor_moment: moment of the frame on the rotor about G, in {4}, N m.
+        pivot_force: force of the ground on the frame at O, in {3}, N.
+    """
+
+    omega_dot: Float[Array, "3"]
+    delta_ddot: Float[Array, ""]
+    rotor_force: Float[Array, "3"]
+    rotor_moment: Float[Array, "3"]
+    pivot_force: Float[Array, "3"]
+
+
+def _unpack(z, bearing_torque):
+    return (
+        z[0:3],
+        z[3],
+        z[4:7],
+        jnp.stack([z[7], z[8], bearing_torque]),
+        z[9:12],
+    )
+
+
+def newton_euler(
+    params: GyroParams,
+    up_in_body: Float[Array, "3"],
+    omega: Float[Array, "3"],
+    delta: Float[Array, ""],
+    delta_dot: Float[Array, ""],
+) -> NewtonEuler:
+    """Solve the study's equations (1)–(4) for accelerations and constraint forces.
+
+    Arguments:
+        params: the gyroscope.
+        up_in_body: the vertical z0 in {3} components (third row of the frame's orientation).
+        omega: the frame's angular velocity in {3}, rad/s.
+        delta: the rotor's angle relative to the frame, rad.
+        delta_dot: its rate, rad/s.
+
+    Returns:
+        A :class:`NewtonEuler` with the accelerations and the constraint forces.
+    """
+    r_OG = jnp.stack([0.0 * params.L, 0.0 * params.L, params.L])
+    gravity = -params.g * up_in_body  # acceleration of gravity in {3}
+    R43 = rot_z(delta).T  # the study's passive 4_3R
+    I_f, I_r = params.I_frame, params.I_rotor
+    bearing_torque = -params.bearing_damping * delta_dot  # on the rotor, about its axis
+    pivot_moment = -params.pivot_damping * omega  # ball-joint friction on the frame
+
+    def residual(z):
+        omega_dot, delta_ddot, F_rotor, M_rotor, F_frame = _unpack(z, bearing_torque)
+        a_G = jnp.cross(omega_dot, r_OG) + jnp.cross(omega, jnp.cross(omega, r_OG))
+        # (1) rotor, linear, in {4}
+        eq1 = F_rotor + params.m_rotor * (R43 @ gravity) - params.m_rotor * (R43 @ a_G)
+        # (2) rotor, angular about G, in {4}
+        w4 = R43 @ (omega + delta_dot * E_Z)
+        dw4 = R43 @ (omega_dot + jnp.cross(omega, delta_dot * E_Z) + delta_ddot * E_Z)
+        eq2 = M_rotor - (I_r * dw4 + jnp.cross(w4, I_r * w4))
+        # (3) frame, linear, in {3}
+        eq3 = F_frame + params.m_frame * gravity - R43.T @ F_rotor - params.m_frame * a_G
+        # (4) frame, angular about G, in {3}: the ground's moment about O is only friction
+        h_dot = I_f * omega_dot + jnp.cross(omega, I_f * omega)
+        eq4 = pivot_moment - (h_dot + R43.T @ M_rotor + jnp.cross(r_OG, F_frame))
+        return jnp.concatenate([eq1, eq2, eq3, eq4])
+
+    zero = jnp.zeros(12, dtype=omega.dtype)
+    offset = residual(zero)
+    matrix = jax.jacfwd(residual)(zero)
+    z = jnp.linalg.solve(matrix, -offset)
+    return NewtonEuler(*_unpack(z, bearing_torque))
+
+
+def euler_rhs(params: GyroParams, state: Float[Array, "8"]) -> Float[Array, "8"]:
+    """The study's ODE: d/dt X for X = (alpha, beta, gamma, delta, and their rates).
+
+    Singular at beta = 0 and beta = pi (the Euler-angle chart, not the physics); :func:`simulate`
+    integrates a quaternion instead. Useful to compare with the study's ``state_space.m``.
+
+    Arguments:
+        params: the gyroscope.
+        state: the study's 8-state X, radians and rad/s.
+
+    Returns:
+        d/dt X = (alpha_dot, beta_dot, gamma_dot, delta_dot, h1, h2, h3, h4).
+    """
+    angles, rates = state[:3], state[4:7]
+
+    def omega_of(angles):
+        return body_rates(angles[1], angles[2], rates[0], rates[1], rates[2])
+
+    omega, omega_dot_from_angles = jax.jvp(omega_of, (angles,), (rates,))
+    up = frame_matrix(angles[0], angles[1], angles[2])[2]
+    sol = newton_euler(params, up, omega, state[3], state[7])
+    # omega_dot = E(beta, gamma) q_ddot + (dE/dt) q_dot, and E is the Jacobian of omega in the rates.
+    E = jax.jacfwd(lambda r: body_rates(angles[1], angles[2], r[0], r[1], r[2]))(rates)
+    q_ddot = jnp.linalg.solve(E, sol.omega_dot - omega_dot_from_angles)
+    return jnp.concatenate([rates, state[7:8], q_ddot, sol.delta_ddot[None]])

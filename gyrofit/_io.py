@@ -1,0 +1,129 @@
+"""Files people use: CSV tables and JSON written atomically (a temp name, then a rename)."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import os
+import pathlib
+import tempfile
+from typing import Any, Iterator, Mapping
+
+import numpy as np
+
+from ._errors import InputError
+
+
+def check_writable(path: str | os.PathLike) -> pathlib.Path:
+    """Fail early, before any work, when ``path`` cannot be written (missing folder, read-only)."""
+    path = pathlib.Path(path)
+    folder = path.parent if str(path.parent) else pathlib.Path(".")
+    if path.is_dir():
+        raise InputError(f"output path {str(path)!r} is a folder, not a file")
+    if not folder.is_dir():
+        raise InputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise InputError(f"cannot write {str(path)!r}: folder {str(folder)!r} is not writable")
+    return path
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[pathlib.Path]:
+    """Yield a temporary path beside ``path``; rename it to ``path`` only if the block succeeds.
+
+    A failure leaves nothing behind: no partial file under the final name, no temp file.
+    """
+    path = check_writable(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    tmp_path = pathlib.Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    except BaseException:
+        tmp_path.unlink(missing_ok=True)
+        raise
+
+
+def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format: str = "%.12g"):
+    """Write equal-length columns as a CSV with a header row, atomically.
+
+    Booleans are written ``true``/``false``; NaN as an empty field.
+    """
+    names = list(columns)
+    arrays = [np.asarray(columns[n]) for n in names]
+    n_rows = {len(a) for a in arrays}
+    if len(n_rows) > 1:
+        raise ValueError(f"columns differ in length: {dict(zip(names, map(len, arrays)))}")
+
+    def fmt(value) -> str:
+        if isinstance(value, (bool, np.bool_)):
+            return "true" if value else "false"
+        if isinstance(value, (int, np.integer)):
+            return str(int(value))
+        value = float(value)
+        return "" if np.isnan(value) else float_format % value
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            writer = csv.writer(fh)
+            writer.writerow(names)
+            for row in zip(*arrays):
+                writer.writerow([fmt(v) for v in row])
+
+
+def write_json(path: str | os.PathLike, document: Any) -> None:
+    """Write a JSON document atomically (NumPy arrays and scalars become lists and numbers)."""
+
+    def default(obj):
+        if isinstance(obj, np.ndarray):
+            return obj.tolist()
+        if isinstance(obj, np.generic):
+            return obj.item()
+        if hasattr(obj, "__array__"):
+            return np.asarray(obj).tolist()
+        raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            json.dump(document, fh, indent=2, default=default)
+            fh.write("\n")
+
+
+def read_csv(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Read a CSV with a header into float columns (``true``/``false`` -> 1/0, empty -> NaN).
+
+    Raises:
+        InputError: unreadable file, no header, a missing required column, a non-numeric field.
+    """
+    path = pathlib.Path(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as err:
+        raise InputError(f"cannot read {str(path)!r}: {err.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{str(path)!r} is not a text CSV file") from None
+    if not rows or not rows[0]:
+        raise InputError(f"{str(path)!r} is empty (expected a CSV header row)")
+    header = [h.strip() for h in rows[0]]
+    missing = [c for c in required if c not in header]
+    if missing:
+        raise InputError(f"{str(path)!r} lacks column(s) {', '.join(missing)} "
+                         f"(has: {', '.join(header)})")
+    body = [r for r in rows[1:] if r]
+    words = {"true": 1.0, "false": 0.0, "": np.nan, "nan": np.nan}
+    columns: dict[str, list[float]] = {h: [] for h in header}
+    for line_no, row in enumerate(body, start=2):
+        if len(row) != len(header):
+            raise InputError(f"{str(path)!r} line {line_no}: {len(row)} fields, header has "
+                             f"{len(header)}")
+        for name, field in zip(header, row):
+            text = field.strip()
+            try:
+                columns[name].append(words[text.lower()] if text.lower() in words else float(text))
+            except ValueError:
+                raise InputError(f"{str(path)!r} line {line_no}: {name} = {text!r} is not a "
+                                 "number") from None
+    return {name: np.asarray(values, dtype=float) for name, values in columns.items()}

@@ -1,0 +1,45 @@
+"""The study's Table 2.1 initial conditions (``data/presets.toml``)."""
+
+from __future__ import annotations
+
+import functools
+import math
+import tomllib
+
+import jax.numpy as jnp
+from jaxtyping import Array, Float
+
+from ._data import data_path
+from ._errors import InputError
+
+
+@functools.cache
+def _table() -> dict:
+    with open(data_path("presets.toml"), "rb") as fh:
+        return tomllib.load(fh)
+
+
+PRESET_NAMES = ("ccw_top", "cw_top", "ccw_front", "ccw_iso")
+
+
+def preset(name: str) -> Float[Array, "8"]:
+    """The study's initial state for one of its videos, in SI (radians, rad/s).
+
+    Arguments:
+        name: ``ccw_top``, ``cw_top``, ``ccw_front`` or ``ccw_iso``.
+
+    Returns:
+        X0 = (alpha, beta, gamma, delta, alpha_dot, beta_dot, gamma_dot, delta_dot).
+    """
+    table = _table()
+    if name not in table:
+        raise InputError(f"unknown preset {name!r} (choose from {', '.join(table)})")
+    entry = table[name]
+    angles = [math.radians(a) for a in entry["angles_deg"]]
+    return jnp.asarray(angles + list(entry["rates_radps"]), dtype=jnp.float64)
+
+
+def preset_view(name: str) -> str:
+    """The camera view of the study's video for a preset (``top``, ``front`` or ``iso``)."""
+    preset(name)  # validates the name
+    return _table()[name]["view"]

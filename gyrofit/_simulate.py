@@ -1,0 +1,299 @@
+"""Simulation: integrate a singularity-free attitude with diffrax, report the study's angles.
+
+The solver state is ``(q, omega, delta, delta_dot, s)``: the frame's unit quaternion, its body rates
+in {3}, the rotor's angle and rate relative to the frame, and ``s = alpha + gamma``. All are regular
+at beta = 0, where the Euler angles alpha and gamma are not (only their sum is defined there); ``s``
+rides along so that gamma stays continuous through near-vertical passages. The study's angles are
+read off at the output times and unwrapped against the previous output.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from ._dynamics import newton_euler
+from ._errors import InputError, SimulationError
+from ._invariants import invariants_body
+from ._params import GyroParams, load_params
+from ._rotation import body_rates, quat_from_euler, quat_multiply, quat_to_matrix, wrap_angle
+
+STATE_NAMES = (
+    "alpha",
+    "beta",
+    "gamma",
+    "delta",
+    "alpha_dot",
+    "beta_dot",
+    "gamma_dot",
+    "delta_dot",
+)
+DEFAULT_RTOL = 1e-9
+DEFAULT_ATOL = 1e-9
+DEFAULT_MAX_STEPS = 100_000
+# Outputs are unwrapped against the previous output; keep them this close internally (s) so that
+# alpha never moves by more than pi between two of them, whatever spacing the caller asks for.
+UNWRAP_SPACING = 0.01
+_VERTICAL_SIN2 = 1e-24  # sin(beta)^2 below this: the axis is vertical and alpha is undefined
+
+
+class Trajectory(eqx.Module):
+    """A simulated trajectory in the study's coordinates.
+
+    Attributes:
+        ts: output times, s.
+        ys: the study's state X = (alpha, beta, gamma, delta, alpha_dot, beta_dot, gamma_dot,
+            delta_dot) at each time, radians and rad/s; angles unwrapped (continuous in time).
+        quaternion: the frame's orientation at each time (unit, w-x-y-z), regular at beta = 0.
+        energy: total energy, J.
+        angular_momentum_z: angular momentum about the vertical through O, kg m^2/s.
+        rotor_spin: rotor's axial angular velocity, rad/s.
+        success: whether the solver reached the last time.
+        num_steps: accepted plus rejected solver steps.
+    """
+
+    ts: Float[Array, " n"]
+    ys: Float[Array, "n 8"]
+    quaternion: Float[Array, "n 4"]
+    energy: Float[Array, " n"]
+    angular_momentum_z: Float[Array, " n"]
+    rotor_spin: Float[Array, " n"]
+    success: Bool[Array, ""]
+    num_steps: Int[Array, ""]
+
+    def __getattr__(self, name: str):
+        # trajectory.alpha, trajectory.beta_dot, ...: columns of ys by the CSV names.
+        if name in STATE_NAMES:
+            return self.ys[..., STATE_NAMES.index(name)]
+        raise AttributeError(name)
+
+
+def body_state(x0: Float[Array, "8"]) -> Float[Array, "10"]:
+    """Solver state ``(q, omega, delta, delta_dot, alpha + gamma)`` from a study state."""
+    alpha, beta, gamma, delta = x0[0], x0[1], x0[2], x0[3]
+    q = quat_from_euler(alpha, beta, gamma)
+    omega = body_rates(beta, gamma, x0[4], x0[5], x0[6])
+    return jnp.concatenate([q, omega, jnp.stack([delta, x0[7], alpha + gamma])])
+
+
+def _sum_rate(omega, up):
+    # d(alpha + gamma)/dt = omega_z + tan(beta/2) (omega_x sin g + omega_y cos g), written without
+    # trigonometry: regular at beta = 0, singular only upside down (beta = pi).
+    return omega[2] + (omega[0] * up[0] + omega[1] * up[1]) / (1.0 + up[2])
+
+
+def body_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:
+    """d/dt of the solver state (diffrax signature ``f(t, y, args)``)."""
+    q, omega, delta, delta_dot = y[0:4], y[4:7], y[7], y[8]
+    up = quat_to_matrix(q)[2]
+    sol = newton_euler(params, up, omega, delta, delta_dot)
+    q_dot = 0.5 * quat_multiply(q, jnp.concatenate([jnp.zeros(1, y.dtype), omega]))
+    return jnp.concatenate(
+        [q_dot, sol.omega_dot, jnp.stack([delta_dot, sol.delta_ddot, _sum_rate(omega, up)])]
+    )
+
+
+def _study_state(alpha_prev, y):
+    """One output: the study's X from the solver state, alpha unwrapped against ``alpha_prev``."""
+    q, omega, delta, delta_dot, angle_sum = y[0:4], y[4:7], y[7], y[8], y[9]
+    R = quat_to_matrix(q)
+    up = R[2]
+    sin2 = up[0] ** 2 + up[1] ** 2
+    vertical = sin2 < _VERTICAL_SIN2
+    safe_sin2 = jnp.where(vertical, 1.0, sin2)  # keeps gradients finite at beta = 0
+    sin_beta = jnp.sqrt(safe_sin2)
+    beta = jnp.arctan2(jnp.where(vertical, 0.0, sin_beta), up[2])
+    axis_x = jnp.where(vertical, 0.0, R[0, 2])
+    axis_y = jnp.where(vertical, -1.0, R[1, 2])
+    alpha_raw = jnp.arctan2(axis_x, -axis_y)
+    alpha = jnp.where(vertical, alpha_prev, alpha_prev + wrap_angle(alpha_raw - alpha_prev))
+    gamma = angle_sum - alpha
+    along = omega[0] * up[0] + omega[1] * up[1]
+    alpha_dot = jnp.where(vertical, 0.0, along / safe_sin2)
+    beta_dot = jnp.where(
+        vertical,
+        jnp.sqrt(omega[0] ** 2 + omega[1] ** 2 + 1e-300),
+        (omega[0] * up[1] - omega[1] * up[0]) / sin_beta,
+    )
+    gamma_dot = _sum_rate(omega, up) - alpha_dot
+    x = jnp.stack([alpha, beta, gamma, delta, alpha_dot, beta_dot, gamma_dot, delta_dot])
+    return alpha, (x, R)
+
+
+def _refine(ts, substeps: int):
+    if substeps == 1:
+        return ts
+    frac = jnp.arange(substeps, dtype=ts.dtype) / substeps
+    inner = ts[:-1, None] + jnp.diff(ts)[:, None] * frac[None, :]
+    return jnp.concatenate([inner.reshape(-1), ts[-1:]])
+
+
+@eqx.filter_jit
+def _solve(params, x0, ts, rtol, atol, substeps, max_steps, solver, adjoint):
+    fine_ts = _refine(ts, substeps)
+    y0 = body_state(x0)
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(body_vector_field),
+        solver,
+        t0=fine_ts[0],
+        t1=fine_ts[-1],
+        dt0=None,
+        y0=y0,
+        args=params,
+        saveat=diffrax.SaveAt(ts=fine_ts),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        max_steps=max_steps,
+        adjoint=adjoint,
+        throw=False,
+    )
+    _, (xs, Rs) = jax.lax.scan(_study_state, x0[0], sol.ys)
+    keep = slice(None, None, substeps)
+    xs, Rs, ys_body = xs[keep], Rs[keep], sol.ys[keep]
+    inv = jax.vmap(lambda R, y: invariants_body(params, R, y[4:7], y[7], y[8]))(Rs, ys_body)
+    q = ys_body[:, 0:4] / jnp.linalg.norm(ys_body[:, 0:4], axis=1, keepdims=True)
+    success = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(xs))
+    return Trajectory(
+        ts=ts,
+        ys=xs,
+        quaternion=q,
+        energy=inv.energy,
+        angular_momentum_z=inv.angular_momentum_z,
+        rotor_spin=inv.rotor_spin,
+        success=success,
+        num_steps=sol.stats["num_steps"],
+    ), sol.result == diffrax.RESULTS.max_steps_reached
+
+
+def _is_concrete(*values) -> bool:
+    return not any(isinstance(v, jax.core.Tracer) for v in jax.tree_util.tree_leaves(values))
+
+
+def _check_ts(ts_np: np.ndarray) -> None:
+    if ts_np.ndim != 1 or ts_np.size < 2:
+        raise InputError(f"ts must be a 1-D array of at least two times, got shape {ts_np.shape}")
+    if not np.all(np.isfinite(ts_np)):
+        raise InputError("ts contains a non-finite time")
+    if np.any(np.diff(ts_np) <= 0):
+        bad = int(np.argmax(np.diff(ts_np) <= 0))
+        raise InputError(f"ts must be strictly increasing: ts[{bad + 1}] = {ts_np[bad + 1]} "
+                         f"<= ts[{bad}] = {ts_np[bad]}")
+
+
+def simulate(
+    x0,
+    ts,
+    params: GyroParams | None = None,
+    *,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    max_steps: int = DEFAULT_MAX_STEPS,
+    solver: diffrax.AbstractSolver | None = None,
+    adjoint: diffrax.AbstractAdjoint | None = None,
+) -> Trajectory:
+    """Simulate the gyroscope from the study's state ``x0`` at time ``ts[0]``.
+
+    Works eagerly and under ``jax.jit``, ``jax.vmap`` and ``jax.grad``. Called eagerly, a solver
+    failure raises :class:`SimulationError`; under a transformation the failing outputs are
+    non-finite and ``Trajectory.success`` is false.
+
+    Arguments:
+        x0: initial state (alpha, beta, gamma, delta, alpha_dot, beta_dot, gamma_dot, delta_dot),
+            radians and rad/s; beta = 0 (a vertical axis) is allowed.
+        ts: increasing output times, s; the first is the initial time.
+        params: the gyroscope; default :func:`load_params` ().
+        rtol, atol: the step-size controller's tolerances (the defaults keep every angle within
+            1e-6 rad over 7 s for the study's presets).
+        max_steps: solver step budget.
+        solver: a diffrax solver; default ``diffrax.Dopri8()``.
+        adjoint: a diffrax adjoint; default ``RecursiveCheckpointAdjoint`` (reverse mode). Use
+            ``diffrax.ForwardMode()`` for forward-mode Jacobians (least squares).
+
+    Returns:
+        A :class:`Trajectory`.
+
+    Raises:
+        SimulationError: the solver stopped early (step budget, non-finite state); the message
+            names the time it reached.
+    """
+    params = load_params() if params is None else params
+    x0 = jnp.asarray(x0, dtype=jnp.float64)
+    if x0.shape != (8,):
+        raise InputError(f"x0 must have 8 entries (the study's state), got shape {x0.shape}")
+    ts = jnp.asarray(ts, dtype=jnp.float64)
+    substeps = 1
+    if _is_concrete(ts):
+        ts_np = np.asarray(ts)
+        _check_ts(ts_np)
+        substeps = max(1, math.ceil(float(np.max(np.diff(ts_np))) / UNWRAP_SPACING - 1e-9))
+    solver = diffrax.Dopri8() if solver is None else solver
+    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    traj, hit_max_steps = _solve(
+        params,
+        x0,
+        ts,
+        jnp.asarray(rtol, dtype=jnp.float64),
+        jnp.asarray(atol, dtype=jnp.float64),
+        substeps,
+        max_steps,
+        solver,
+        adjoint,
+    )
+    if _is_concrete(x0, params, traj.success) and not bool(traj.success):
+        raise _failure(traj, bool(hit_max_steps), max_steps)
+    return traj
+
+
+def _failure(traj: Trajectory, hit_max_steps: bool, max_steps: int) -> SimulationError:
+    finite = np.all(np.isfinite(np.asarray(traj.ys)), axis=1)
+    ts = np.asarray(traj.ts)
+    reached = float(ts[finite][-1]) if finite.any() else float(ts[0])
+    if hit_max_steps:
+        why = f"the step budget (max_steps={max_steps}) ran out; raise max_steps or loosen rtol/atol"
+    elif not np.all(np.isfinite(np.asarray(traj.ys))) and finite.any():
+        why = "the state became non-finite (the axis reached the upside-down pose or blew up)"
+    else:
+        why = "the step size fell below what float64 resolves"
+    return SimulationError(
+        f"simulation failed: the solver reached t = {reached:.6g} s of "
+        f"{float(ts[-1]):.6g} s: {why}"
+    )
+
+
+def summarize(traj: Trajectory) -> dict[str, float]:
+    """Numbers a person checks first: mean precession rate, tilt range, invariant drifts.
+
+    Returns:
+        ``mean_precession_rate`` (rad/s, from the unwrapped alpha), ``beta_min_deg``,
+        ``beta_max_deg``, ``energy_drift`` (relative, max over time), ``angular_momentum_drift``
+        (relative), ``rotor_spin_drift`` (relative), ``num_steps``.
+    """
+    ts = np.asarray(traj.ts)
+    ys = np.asarray(traj.ys)
+
+    def drift(values):
+        values = np.asarray(values)
+        scale = max(abs(values[0]), 1e-300)
+        return float(np.max(np.abs(values - values[0])) / scale)
+
+    return {
+        "mean_precession_rate": float((ys[-1, 0] - ys[0, 0]) / (ts[-1] - ts[0])),
+        "beta_min_deg": float(np.degrees(ys[:, 1].min())),
+        "beta_max_deg": float(np.degrees(ys[:, 1].max())),
+        "energy_drift": drift(traj.energy),
+        "angular_momentum_drift": drift(traj.angular_momentum_z),
+        "rotor_spin_drift": drift(traj.rotor_spin),
+        "num_steps": int(traj.num_steps),
+    }
+
+
+def trajectory_dict(traj: Trajectory) -> dict[str, Any]:
+    """Columns by their CSV names (``t`` and the study's state) as NumPy arrays."""
+    ys = np.asarray(traj.ys)
+    return {"t": np.asarray(traj.ts), **{n: ys[:, i] for i, n in enumerate(STATE_NAMES)}}

@@ -1,0 +1,53 @@
+"""The ``gyrofit`` command: a thin layer over the Python API, one module per subcommand.
+
+Each command module defines ``add_parser(subparsers)`` (which sets ``func`` on its parser) and does
+its work through the public API. Errors from gyrofit become one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from .._errors import GyrofitError
+from ._common import ArgumentParser, enable_compilation_cache
+
+# Subcommand modules, in the order --help lists them.
+COMMAND_MODULES = ("simulate", "demo")
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(
+        prog="gyrofit",
+        description="From a video of a spinning toy gyroscope to its physics: simulate the "
+        "study's Newton-Euler model, render recordings, extract angles, fit initial "
+        "conditions, map stability.",
+    )
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"gyrofit {__version__}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
+    for name in COMMAND_MODULES:
+        importlib.import_module(f".{name}", __name__).add_parser(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    enable_compilation_cache()
+    try:
+        return int(args.func(args) or 0)
+    except GyrofitError as err:
+        print(f"gyrofit {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"gyrofit {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,132 @@
+"""Pieces shared by the CLI commands: argument types, the initial-state options, the JAX cache."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import pathlib
+
+import jax
+import jax.numpy as jnp
+
+from .._errors import InputError
+from .._params import GyroParams, load_params
+from .._presets import PRESET_NAMES, preset
+from .._simulate import STATE_NAMES
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``gyrofit simulate: error: ... (see --help)``."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def enable_compilation_cache() -> None:
+    """Persistent XLA cache so that a second CLI run skips compilation (GYROFIT_CACHE_DIR='' disables)."""
+    folder = os.environ.get("GYROFIT_CACHE_DIR", str(pathlib.Path.home() / ".cache" / "gyrofit"))
+    if not folder:
+        return
+    try:
+        pathlib.Path(folder).mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return  # a read-only home: run without the cache rather than fail
+    jax.config.update("jax_compilation_cache_dir", folder)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+    return value
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a positive integer")
+    return value
+
+
+def add_state_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:
+    """``--preset NAME | --ic a,b,g,d,ad,bd,gd,dd``, ``--degrees``, ``--params FILE``."""
+    group = parser.add_mutually_exclusive_group(required=required)
+    group.add_argument(
+        "--preset",
+        metavar="NAME",
+        help=f"the study's Table 2.1 initial conditions: {', '.join(PRESET_NAMES)}",
+    )
+    group.add_argument(
+        "--ic",
+        metavar="A,B,G,D,AD,BD,GD,DD",
+        help="initial state alpha,beta,gamma,delta,alpha_dot,beta_dot,gamma_dot,delta_dot "
+        "(radians and rad/s; see --degrees)",
+    )
+    parser.add_argument(
+        "--degrees", action="store_true", help="the four angles given in --ic are in degrees"
+    )
+    add_params_argument(parser)
+
+
+def add_params_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--params",
+        metavar="FILE",
+        help="gyroscope parameters TOML (default: the study's toy, data/gyroscope.toml)",
+    )
+
+
+def parse_ic(text: str, degrees: bool) -> jnp.ndarray:
+    """Parse ``--ic``: eight comma-separated numbers; angles converted from degrees if asked."""
+    fields = [f.strip() for f in text.split(",")]
+    if len(fields) != 8:
+        raise InputError(
+            f"--ic needs 8 comma-separated values ({','.join(STATE_NAMES)}), got {len(fields)}"
+        )
+    values = []
+    for name, field in zip(STATE_NAMES, fields):
+        try:
+            value = float(field)
+        except ValueError:
+            raise InputError(f"--ic value for {name} is not a number: {field!r}") from None
+        if not math.isfinite(value):
+            raise InputError(f"--ic value for {name} is not finite: {field!r}")
+        values.append(value)
+    if degrees:
+        values[:4] = [math.radians(v) for v in values[:4]]
+    return jnp.asarray(values, dtype=jnp.float64)
+
+
+def initial_state(args: argparse.Namespace) -> tuple[jnp.ndarray, str]:
+    """The initial state from ``--preset`` or ``--ic`` and a label for it."""
+    if getattr(args, "preset", None):
+        if args.degrees:
+            raise InputError("--degrees applies to --ic only, not to --preset")
+        return preset(args.preset), args.preset
+    return parse_ic(args.ic, args.degrees), "ic"
+
+
+def params_from_args(args: argparse.Namespace) -> GyroParams:
+    return load_params(getattr(args, "params", None))
+
+
+def output_times(t_end: float, dt: float) -> jnp.ndarray:
+    """0, dt, 2 dt, ..., t_end inclusive (the last step shorter if dt does not divide t_end)."""
+    if dt > t_end:
+        raise InputError(f"--dt {dt} is larger than --t-end {t_end}")
+    n = int(math.floor(t_end / dt + 1e-9))
+    ts = [k * dt for k in range(n + 1)]
+    if t_end - ts[-1] > 1e-9 * t_end:
+        ts.append(t_end)
+    else:
+        ts[-1] = t_end
+    return jnp.asarray(ts, dtype=jnp.float64)
