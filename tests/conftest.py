@@ -1,0 +1,23 @@
+import pathlib
+
+import jax.numpy as jnp
+import pytest
+
+import gyrofit
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+
+
+@pytest.fixture(scope="session")
+def params():
+    return gyrofit.load_params()
+
+
+# One output grid shape for the whole suite: simulate compiles once per (len(ts), substeps), so
+# tests vary the horizon through the values of a 701-point grid, never its length.
+N_OUT = 701
+
+
+def grid(t_end: float):
+    """701 output times from 0 to t_end (spacing <= 0.01 s for t_end <= 7 s)."""
+    return jnp.linspace(0.0, t_end, N_OUT)

@@ -1,0 +1,117 @@
+"""The `gyrofit simulate` and `gyrofit demo` commands: outputs and every error path."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gyrofit._io import read_csv
+from gyrofit.cli import main
+
+HEADER = "t,alpha,beta,gamma,delta,alpha_dot,beta_dot,gamma_dot,delta_dot"
+
+
+def run_cli(args):
+    try:
+        return main(args)
+    except SystemExit as stop:  # argparse's own errors
+        return stop.code
+
+
+def test_simulate_writes_csv(tmp_path, capsys):
+    out = tmp_path / "traj.csv"
+    code = run_cli(["simulate", "--preset", "ccw_top", "--t-end", "1", "--dt", "0.1", "--out", str(out)])
+    assert code == 0
+    lines = out.read_text().splitlines()
+    assert lines[0] == HEADER
+    table = read_csv(out)
+    np.testing.assert_allclose(table["t"], np.linspace(0, 1, 11), atol=1e-12)
+    assert table["beta"][0] == pytest.approx(np.radians(4))
+    printed = capsys.readouterr().out
+    assert "mean precession rate" in printed and "energy drift" in printed
+
+
+def test_ic_in_degrees(tmp_path):
+    out = tmp_path / "traj.csv"
+    ic = "96,4,45,0.01,0.01,0,4,400"
+    assert run_cli(["simulate", "--ic", ic, "--degrees", "--t-end", "0.3", "--out", str(out)]) == 0
+    table = read_csv(out)
+    assert table["alpha"][0] == pytest.approx(np.radians(96))
+    assert table["delta_dot"][0] == 400  # rates are never converted
+    assert table["t"][-1] == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--preset", "ccw_side"], "unknown preset 'ccw_side'"),
+        (["--ic", "1,2,3"], "needs 8 comma-separated values"),
+        (["--ic", "1,2,3,4,5,6,7,x"], "delta_dot is not a number: 'x'"),
+        (["--preset", "ccw_top", "--t-end", "0"], "must be a positive number"),
+        (["--preset", "ccw_top", "--t-end", "-1"], "must be a positive number"),
+        (["--preset", "ccw_top", "--dt", "0"], "must be a positive number"),
+        (["--preset", "ccw_top", "--dt", "8"], "--dt 8.0 is larger than --t-end 7.0"),
+        (["--preset", "ccw_top", "--params", "/nonexistent.toml"], "cannot read parameters file"),
+        (["--preset", "ccw_top", "--degrees"], "--degrees applies to --ic only"),
+        (["--preset", "ccw_top", "--rtol", "abc"], "'abc' is not a number"),
+        ([], "one of the arguments --preset --ic is required"),
+    ],
+)
+def test_simulate_errors(tmp_path, capsys, args, message):
+    out = tmp_path / "traj.csv"
+    code = run_cli(["simulate", *args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert not out.exists()
+    assert os.listdir(tmp_path) == []
+
+
+def test_unwritable_out(tmp_path, capsys):
+    code = run_cli(["simulate", "--preset", "ccw_top", "--out", str(tmp_path / "no" / "t.csv")])
+    assert code == 2
+    assert "does not exist" in capsys.readouterr().err
+    read_only = tmp_path / "ro"
+    read_only.mkdir()
+    read_only.chmod(0o500)
+    try:
+        if os.access(read_only, os.W_OK):
+            pytest.skip("running as a user who can write anywhere")
+        assert run_cli(["simulate", "--preset", "ccw_top", "--out", str(read_only / "t.csv")]) == 2
+    finally:
+        read_only.chmod(0o700)
+
+
+def test_bad_params_file(tmp_path, capsys):
+    bad = tmp_path / "toy.toml"
+    bad.write_text("[measured]\nm_rotor_g = 45\n")
+    out = tmp_path / "t.csv"
+    assert run_cli(["simulate", "--preset", "ccw_top", "--params", str(bad), "--out", str(out)]) == 2
+    assert "missing key 'r_rot_mm'" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_installed_entry_point_from_another_folder(tmp_path):
+    # The real command line, from a folder that is not the checkout: finds its data files.
+    result = subprocess.run(
+        [sys.executable, "-m", "gyrofit", "simulate", "--preset", "cw_top", "--t-end", "0.5",
+         "--out", "t.csv"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+        env={**os.environ, "GYROFIT_CACHE_DIR": ""},
+    )
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "t.csv").read_text().startswith(HEADER)
+    bad = subprocess.run([sys.executable, "-m", "gyrofit", "simulate", "--preset", "nope", "--out", "x.csv"],
+                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "unknown preset" in bad.stderr
+
+
+def test_every_command_has_help(capsys):
+    from gyrofit.cli import COMMAND_MODULES
+
+    for name in COMMAND_MODULES:
+        assert run_cli([name, "--help"]) == 0
+        assert "usage: gyrofit" in capsys.readouterr().out

@@ -1,0 +1,117 @@
+"""Parameters: the study's derived values, the file format and its errors."""
+
+import math
+import tomllib
+
+import numpy as np
+import pytest
+
+import gyrofit
+from gyrofit import ParamsError
+from gyrofit._data import data_path
+
+STUDY_FILE = data_path("gyroscope.toml")
+
+
+def study_doc():
+    return tomllib.loads(STUDY_FILE.read_text())
+
+
+def test_study_derived_values(params):
+    # The study's section 1.1 with Table 1, as the issue quotes them.
+    assert float(params.m_rotor) * 1e3 == pytest.approx(39.596, abs=5e-4)
+    assert float(params.m_frame) * 1e3 == pytest.approx(28.404, abs=5e-4)
+    assert float(params.L) == pytest.approx(0.044, rel=1e-12)
+    assert float(params.g) == 9.81
+    np.testing.assert_allclose(np.asarray(params.I_frame) * 1e5, [1.6029, 2.3449, 1.3675], atol=5e-5)
+    np.testing.assert_allclose(np.asarray(params.I_rotor) * 1e5, [1.4165, 1.4165, 2.8120], atol=5e-5)
+    assert float(params.bearing_damping) == 0.0 and float(params.pivot_damping) == 0.0
+
+
+def test_masses_add_up():
+    # The rotor's rod moves to the frame: total mass equals the two measured masses.
+    values = gyrofit.derive(study_doc()["measured"])
+    assert values["m_rotor_kg"] + values["m_frame_kg"] == pytest.approx(0.068, rel=1e-12)
+    assert sum(values["parts_kg"].values()) == pytest.approx(values["m_frame_kg"], rel=1e-12)
+
+
+def test_torus_volume_against_pappus():
+    # 2 pi^2 R r^2 is Pappus: circumference of the centre circle times the tube's cross-section.
+    R, r = 0.0265, 0.00325
+    assert gyrofit._params.torus_volume(R, r) == pytest.approx(2 * math.pi * R * math.pi * r**2)
+
+
+def test_derived_overrides():
+    doc = study_doc()
+    doc["derived"] = {"L_m": 0.05, "I_rotor_kgm2": [1e-5, 1e-5, 2e-5], "g_mps2": 9.80665}
+    doc["dissipation"] = {"bearing_damping_Nms": 1e-7}
+    p = gyrofit.params_from_dict(doc)
+    assert float(p.L) == 0.05 and float(p.g) == 9.80665
+    np.testing.assert_array_equal(np.asarray(p.I_rotor), [1e-5, 1e-5, 2e-5])
+    assert float(p.bearing_damping) == 1e-7
+
+
+def test_params_is_a_pytree(params):
+    import jax
+
+    leaves = jax.tree_util.tree_leaves(params)
+    assert all(leaf.dtype == np.float64 for leaf in leaves)
+    doubled = jax.tree_util.tree_map(lambda x: 2 * x, params)
+    assert float(doubled.L) == 2 * float(params.L)
+
+
+def _mutated(table, key, value):
+    doc = study_doc()
+    doc.setdefault(table, {})
+    if value is ...:
+        del doc[table][key]
+    else:
+        doc[table][key] = value
+    return doc
+
+
+@pytest.mark.parametrize(
+    "table, key, value, message",
+    [
+        ("measured", "h_rod_mm", ..., "missing key 'h_rod_mm'"),
+        ("measured", "h_rod_cm", 8.8, "unknown key 'h_rod_cm'"),
+        ("measured", "m_rotor_g", "45", "m_rotor_g = '45' is not a number"),
+        ("measured", "m_rotor_g", True, "m_rotor_g = True is not a number"),
+        ("measured", "m_frame_g", 0.0, "m_frame_g = 0.0 must be positive"),
+        ("measured", "r_rot_mm", -2.0, "r_rot_mm = -2.0 must be positive"),
+        ("measured", "R_min_rotor_mm", 30.0, "R_min_rotor_mm = 30.0 must be smaller"),
+        ("derived", "L_m", -0.01, "L_m = -0.01 must be positive"),
+        ("derived", "I_frame_kgm2", [1e-5, 1e-5, 3e-5], "violates the triangle inequality"),
+        ("derived", "I_frame_kgm2", [1e-5, 1e-5], "list of three numbers"),
+        ("derived", "I_rotor_kgm2", [1e-5, 0.0, 1e-5], "has a moment <= 0"),
+        ("derived", "mass_kg", 1.0, "unknown key 'mass_kg' in [derived]"),
+        ("dissipation", "pivot_damping_Nms", -1.0, "must be >= 0"),
+    ],
+)
+def test_bad_values_name_the_key(table, key, value, message):
+    with pytest.raises(ParamsError, match=None) as err:
+        gyrofit.params_from_dict(_mutated(table, key, value), source="my.toml")
+    assert message in str(err.value)
+    assert str(err.value).startswith("my.toml")
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ParamsError, match="cannot read parameters file"):
+        gyrofit.load_params(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[measured\nm_rotor_g = 45")
+    with pytest.raises(ParamsError, match="not valid TOML"):
+        gyrofit.load_params(bad)
+    extra = tmp_path / "extra.toml"
+    extra.write_text(STUDY_FILE.read_text() + "\n[colour]\nrotor = 'red'\n")
+    with pytest.raises(ParamsError, match="unknown table or key 'colour'"):
+        gyrofit.load_params(extra)
+
+
+def test_presets_in_si():
+    x0 = np.asarray(gyrofit.preset("cw_top"))
+    np.testing.assert_allclose(x0[:4], np.radians([90, 3, 45, 360]))
+    np.testing.assert_array_equal(x0[4:], [2, 0, -7.13, -400])
+    assert gyrofit.preset_view("ccw_iso") == "iso"
+    with pytest.raises(gyrofit.InputError, match="unknown preset 'ccw_side'"):
+        gyrofit.preset("ccw_side")
