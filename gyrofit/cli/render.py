@@ -1,0 +1,167 @@
+"""``gyrofit render``: draw the gyroscope's motion as a video with a ground-truth sidecar."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import pathlib
+
+from .._errors import InputError
+from .._presets import preset_view
+from ..render import RECORDING, VIEW_NAMES, default_markers, make_shot
+from ..render._markers import MARKER_COLORS, check_bgr
+from ..render._video import check_output
+from ._common import add_state_arguments, initial_state, params_from_args, positive_float, positive_int
+
+DESCRIPTION = f"""\
+Render the gyroscope's motion (simulated from --preset or --ic, or read from a trajectory CSV
+written by `gyrofit simulate`) as seen by a pinhole camera, and write the video with a sidecar
+NAME.json (camera K, R, t; marker positions in the body frames; the true state per frame).
+Frame k shows t = k/fps.
+
+Output by suffix: .mp4 (OpenCV mp4v), .gif, .png (a strip of 8 frames), or a folder name without
+a suffix (one PNG per frame).
+
+Markers (BGR): tip magenta {MARKER_COLORS['tip']} on the top knob, ring green
+{MARKER_COLORS['ring']} on the horizontal ring, rim yellow {MARKER_COLORS['rim']} on the rotor.
+
+--recording applies the recording preset: motion blur over a half-frame exposure (sub-frames, so
+a 400 rad/s rotor blurs), lens softness, vignetting, brightness -6 and contrast 0.9 with a slow
+flicker, read and shot noise, JPEG quality 75 per frame, and a smooth camera shake of 0.5 px and
+0.05 deg (recorded per frame in the sidecar); --seed fixes its random draws.
+"""
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    parts = text.lower().split("x")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT (e.g. 640x480)")
+    try:
+        width, height = int(parts[0]), int(parts[1])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT (e.g. 640x480)") from None
+    for name, value in (("width", width), ("height", height)):
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: the {name} must be positive")
+        if value % 2:
+            raise argparse.ArgumentTypeError(f"{text!r}: the {name} must be even (video codecs need even sizes)")
+    return width, height
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be a non-negative integer")
+    return value
+
+
+def finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
+    return value
+
+
+def parse_marker_color(text: str) -> tuple[str, tuple[int, int, int]]:
+    name, sep, rest = text.partition("=")
+    fields = rest.split(",")
+    if not sep or len(fields) != 3:
+        raise argparse.ArgumentTypeError(f"{text!r} is not NAME=B,G,R (e.g. tip=255,0,255)")
+    try:
+        bgr = tuple(int(f) for f in fields)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: B,G,R must be integers 0..255") from None
+    try:
+        check_bgr(bgr, f"--marker-color {name}")
+    except InputError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return name.strip(), bgr
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "render",
+        help="render the motion as a video (mp4/gif/png) with a ground-truth sidecar JSON",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_state_arguments(parser, required=False)
+    parser.add_argument("--traj", metavar="CSV",
+                        help="trajectory CSV from `gyrofit simulate` (t,alpha,...,delta_dot), "
+                        "interpolated at the frame times (instead of --preset/--ic)")
+    parser.add_argument("--view", choices=VIEW_NAMES, default=None,
+                        help="camera: top (down z0), front (along +y0), iso (MATLAB's view(3)) or "
+                        "custom (needs --azimuth, --elevation); default the preset's view, else iso")
+    parser.add_argument("--azimuth", type=finite_float, metavar="DEG",
+                        help="viewpoint azimuth about z0 from the -y0 side (MATLAB view), degrees")
+    parser.add_argument("--elevation", type=finite_float, metavar="DEG",
+                        help="viewpoint elevation above the floor plane, degrees (-90..90)")
+    parser.add_argument("--distance", type=positive_float, metavar="M",
+                        help="camera distance from its aim point on the z0 axis, metres")
+    parser.add_argument("--focal", type=positive_float, metavar="PX",
+                        help="focal length, pixels (default 1.5 x image width)")
+    parser.add_argument("--fps", type=positive_float, default=30.0, help="frames per second (default 30)")
+    parser.add_argument("--size", type=parse_size, default=(640, 480), metavar="WxH",
+                        help="image size, even numbers (default 640x480)")
+    parser.add_argument("--t-end", type=positive_float, default=None, metavar="S",
+                        help="clip length, s (default 7; with --traj its whole span)")
+    parser.add_argument("--recording", action="store_true",
+                        help="apply the recording preset (motion blur, noise, exposure drift, JPEG, shake)")
+    parser.add_argument("--seed", type=non_negative_int, default=0,
+                        help="seed of the recording's random draws (default 0)")
+    parser.add_argument("--markers", default="tip,ring,rim", metavar="LIST",
+                        help="markers to draw, comma-separated from tip, ring, rim (default all; "
+                        "'none' for none)")
+    parser.add_argument("--marker-color", type=parse_marker_color, action="append", default=[],
+                        metavar="NAME=B,G,R", help="recolour a marker (repeatable), e.g. tip=0,0,255")
+    parser.add_argument("--supersample", type=positive_int, default=2, choices=(1, 2, 3, 4),
+                        help="anti-aliasing factor (default 2)")
+    parser.add_argument("--out", required=True, metavar="PATH",
+                        help="video to write: NAME.mp4, NAME.gif, NAME.png (strip) or a folder NAME; "
+                        "the sidecar is NAME.json")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    chosen = [flag for flag, value in (("--preset", args.preset), ("--ic", args.ic), ("--traj", args.traj)) if value]
+    if len(chosen) != 1:
+        raise InputError("give exactly one of --preset, --ic or --traj"
+                         + (f" (got {' and '.join(chosen)})" if chosen else ""))
+    if args.traj and args.degrees:
+        raise InputError("--degrees applies to --ic only, not to --traj")
+    check_output(args.out)  # before the work, so a bad path fails fast and writes nothing
+    params = params_from_args(args)
+    view = args.view or (preset_view(args.preset) if args.preset else "iso")
+    names = [] if args.markers.strip().lower() == "none" else [n.strip() for n in args.markers.split(",") if n.strip()]
+    if len(set(names)) != len(names):
+        raise InputError(f"--markers lists a marker twice: {args.markers!r}")
+    colors = dict(args.marker_color)
+    missing = [n for n in colors if n not in names and n in MARKER_COLORS]
+    if missing:
+        raise InputError(f"--marker-color {missing[0]}: that marker is not drawn (see --markers)")
+    markers = default_markers(params, colors=colors, names=tuple(names))
+    if args.traj:
+        x0, source = None, {"traj": str(args.traj)}
+        if not pathlib.Path(args.traj).is_file():
+            raise InputError(f"cannot read trajectory {args.traj!r}: no such file")
+    else:
+        x0, label = initial_state(args)
+        source = {"preset": args.preset} if args.preset else {"ic": [float(v) for v in x0]}
+    shot = make_shot(
+        x0, traj=args.traj, params=params, view=view, size=args.size, fps=args.fps, t_end=args.t_end,
+        recording=RECORDING if args.recording else None, seed=args.seed, markers=markers,
+        azimuth_deg=args.azimuth, elevation_deg=args.elevation, distance_m=args.distance,
+        focal_px=args.focal, supersample=args.supersample, source=source,
+    )
+    side = shot.write(args.out, progress=True)
+    width, height = args.size
+    print(f"wrote {shot.n_frames} frames ({width}x{height}, {args.fps:g} fps, {view} view"
+          f"{', recording preset' if args.recording else ''}) to {args.out}")
+    print(f"wrote the sidecar {side}")
+    return 0

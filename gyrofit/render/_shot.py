@@ -1,0 +1,285 @@
+"""A shot: the gyroscope posed from a trajectory and filmed by one camera, frame k at t = k / fps.
+
+:func:`make_shot` does all the physics up front (one simulation over every frame and sub-frame
+time, or one interpolation of a trajectory CSV); :meth:`Shot.frames` then only draws.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Iterator, Mapping
+
+import cv2
+import equinox as eqx
+import numpy as np
+from jaxtyping import Float
+from tqdm.auto import tqdm
+
+from .._errors import InputError
+from .._params import GyroParams, load_params
+from .._simulate import STATE_NAMES
+from ._camera import Camera, project_points, to_camera, view_camera
+from ._markers import Marker, default_markers, marker_part
+from ._mesh import gyroscope_parts, support_height
+from ._motion import frame_count, interpolated_motion, read_trajectory, simulated_motion
+from ._raster import NEAR_PLANE_M, Rasterizer, build_scene
+from ._recording import PLAIN, CameraEffects, RecordingSettings, subframe_count, subframe_offsets
+from ._video import write_clip
+
+DEFAULT_SIZE = (640, 480)
+DEFAULT_FPS = 30.0
+DEFAULT_T_END = 7.0
+DEFAULT_SUPERSAMPLE = 2
+
+
+class Shot(eqx.Module):
+    """Everything needed to draw a clip.
+
+    Attributes:
+        rasterizer: the scene (toy and markers) and camera.
+        markers: the markers drawn, by name.
+        params: the gyroscope.
+        fps: frames per second.
+        frame_times: t_k = t_0 + k / fps, s.
+        truth: the study's state X at each frame time (SI).
+        frame_poses: body orientations (world, frame, rotor) at each frame time.
+        poses: body orientations (world, frame, rotor) at each frame's sub-frame times.
+        recording: the camera realism settings.
+        seed: the seed of the recording's random draws.
+        source: where the motion came from (for the sidecar).
+    """
+
+    rasterizer: Rasterizer
+    markers: dict
+    params: GyroParams
+    fps: float
+    frame_times: Float[np.ndarray, " n"]
+    truth: Float[np.ndarray, "n 8"]
+    frame_poses: Float[np.ndarray, "n 3 3 3"]
+    poses: Float[np.ndarray, "n s 3 3 3"]
+    recording: RecordingSettings
+    seed: int
+    source: dict
+
+    @property
+    def camera(self) -> Camera:
+        return self.rasterizer.camera
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.frame_times.shape[0])
+
+    @property
+    def n_subframes(self) -> int:
+        return int(self.poses.shape[1])
+
+    def effects(self) -> CameraEffects:
+        """The recording's random draws (the same for every call: seeded)."""
+        return CameraEffects(self.recording, self.n_frames, self.fps, self.camera.width, self.camera.height, self.seed)
+
+    def plain_frame(self, k: int, labels: bool = False):
+        """Frame ``k`` without any recording effect, at t_k exactly: ``(image, labels or None)``."""
+        return self.rasterizer.render(self.frame_poses[k], labels=labels)
+
+    def frames(self, progress: bool = False) -> Iterator[np.ndarray]:
+        """The clip's frames (BGR ``uint8``), rendered one at a time.
+
+        Arguments:
+            progress: show a tqdm progress bar.
+        """
+        bar = tqdm(total=self.n_frames, unit="frame", desc="render", disable=None if progress else True, leave=False)
+        try:
+            if self.recording.is_plain:
+                for k in range(self.n_frames):
+                    yield self.rasterizer.render(self.poses[k, 0])[0]
+                    bar.update()
+                return
+            effects = self.effects()
+            acc = np.empty((self.camera.height, self.camera.width, 3), np.float32)
+            for k in range(self.n_frames):
+                acc[:] = 0.0
+                for pose in self.poses[k]:
+                    cv2.accumulate(self.rasterizer.render(pose)[0], acc)
+                yield effects.apply(k, acc / self.n_subframes)
+                bar.update()
+        finally:
+            bar.close()
+
+    def marker_pixels(self) -> dict[str, Float[np.ndarray, "n 2"]]:
+        """Each marker centre's projection ``(u, v)`` at every frame time (no camera shake)."""
+        return {name: project_points(self.camera, self.marker_world(name)) for name in self.markers}
+
+    def marker_world(self, name: str) -> Float[np.ndarray, "n 3"]:
+        """A marker centre's position in {0} at every frame time, metres."""
+        marker = self.markers[name]
+        rot = self.frame_poses[:, 2 if marker.body == "rotor" else 1]
+        return rot @ np.asarray(marker.position_m, dtype=float)
+
+    def sidecar(self) -> dict:
+        """The sidecar document (see :mod:`gyrofit.render` for its keys)."""
+        recording = None
+        if not self.recording.is_plain:
+            recording = {
+                "settings": self.recording.as_dict(),
+                "seed": int(self.seed),
+                "subframes": self.n_subframes,
+                "jitter_px_px_deg": np.round(self.effects().jitter, 6).tolist(),
+            }
+        return {
+            "fps": float(self.fps),
+            "n_frames": self.n_frames,
+            "width": self.camera.width,
+            "height": self.camera.height,
+            "view": self.camera.view,
+            "camera": self.camera.as_dict(),
+            "markers": {name: m.as_dict() for name, m in self.markers.items()},
+            "params": self.params.as_dict(),
+            "state_names": list(STATE_NAMES),
+            "t": self.frame_times.tolist(),
+            "truth": self.truth.tolist(),
+            "source": self.source,
+            "recording": recording,
+        }
+
+    def write(self, path: str | os.PathLike, progress: bool = False):
+        """Write the clip (``.mp4``, ``.gif``, ``.png`` strip or a folder) and its sidecar
+        ``NAME.json``, atomically. Returns the sidecar's path."""
+        return write_clip(
+            path, self.frames(progress), fps=self.fps, width=self.camera.width,
+            height=self.camera.height, n_frames=self.n_frames, sidecar=self.sidecar(),
+        )
+
+
+def _check_camera_clearance(camera: Camera, scene, params: GyroParams) -> None:
+    # Everything on the frame and rotor stays within a sphere about O; the support is fixed.
+    (w0, w1), (m0, m1) = scene.vertex_ranges[0], (scene.vertex_ranges[1][0], scene.vertex_ranges[2][1])
+    reach = float(np.max(np.linalg.norm(scene.vertices[m0:m1], axis=1)))
+    nearest = min(float(to_camera(camera, np.zeros(3))[2]) - reach,
+                  float(np.min(to_camera(camera, scene.vertices[w0:w1])[:, 2])))
+    if nearest <= NEAR_PLANE_M:
+        raise InputError(
+            "the camera is too close to the gyroscope (part of it would be behind the camera); "
+            "increase the distance"
+        )
+
+
+def make_shot(
+    x0=None,
+    *,
+    traj: str | os.PathLike | Mapping[str, np.ndarray] | None = None,
+    params: GyroParams | None = None,
+    view: str = "iso",
+    size: tuple[int, int] = DEFAULT_SIZE,
+    fps: float = DEFAULT_FPS,
+    t_end: float | None = None,
+    recording: RecordingSettings | None = None,
+    seed: int = 0,
+    markers: Mapping[str, Marker] | None = None,
+    camera: Camera | None = None,
+    azimuth_deg: float | None = None,
+    elevation_deg: float | None = None,
+    distance_m: float | None = None,
+    focal_px: float | None = None,
+    supersample: int = DEFAULT_SUPERSAMPLE,
+    source: dict | None = None,
+) -> Shot:
+    """Pose the gyroscope from a simulation or a trajectory and set up the camera.
+
+    Arguments:
+        x0: initial state (the study's X at t = 0), or None when ``traj`` is given.
+        traj: a trajectory CSV path (as written by ``gyrofit simulate``) or its columns.
+        params: the gyroscope; default the study's toy.
+        view: ``top``, ``front``, ``iso`` or ``custom`` (needs ``azimuth_deg``, ``elevation_deg``).
+        size: ``(width, height)``, pixels, both even.
+        fps: frames per second (> 0).
+        t_end: clip length, s; ``floor(t_end * fps)`` frames; default 7 s (the whole trajectory
+            for ``traj``).
+        recording: realism settings (``RECORDING`` for the preset); default none (plain frames).
+        seed: seed of the recording's noise, shake and flicker.
+        markers: markers by name; default :func:`default_markers` (tip, ring, rim).
+        camera: use this camera instead of a view.
+        azimuth_deg, elevation_deg, distance_m, focal_px: override the view's camera.
+        supersample: anti-aliasing factor (1..4).
+        source: a description of the motion's origin for the sidecar.
+
+    Returns:
+        A :class:`Shot`.
+    """
+    if (x0 is None) == (traj is None):
+        raise InputError("give exactly one of an initial state x0 or a trajectory traj")
+    params = load_params() if params is None else params
+    recording = PLAIN if recording is None else recording
+    if not isinstance(recording, RecordingSettings):
+        raise InputError(f"recording must be RecordingSettings, got {type(recording).__name__}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError(f"seed must be a non-negative integer, got {seed!r}")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+        raise InputError(f"fps must be a positive number, got {fps!r}")
+    width, height = size
+    h_rod = float(params.geometry.h_rod)
+    if camera is None:
+        camera = view_camera(view, width, height, h_rod, azimuth_deg=azimuth_deg,
+                             elevation_deg=elevation_deg, distance_m=distance_m, focal_px=focal_px)
+    markers = default_markers(params) if markers is None else dict(markers)
+    for name, marker in markers.items():
+        if not isinstance(marker, Marker) or marker.name != name:
+            raise InputError(f"markers[{name!r}] must be a Marker named {name!r}")
+    parts = gyroscope_parts(params) + [marker_part(m) for m in markers.values()]
+    scene = build_scene(parts, -support_height(params))
+    _check_camera_clearance(camera, scene, params)
+
+    table = None
+    if traj is not None:
+        table = read_trajectory(traj) if isinstance(traj, (str, os.PathLike)) else {k: np.asarray(v, float) for k, v in traj.items()}
+        t0, t_last = float(table["t"][0]), float(table["t"][-1])
+        span = t_last - t0
+        t_end = span if t_end is None else t_end
+        n = frame_count(t_end, fps)
+        if t0 + (n - 1) / fps > t_last + 1e-9:
+            raise InputError(f"the trajectory covers {span:g} s, shorter than the {t_end:g} s asked for")
+        max_rate = float(np.max(np.abs(np.stack([table[s] for s in STATE_NAMES[4:]])).sum(axis=0)))
+        source = source or {"traj": str(traj) if isinstance(traj, (str, os.PathLike)) else "table"}
+    else:
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (8,) or not np.all(np.isfinite(x0)):
+            raise InputError(f"x0 must be 8 finite numbers (the study's state), got {x0!r}")
+        t0 = 0.0
+        n = frame_count(DEFAULT_T_END if t_end is None else t_end, fps)
+        max_rate = float(np.abs(x0[4:]).sum())
+        source = source or {"x0": x0.tolist()}
+
+    n_sub = subframe_count(recording, fps, max_rate)
+    offsets = subframe_offsets(recording, fps, n_sub)
+    frame_times = t0 + np.arange(n) / fps
+    sub_times = frame_times[:, None] + offsets[None, :]
+    times = np.concatenate([frame_times, sub_times.ravel()])
+    motion = interpolated_motion(table, times, params) if table is not None else simulated_motion(x0, times, params)
+    rotations = motion.body_rotations()
+    poses = rotations[n:].reshape(n, n_sub, 3, 3, 3)
+    rasterizer = Rasterizer(scene, camera, supersample, shadow_radius_m=0.4 * h_rod)
+    return Shot(
+        rasterizer=rasterizer, markers=markers, params=params, fps=float(fps),
+        frame_times=frame_times, truth=motion.states[:n], frame_poses=rotations[:n], poses=poses, recording=recording,
+        seed=int(seed), source=source,
+    )
+
+
+def render_video(path: str | os.PathLike, x0=None, *, progress: bool = False, **kwargs) -> dict:
+    """Render a clip straight to a file: :func:`make_shot` then :meth:`Shot.write`.
+
+    Arguments:
+        path: ``.mp4``, ``.gif``, ``.png`` (strip) or a folder name; the sidecar is ``NAME.json``.
+        x0: initial state (or pass ``traj=...``).
+        progress: show a progress bar.
+        **kwargs: :func:`make_shot`'s keywords.
+
+    Returns:
+        The sidecar document.
+    """
+    from ._video import check_output
+
+    check_output(path)  # before the simulation: a bad path fails fast and writes nothing
+    shot = make_shot(x0, **kwargs)
+    shot.write(path, progress=progress)
+    return shot.sidecar()

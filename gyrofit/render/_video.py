@@ -1,0 +1,204 @@
+"""Writing clips: MP4 (OpenCV ``mp4v``), animated GIF, a PNG strip or a folder of PNG frames,
+each with its sidecar ``NAME.json``; all written atomically (nothing is left behind on failure).
+
+The kind of output follows the path: ``NAME.mp4``, ``NAME.gif``, ``NAME.png`` (a contact strip of
+evenly spaced frames, labelled with their times) or ``NAME`` without a suffix (a new folder of
+``frame_00000.png`` ...). The sidecar is ``NAME.json`` beside it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import pathlib
+import shutil
+import tempfile
+from typing import Callable, Iterable
+
+import cv2
+import numpy as np
+
+from .._errors import InputError
+from .._io import atomic_path, check_writable, write_json
+
+OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")
+STRIP_FRAMES = 8
+# mp4v bit budget: 1.5 Mbit/s at 640x480 and 30 fps (a 7 s clip is about 1.3 MB).
+MP4_BITS_PER_PIXEL = 0.163
+MP4_MIN_BITRATE = 200_000
+STRIP_TILE_MAX_WIDTH = 480
+
+
+def output_kind(path: str | os.PathLike) -> str:
+    """``mp4``, ``gif``, ``strip`` or ``folder`` from the path's suffix."""
+    suffix = pathlib.Path(path).suffix.lower()
+    if suffix == "":
+        return "folder"
+    if suffix not in OUTPUT_SUFFIXES:
+        raise InputError(
+            f"cannot write {str(path)!r}: unknown output type {suffix!r} (use .mp4, .gif, .png for a "
+            "strip, or a folder name without a suffix for PNG frames)"
+        )
+    return {".mp4": "mp4", ".gif": "gif", ".png": "strip"}[suffix]
+
+
+def sidecar_path(path: str | os.PathLike) -> pathlib.Path:
+    """``NAME.json`` beside the video ``NAME.mp4`` (or beside the folder ``NAME``)."""
+    path = pathlib.Path(path)
+    return path.with_suffix(".json") if path.suffix else path.parent / (path.name + ".json")
+
+
+def check_output(path: str | os.PathLike) -> str:
+    """Fail before any work if ``path`` (or its sidecar) cannot be written; returns the kind."""
+    kind = output_kind(path)
+    path = pathlib.Path(path)
+    if kind == "folder":
+        if path.exists() and (not path.is_dir() or any(path.iterdir())):
+            raise InputError(f"cannot write frames into {str(path)!r}: it exists and is not an empty folder")
+        check_writable(path.parent / "probe.png")
+    else:
+        check_writable(path)
+    check_writable(sidecar_path(path))
+    return kind
+
+
+class _Mp4:
+    def __init__(self, path, fps, width, height):
+        bitrate = int(max(MP4_MIN_BITRATE, MP4_BITS_PER_PIXEL * width * height * fps))
+        self.writer = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps),
+                                      (width, height), [cv2.VIDEOWRITER_PROP_BITRATE, bitrate])
+        if not self.writer.isOpened():
+            raise InputError(f"OpenCV cannot open an mp4v writer for {str(path)!r}")
+
+    def write(self, k, frame):
+        self.writer.write(frame)
+
+    def close(self):
+        self.writer.release()
+
+
+class _Gif:
+    def __init__(self, path, fps, width, height):
+        self.path, self.fps, self.frames = path, fps, []
+
+    def write(self, k, frame):
+        self.frames.append(frame)
+
+    def close(self):
+        animation = cv2.Animation()
+        animation.frames = self.frames
+        # GIF stores centiseconds; keep the running time right by rounding cumulatively.
+        ends = np.rint(np.arange(1, len(self.frames) + 1) * 100.0 / self.fps) * 10
+        animation.durations = np.diff(np.concatenate([[0], ends])).astype(int).tolist()
+        animation.loop_count = 0
+        if not cv2.imwriteanimation(str(self.path), animation):
+            raise InputError(f"OpenCV could not write the GIF {str(self.path)!r}")
+
+
+class _Strip:
+    def __init__(self, path, fps, width, height, n_frames, n_tiles=STRIP_FRAMES):
+        self.path, self.fps = path, fps
+        self.wanted = set(np.unique(np.rint(np.linspace(0, n_frames - 1, min(n_tiles, n_frames))).astype(int)).tolist())
+        self.tiles = []
+        self.scale = min(1.0, STRIP_TILE_MAX_WIDTH / width)
+
+    def write(self, k, frame):
+        if k not in self.wanted:
+            return
+        tile = frame if self.scale == 1 else cv2.resize(frame, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        tile = tile.copy()
+        size = max(0.4, tile.shape[1] / 640)
+        cv2.putText(tile, f"t = {k / self.fps:.2f} s", (8, int(24 * size)), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.6 * size, (20, 20, 20), max(1, int(round(1.5 * size))), cv2.LINE_AA)
+        self.tiles.append(tile)
+
+    def close(self):
+        cols = min(4, len(self.tiles))
+        rows = -(-len(self.tiles) // cols)
+        h, w = self.tiles[0].shape[:2]
+        sheet = np.full((rows * h, cols * w, 3), 255, np.uint8)
+        for i, tile in enumerate(self.tiles):
+            r, c = divmod(i, cols)
+            sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
+        if not cv2.imwrite(str(self.path), sheet):
+            raise InputError(f"OpenCV could not write the PNG {str(self.path)!r}")
+
+
+class _Folder:
+    def __init__(self, path, fps, width, height):
+        self.path = pathlib.Path(path)
+
+    def write(self, k, frame):
+        name = self.path / f"frame_{k:05d}.png"
+        if not cv2.imwrite(str(name), frame):
+            raise InputError(f"OpenCV could not write {str(name)!r}")
+
+    def close(self):
+        pass
+
+
+@contextlib.contextmanager
+def _atomic_folder(path: pathlib.Path):
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:
+        yield tmp
+        if path.is_dir():
+            path.rmdir()  # empty (checked); os.replace cannot rename onto a folder
+        os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def write_clip(
+    path: str | os.PathLike,
+    frames: Iterable[np.ndarray],
+    *,
+    fps: float,
+    width: int,
+    height: int,
+    n_frames: int,
+    sidecar: Callable[[int], dict] | dict,
+    strip_frames: int = STRIP_FRAMES,
+) -> pathlib.Path:
+    """Write frames and the sidecar atomically.
+
+    Arguments:
+        path: ``.mp4``, ``.gif``, ``.png`` (strip) or a folder name.
+        frames: BGR ``uint8`` images of ``height x width``, ``n_frames`` of them.
+        fps: frames per second.
+        width, height, n_frames: the clip's size and length.
+        sidecar: the sidecar document, or a function of the number of frames written giving it.
+        strip_frames: frames in a PNG strip.
+
+    Returns:
+        The sidecar's path.
+
+    Raises:
+        InputError: unwritable path, unknown suffix, or a frame count or size other than promised.
+    """
+    kind = check_output(path)
+    path = pathlib.Path(path)
+    side = sidecar_path(path)
+    target = _atomic_folder(path) if kind == "folder" else atomic_path(path)
+    with target as tmp, atomic_path(side) as tmp_side:
+        if kind == "strip":
+            sink = _Strip(tmp, fps, width, height, n_frames, strip_frames)
+        else:
+            sink = {"mp4": _Mp4, "gif": _Gif, "folder": _Folder}[kind](tmp, fps, width, height)
+        count = 0
+        try:
+            for frame in frames:
+                if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
+                    raise InputError(f"frame {count} is {frame.shape} {frame.dtype}, expected ({height}, {width}, 3) uint8")
+                sink.write(count, frame)
+                count += 1
+        except BaseException:
+            if isinstance(sink, _Mp4):
+                sink.close()  # release the file before the temp name is removed
+            raise
+        sink.close()
+        if count != n_frames:
+            raise InputError(f"expected {n_frames} frames, got {count}")
+        write_json(tmp_side, sidecar(count) if callable(sidecar) else sidecar)
+    return side

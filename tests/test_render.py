@@ -1,0 +1,460 @@
+"""gyrofit.render: cameras, meshes, marker ground truth, video files, the recording preset, the CLI."""
+
+import json
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+import gyrofit
+import gyrofit.render as gr
+from gyrofit.cli import main
+
+SIZE = (320, 240)  # small frames keep the suite quick; the geometry scales with the width
+T_END = 1.0
+FPS = 30.0
+
+
+def run_cli(args):
+    try:
+        return main(args)
+    except SystemExit as stop:  # argparse's own errors
+        return stop.code
+
+
+def hsv_mask(image, bgr, hue_tol=10):
+    """Pixels of a saturated colour, as an extractor would threshold them."""
+    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV).astype(int)
+    target = int(cv2.cvtColor(np.uint8([[bgr]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
+    dh = np.abs(hsv[..., 0] - target)
+    dh = np.minimum(dh, 180 - dh)
+    return (dh <= hue_tol) & (hsv[..., 1] >= 120) & (hsv[..., 2] >= 60)
+
+
+def blob(image, bgr):
+    """(centroid (u, v), pixel count) of a colour's pixels; centroid None when absent."""
+    v, u = np.nonzero(hsv_mask(image, bgr))
+    if u.size == 0:
+        return None, 0
+    return np.array([u.mean(), v.mean()]), u.size
+
+
+def expected_area(shot, name, k):
+    """Pixel area of a marker ball's image when nothing hides it."""
+    marker = shot.markers[name]
+    z = gr.to_camera(shot.camera, shot.marker_world(name)[k])[2]
+    return np.pi * (shot.camera.K[0, 0] * marker.radius_m / z) ** 2
+
+
+@pytest.fixture(scope="module")
+def shots(params):
+    """Plain 1 s clips of three presets in their views (one simulation shape: one compile)."""
+    return {
+        view: gr.make_shot(gyrofit.preset(name), view=view, size=SIZE, fps=FPS, t_end=T_END, params=params)
+        for name, view in (("cw_top", "top"), ("ccw_front", "front"), ("ccw_iso", "iso"))
+    }
+
+
+# --- camera ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("view", ["top", "front", "iso", "custom"])
+def test_projection_equals_opencv(view):
+    extra = {"azimuth_deg": 63.0, "elevation_deg": -20.0, "distance_m": 0.5, "focal_px": 700.0} if view == "custom" else {}
+    camera = gr.view_camera(view, 640, 480, 0.088, **extra)
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-0.08, 0.12, size=(200, 3))
+    rvec, _ = cv2.Rodrigues(camera.R)
+    expected, _ = cv2.projectPoints(points, rvec, camera.t, camera.K, camera.dist)
+    np.testing.assert_allclose(gr.project_points(camera, points), expected[:, 0, :], atol=1e-9)
+    np.testing.assert_allclose(camera.R @ camera.R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(camera.R) == pytest.approx(1.0)
+    # Cameras aim at the z0 axis and keep image right horizontal: the axis is the centre column.
+    axis = gr.project_points(camera, np.array([[0, 0, 0.0], [0, 0, 0.05], [0, 0, 0.09]]))
+    np.testing.assert_allclose(axis[:, 0], camera.K[0, 2], atol=1e-9 if view != "top" else 1e-6)
+
+
+def test_view_orientations():
+    top = gr.view_camera("top", 640, 480, 0.088)
+    o, x, y, z = gr.project_points(top, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]]))
+    assert x[0] > o[0] and abs(x[1] - o[1]) < 1e-9  # x0 points right
+    assert y[1] < o[1] and abs(y[0] - o[0]) < 1e-9  # y0 points up
+    assert top.center[2] > 0.1 and np.allclose(top.center[:2], 0)
+    front = gr.view_camera("front", 640, 480, 0.088)
+    o, x, y, z = gr.project_points(front, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]]))
+    assert x[0] > o[0] and z[1] < o[1]  # x0 right, z0 up
+    assert front.center[1] < 0 and front.R[2] @ [0, 1, 0] == pytest.approx(1.0)  # looks along +y0
+    iso = gr.view_camera("iso", 640, 480, 0.088)
+    assert iso.center[0] < 0 and iso.center[1] < 0 and iso.center[2] > 0  # MATLAB view(3)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"view": "side"}, "unknown view 'side'"),
+        ({"view": "custom"}, "needs an azimuth and an elevation"),
+        ({"view": "top", "width": 641}, "must be even"),
+        ({"view": "top", "width": 0}, "must be positive"),
+        ({"view": "top", "height": 3}, "must be even"),
+        ({"view": "top", "focal_px": -5.0}, "focal length must be a positive number"),
+        ({"view": "custom", "azimuth_deg": 0.0, "elevation_deg": 95.0}, "elevation must lie in -90..90"),
+    ],
+)
+def test_camera_errors(kwargs, message):
+    args = {"width": 640, "height": 480, **kwargs}
+    view = args.pop("view")
+    with pytest.raises(gyrofit.InputError, match=message):
+        gr.view_camera(view, args.pop("width"), args.pop("height"), 0.088, **args)
+
+
+# --- model ----------------------------------------------------------------------------------------
+
+
+def test_mesh_follows_geometry(params):
+    g = params.geometry
+    parts = {p.name: p for p in gr.gyroscope_parts(params)}
+    L = float(params.L)
+
+    def radial(part):
+        v = part.vertices
+        return np.hypot(v[:, 0], v[:, 1]), v[:, 2]
+
+    rho, z = radial(parts["horizontal_torus"])
+    assert rho.min() == pytest.approx(float(g.R_maj_H_tor - g.R_min_H_tor))
+    assert rho.max() == pytest.approx(float(g.R_maj_H_tor + g.R_min_H_tor))
+    assert z.min() == pytest.approx(L - float(g.R_min_H_tor), abs=1e-6)
+    rho, z = radial(parts["rotor_torus"])
+    assert rho.max() == pytest.approx(float(g.R_maj_rotor + g.R_min_rotor))
+    v = parts["vertical_torus"].vertices  # stands in x3-z3
+    assert np.abs(v[:, 1]).max() == pytest.approx(float(g.R_min_v_tor), rel=1e-6)
+    assert v[:, 2].max() == pytest.approx(L + float(g.R_maj_v_tor + g.R_min_v_tor))
+    v = parts["rod"].vertices
+    assert v[:, 2].min() == 0.0 and v[:, 2].max() == pytest.approx(float(g.h_rod))
+    assert parts["support"].body == "world" and parts["support"].vertices[:, 2].max() < 0
+    assert parts["rotor_torus"].body == "rotor" and parts["rod"].body == "frame"
+    for part in parts.values():  # outward normals: closed surfaces, consistently wound
+        centres = part.vertices[part.quads].mean(axis=1)
+        edge1 = part.vertices[part.quads[:, 2]] - part.vertices[part.quads[:, 0]]
+        edge2 = part.vertices[part.quads[:, 3]] - part.vertices[part.quads[:, 1]]
+        area_normal = np.cross(edge1, edge2)
+        big = np.linalg.norm(area_normal, axis=1) > 1e-12
+        assert np.all(np.sum(area_normal[big] * part.normals[big], axis=1) > 0), part.name
+        del centres
+
+
+def test_default_markers(params):
+    markers = gr.default_markers(params)
+    assert set(markers) == {"tip", "ring", "rim"}
+    assert markers["tip"].body == "frame" and markers["rim"].body == "rotor"
+    np.testing.assert_allclose(markers["tip"].position_m, [0, 0, float(params.geometry.h_rod)])
+    colors = {tuple(m.bgr) for m in markers.values()}
+    assert len(colors) == 3
+    recoloured = gr.default_markers(params, colors={"tip": (0, 0, 255)}, names=("tip",))
+    assert list(recoloured) == ["tip"] and recoloured["tip"].bgr == (0, 0, 255)
+    with pytest.raises(gyrofit.InputError, match="unknown marker 'nose'"):
+        gr.default_markers(params, names=("nose",))
+    with pytest.raises(gyrofit.InputError, match="body must be 'frame' or 'rotor'"):
+        gr.Marker(name="x", body="floor", position_m=np.zeros(3), radius_m=0.002, bgr=(0, 0, 255))
+    with pytest.raises(gyrofit.InputError, match="colour must be three integers"):
+        gr.Marker(name="x", body="frame", position_m=np.zeros(3), radius_m=0.002, bgr=(0, 0, 256))
+
+
+def test_marker_colours_stand_apart_from_the_body(shots):
+    """No body, support or floor pixel falls in a marker's colour band."""
+    shot = shots["iso"]
+    bare = gr.make_shot(gyrofit.preset("ccw_iso"), view="iso", size=SIZE, t_end=T_END, markers={},
+                        params=shot.params)
+    for k in (0, 15):
+        image, _ = bare.plain_frame(k)
+        for bgr in gr.MARKER_COLORS.values():
+            assert hsv_mask(image, bgr).sum() == 0
+
+
+# --- ground truth in plain frames -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("view", ["top", "front", "iso"])
+def test_marker_pixels_at_projected_sidecar_position(shots, view):
+    shot = shots[view]
+    doc = shot.sidecar()
+    K, R, t = (np.asarray(doc["camera"][k]) for k in ("K", "R", "t"))
+    compared = {name: 0 for name in shot.markers}
+    for k in range(0, shot.n_frames, 2):
+        image, _ = shot.plain_frame(k)
+        frame = gyrofit.frame_matrix(*doc["truth"][k][:3])
+        rotor = np.asarray(frame) @ np.asarray(gr._motion.rot_z(np.asarray(doc["truth"][k][3])))
+        for name, entry in doc["markers"].items():
+            body = np.asarray(frame) if entry["body"] == "frame" else rotor
+            world = body @ np.asarray(entry["position_m"])  # from the sidecar alone
+            cam = R @ world + t
+            projected = (K @ (cam / cam[2]))[:2]
+            centroid, area = blob(image, entry["bgr"])
+            if area < 0.9 * expected_area(shot, name, k):
+                continue  # partly hidden behind another part in this frame
+            assert np.linalg.norm(centroid - projected) <= 1.0, (view, k, name, centroid, projected)
+            compared[name] += 1
+    # The tip and the ring bead are in clear view in most frames of every view.
+    assert compared["tip"] >= 12 and compared["ring"] >= 5, compared
+    if view == "top":
+        assert compared["rim"] >= 5, compared
+
+
+def test_top_view_tip_traces_circle_of_radius_ell_sin_beta(shots):
+    shot = shots["top"]
+    cam = shot.camera
+    ell = float(np.linalg.norm(shot.markers["tip"].position_m))
+    alpha, beta = shot.truth[:, 0], shot.truth[:, 1]
+    radii, expected, angles = [], [], []
+    for k in range(shot.n_frames):
+        centroid, _ = blob(shot.plain_frame(k)[0], shot.markers["tip"].bgr)
+        ray = cam.R.T @ np.linalg.solve(cam.K, [centroid[0], centroid[1], 1.0])
+        s = (ell * np.cos(beta[k]) - cam.center[2]) / ray[2]  # onto the tip's height
+        point = cam.center + s * ray
+        radii.append(np.hypot(point[0], point[1]))
+        expected.append(ell * np.sin(beta[k]))
+        angles.append(np.arctan2(point[0], -point[1]))  # the axis points along (sin a, -cos a)
+    metres_per_px = (cam.center[2] - ell) / cam.K[0, 0]
+    np.testing.assert_allclose(radii, expected, atol=1.0 * metres_per_px)
+    wrap = lambda a: (a + np.pi) % (2 * np.pi) - np.pi  # noqa: E731
+    assert np.max(np.abs(wrap(np.asarray(angles) - alpha))) < 0.08
+    assert np.ptp(np.unwrap(angles)) > 1.0  # cw_top precesses: the tip sweeps a real arc
+
+
+def test_rotor_hides_a_marker_behind_it(params):
+    """A marker under the rotor's rim is hidden from the top, and seen from below."""
+    g = params.geometry
+    L, R, r = float(params.L), float(g.R_maj_rotor), float(g.R_min_rotor)
+    under = gr.Marker(name="under", body="rotor", position_m=np.array([R, 0, L - r - 0.001]),
+                      radius_m=0.002, bgr=(0, 0, 255))
+    over = gr.Marker(name="over", body="rotor", position_m=np.array([-R, 0, L + r + 0.001]),
+                     radius_m=0.002, bgr=(0, 255, 0))
+    x0 = np.asarray(gyrofit.preset("ccw_top")).copy()
+    x0[1] = 0.0
+    x0[3] = np.pi / 2  # rotor markers away from the vertical ring
+    markers = {"under": under, "over": over}
+    top = gr.make_shot(x0, view="top", size=SIZE, t_end=2 / FPS, params=params, markers=markers)
+    below = gr.make_shot(x0, view="custom", azimuth_deg=0.0, elevation_deg=-60.0, size=SIZE,
+                         t_end=2 / FPS, params=params, markers=markers)
+    for shot, hidden, shown in ((top, "under", "over"), (below, None, "under")):
+        image, labels = shot.plain_frame(0, labels=True)
+        names = ("background",) + shot.rasterizer.scene.part_names
+        seen = {names[i] for i in np.unique(labels)}
+        assert blob(image, markers[shown].bgr)[1] >= 0.9 * expected_area(shot, shown, 0)
+        assert f"marker:{shown}" in seen
+        if hidden:
+            assert blob(image, markers[hidden].bgr)[1] == 0
+            assert f"marker:{hidden}" not in seen
+
+
+# --- files ----------------------------------------------------------------------------------------
+
+
+def test_mp4_frame_count_fps_and_truth_agree(shots, tmp_path, params):
+    shot = shots["top"]
+    out = tmp_path / "clip.mp4"
+    side = shot.write(out)
+    assert side == tmp_path / "clip.json"
+    doc = json.loads(side.read_text())
+    capture = cv2.VideoCapture(str(out))
+    assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(FPS)
+    frames = []
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        frames.append(frame)
+    capture.release()
+    assert len(frames) == doc["n_frames"] == len(doc["truth"]) == len(doc["t"]) == int(T_END * FPS)
+    assert frames[0].shape == (doc["height"], doc["width"], 3) == (SIZE[1], SIZE[0], 3)
+    assert doc["fps"] == FPS and doc["view"] == "top"
+    assert set(doc) >= {"fps", "n_frames", "width", "height", "view", "camera", "markers", "params", "truth"}
+    assert set(doc["camera"]) == {"K", "R", "t", "dist"}
+    assert {"tip", "ring"} <= set(doc["markers"])
+    assert doc["params"] == params.as_dict()
+    # truth row k is the study's X at t = k / fps, as gyrofit.simulate gives it
+    ts = np.arange(doc["n_frames"]) / FPS
+    np.testing.assert_allclose(doc["t"], ts, atol=1e-12)
+    reference = np.asarray(gyrofit.simulate(gyrofit.preset("cw_top"), ts, params).ys)
+    np.testing.assert_allclose(doc["truth"], reference, atol=1e-8)
+    # the decoded video shows the frames that were drawn
+    assert np.mean(np.abs(frames[10].astype(float) - shot.plain_frame(10)[0])) < 4.0
+    assert os.listdir(tmp_path) == ["clip.json", "clip.mp4"] or sorted(os.listdir(tmp_path)) == ["clip.json", "clip.mp4"]
+
+
+def test_gif_strip_and_frame_folder(shots, tmp_path):
+    shot = shots["iso"]
+    shot.write(tmp_path / "clip.gif")
+    ok, animation = cv2.imreadanimation(str(tmp_path / "clip.gif"))
+    assert ok and len(animation.frames) == shot.n_frames
+    assert sum(animation.durations) == pytest.approx(1000 * shot.n_frames / FPS, abs=10)
+    shot.write(tmp_path / "strip.png")
+    strip = cv2.imread(str(tmp_path / "strip.png"))
+    assert strip.shape == (2 * SIZE[1], 4 * SIZE[0], 3)
+    shot.write(tmp_path / "frames")
+    names = sorted(os.listdir(tmp_path / "frames"))
+    assert len(names) == shot.n_frames and names[0] == "frame_00000.png"
+    first = cv2.imread(str(tmp_path / "frames" / names[0]))
+    np.testing.assert_array_equal(first, shot.plain_frame(0)[0])
+    for name in ("clip", "strip", "frames"):
+        assert json.loads((tmp_path / f"{name}.json").read_text())["n_frames"] == shot.n_frames
+
+
+def test_failed_write_leaves_nothing(shots, tmp_path):
+    shot = shots["top"]
+
+    def broken():
+        for k, frame in enumerate(shot.frames()):
+            if k == 5:
+                raise RuntimeError("disk full")
+            yield frame
+
+    for name in ("a.mp4", "a.gif", "a.png", "a"):
+        with pytest.raises(RuntimeError, match="disk full"):
+            gr.write_clip(tmp_path / name, broken(), fps=FPS, width=SIZE[0], height=SIZE[1],
+                          n_frames=shot.n_frames, sidecar={})
+    with pytest.raises(gyrofit.InputError, match="expected 30 frames, got 3"):
+        gr.write_clip(tmp_path / "b.mp4", (shot.plain_frame(k)[0] for k in range(3)), fps=FPS,
+                      width=SIZE[0], height=SIZE[1], n_frames=30, sidecar={})
+    assert os.listdir(tmp_path) == []
+
+
+# --- recording realism ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def recording(params):
+    return gr.make_shot(gyrofit.preset("ccw_top"), view="top", size=SIZE, t_end=6 / FPS,
+                        recording=gr.RECORDING, seed=3, params=params)
+
+
+def test_recording_preset(recording, params):
+    shot = recording
+    frames = list(shot.frames())
+    assert len(frames) == 6 and shot.n_subframes >= 48  # a 400 rad/s rotor needs many sub-frames
+    again = list(shot.frames())
+    np.testing.assert_array_equal(frames[2], again[2])  # seeded
+    other = gr.make_shot(gyrofit.preset("ccw_top"), view="top", size=SIZE, t_end=6 / FPS,
+                         recording=gr.RECORDING, seed=4, params=params)
+    assert np.any(next(iter(other.frames())) != frames[0])
+    doc = shot.sidecar()
+    assert doc["recording"]["seed"] == 3 and len(doc["recording"]["jitter_px_px_deg"]) == 6
+    pixels = shot.marker_pixels()
+    for k, frame in enumerate(frames):
+        plain = shot.plain_frame(k)[0]
+        # the spinning rotor's marker is smeared round the rim; the slow frame's stay sharp
+        assert blob(frame, shot.markers["rim"].bgr)[1] < 0.3 * blob(plain, shot.markers["rim"].bgr)[1]
+        for name in ("tip", "ring"):
+            centroid, area = blob(frame, shot.markers[name].bgr)
+            assert area > 0.5 * expected_area(shot, name, k)
+            assert np.linalg.norm(centroid - pixels[name][k]) < 3.0
+        # sensor noise: neighbouring floor pixels differ
+        patch = frame[5:25, 5:25].astype(float)
+        assert 0.5 < np.std(patch - cv2.GaussianBlur(patch, (0, 0), 3)) < 8
+    assert doc["truth"][0] == pytest.approx(np.asarray(gyrofit.preset("ccw_top")).tolist())
+
+
+def test_recording_settings_are_checked():
+    with pytest.raises(gyrofit.InputError, match="exposure"):
+        gr.RecordingSettings(exposure=1.5)
+    with pytest.raises(gyrofit.InputError, match="jpeg_quality"):
+        gr.RecordingSettings(jpeg_quality=101)
+    with pytest.raises(gyrofit.InputError, match="read_noise must be >= 0"):
+        gr.RECORDING.replace(read_noise=-1.0)
+    assert gr.PLAIN.is_plain and not gr.RECORDING.is_plain
+
+
+def test_blur_before_t0_uses_time_reversal(params):
+    """Sub-frames of frame 0 fall before t = 0: simulating forwards from them returns to x0."""
+    x0 = np.asarray(gyrofit.preset("ccw_top"))
+    motion = gr.simulated_motion(x0, np.array([-0.01, 0.0]), params)
+    back = np.asarray(gyrofit.simulate(motion.states[0], np.array([0.0, 0.01]), params).ys[-1])
+    np.testing.assert_allclose(back, x0, atol=1e-8)
+
+
+# --- command line ---------------------------------------------------------------------------------
+
+
+def test_cli_render_preset_and_traj(tmp_path, capsys, params):
+    out = tmp_path / "top.mp4"
+    assert run_cli(["render", "--preset", "cw_top", "--t-end", "1", "--size", "320x240", "--out", str(out)]) == 0
+    doc = json.loads((tmp_path / "top.json").read_text())
+    assert doc["view"] == "top" and doc["n_frames"] == 30 and doc["source"] == {"preset": "cw_top"}
+    assert "wrote 30 frames" in capsys.readouterr().out
+
+    traj = tmp_path / "traj.csv"
+    assert run_cli(["simulate", "--preset", "ccw_front", "--t-end", "1", "--dt", "0.03", "--out", str(traj)]) == 0
+    out = tmp_path / "front.gif"
+    assert run_cli(["render", "--traj", str(traj), "--view", "front", "--size", "160x120", "--fps", "30",
+                    "--markers", "tip,ring", "--marker-color", "tip=0,0,255", "--out", str(out)]) == 0
+    doc = json.loads((tmp_path / "front.json").read_text())
+    assert doc["n_frames"] == 30 and set(doc["markers"]) == {"tip", "ring"}
+    assert doc["markers"]["tip"]["bgr"] == [0, 0, 255]
+    reference = np.asarray(gyrofit.simulate(gyrofit.preset("ccw_front"), np.arange(30) / FPS, params).ys)
+    truth = np.asarray(doc["truth"])
+    # quintic Hermite through 0.03 s rows: close, though the nutation is fast at that spacing
+    np.testing.assert_allclose(truth[:, :4], reference[:, :4], atol=2e-4)
+    np.testing.assert_allclose(truth[:, 4:7], reference[:, 4:7], atol=0.3)
+    np.testing.assert_allclose(truth[:, 7], reference[:, 7], rtol=1e-6)
+    np.testing.assert_allclose(truth[::9], reference[::9], atol=1e-9)  # exact at the rows (t = 0, 0.3, ...)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--preset", "ccw_top", "--view", "side"], "invalid choice: 'side'"),
+        (["--preset", "ccw_top", "--size", "0x480"], "the width must be positive"),
+        (["--preset", "ccw_top", "--size", "640x481"], "the height must be even"),
+        (["--preset", "ccw_top", "--size", "640"], "is not WIDTHxHEIGHT"),
+        (["--preset", "ccw_top", "--fps", "0"], "must be a positive number"),
+        (["--preset", "ccw_top", "--fps", "-30"], "must be a positive number"),
+        (["--traj", "/nonexistent/traj.csv"], "cannot read trajectory"),
+        (["--traj", "BADCSV"], "lacks column(s)"),
+        (["--traj", "BACKWARDS"], "does not increase"),
+        (["--traj", "SHORT", "--t-end", "5"], "shorter than the 5 s asked for"),
+        (["--preset", "ccw_top", "--traj", "BADCSV"], "exactly one of --preset, --ic or --traj"),
+        ([], "exactly one of --preset, --ic or --traj"),
+        (["--preset", "ccw_top", "--view", "custom"], "needs an azimuth and an elevation"),
+        (["--preset", "ccw_top", "--view", "iso", "--distance", "0.01"], "camera is too close"),
+        (["--preset", "ccw_top", "--markers", "tip,nose"], "unknown marker 'nose'"),
+        (["--preset", "ccw_top", "--marker-color", "tip=1,2"], "is not NAME=B,G,R"),
+        (["--preset", "ccw_top", "--seed", "-1"], "must be a non-negative integer"),
+    ],
+)
+def test_cli_render_errors(tmp_path, capsys, args, message):
+    inputs = tmp_path / "in"
+    inputs.mkdir()
+    (inputs / "bad.csv").write_text("t,alpha\n0,1\n")
+    header = "t,alpha,beta,gamma,delta,alpha_dot,beta_dot,gamma_dot,delta_dot\n"
+    (inputs / "back.csv").write_text(header + "0,0,0.1,0,0,0,0,0,400\n0,0,0.1,0,0,0,0,0,400\n")
+    (inputs / "short.csv").write_text(header + "0,0,0.1,0,0,0,0,0,400\n1,0,0.1,0,400,0,0,0,400\n")
+    names = {"BADCSV": "bad.csv", "BACKWARDS": "back.csv", "SHORT": "short.csv"}
+    args = [str(inputs / names[a]) if a in names else a for a in args]
+    out = tmp_path / "out" / "video.mp4"
+    out.parent.mkdir()
+    code = run_cli(["render", *args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert os.listdir(out.parent) == []
+
+
+@pytest.mark.parametrize("target, message", [
+    ("missing/video.mp4", "does not exist"),
+    ("video.avi", "unknown output type '.avi'"),
+    ("readonly/video.mp4", "is not writable"),
+])
+def test_cli_render_unwritable(tmp_path, capsys, target, message):
+    (tmp_path / "readonly").mkdir()
+    (tmp_path / "readonly").chmod(0o500)
+    try:
+        if os.access(tmp_path / "readonly", os.W_OK) and target.startswith("readonly"):
+            pytest.skip("running as a user who can write anywhere")
+        code = run_cli(["render", "--preset", "ccw_top", "--out", str(tmp_path / target)])
+        err = capsys.readouterr().err
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1
+        assert sorted(os.listdir(tmp_path)) == ["readonly"]
+        assert os.listdir(tmp_path / "readonly") == []
+    finally:
+        (tmp_path / "readonly").chmod(0o700)
