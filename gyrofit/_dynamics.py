@@ -10,9 +10,10 @@ friction), and the force of the ground on the frame at O in {3} (three). Equatio
 3. frame, linear:   F_frame + 3_0R W_frame - 3_4R F_rotor = m_frame a_G
 4. frame, angular:  0 = M_O = dh_G/dt + 3_4R M_rotor + r_OG x F_frame      (three more EOMs)
 
-The residuals are affine in the unknowns, so one Jacobian (forward-mode autodiff, the JAX analogue of
-the study's ``equationsToMatrix``) and one 12 x 12 solve give the accelerations and the constraint
-forces together. Written with the frame's body rates as generalised speeds, the system is regular at
+Equations (1), (3) and the x, y parts of (2) give the constraint forces directly once the
+accelerations are known, so substituting them leaves four equations (4 and the z part of 2) affine in
+the four accelerations; forward-mode autodiff reads off their matrix (the JAX analogue of the study's
+``equationsToMatrix``) and one 4 x 4 solve gives the accelerations, then the forces. Written with the frame's body rates as generalised speeds, the system is regular at
 every attitude; :func:`euler_rhs` maps it to the study's Euler-angle state (singular at beta = 0, pi).
 """
 
@@ -48,16 +49,6 @@ class NewtonEuler(NamedTuple):
     pivot_force: Float[Array, "3"]
 
 
-def _unpack(z, bearing_torque):
-    return (
-        z[0:3],
-        z[3],
-        z[4:7],
-        jnp.stack([z[7], z[8], bearing_torque]),
-        z[9:12],
-    )
-
-
 def newton_euler(
     params: GyroParams,
     up_in_body: Float[Array, "3"],
@@ -66,6 +57,11 @@ def newton_euler(
     delta_dot: Float[Array, ""],
 ) -> NewtonEuler:
     """Solve the study's equations (1)–(4) for accelerations and constraint forces.
+
+    The structure does most of the elimination: (1) gives the rotor force and (3) the pivot force
+    in terms of G's acceleration, (2) gives the rotor moment, so (4) and the axial part of (2) are
+    four equations in the four accelerations. They are affine; forward-mode autodiff reads off the
+    4 x 4 matrix (the study's ``equationsToMatrix``) and one solve gives the accelerations.
 
     Arguments:
         params: the gyroscope.
@@ -83,28 +79,39 @@ def newton_euler(
     I_f, I_r = params.I_frame, params.I_rotor
     bearing_torque = -params.bearing_damping * delta_dot  # on the rotor, about its axis
     pivot_moment = -params.pivot_damping * omega  # ball-joint friction on the frame
+    w4 = R43 @ (omega + delta_dot * E_Z)
 
-    def residual(z):
-        omega_dot, delta_ddot, F_rotor, M_rotor, F_frame = _unpack(z, bearing_torque)
+    def forces(accelerations):
+        omega_dot, delta_ddot = accelerations[:3], accelerations[3]
         a_G = jnp.cross(omega_dot, r_OG) + jnp.cross(omega, jnp.cross(omega, r_OG))
-        # (1) rotor, linear, in {4}
-        eq1 = F_rotor + params.m_rotor * (R43 @ gravity) - params.m_rotor * (R43 @ a_G)
-        # (2) rotor, angular about G, in {4}
-        w4 = R43 @ (omega + delta_dot * E_Z)
+        # (1) rotor, linear, in {4}: the frame's force on the rotor at G.
+        F_rotor = params.m_rotor * (R43 @ a_G) - params.m_rotor * (R43 @ gravity)
+        # (2) rotor, angular about G, in {4}: the moment the frame must apply to the rotor.
         dw4 = R43 @ (omega_dot + jnp.cross(omega, delta_dot * E_Z) + delta_ddot * E_Z)
-        eq2 = M_rotor - (I_r * dw4 + jnp.cross(w4, I_r * w4))
-        # (3) frame, linear, in {3}
-        eq3 = F_frame + params.m_frame * gravity - R43.T @ F_rotor - params.m_frame * a_G
-        # (4) frame, angular about G, in {3}: the ground's moment about O is only friction
+        M_rotor = I_r * dw4 + jnp.cross(w4, I_r * w4)
+        # (3) frame, linear, in {3}: the ground's force on the frame at O.
+        F_frame = params.m_frame * (a_G - gravity) + R43.T @ F_rotor
+        return F_rotor, M_rotor, F_frame
+
+    def residual(accelerations):
+        omega_dot = accelerations[:3]
+        F_rotor, M_rotor, F_frame = forces(accelerations)
+        # (4) frame, angular about G, in {3}: the ground's moment about O is only friction.
         h_dot = I_f * omega_dot + jnp.cross(omega, I_f * omega)
         eq4 = pivot_moment - (h_dot + R43.T @ M_rotor + jnp.cross(r_OG, F_frame))
-        return jnp.concatenate([eq1, eq2, eq3, eq4])
+        # (2), z: the bearing transmits no axial moment but its friction — the first EOM.
+        return jnp.concatenate([eq4, (M_rotor[2] - bearing_torque)[None]])
 
-    zero = jnp.zeros(12, dtype=omega.dtype)
-    offset = residual(zero)
-    matrix = jax.jacfwd(residual)(zero)
-    z = jnp.linalg.solve(matrix, -offset)
-    return NewtonEuler(*_unpack(z, bearing_torque))
+    zero = jnp.zeros(4, dtype=omega.dtype)
+    accelerations = jnp.linalg.solve(jax.jacfwd(residual)(zero), -residual(zero))
+    F_rotor, M_rotor, F_frame = forces(accelerations)
+    return NewtonEuler(
+        omega_dot=accelerations[:3],
+        delta_ddot=accelerations[3],
+        rotor_force=F_rotor,
+        rotor_moment=M_rotor,
+        pivot_force=F_frame,
+    )
 
 
 def euler_rhs(params: GyroParams, state: Float[Array, "8"]) -> Float[Array, "8"]:
