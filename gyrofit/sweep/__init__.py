@@ -1,0 +1,18 @@
+"""Stability maps by batched simulation: which spins and tilts keep the gyroscope up."""
+
+from ._analytic import (
+    HeavyTop,
+    axial_momentum,
+    axisymmetry_defect,
+    elliptic_f,
+    heavy_top,
+    maxwell_klein_rotor_spin,
+    sleeping_top_margin,
+    transverse_inertia,
+)
+from ._field import sweep_vector_field
+from ._grid import AXIS_NAMES, SweepAxis, SweepGrid, batch_inputs, make_axis, parse_axis
+from ._result import SweepResult, write_result_files
+from ._shard import batch_mesh, initialize_distributed, sharded_solver
+from ._solve import PointSummary, SolveSettings, make_settings, solve_point, solve_points
+from ._sweep import analytic_on_grid, plan_chunk, run_sweep

@@ -1,0 +1,261 @@
+"""Sweep axes: ``NAME:START:STOP:N`` specs over the initial state or the parameters.
+
+Names are the study's CSV state names and the parameters file's ``[derived]`` names, with units in
+the name where it has one:
+
+==================================  =========================================  ==================
+name                                meaning                                    unit in a spec
+==================================  =========================================  ==================
+alpha, beta, gamma, delta           the study's angles                         degrees
+alpha_dot, beta_dot, gamma_dot,     their rates                                rad/s
+delta_dot
+L_m                                 pivot O to centre G                        m
+m_frame_kg, m_rotor_kg              masses                                     kg
+I_frame_xx_kgm2 ... I_frame_zz_kgm2 frame's principal inertia about G in {3}   kg m^2
+I_rotor_xx_kgm2 ... I_rotor_zz_kgm2 rotor's principal inertia about G in {4}   kg m^2
+g_mps2                              gravity                                    m/s^2
+bearing_damping_Nms,                viscous friction coefficients              N m s
+pivot_damping_Nms
+==================================  =========================================  ==================
+
+Angles are given in degrees, as in the study's tables; everything else is SI. Inside gyrofit every
+value is SI (radians).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import numpy as np
+from jaxtyping import Array, Float
+
+from .._errors import InputError, ParamsError
+from .._params import GyroParams, check_inertia
+from .._simulate import STATE_NAMES
+
+ANGLE_NAMES = STATE_NAMES[:4]
+# Parameter axes: name -> (GyroParams field, index into a 3-vector or None, lower bound, bound is open)
+PARAM_AXES = {
+    "L_m": ("L", None, 0.0, True),
+    "m_frame_kg": ("m_frame", None, 0.0, True),
+    "m_rotor_kg": ("m_rotor", None, 0.0, True),
+    "I_frame_xx_kgm2": ("I_frame", 0, 0.0, True),
+    "I_frame_yy_kgm2": ("I_frame", 1, 0.0, True),
+    "I_frame_zz_kgm2": ("I_frame", 2, 0.0, True),
+    "I_rotor_xx_kgm2": ("I_rotor", 0, 0.0, True),
+    "I_rotor_yy_kgm2": ("I_rotor", 1, 0.0, True),
+    "I_rotor_zz_kgm2": ("I_rotor", 2, 0.0, True),
+    "g_mps2": ("g", None, 0.0, False),
+    "bearing_damping_Nms": ("bearing_damping", None, 0.0, False),
+    "pivot_damping_Nms": ("pivot_damping", None, 0.0, False),
+}
+AXIS_NAMES = STATE_NAMES + tuple(PARAM_AXES)
+_UNITS = {
+    **{n: "deg" for n in ANGLE_NAMES},
+    **{n: "rad/s" for n in STATE_NAMES[4:]},
+    "L_m": "m",
+    "m_frame_kg": "kg",
+    "m_rotor_kg": "kg",
+    "g_mps2": "m/s^2",
+    "bearing_damping_Nms": "N m s",
+    "pivot_damping_Nms": "N m s",
+    **{n: "kg m^2" for n in PARAM_AXES if n.startswith("I_")},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepAxis:
+    """One swept variable.
+
+    Attributes:
+        name: the variable's name (see the module docstring).
+        values: its values in SI (radians for angles), increasing or decreasing.
+        spec_values: the same values in the spec's units (degrees for angles).
+        unit: the spec's unit, for labels (``deg``, ``rad/s``, ``m``, ...).
+    """
+
+    name: str
+    values: np.ndarray
+    spec_values: np.ndarray
+    unit: str
+
+    @property
+    def is_state(self) -> bool:
+        return self.name in STATE_NAMES
+
+    @property
+    def is_angle(self) -> bool:
+        return self.name in ANGLE_NAMES
+
+    @property
+    def label(self) -> str:
+        return f"{self.name} ({self.unit})"
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+
+def make_axis(name: str, start: float, stop: float, n: int) -> SweepAxis:
+    """An axis of ``n`` evenly spaced values from ``start`` to ``stop`` (spec units, inclusive).
+
+    Raises:
+        InputError: an unknown name, ``n < 1``, a non-finite bound, or ``n == 1`` with
+            ``start != stop``.
+        ParamsError: a parameter value no gyroscope can have (a mass <= 0, ...).
+    """
+    if name not in AXIS_NAMES:
+        raise InputError(f"unknown sweep variable {name!r} (choose from: {', '.join(AXIS_NAMES)})")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise InputError(f"{name}: the number of points N = {n!r} must be an integer >= 1")
+    for what, value in (("START", start), ("STOP", stop)):
+        if not math.isfinite(value):
+            raise InputError(f"{name}: {what} = {value!r} is not finite")
+    if n == 1 and start != stop:
+        raise InputError(f"{name}: N = 1 gives a single value; set START = STOP (got {start} and {stop})")
+    spec_values = np.linspace(float(start), float(stop), int(n))
+    values = np.radians(spec_values) if name in ANGLE_NAMES else spec_values.copy()
+    if name in PARAM_AXES:
+        _, _, bound, strict = PARAM_AXES[name]
+        bad = values <= bound if strict else values < bound
+        if np.any(bad):
+            relation = ">" if strict else ">="
+            raise ParamsError(
+                f"sweep over {name}: value {values[bad][0]:g} is not physical (must be {relation} {bound:g})"
+            )
+    return SweepAxis(name=name, values=values, spec_values=spec_values, unit=_UNITS[name])
+
+
+def parse_axis(spec: str) -> SweepAxis:
+    """Parse ``NAME:START:STOP:N`` (e.g. ``delta_dot:100:600:64``; angles in degrees).
+
+    Raises:
+        InputError: a malformed spec, an unknown name, a bad number, ``N < 1``.
+    """
+    parts = [p.strip() for p in str(spec).split(":")]
+    if len(parts) != 4 or not parts[0]:
+        raise InputError(
+            f"axis spec {spec!r} must be NAME:START:STOP:N (e.g. delta_dot:100:600:64 or beta:0:30:32)"
+        )
+    name, start_text, stop_text, n_text = parts
+    if name not in AXIS_NAMES:
+        raise InputError(f"unknown sweep variable {name!r} in {spec!r} (choose from: {', '.join(AXIS_NAMES)})")
+    bounds = []
+    for what, text in (("START", start_text), ("STOP", stop_text)):
+        try:
+            bounds.append(float(text))
+        except ValueError:
+            raise InputError(f"axis spec {spec!r}: {what} = {text!r} is not a number") from None
+    try:
+        n = int(n_text)
+    except ValueError:
+        raise InputError(f"axis spec {spec!r}: N = {n_text!r} is not an integer") from None
+    return make_axis(name, bounds[0], bounds[1], n)
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepGrid:
+    """A 1-D or 2-D grid of points (``y`` outer, ``x`` inner: point ``k`` is ``(x[k % nx], y[k // nx])``).
+
+    Attributes:
+        x: the first (horizontal) axis.
+        y: the second (vertical) axis, or ``None`` for a 1-D sweep.
+    """
+
+    x: SweepAxis
+    y: SweepAxis | None = None
+
+    def __post_init__(self):
+        if self.y is not None and self.y.name == self.x.name:
+            raise InputError(f"--x and --y both sweep {self.x.name!r}; choose two different variables")
+
+    @property
+    def axes(self) -> tuple[SweepAxis, ...]:
+        return (self.x,) if self.y is None else (self.x, self.y)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """The metric grids' shape: ``(nx,)`` or ``(ny, nx)`` (``grid[i, j]`` at ``y[i], x[j]``)."""
+        return (len(self.x),) if self.y is None else (len(self.y), len(self.x))
+
+    @property
+    def size(self) -> int:
+        return int(np.prod(self.shape))
+
+    def point_values(self, start: int = 0, stop: int | None = None) -> np.ndarray:
+        """SI values of the swept variables at points ``start:stop``, shape ``(n, len(axes))``."""
+        stop = self.size if stop is None else min(stop, self.size)
+        k = np.arange(start, stop)
+        nx = len(self.x)
+        columns = [self.x.values[k % nx]]
+        if self.y is not None:
+            columns.append(self.y.values[k // nx])
+        return np.stack(columns, axis=1)
+
+
+def check_grid_params(grid: SweepGrid, params: GyroParams) -> None:
+    """Every inertia on the grid must be a rigid body's (positive, triangle inequality).
+
+    Raises:
+        ParamsError: names the axis and the offending value.
+    """
+    for field in ("I_frame", "I_rotor"):
+        swept = [a for a in grid.axes if a.name in PARAM_AXES and PARAM_AXES[a.name][0] == field]
+        if not swept:
+            continue
+        base = np.asarray(params.I_frame if field == "I_frame" else params.I_rotor, dtype=float)
+        # The extremes of each swept moment decide the triangle inequality (it is linear in them).
+        choices = [[(a, a.values.min()), (a, a.values.max())] for a in swept]
+        for combo in np.array(np.meshgrid(*[range(2)] * len(swept))).T.reshape(-1, len(swept)):
+            moments = base.copy()
+            where = []
+            for axis_choice, pick in zip(choices, combo):
+                axis, value = axis_choice[pick]
+                moments[PARAM_AXES[axis.name][1]] = value
+                where.append(f"{axis.name} = {value:g}")
+            check_inertia(moments, f"sweep at {', '.join(where)}: {field}")
+
+
+def batch_inputs(
+    axes: tuple[SweepAxis, ...],
+    values: Float[np.ndarray, "n k"],
+    x0: Float[Array, "8"],
+    params: GyroParams,
+) -> tuple[Float[np.ndarray, "n 8"], GyroParams]:
+    """Initial states and parameters for a batch of points: the base values with the swept ones set.
+
+    Arguments:
+        axes: the swept variables.
+        values: their SI values, one row per point.
+        x0: the base initial state (SI).
+        params: the base parameters.
+
+    Returns:
+        ``(x0s, params)`` as host (NumPy) arrays; every leaf of ``params`` has a leading batch axis
+        of length n.
+    """
+    n = values.shape[0]
+    x0s = np.tile(np.asarray(x0, dtype=np.float64), (n, 1))
+    fields = {
+        f.name: np.broadcast_to(np.asarray(getattr(params, f.name), dtype=np.float64),
+                                (n,) + np.shape(getattr(params, f.name))).copy()
+        for f in dataclasses.fields(params)
+        if f.name != "geometry"
+    }
+    for column, axis in enumerate(axes):
+        if axis.is_state:
+            x0s[:, STATE_NAMES.index(axis.name)] = values[:, column]
+        else:
+            field, index, _, _ = PARAM_AXES[axis.name]
+            if index is None:
+                fields[field][:] = values[:, column]
+            else:
+                fields[field][:, index] = values[:, column]
+    # Every leaf gets the batch axis (the geometry too, though only drawing uses it), so that the
+    # whole pytree can be vmapped and sharded along one axis.
+    geometry = jax.tree.map(
+        lambda leaf: np.broadcast_to(np.asarray(leaf, dtype=np.float64), (n,) + np.shape(leaf)),
+        params.geometry,
+    )
+    return x0s, dataclasses.replace(params, **fields, geometry=geometry)
