@@ -136,8 +136,10 @@ def _refine(ts, substeps: int):
 
 
 @eqx.filter_jit
-def _solve(params, x0, ts, rtol, atol, substeps, max_steps, solver, adjoint):
-    fine_ts = _refine(ts, substeps)
+def _solve(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint):
+    # The initial time leads the grid (it may repeat ts[0]; diffrax allows equal save times), so
+    # the unwrapping also covers the gap from t0 to the first output; its output is dropped.
+    fine_ts = _refine(jnp.concatenate([t0[None], ts]), substeps)
     y0 = body_state(x0)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(body_vector_field),
@@ -154,7 +156,7 @@ def _solve(params, x0, ts, rtol, atol, substeps, max_steps, solver, adjoint):
         throw=False,
     )
     _, (xs, Rs) = jax.lax.scan(_study_state, x0[0], sol.ys)
-    keep = slice(None, None, substeps)
+    keep = slice(substeps, None, substeps)
     xs, Rs, ys_body = xs[keep], Rs[keep], sol.ys[keep]
     inv = jax.vmap(lambda R, y: invariants_body(params, R, y[4:7], y[7], y[8]))(Rs, ys_body)
     q = ys_body[:, 0:4] / jnp.linalg.norm(ys_body[:, 0:4], axis=1, keepdims=True)
@@ -196,6 +198,7 @@ def simulate(
     max_steps: int = DEFAULT_MAX_STEPS,
     solver: diffrax.AbstractSolver | None = None,
     adjoint: diffrax.AbstractAdjoint | None = None,
+    t0=None,
 ) -> Trajectory:
     """Simulate the gyroscope from the study's state ``x0`` at time ``ts[0]``.
 
@@ -205,8 +208,8 @@ def simulate(
 
     Arguments:
         x0: initial state (alpha, beta, gamma, delta, alpha_dot, beta_dot, gamma_dot, delta_dot),
-            radians and rad/s; beta = 0 (a vertical axis) is allowed.
-        ts: increasing output times, s; the first is the initial time.
+            radians and rad/s, at time ``t0``; beta = 0 (a vertical axis) is allowed.
+        ts: increasing output times, s.
         params: the gyroscope; default :func:`load_params` ().
         rtol, atol: the step-size controller's tolerances (the defaults keep every angle within
             1e-6 rad over 7 s for the study's presets).
@@ -214,6 +217,7 @@ def simulate(
         solver: a diffrax solver; default ``diffrax.Dopri8()``.
         adjoint: a diffrax adjoint; default ``RecursiveCheckpointAdjoint`` (reverse mode). Use
             ``diffrax.ForwardMode()`` for forward-mode Jacobians (least squares).
+        t0: the initial time, ``<= ts[0]``; default ``ts[0]``.
 
     Returns:
         A :class:`Trajectory`.
@@ -227,16 +231,21 @@ def simulate(
     if x0.shape != (8,):
         raise InputError(f"x0 must have 8 entries (the study's state), got shape {x0.shape}")
     ts = jnp.asarray(ts, dtype=jnp.float64)
+    t0 = ts[0] if t0 is None else jnp.asarray(t0, dtype=jnp.float64)
     substeps = 1
-    if _is_concrete(ts):
+    if _is_concrete(ts, t0):
         ts_np = np.asarray(ts)
         _check_ts(ts_np)
-        substeps = max(1, math.ceil(float(np.max(np.diff(ts_np))) / UNWRAP_SPACING - 1e-9))
+        if float(t0) > ts_np[0]:
+            raise InputError(f"t0 = {float(t0)} is after the first output time ts[0] = {ts_np[0]}")
+        spacing = max(float(np.max(np.diff(ts_np))), ts_np[0] - float(t0))
+        substeps = max(1, math.ceil(spacing / UNWRAP_SPACING - 1e-9))
     solver = diffrax.Dopri8() if solver is None else solver
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     traj, hit_max_steps = _solve(
         params,
         x0,
+        t0,
         ts,
         jnp.asarray(rtol, dtype=jnp.float64),
         jnp.asarray(atol, dtype=jnp.float64),

@@ -187,3 +187,13 @@ def test_bad_arguments(params):
         gyrofit.simulate(jnp.zeros(7), grid(1.0), params)
     with pytest.raises(gyrofit.InputError, match="strictly increasing"):
         gyrofit.simulate(jnp.zeros(8), jnp.array([0.0, 1.0, 1.0]), params)
+
+
+def test_initial_time_before_first_output(params):
+    # x0 at t0 = 0, outputs from 0.5 s: the same as the tail of a run that outputs from 0.
+    full = gyrofit.simulate(gyrofit.preset("ccw_top"), grid(1.0), params)
+    ts = np.asarray(full.ts)
+    tail = gyrofit.simulate(gyrofit.preset("ccw_top"), ts[350:], params, t0=0.0)
+    np.testing.assert_allclose(np.asarray(tail.ys), np.asarray(full.ys)[350:], rtol=1e-7, atol=1e-7)
+    with pytest.raises(gyrofit.InputError, match="t0 = 2.0 is after"):
+        gyrofit.simulate(gyrofit.preset("ccw_top"), ts, params, t0=2.0)
