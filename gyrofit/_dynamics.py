@@ -23,12 +23,14 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from ._params import GyroParams
 from ._rotation import body_rates, frame_matrix, rot_z
 
-E_Z = jnp.array([0.0, 0.0, 1.0])
+# NumPy, not jnp: importing gyrofit must not start a JAX backend (jax.distributed needs that).
+E_Z = np.array([0.0, 0.0, 1.0])
 
 
 class NewtonEuler(NamedTuple):
