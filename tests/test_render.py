@@ -160,11 +160,11 @@ def test_default_markers(params):
         gr.Marker(name="x", body="frame", position_m=np.zeros(3), radius_m=0.002, bgr=(0, 0, 256))
 
 
-def test_marker_colours_stand_apart_from_the_body(shots):
-    """No body, support or floor pixel falls in a marker's colour band."""
-    shot = shots["iso"]
-    bare = gr.make_shot(gyrofit.preset("ccw_iso"), view="iso", size=SIZE, t_end=T_END, markers={},
-                        params=shot.params)
+@pytest.mark.parametrize("view", ["top", "front", "iso"])
+def test_marker_colours_stand_apart_from_the_body(params, view):
+    """No body, support, floor or backdrop pixel falls in a marker's colour band."""
+    bare = gr.make_shot(gyrofit.preset("ccw_iso"), view=view, size=SIZE, t_end=T_END, markers={},
+                        params=params)
     for k in (0, 15):
         image, _ = bare.plain_frame(k)
         for bgr in gr.MARKER_COLORS.values():
@@ -338,7 +338,7 @@ def test_recording_preset(recording, params):
                          recording=gr.RECORDING, seed=4, params=params)
     assert np.any(next(iter(other.frames())) != frames[0])
     doc = shot.sidecar()
-    assert doc["recording"]["seed"] == 3 and len(doc["recording"]["jitter_px_px_deg"]) == 6
+    assert doc["recording"]["seed"] == 3 and len(doc["recording"]["shake"]) == 6
     pixels = shot.marker_pixels()
     for k, frame in enumerate(frames):
         plain = shot.plain_frame(k)[0]
@@ -458,3 +458,29 @@ def test_cli_render_unwritable(tmp_path, capsys, target, message):
         assert os.listdir(tmp_path / "readonly") == []
     finally:
         (tmp_path / "readonly").chmod(0o700)
+
+
+# --- the shipped recordings -----------------------------------------------------------------------
+
+
+def test_shipped_recordings(params):
+    """data/videos: the study's four rows in their views, 7 s at 30 fps, recording preset, <= 2 MB."""
+    from gyrofit._data import data_path
+
+    ts = np.arange(210) / 30.0
+    for name in gyrofit.PRESET_NAMES:
+        video, side = data_path(f"videos/{name}.mp4"), data_path(f"videos/{name}.json")
+        assert video.stat().st_size <= 2_000_000
+        doc = json.loads(side.read_text())
+        assert doc["view"] == gyrofit.preset_view(name) and doc["fps"] == 30.0
+        assert doc["n_frames"] == len(doc["truth"]) == 210 and (doc["width"], doc["height"]) == (640, 480)
+        assert doc["recording"]["settings"] == gr.RECORDING.as_dict()
+        capture = cv2.VideoCapture(str(video))
+        count = 0
+        while capture.grab():
+            count += 1
+        capture.release()
+        assert count == 210
+        # the shot simulated on its sub-frame grid: equal to within the solver's dense output
+        reference = np.asarray(gyrofit.simulate(gyrofit.preset(name), ts, params).ys)
+        np.testing.assert_allclose(doc["truth"], reference, atol=1e-6)

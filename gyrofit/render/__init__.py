@@ -15,9 +15,10 @@ The sidecar ``NAME.json`` holds ``fps``, ``n_frames``, ``width``, ``height``, ``
 (``K`` 3x3, ``R`` 3x3, ``t`` 3, ``dist`` 5; ``x_cam = R x_world + t``, world = {0} in metres,
 origin at O), ``markers`` (name -> ``body`` "frame" or "rotor", ``position_m`` in that body's frame
 {3} or {4}, ``bgr``, ``radius_m``), ``params`` (SI), ``truth`` (the study's 8-state X per frame,
-SI), and also ``t`` (frame times), ``state_names``, ``source`` and ``recording`` (null for plain
-frames; else the settings, seed, sub-frame count and per-frame camera shake ``[dx px, dy px,
-rotation deg]``, applied about the image centre).
+SI), and also ``t`` (frame times), ``state_names``, ``source`` and ``recording``: null for plain
+frames, else ``settings``, ``seed``, ``subframes`` and ``shake``, one ``[dx, dy, angle_deg]`` per
+frame: the camera shake moved each pixel p of the sharp image to ``A (p - c) + c + (dx, dy)``, with
+A the rotation of ``cv2.getRotationMatrix2D(c, angle_deg, 1)`` and c the image centre.
 
 Default markers (see :mod:`gyrofit.render._markers`): ``tip`` magenta (255, 0, 255) on the top
 knob, ``ring`` green (0, 255, 0) on the horizontal ring, ``rim`` yellow (0, 255, 255) on the rotor;

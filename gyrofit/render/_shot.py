@@ -124,7 +124,7 @@ class Shot(eqx.Module):
                 "settings": self.recording.as_dict(),
                 "seed": int(self.seed),
                 "subframes": self.n_subframes,
-                "jitter_px_px_deg": np.round(self.effects().jitter, 6).tolist(),
+                "shake": np.round(self.effects().jitter, 6).tolist(),
             }
         return {
             "fps": float(self.fps),
@@ -216,6 +216,8 @@ def make_shot(
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
         raise InputError(f"fps must be a positive number, got {fps!r}")
+    if not isinstance(size, (tuple, list)) or len(size) != 2:
+        raise InputError(f"size must be (width, height), got {size!r}")
     width, height = size
     h_rod = float(params.geometry.h_rod)
     if camera is None:
