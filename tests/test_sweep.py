@@ -421,3 +421,37 @@ def test_cli_out_parent_must_exist(tmp_path, capsys):
     code = run_cli(["sweep", "--preset", "ccw_top", "--x", "delta_dot:1:2:4", "--out",
                     str(tmp_path / "missing" / "map")])
     assert code == 2 and "does not exist" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_multi_process_run_equals_unsharded(tmp_path):
+    """Two processes joined by jax.distributed (CPU, gloo) give the single-process results."""
+    spec = ["--x", "delta_dot:60:600:8", "--y", "beta:0:63:4", "--t-end", "0.6"]
+    out = tmp_path / "mp"
+    env = dict(os.environ, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{_free_port()}", JAX_NUM_PROCESSES="2",
+               JAX_PLATFORMS="cpu", GYROFIT_CACHE_DIR="", XLA_FLAGS="")
+    command = [sys.executable, "-m", "gyrofit", "sweep", "--preset", "ccw_top", *spec, "--chunk", "8",
+               "--no-progress", "--out", str(out)]
+    procs = [subprocess.Popen(command, env=dict(env, JAX_PROCESS_ID=str(k)), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for k in range(2)]
+    outputs = [p.communicate(timeout=300) for p in procs]
+    for p, (stdout, stderr) in zip(procs, outputs):
+        assert p.returncode == 0, stderr[-3000:]
+    assert "on 2 device(s)" in outputs[0][0]
+    table = read_csv(out / "sweep.csv")
+    grid = SweepGrid(parse_axis("delta_dot:60:600:8"), parse_axis("beta:0:63:4"))
+    single = sweep(grid, gyrofit.preset("ccw_top"), gyrofit.load_params(), t_end=0.6, analytic=False)
+    for name, column in (("fell", "fell"), ("t_fall", "t_fall"), ("max_beta", "max_beta_deg"),
+                         ("mean_precession_rate", "mean_precession_rate")):
+        expected = single[name].reshape(-1).astype(float)
+        if column.endswith("_deg"):
+            expected = np.degrees(expected)
+        # The CSV keeps 12 significant digits.
+        np.testing.assert_allclose(table[column], expected, rtol=1e-11, atol=1e-12, equal_nan=True)

@@ -6,9 +6,9 @@ beta reaches the fall angle: a :class:`diffrax.Event` on ``cos(beta) - cos(fall)
 ``cos(beta) = R[2, 2]`` read off the quaternion, located to ~1e-10 s by bisection on the solver's
 dense interpolant.
 
-No trajectory is saved (``SaveAt(t1=True)`` only). The state carries five summary components
-with a zero vector field, which :class:`SummarySolver` (a wrapper around ``Dopri8``) overwrites
-after every accepted step from that step's dense interpolant:
+No trajectory is saved (``SaveAt(t1=True)`` and the final solver state only): five running
+summaries ride in the solver state of :class:`SummarySolver` (a wrapper around ``Dopri8``), which
+folds every accepted step into them from that step's dense interpolant:
 
 - the extremes of ``cos(beta)`` over the step, from the cubic Hermite interpolant of its values
   and rates at ``_SUBSTEPS + 1`` points of the step (error ~(h/4)^4): ``max_beta``, ``min_beta``
@@ -103,19 +103,8 @@ class PointSummary(eqx.Module):
 METRIC_NAMES = tuple(f for f in PointSummary.__dataclass_fields__)
 
 
-_N_PHYS = 10  # the core's solver state; the summaries ride behind it
 _N_SUMMARY = 5  # cos_min, cos_max, precession angle so far, last alpha, last alpha usable (0/1)
 _SUBSTEPS = 4  # Hermite sub-intervals per solver step for the tilt's extremes
-
-
-def _augmented_field(t, y, params):
-    """The core's dynamics; the summary components do not evolve (the solver updates them)."""
-    return jnp.concatenate([sweep_vector_field(t, y[:_N_PHYS], params), jnp.zeros(_N_SUMMARY, y.dtype)])
-
-
-def _physical_norm(error):
-    # Step-size control sees only the dynamics (the summaries have no error to control).
-    return optx.rms_norm(error[:_N_PHYS])
 
 
 def _cos_beta_and_rate(y):
@@ -155,34 +144,22 @@ def _cos_beta_extremes(times, cosb, dcos):
     return jnp.min(candidates), jnp.max(candidates)
 
 
-class _SummaryInterpolation(diffrax.AbstractLocalInterpolation):
-    """The wrapped solver's interpolant for the dynamics; the step's final summaries throughout.
-
-    Used where diffrax evaluates inside the last step (the event's root find and final state),
-    so the summaries there cover the whole step, whether or not the step was the last.
-    """
-
-    t0: Float[Array, ""]
-    t1: Float[Array, ""]
-    inner: diffrax.AbstractLocalInterpolation
-    summary: Float[Array, " summary"]
-
-    def evaluate(self, t0, t1=None, left: bool = True):
-        if t1 is None:
-            return jnp.concatenate([self.inner.evaluate(t0, left=left)[:_N_PHYS], self.summary])
-        change = self.inner.evaluate(t0, t1, left=left)[:_N_PHYS]
-        return jnp.concatenate([change, jnp.zeros_like(self.summary)])
+def initial_summary(y0: Float[Array, "10"]) -> Float[Array, "5"]:
+    """Running summaries before the first step."""
+    cos0, _ = _cos_beta_and_rate(y0)
+    alpha0, usable0 = _alpha_of(y0)
+    return jnp.stack([cos0, cos0, jnp.zeros_like(cos0), alpha0, usable0.astype(y0.dtype)])
 
 
 class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver):
-    """Wraps a diffrax solver and, after every step, folds the step into running summaries.
+    """Wraps a diffrax solver and folds every accepted step into running summaries.
 
-    The state is the core's 10 components followed by ``_N_SUMMARY`` summary components whose
-    vector field is zero: the wrapped solver carries them through unchanged (with zero error),
-    and this solver overwrites them from the step's dense interpolant — the extremes of
-    ``cos(beta)`` over the step (cubic Hermite on ``_SUBSTEPS`` sub-intervals, values and rates
-    from the interpolant) and the unwrapped precession angle. A rejected step keeps the old
-    state, summaries included, so only accepted steps count. Memory is O(1) per point.
+    The summaries live in the solver state, next to the wrapped solver's own: diffrax keeps a
+    step's new solver state only when it accepts the step, so rejected steps never count, and
+    the state the solve ends with (``SaveAt(solver_state=True)``) holds the summaries of every
+    accepted step. Per step, from its dense interpolant: the extremes of ``cos(beta)`` (cubic
+    Hermite on ``_SUBSTEPS`` sub-intervals, values and rates from the interpolant) and the change
+    of the precession angle. Memory is O(1) per point; the ODE state is the core's.
     """
 
     solver: diffrax.AbstractSolver
@@ -193,13 +170,7 @@ class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolve
 
     @property
     def interpolation_cls(self):  # pyright: ignore
-        inner_cls = self.solver.interpolation_cls
-
-        def build(*, t0, t1, summary, **dense_info):
-            inner = inner_cls(t0=t0, t1=t1, **dense_info)
-            return _SummaryInterpolation(t0=t0, t1=t1, inner=inner, summary=summary)
-
-        return build
+        return self.solver.interpolation_cls
 
     @property
     def term_compatible_contr_kwargs(self):
@@ -212,14 +183,15 @@ class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolve
         return self.solver.error_order(terms)
 
     def init(self, terms, t0, t1, y0, args):
-        return self.solver.init(terms, t0, t1, y0, args)
+        return self.solver.init(terms, t0, t1, y0, args), initial_summary(y0)
 
     def func(self, terms, t0, y0, args):
         return self.solver.func(terms, t0, y0, args)
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
-        y1, y_error, dense_info, solver_state, result = self.solver.step(
-            terms, t0, t1, y0, args, solver_state, made_jump
+        inner_state, summary = solver_state
+        y1, y_error, dense_info, inner_state, result = self.solver.step(
+            terms, t0, t1, y0, args, inner_state, made_jump
         )
         interpolation = self.solver.interpolation_cls(t0=t0, t1=t1, **dense_info)
         fractions = jnp.arange(1, _SUBSTEPS) / _SUBSTEPS
@@ -228,18 +200,16 @@ class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolve
         times = t0 + (t1 - t0) * jnp.concatenate([jnp.zeros(1), fractions, jnp.ones(1)])
         cosb, dcos = jax.vmap(_cos_beta_and_rate)(states)
         low, high = _cos_beta_extremes(times, cosb, dcos)
-        summary = y0[_N_PHYS:]
         alpha1, usable1 = _alpha_of(y1)
         turned = jnp.where((summary[4] > 0) & usable1, wrap_angle(alpha1 - summary[3]), 0.0)
-        new_summary = jnp.stack([
+        summary = jnp.stack([
             jnp.minimum(summary[0], low),
             jnp.maximum(summary[1], high),
             summary[2] + turned,
             alpha1,
             usable1.astype(y1.dtype),
         ])
-        y1 = jnp.concatenate([y1[:_N_PHYS], new_summary])
-        return y1, y_error, {**dense_info, "summary": new_summary}, solver_state, result
+        return y1, y_error, dense_info, (inner_state, summary), result
 
 
 def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettings) -> PointSummary:
@@ -249,28 +219,21 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
     # A point that starts beyond the fall angle is not integrated: it gets a resting upright
     # stand-in (an exact equilibrium, a handful of steps) and its summaries are set below.
     rest = jnp.zeros(8, x0.dtype)
-    y_phys = body_state(jnp.where(fell_at_start, rest, x0))
-    cos0, _ = _cos_beta_and_rate(y_phys)
-    alpha0, usable0 = _alpha_of(y_phys)
-    y0 = jnp.concatenate(
-        [y_phys, jnp.stack([cos0, cos0, jnp.zeros(()), alpha0, usable0.astype(x0.dtype)])]
-    )
+    y0 = body_state(jnp.where(fell_at_start, rest, x0))
 
     def cond_fn(t, y, args, **kwargs):
         return up_in_body(y[0:4])[2] - settings.cos_fall
 
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_augmented_field),
+        diffrax.ODETerm(sweep_vector_field),
         SummarySolver(diffrax.Dopri8()),
         t0=0.0,
         t1=settings.t_end,
         dt0=None,
         y0=y0,
         args=params,
-        saveat=diffrax.SaveAt(t1=True),
-        stepsize_controller=diffrax.PIDController(
-            rtol=settings.rtol, atol=settings.atol, norm=_physical_norm
-        ),
+        saveat=diffrax.SaveAt(t1=True, solver_state=True),
+        stepsize_controller=diffrax.PIDController(rtol=settings.rtol, atol=settings.atol),
         # Bisection on the dense interpolant of the last step: Newton can leave that step when
         # beta runs fast through the fall angle, bisection cannot. cond_fn only ever goes from
         # + to - (the first crossing stops the solve), hence flip=True; fixing it also skips a
@@ -280,18 +243,18 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
         throw=False,
     )
     last = sol.ys[0]
+    _, summary_state = sol.solver_state
     event = jnp.asarray(sol.event_mask)
     # Without an event the span is exactly t_end (under vmap diffrax may still root-find the
     # last step's end for this member, which would move t by rounding).
     t_stop = jnp.where(event, sol.ts[0], settings.t_end)
     success = diffrax.is_okay(sol.result) & jnp.all(jnp.isfinite(last))
-    cos_min, cos_max = last[_N_PHYS], last[_N_PHYS + 1]
-    precession = last[_N_PHYS + 2]
+    cos_min, cos_max, precession = summary_state[0], summary_state[1], summary_state[2]
     # At an event the summaries run to the end of the step that holds it: take back the
     # precession after the event (the extremes there are beyond the fall angle, clipped below).
     alpha_event, usable_event = _alpha_of(last)
-    overshoot = wrap_angle(last[_N_PHYS + 3] - alpha_event)
-    precession = precession - jnp.where(event & usable_event & (last[_N_PHYS + 4] > 0), overshoot, 0.0)
+    overshoot = wrap_angle(summary_state[3] - alpha_event)
+    precession = precession - jnp.where(event & usable_event & (summary_state[4] > 0), overshoot, 0.0)
     max_beta = jnp.arccos(jnp.clip(cos_min, -1.0, 1.0))
     min_beta = jnp.arccos(jnp.clip(cos_max, -1.0, 1.0))
     fall_angle = jnp.arccos(settings.cos_fall)
