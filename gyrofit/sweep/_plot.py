@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import pathlib
+import textwrap
 
 import numpy as np
 
@@ -75,7 +76,7 @@ def _contour(ax, fine, fields, legend):
         ("within_margin", dict(colors="white", linewidths=1.2, linestyles="dotted"),
          "heavy top: falls exactly at t_end"),
         ("sleeping_margin", dict(colors="#e7298a", linewidths=1.5, linestyles="dashed"),
-         "Maxwell-Klein: L3^2 = 4 I1 m g L"),
+         "Maxwell–Klein: L3² = 4 I1 m g L"),
     )
     for key, style, label in styles:
         field = fields[key]
@@ -118,7 +119,7 @@ def _title(result: SweepResult, note: str) -> str:
     title = (f"{result.label}: sweep over {names}, {result.grid.size} points, "
              f"t_end {result.t_end:g} s, fall at beta = {math.degrees(result.fall_angle):g} deg")
     if note:
-        title += f"\nanalytic curves {note}"
+        title += "\n" + textwrap.shorten(f"analytic curves {note}", width=100)
     return title
 
 

@@ -226,8 +226,8 @@ def analytic_note(params: GyroParams) -> tuple[bool, str]:
         return False, "not applicable: friction (the heavy-top constants of motion decay)"
     defect = axisymmetry_defect(params)
     if defect > AXISYMMETRY_TOL:
-        return True, (f"approximate: the transverse moment about O differs by {100 * defect:.1f}% "
-                      "between x and y (the symmetric top with their mean)")
+        return True, (f"approximate: x and y moments about O differ by {100 * defect:.1f}%, "
+                      "their mean used")
     return True, ""
 
 
