@@ -1,0 +1,109 @@
+"""What a fit works on: observed angle time series with masks (from ``extract`` or a CSV)."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+
+import numpy as np
+
+from .._errors import InputError
+from .._io import read_csv
+
+ANGLE_NAMES = ("alpha", "beta", "gamma")
+MIN_VALID_FRAMES = 10
+
+
+@dataclasses.dataclass(frozen=True)
+class FitData:
+    """Observed angles, radians, at frame times; ``mask_*`` says where each one was measured.
+
+    Attributes:
+        t: frame times, s (increasing).
+        alpha, beta, gamma: the study's angles (unwrapped), NaN where not measured.
+        mask_alpha, mask_beta, mask_gamma: True where the angle is a measurement.
+        view: the camera view the angles came from (``top``, ``front``, ``iso`` or ``unknown``).
+        source: where the data came from, for reports.
+    """
+
+    t: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    gamma: np.ndarray
+    mask_alpha: np.ndarray
+    mask_beta: np.ndarray
+    mask_gamma: np.ndarray
+    view: str = "unknown"
+    source: str = ""
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.t.size)
+
+    def mask(self, name: str) -> np.ndarray:
+        return getattr(self, f"mask_{name}")
+
+    def observed(self, name: str) -> bool:
+        return bool(self.mask(name).any())
+
+
+def fit_data(
+    t, alpha, beta=None, gamma=None, valid=None, *, view: str = "unknown", source: str = ""
+) -> FitData:
+    """Build and check :class:`FitData` from arrays (NaN or ``valid`` False = not measured).
+
+    Raises:
+        InputError: non-increasing times, too few valid frames, all frames invalid.
+    """
+    t = np.asarray(t, dtype=float)
+    n = t.size
+    if t.ndim != 1 or n == 0:
+        raise InputError(f"{source or 'observations'}: no frames")
+    if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise InputError(f"{source or 'observations'}: frame times must be finite and increasing")
+    valid = np.ones(n, bool) if valid is None else np.asarray(valid).astype(float) > 0.5
+    columns = {}
+    for name, values in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
+        values = np.full(n, np.nan) if values is None else np.asarray(values, dtype=float)
+        if values.shape != (n,):
+            raise InputError(f"{source or 'observations'}: {name} has {values.size} values, t has {n}")
+        mask = valid & np.isfinite(values)
+        columns[name] = np.where(mask, values, np.nan)
+        columns[f"mask_{name}"] = mask
+    n_valid = int(columns["mask_alpha"].sum())
+    if n_valid == 0:
+        raise InputError(f"{source or 'observations'}: every frame is invalid (no alpha measured)")
+    if n_valid < MIN_VALID_FRAMES:
+        raise InputError(
+            f"{source or 'observations'}: only {n_valid} valid frames with alpha; a fit needs at "
+            f"least {MIN_VALID_FRAMES}"
+        )
+    return FitData(t=t, **columns, view=view, source=source)
+
+
+def read_observations(path: str | os.PathLike, view: str = "unknown") -> FitData:
+    """Read an observations CSV (columns ``t,alpha,beta,gamma,valid``; beta and gamma optional)."""
+    table = read_csv(path, required=("t", "alpha", "valid"))
+    return fit_data(
+        table["t"],
+        table["alpha"],
+        table.get("beta"),
+        table.get("gamma"),
+        table["valid"],
+        view=view,
+        source=os.fspath(path),
+    )
+
+
+def from_observations(observations, source: str = "") -> FitData:
+    """Adapt an observations object from :func:`gyrofit.vision.extract` (or anything with
+    ``t``, ``alpha``, ``beta``, ``gamma`` and ``valid`` arrays, and optionally ``view``)."""
+    return fit_data(
+        np.asarray(observations.t),
+        np.asarray(observations.alpha),
+        getattr(observations, "beta", None),
+        getattr(observations, "gamma", None),
+        getattr(observations, "valid", None),
+        view=str(getattr(observations, "view", "unknown") or "unknown"),
+        source=source or str(getattr(observations, "source", "") or ""),
+    )

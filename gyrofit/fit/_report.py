@@ -1,0 +1,68 @@
+"""Files a person reads after a fit: ``fit.json`` and plots of observed vs fitted angles."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+import numpy as np
+
+from .._io import atomic_path, write_json
+from ._data import ANGLE_NAMES
+from ._fit import FitResult
+
+_LABELS = {"alpha": "precession α", "beta": "tilt β", "gamma": "frame spin γ"}
+
+
+def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
+    """Observed (dots) vs fitted (line) angles, one row per observed angle, residuals beside."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = result.data
+    t = data.t
+    rows = [n for n in ANGLE_NAMES if data.observed(n)]
+    fig, axes = plt.subplots(len(rows), 2, figsize=(11, 2.6 * len(rows)), squeeze=False,
+                             gridspec_kw={"width_ratios": [2.2, 1]})
+    for row, name in enumerate(rows):
+        mask = data.mask(name)
+        observed = getattr(data, name)
+        predicted = result.predicted[name]
+        ax, ax_res = axes[row]
+        ax.plot(t[mask], np.degrees(observed[mask]), ".", ms=3, color="tab:blue", label="observed")
+        ax.plot(t, np.degrees(predicted), "-", lw=1.2, color="tab:red", label="fitted")
+        ax.set_ylabel(f"{_LABELS[name]} (deg)")
+        ax.grid(alpha=0.3)
+        diff = predicted[mask] - observed[mask]
+        if name != "beta":
+            diff = (diff + np.pi) % (2 * np.pi) - np.pi
+        ax_res.plot(t[mask], np.degrees(diff), ".", ms=3, color="tab:gray")
+        ax_res.axhline(0, color="k", lw=0.8)
+        ax_res.set_ylabel("residual (deg)")
+        ax_res.set_title(f"RMS {result.rmse_deg.get(name, np.nan):.3f}°", fontsize=9)
+        ax_res.grid(alpha=0.3)
+        if row == 0:
+            ax.legend(loc="best", fontsize=8)
+    for ax in axes[-1]:
+        ax.set_xlabel("t (s)")
+    status = "converged" if result.converged else f"NOT converged: {result.reason}"
+    fitted = ", ".join(
+        f"{n} = {result.fitted[n]:.5g} ± {result.stderr[n]:.2g}" for n in result.names
+    )
+    fig.suptitle(f"{data.source or 'fit'} ({data.view} view): {status}\n{fitted}", fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
+
+
+def write_fit_outputs(result: FitResult, out_dir: str | os.PathLike) -> dict[str, pathlib.Path]:
+    """Write ``fit.json`` and ``fit.png`` into ``out_dir`` (created if missing); returns the paths."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {"plot": out_dir / "fit.png", "json": out_dir / "fit.json"}
+    plot_fit(result, paths["plot"])
+    write_json(paths["json"], result.summary())  # last: its presence means the fit finished
+    return paths

@@ -1,0 +1,117 @@
+"""Fit: initial conditions recovered from synthetic observations; uncertainty; failure reports.
+
+Observations are simulated from known states and given extraction-like noise, so these tests
+check the fitting itself; tests/test_extract.py checks the video side. Every case uses 90 frames
+and three unknowns so that one compiled solver serves them all.
+"""
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gyrofit
+from gyrofit import fit as gf
+
+N_FRAMES = 90
+
+
+def observe(x0, params, fps=30.0, seed=0, noise_deg=(0.3, 0.2, 1.0), ring=True, hidden=()):
+    ts = np.arange(N_FRAMES) / fps
+    ys = np.asarray(gyrofit.simulate(jnp.asarray(x0), jnp.asarray(ts), params).ys)
+    rng = np.random.default_rng(seed)
+    noise = [rng.normal(0, math.radians(s), N_FRAMES) for s in noise_deg]
+    valid = np.ones(N_FRAMES, bool)
+    valid[list(hidden)] = False
+    gamma = ys[:, 2] + noise[2] if ring else None
+    return gf.fit_data(ts, ys[:, 0] + noise[0], ys[:, 1] + noise[1], gamma, valid,
+                       view="top", source=f"synthetic seed {seed}")
+
+
+# Not Table 2.1: other spins and tilts, both directions, gamma_dot and delta_dot of opposite signs.
+CASES = {
+    "slow_ccw": [0.4, math.radians(6.0), 1.0, 0.0, 0.0, 0.0, 3.0, 250.0],
+    "fast_cw": [-2.0, math.radians(2.5), -0.5, 0.0, 0.0, 0.0, -9.0, -600.0],
+    "opposite_signs": [1.0, math.radians(8.0), 0.2, 0.0, 0.0, 0.0, -5.0, 320.0],
+    "opposite_signs_cw": [3.0, math.radians(4.5), 2.0, 0.0, 0.0, 0.0, 6.5, -450.0],
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_recovers_initial_conditions(params, case):
+    truth = np.asarray(CASES[case])
+    result = gf.fit(observe(truth, params, seed=len(case)), params, progress=False)
+    assert result.converged, result.reason
+    assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
+    assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3
+    assert result.fitted["gamma_dot"] == pytest.approx(truth[6], rel=0.10)
+    # The reported uncertainty is honest: the errors are a few standard errors at most.
+    for name, index in (("beta", 1), ("gamma_dot", 6), ("delta_dot", 7)):
+        assert abs(result.fitted[name] - truth[index]) < 5 * result.stderr[name] + 1e-9, name
+    assert set(result.rmse_deg) == {"alpha", "beta", "gamma"}
+    assert result.rmse_deg["alpha"] < 0.5
+
+
+def test_initial_guess_is_close(params):
+    truth = np.asarray(CASES["fast_cw"])
+    guess = gf.initial_guess(observe(truth, params), params)
+    assert guess["delta_dot"] == pytest.approx(truth[7], rel=0.05)
+    assert guess["gamma_dot"] == pytest.approx(truth[6], rel=0.2)
+    assert guess["precession_rate"] < 0  # clockwise rotor, clockwise precession
+
+
+def test_hidden_frames_and_no_ring(params):
+    truth = np.asarray(CASES["slow_ccw"])
+    data = observe(truth, params, ring=False, hidden=range(20, 35))
+    result = gf.fit(data, params, progress=False)
+    assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.02)
+    assert any("gamma_dot is not identifiable without the ring marker" in w for w in result.warnings)
+    assert "gamma" not in result.rmse_deg
+
+
+def test_not_converged_is_reported(params):
+    data = observe(CASES["slow_ccw"], params)
+    result = gf.fit(data, params, max_iterations=1, progress=False)
+    assert not result.converged
+    assert "iteration budget (1) ran out" in result.reason
+    summary = result.summary()
+    assert summary["converged"] is False and summary["reason"] == result.reason
+
+
+def test_wrong_model_is_not_confident(params):
+    # Observations of a gyroscope precessing the other way than the fit may start: the data-driven
+    # start follows the data; corrupt alpha with a sawtooth the model cannot follow.
+    data = observe(CASES["slow_ccw"], params)
+    bad = gf.fit_data(data.t, data.alpha + np.where(np.arange(N_FRAMES) % 10 < 5, 0.3, -0.3),
+                      data.beta, data.gamma, view="top")
+    result = gf.fit(bad, params, progress=False)
+    assert not result.converged
+    assert "residual RMS" in result.reason
+
+
+def test_bad_observations():
+    t = np.arange(N_FRAMES) / 30.0
+    with pytest.raises(gyrofit.InputError, match="every frame is invalid"):
+        gf.fit_data(t, np.zeros(N_FRAMES), valid=np.zeros(N_FRAMES, bool))
+    with pytest.raises(gyrofit.InputError, match="only 5 valid frames"):
+        gf.fit_data(t, np.r_[np.zeros(5), np.full(N_FRAMES - 5, np.nan)])
+    with pytest.raises(gyrofit.InputError, match="increasing"):
+        gf.fit_data(t[::-1], np.zeros(N_FRAMES))
+
+
+def test_bad_options(params):
+    data = observe(CASES["slow_ccw"], params)
+    with pytest.raises(gyrofit.InputError, match="cannot fit 'spin'"):
+        gf.fit(data, params, fit_names="beta,spin")
+    with pytest.raises(gyrofit.InputError, match="unknown fit method"):
+        gf.fit(data, params, method="newton")
+    with pytest.raises(gyrofit.InputError, match="both fitted and fixed"):
+        gf.fit(data, params, fixed={"beta": 0.1})
+
+
+def test_csv_with_missing_columns(tmp_path):
+    path = tmp_path / "obs.csv"
+    path.write_text("t,alpha\n0,0\n")
+    with pytest.raises(gyrofit.InputError, match="lacks column"):
+        gf.read_observations(path)
