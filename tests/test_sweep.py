@@ -432,19 +432,20 @@ def _free_port() -> int:
 
 
 def test_multi_process_run_equals_unsharded(tmp_path):
-    """Two processes joined by jax.distributed (CPU, gloo) give the single-process results."""
+    """Two processes joined by jax.distributed (CPU, gloo), two CPU devices each (--cpu-devices),
+    give the single-process results."""
     spec = ["--x", "delta_dot:60:600:8", "--y", "beta:0:63:4", "--t-end", "0.6"]
     out = tmp_path / "mp"
     env = dict(os.environ, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{_free_port()}", JAX_NUM_PROCESSES="2",
                JAX_PLATFORMS="cpu", GYROFIT_CACHE_DIR="", XLA_FLAGS="")
     command = [sys.executable, "-m", "gyrofit", "sweep", "--preset", "ccw_top", *spec, "--chunk", "8",
-               "--no-progress", "--out", str(out)]
+               "--cpu-devices", "2", "--no-progress", "--out", str(out)]
     procs = [subprocess.Popen(command, env=dict(env, JAX_PROCESS_ID=str(k)), stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for k in range(2)]
     outputs = [p.communicate(timeout=300) for p in procs]
     for p, (stdout, stderr) in zip(procs, outputs):
         assert p.returncode == 0, stderr[-3000:]
-    assert "on 2 device(s)" in outputs[0][0]
+    assert "on 4 device(s)" in outputs[0][0]
     table = read_csv(out / "sweep.csv")
     grid = SweepGrid(parse_axis("delta_dot:60:600:8"), parse_axis("beta:0:63:4"))
     single = sweep(grid, gyrofit.preset("ccw_top"), gyrofit.load_params(), t_end=0.6, analytic=False)
@@ -455,3 +456,12 @@ def test_multi_process_run_equals_unsharded(tmp_path):
             expected = np.degrees(expected)
         # The CSV keeps 12 significant digits.
         np.testing.assert_allclose(table[column], expected, rtol=1e-11, atol=1e-12, equal_nan=True)
+
+
+def test_analytic_model_declines_friction(params):
+    grid = SweepGrid(parse_axis("delta_dot:100:400:4"))
+    fields, note = _sweep.analytic_on_grid(grid, gyrofit.preset("ccw_top"),
+                                           params.replace(bearing_damping=1e-6), 1.0, 7.0)
+    assert fields is None and note.startswith("not applicable: friction")
+    fields, note = _sweep.analytic_on_grid(grid, gyrofit.preset("ccw_top"), params, 1.0, 7.0)
+    assert fields["fell"].shape == (4,) and note.startswith("approximate: x and y moments about O differ by 4.5%")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import pathlib
 import sys
 
@@ -58,6 +59,9 @@ def add_parser(subparsers) -> None:
                         help="points per batched solve (default: by device type and --max-memory-mb)")
     parser.add_argument("--max-memory-mb", type=positive_float, default=1024.0, metavar="MB",
                         help="device memory one chunk may use, all devices together (default 1024)")
+    parser.add_argument("--cpu-devices", type=positive_int, metavar="N",
+                        help="split the CPU into N JAX devices and shard over them (e.g. the core "
+                        "count; default: JAX's single CPU device)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output folder (created if missing; its parent must exist)")
@@ -75,8 +79,21 @@ def _output_dir(text: str) -> pathlib.Path:
     return out
 
 
+def _split_cpu(n: int) -> None:
+    """Ask XLA for ``n`` CPU devices; only possible before a JAX backend starts."""
+    from jax._src import xla_bridge
+
+    if xla_bridge.backends_are_initialized():
+        raise InputError("--cpu-devices must take effect before JAX starts, and it already has")
+    flags = [f for f in os.environ.get("XLA_FLAGS", "").split()
+             if not f.startswith("--xla_force_host_platform_device_count")]
+    os.environ["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={n}"])
+
+
 def run(args: argparse.Namespace) -> int:
-    # jax.distributed must start before anything touches a JAX backend.
+    # Both must happen before anything touches a JAX backend.
+    if args.cpu_devices:
+        _split_cpu(args.cpu_devices)
     from ..sweep import initialize_distributed
 
     initialize_distributed()

@@ -142,7 +142,8 @@ def _cubic_roots(c3, c2, c1, c0) -> np.ndarray:
     shape = c3.shape
     c3, c2, c1, c0 = (v.reshape(-1) for v in (c3, c2, c1, c0))
     companion = np.zeros((c3.size, 3, 3))
-    companion[:, 0, :] = -np.stack([c2, c1, c0], axis=1) / c3[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):  # c3 = 0 (no gravity): no cubic, NaN
+        companion[:, 0, :] = -np.stack([c2, c1, c0], axis=1) / c3[:, None]
     companion[:, 1, 0] = 1.0
     companion[:, 2, 1] = 1.0
     finite = np.all(np.isfinite(companion), axis=(1, 2))
