@@ -465,3 +465,19 @@ def test_analytic_model_declines_friction(params):
     assert fields is None and note.startswith("not applicable: friction")
     fields, note = _sweep.analytic_on_grid(grid, gyrofit.preset("ccw_top"), params, 1.0, 7.0)
     assert fields["fell"].shape == (4,) and note.startswith("approximate: x and y moments about O differ by 4.5%")
+
+
+@pytest.mark.parametrize("beta_dot0", [3.0, -3.0])
+def test_fall_time_with_initial_tilt_rate(params, beta_dot0):
+    """Starting mid-nutation (tilting down, or up first): the elliptic-integral time to fall."""
+    x0 = np.asarray(gyrofit.preset("ccw_top")).copy()
+    x0[5] = beta_dot0
+    grid = SweepGrid(parse_axis("delta_dot:60:600:8"), parse_axis("beta:2:50:4"))
+    result = sweep(grid, x0, symmetric(params))
+    top = result.analytic
+    np.testing.assert_array_equal(result.fell, top["fell"])
+    both = result.fell & (result["t_fall"] > 0)
+    assert both.sum() >= 4
+    np.testing.assert_allclose(result["t_fall"][both], top["t_fall"][both], atol=2e-5)
+    up = ~result.fell
+    np.testing.assert_allclose(result["max_beta"][up], top["beta_max"][up], atol=math.radians(2e-3))
