@@ -7,6 +7,7 @@ import math
 import os
 import pathlib
 import sys
+import textwrap
 
 from .._errors import InputError
 from ._common import add_state_arguments, initial_state, params_from_args, positive_float, positive_int
@@ -33,11 +34,14 @@ def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "sweep",
         help="stability map: simulate a grid of initial states or parameters (CSV, NPZ, PNG)",
-        description="Simulate every point of a 1-D or 2-D grid over entries of the initial state "
-        "or of the parameters (the rest fixed from --preset or --ic) until the gyroscope falls "
-        "(beta reaches --fall-deg) or --t-end, batched with jax.vmap and sharded over all "
-        "devices. Writes sweep.csv, sweep.npz, sweep.json and heatmap.png (with the heavy-top "
-        "turning-point boundary and the Maxwell-Klein sleeping-top bound) into --out.",
+        description=textwrap.fill(
+            "Simulate every point of a 1-D or 2-D grid over entries of the initial state or of the "
+            "parameters (the rest fixed from --preset or --ic) until the gyroscope falls (beta "
+            "reaches --fall-deg) or --t-end, batched with jax.vmap and sharded over all devices. "
+            "Writes sweep.csv (one row per point: the swept variables, fell, t_fall, max_beta_deg, "
+            "min_beta_deg, nutation_amplitude_deg, mean_precession_rate, ...), sweep.npz (axes and "
+            "metric grids), sweep.json (settings) and heatmap.png (with the heavy-top turning-point "
+            "boundary and the Maxwell-Klein sleeping-top bound) into --out.", width=92),
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
