@@ -193,6 +193,9 @@ def main():
     print(f"gyrofit.sweep: {grid.size} trajectories in {gyro_s:.1f} s = {rate:.0f} traj/s after compile "
           f"(warm-up with compile {compile_s:.1f} s; chunk {chunk}); {int(result.fell.sum())} fell; "
           f"{before} before, {load()} after")
+    if result.analytic is not None:
+        agree = float(np.mean(result.analytic["fell"] == result.fell))
+        print(f"  heavy-top prediction (x/y moments averaged) agrees at {100 * agree:.2f}% of points")
     print(f"  goal: <= 60 s ({'met' if gyro_s <= 60 else 'NOT met'}), aim >= 500 traj/s "
           f"({'met' if rate >= 500 else 'not met'})")
     figures = {"grid_points": grid.size, "t_end_s": ARGS.t_end, "devices": len(devices),

@@ -22,8 +22,8 @@ from ._solve import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL, METRIC_NAMES,
 DEFAULT_MEMORY_LIMIT_MB = 1024.0  # device memory one chunk may use, all devices together
 # Points per device and chunk: enough to fill the vector units; more only delays the progress bar.
 _PER_DEVICE_CHUNK = {"cpu": 512, "gpu": 16384, "tpu": 16384}
-# Device memory of one point in a chunk, generously: the 15-component state, Dopri8's 14 stages,
-# the dense info of the current and the event's step, controller and root-find state, temporaries.
+# Device memory of one point in a chunk, generously: XLA's memory analysis of the CPU program gives
+# ~4.7 kB (state, Dopri8's stages, dense info of the step and of the event's step, root find).
 DEVICE_BYTES_PER_POINT = 16 * 1024
 _HOST_BYTES_PER_POINT = 1024  # inputs, metric grids, CSV text: what the host keeps per point
 AXISYMMETRY_TOL = 1e-9
