@@ -245,11 +245,11 @@ def summary_text(c5, c6, conv, fric) -> str:
         "",
         "**Not physical as a requirement: it came from tuning.** In the frictionless model any",
         "gamma_dot works with a fast enough rotor. What the videos show is friction, absent from the",
-        "study's model: with a bearing friction of "
+        "study's model: with an assumed (not measured) bearing friction of "
         f"{fric['bearing_damping_Nms']:g} N m s (rotor spin-down ~{fric['rotor_spin_down_time_s']:.0f} s), "
         "a frame started at gamma_dot = -4 against a +400 rad/s rotor is dragged round and turns with "
-        f"the rotor after {fric['gamma_dot_turns_positive_at_s']} s. A real toy's frame therefore spins",
-        "in the rotor's sense, and matching that by hand makes (6) look necessary.",
+        f"the rotor after {fric['gamma_dot_turns_positive_at_s']} s. A real toy's frame therefore",
+        "plausibly turns in the rotor's sense, and matching that by hand would make (6) look necessary.",
     ]
     return "\n".join(lines) + "\n"
 
