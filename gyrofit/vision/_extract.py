@@ -1,0 +1,406 @@
+"""``extract``: a recording in, the study's angles per frame out.
+
+Two passes over the video (decoding is cheap next to the rest):
+
+1. markers: every frame's tip and ring blobs are tracked (``_markers``), and where the picture
+   changes is noted (the toy's region, to keep it out of the background);
+2. camera shake: every frame is registered to the first on the static background
+   (``_stabilize``), and the marker pixels are moved to the mean camera.
+
+Then the calibration (sidecar, camera file or automatic top view, ``_calibration``), the tip's
+rays on the sphere of radius ell_tip -> (alpha, beta) with the front/back choice, gamma from the
+ring, unwrapping in time (``_geometry``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import pathlib
+from typing import Mapping, Sequence
+
+import cv2
+import numpy as np
+from tqdm.auto import tqdm
+
+from .._errors import InputError
+from .._params import GyroParams, load_params
+from ..render import Camera
+from ._calibration import (
+    VIEWS,
+    Calibration,
+    automatic_top_calibration,
+    camera_from_dict,
+    centring_offset,
+    tip_points,
+    file_calibration,
+    find_sidecar,
+    layout_from_params,
+    read_json,
+    sidecar_calibration,
+    tip_length,
+)
+from ._geometry import axis_angles, ring_gamma, unwrap_valid
+from ._markers import (
+    MarkerColor,
+    MarkerTrack,
+    MarkerTracker,
+    auto_marker_colors,
+    marker_color_from_bgr,
+    parse_marker_hsv,
+)
+from ._observations import Observations
+from ._stabilize import BackgroundRegistration, MotionMask, no_stabilization, relative_to_mean
+from ._video_reader import VideoReader, probe_video
+
+AUTO_SAMPLE_FRAMES = 8
+AUTO_BUFFER_FRAMES = 24
+MARKER_MASK_RADII = 2.5  # the registration ignores this many blob radii (plus a margin) about markers
+MIN_STATIC_FRACTION = 0.05
+SIDE_VIEW_DEG = 70.0
+SPIN_NAMES = {"ccw": 1, "cw": -1, "auto": None, None: None, 1: 1, -1: -1}
+
+
+def _marker_colors(marker_hsv, layout) -> tuple[dict[str, MarkerColor], bool]:
+    """Colours to track: the layout's tip and ring colours, overridden or extended by
+    ``marker_hsv``; ``(colors, automatic)``."""
+    if isinstance(marker_hsv, str) and marker_hsv.strip().lower() == "auto":
+        return {}, True
+    colors = {}
+    for name in ("tip", "ring"):
+        if name in layout:
+            colors[name] = marker_color_from_bgr(name, layout[name].bgr)
+    if marker_hsv is None:
+        return colors, False
+    items = marker_hsv.items() if isinstance(marker_hsv, Mapping) else enumerate(
+        [marker_hsv] if isinstance(marker_hsv, (str, MarkerColor)) else marker_hsv)
+    for key, spec in items:
+        if isinstance(spec, MarkerColor):
+            color = spec
+        elif isinstance(key, str) and not (isinstance(spec, str) and "=" in spec):
+            color = parse_marker_hsv(f"{key}={spec if isinstance(spec, str) else ','.join(map(str, spec))}")
+        else:
+            if isinstance(spec, str) and spec.strip().lower() == "auto":
+                raise InputError("'auto' replaces all marker colours; give it alone")
+            color = parse_marker_hsv(spec)
+        colors[color.name] = color
+    return colors, False
+
+
+def _name_auto_tracks(tracks: dict[str, MarkerTrack]) -> dict[str, MarkerTrack]:
+    """Name automatically found colours: the least-moving track is the tip (it circles nearest
+    the axis), the next the ring; others ``marker3``..."""
+    spread = {}
+    for key, tr in tracks.items():
+        pts = tr.xy[tr.valid]
+        spread[key] = float(np.sqrt(np.sum(np.var(pts, axis=0)))) if len(pts) >= 3 else math.inf
+    order = sorted((k for k in tracks if np.isfinite(spread[k])), key=lambda k: spread[k])
+    names = ["tip", "ring"] + [f"marker{i}" for i in range(3, 3 + len(order))]
+    return {names[i]: MarkerTrack(name=names[i], xy=tracks[k].xy, area=tracks[k].area, valid=tracks[k].valid)
+            for i, k in enumerate(order)}
+
+
+def _static_mask(motion: MotionMask, tracks: dict[str, MarkerTrack], width: int, height: int) -> np.ndarray:
+    moving = motion.moving().astype(np.uint8)
+    for tr in tracks.values():
+        if not tr.valid.any():
+            continue
+        r = int(math.ceil(MARKER_MASK_RADII * math.sqrt(np.nanmedian(tr.area) / math.pi) + 6))
+        for u, v in tr.xy[tr.valid][:: max(1, int(tr.valid.sum() // 400))]:
+            cv2.circle(moving, (int(round(u)), int(round(v))), r, 1, -1)
+    return moving == 0
+
+
+def _apply_pivot(camera: Camera, pivot_px) -> Camera:
+    """The camera moved sideways so that O projects to ``pivot_px`` (R and K kept)."""
+    pivot = np.asarray(pivot_px, float)
+    if pivot.shape != (2,) or not np.all(np.isfinite(pivot)):
+        raise InputError(f"pivot pixel must be two numbers X,Y, got {pivot_px!r}")
+    t = np.asarray(camera.t, float)
+    ray = np.linalg.solve(np.asarray(camera.K, float), np.array([pivot[0], pivot[1], 1.0]))
+    return Camera(K=camera.K, R=camera.R, t=ray * t[2], dist=camera.dist, width=camera.width, height=camera.height,
+                  view=camera.view)
+
+
+def _outline_pivot(calibration: Calibration | None):
+    """The pivot's pixel when the tip should be located by its outline, else None.
+
+    Seen from the side (the camera's axis more than ``SIDE_VIEW_DEG`` from the vertical), the rod
+    leaves the tip ball sideways in the image and may merge with it; the ball's outline away from
+    the rod then locates it better than its colour's moments (and in brightness, which codecs keep
+    at full resolution). From above, the ball hides the rod and the moments are best.
+    """
+    if calibration is None:
+        return None
+    axis = np.asarray(calibration.camera.R, float)[2]  # the optical axis in {0}
+    tilt = math.degrees(math.acos(min(1.0, abs(axis[2]))))
+    return calibration.pivot_px if tilt > SIDE_VIEW_DEG else None
+
+
+def _resolve_spin(spin):
+    if spin not in SPIN_NAMES:
+        raise InputError(f"spin must be 'ccw', 'cw' or 'auto', got {spin!r}")
+    return SPIN_NAMES[spin]
+
+
+def extract(
+    video_path: str | os.PathLike,
+    *,
+    view: str | None = None,
+    camera: str | os.PathLike | Mapping | Camera | None = None,
+    marker_hsv: str | Sequence[str] | Mapping[str, str] | None = None,
+    pivot_px: Sequence[float] | None = None,
+    scale_px_per_mm: float | None = None,
+    params: GyroParams | None = None,
+    progress: bool = True,
+    use_sidecar: bool = True,
+    fps: float | None = None,
+    spin: str | int | None = "auto",
+    stabilize: bool = True,
+) -> Observations:
+    """Measure alpha, beta and gamma in every frame of a recording.
+
+    Arguments:
+        video_path: any video OpenCV reads, or a folder of frames.
+        view: ``top``, ``front``, ``iso`` or ``custom``. Default: the sidecar's. Without a sidecar
+            or camera only ``top`` works (automatic calibration).
+        camera: a camera file (JSON with the sidecar's ``camera`` keys, or a sidecar), its dict,
+            or a :class:`gyrofit.render.Camera`; overrides the sidecar's camera.
+        marker_hsv: marker colours as ``NAME=h1,s1,v1,h2,s2,v2`` (one or a list, or a dict
+            name -> ``"h1,s1,v1,h2,s2,v2"``) overriding the defaults; ``"auto"`` finds the
+            dominant saturated blobs instead (the least-moving becomes the tip, the next the ring).
+        pivot_px: the pivot O's pixel ``(x, y)``: overrides the circle fit (automatic top view)
+            or moves the camera so that O projects there.
+        scale_px_per_mm: image scale at the tip's height (automatic top view only).
+        params: the toy (marker layout when there is no sidecar); default the study's toy.
+        progress: show a progress bar.
+        use_sidecar: False ignores a sidecar (automatic calibration of a top view).
+        fps: frame rate to use instead of the container's (needed for a frame folder).
+        spin: the rotor's spin seen from above: ``ccw`` (alpha increases), ``cw``, or ``auto``
+            (inferred from the tip's motion; see :func:`gyrofit.vision.choose_branches`).
+        stabilize: remove camera shake measured on the static background.
+
+    Returns:
+        :class:`Observations` (radians; NaN and ``valid`` False where not measured).
+
+    Raises:
+        InputError: a bad or unreadable video, a bad calibration input, or no markers found.
+    """
+    path = pathlib.Path(video_path)
+    if view is not None and view not in VIEWS:
+        raise InputError(f"unknown view {view!r} (choose from {', '.join(VIEWS)})")
+    spin_sign = _resolve_spin(spin)
+    if not path.exists():
+        raise InputError(f"cannot read video {str(path)!r}: no such file")
+    side_path = find_sidecar(path) if use_sidecar else None
+    sidecar = read_json(side_path, "sidecar") if side_path else None
+    where = f"sidecar {str(side_path)!r}" if side_path else ""
+    if fps is None and sidecar is not None and path.is_dir():
+        fps = float(sidecar.get("fps", 0)) or None
+    info = probe_video(path, fps)
+    width, height = info.width, info.height
+
+    if sidecar is not None:
+        side_view = sidecar.get("view")
+        if view is not None and side_view in VIEWS and side_view != view and camera is None:
+            raise InputError(f"--view {view} contradicts the {where}, which says view {side_view} "
+                             "(use --no-sidecar to ignore it)")
+    params = params if params is not None else load_params()
+
+    # Calibration sources other than the automatic one are known before the markers.
+    calibration: Calibration | None = None
+    if camera is not None:
+        if isinstance(camera, Camera):
+            cam = camera
+        elif isinstance(camera, Mapping):
+            cam = camera_from_dict(dict(camera.get("camera", camera)), width, height, view=view or "custom")
+        else:
+            calibration = file_calibration(camera, width, height, params, view)
+            cam = None
+        if cam is not None:
+            markers = (sidecar_calibration(sidecar, where, width, height).markers if sidecar is not None
+                       else layout_from_params(params))
+            calibration = Calibration(camera=cam, markers=markers, ell_tip=tip_length(markers),
+                                      view=view or cam.view, source="camera", details={})
+        elif sidecar is not None:
+            calibration = Calibration(camera=calibration.camera, markers=sidecar_calibration(sidecar, where, width, height).markers,
+                                      ell_tip=calibration.ell_tip, view=calibration.view, source=calibration.source,
+                                      details=calibration.details)
+    elif sidecar is not None:
+        calibration = sidecar_calibration(sidecar, where, width, height)
+        if view is not None:
+            calibration = Calibration(camera=calibration.camera, markers=calibration.markers, ell_tip=calibration.ell_tip,
+                                      view=view, source=calibration.source, details=calibration.details)
+    else:
+        if view is None:
+            raise InputError(f"{str(path)!r} has no sidecar JSON: give --view top (automatic calibration) "
+                             "or --camera FILE")
+        if view != "top":
+            raise InputError(f"the {view} view needs a camera: give --camera FILE (the sidecar's camera "
+                             "format); only the top view calibrates itself")
+    if calibration is not None and scale_px_per_mm is not None:
+        raise InputError("--scale-px-per-mm applies to the automatic top-view calibration only "
+                         "(the camera already fixes the scale)")
+    if calibration is not None and pivot_px is not None:
+        calibration = Calibration(camera=_apply_pivot(calibration.camera, pivot_px), markers=calibration.markers,
+                                  ell_tip=calibration.ell_tip, view=calibration.view, source=calibration.source,
+                                  details={**calibration.details, "pivot_given": True})
+    layout = calibration.markers if calibration is not None else layout_from_params(params)
+    colors, automatic = _marker_colors(marker_hsv, layout)
+    if not automatic and "tip" not in colors:
+        raise InputError("no colour for the tip marker (give --marker-hsv tip=h1,s1,v1,h2,s2,v2)")
+
+    reader = VideoReader(path, info.fps if (fps is not None or info.kind == "frames") else None)
+    n_expected = info.n_frames if info.n_frames > 0 else None
+    bar = tqdm(total=None if n_expected is None else 2 * n_expected, unit="frame", desc="extract",
+               disable=not progress, leave=False)
+    try:
+        tracks, motion, first = _track_markers(reader, colors, automatic, bar, _outline_pivot(calibration))
+        n = len(reader.times)
+        if automatic:
+            tracks = _name_auto_tracks(tracks)
+        tip = tracks.get("tip")
+        if tip is None or not tip.valid.any():
+            spec = colors["tip"].spec() if "tip" in colors else "automatic colours"
+            raise InputError(f"no markers found: the tip marker ({spec}) is in none of the {n} frames "
+                             "(check --marker-hsv)")
+        stab = no_stabilization(n, width, height)
+        if stabilize:
+            stab = _stabilization(reader, first, _static_mask(motion, tracks, width, height), n, bar)
+    finally:
+        bar.close()
+
+    steady = {name: stab.steady(tr.xy) for name, tr in tracks.items()}
+    if calibration is None:
+        tip_radius = math.sqrt(np.nanmedian(tracks["tip"].area) / math.pi)
+        calibration = automatic_top_calibration(
+            steady["tip"], steady.get("ring"), layout, width, height, pivot_px=pivot_px,
+            scale_px_per_mm=scale_px_per_mm, tip_radius_px=tip_radius)
+    return _angles(reader.times, tracks, steady, calibration, stab, spin_sign, info, automatic, colors)
+
+
+def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pivot=None):
+    size = (reader.info.width, reader.info.height)
+    motion = MotionMask(*size)
+    trackers: dict[str, MarkerTracker] = {}
+    buffer = []
+    first = None
+
+    def feed(k, frame, gray):
+        hsv = None
+        if any(tr.needs_full_frame(k) for tr in trackers.values()):
+            hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
+        for tr in trackers.values():
+            tr.update(k, frame, hsv, gray)
+
+    if not automatic:
+        trackers = {name: MarkerTracker(c, size, outline_away_from=outline_pivot if name == "tip" else None)
+                    for name, c in colors.items()}
+    for k, _, frame in reader.frames():
+        if first is None:
+            first = frame.copy()
+        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        motion.update(gray)
+        if automatic and not trackers:
+            buffer.append((k, frame.copy()))
+            if len(buffer) < AUTO_BUFFER_FRAMES:
+                bar.update()
+                continue
+            trackers = _auto_trackers(buffer, size, outline_pivot)
+            for kb, fb in buffer:
+                feed(kb, fb, None)
+            buffer = []
+        else:
+            feed(k, frame, gray)
+        bar.update()
+    if automatic and not trackers:
+        if not buffer:
+            raise InputError(f"cannot read video {reader.path!r}: no frame decodes")
+        trackers = _auto_trackers(buffer, size, outline_pivot)
+        for kb, fb in buffer:
+            feed(kb, fb, None)
+    return {name: tr.track() for name, tr in trackers.items()}, motion, first
+
+
+def _auto_trackers(buffer, size, outline_pivot):
+    step = max(1, len(buffer) // AUTO_SAMPLE_FRAMES)
+    found = auto_marker_colors([f for _, f in buffer[::step]])
+    # Which colour is the tip is known only afterwards: every candidate gets the same estimator.
+    return {c.name: MarkerTracker(c, size, outline_away_from=outline_pivot) for c in found}
+
+
+def _stabilization(reader: VideoReader, first, static, n: int, bar):
+    width, height = reader.info.width, reader.info.height
+    if static.mean() < MIN_STATIC_FRACTION:
+        bar.update(n)
+        return no_stabilization(n, width, height)
+    reg = BackgroundRegistration(first, static)
+    if not reg.ok:
+        bar.update(n)
+        return no_stabilization(n, width, height)
+    raw = np.full((n, 3), np.nan)
+    resid = np.full(n, np.nan)
+    prev = None
+    for k, _, frame in reader.frames():
+        q, r = reg.register(frame, prev)
+        raw[k], resid[k] = q, r
+        if np.all(np.isfinite(q)):
+            prev = q
+        bar.update()
+    ok = np.all(np.isfinite(raw), axis=1)
+    if ok.sum() < max(2, 0.5 * n):
+        return no_stabilization(n, width, height)
+    return relative_to_mean(raw, ok, reg.center, float(np.nanmedian(resid)), reg.unit_std)
+
+
+def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, info, automatic, colors) -> Observations:
+    n = len(times)
+    cam = calibration.camera
+    tip_ok = tracks["tip"].valid.copy()
+    tip_uv = steady["tip"]
+    centring = {"centred": False, "why": "the pivot pixel was given"}
+    if not calibration.details.get("pivot_given"):
+        offset, centring = centring_offset(cam, calibration.ell_tip, tip_uv, tip_ok, spin_sign)
+        tip_uv = tip_uv - offset
+    points, hit, spin_used = tip_points(cam, calibration.ell_tip, tip_uv, tip_ok, spin_sign)
+    alpha_raw, beta = axis_angles(np.where(hit[:, None], points, np.array([0.0, 0.0, 1.0])))
+    beta = np.where(hit, beta, np.nan)
+    alpha = unwrap_valid(alpha_raw, hit)
+
+    gamma = np.full(n, np.nan)
+    gamma_ok = np.zeros(n, bool)
+    ring_resid = np.full(n, np.nan)
+    ring = tracks.get("ring")
+    if ring is not None and "ring" in calibration.markers:
+        ring_body = np.asarray(calibration.markers["ring"].position_m, float)
+        ok = ring.valid & hit
+        g, ring_resid, gamma_ok = ring_gamma(cam, np.where(ok[:, None], steady["ring"], 0.0),
+                                             np.where(hit, alpha_raw, 0.0), np.where(hit, beta, 0.0),
+                                             ring_body, ok)
+        gamma = unwrap_valid(g, gamma_ok)
+
+    metadata = {
+        "video": info.path,
+        "fps": info.fps,
+        "size": [info.width, info.height],
+        "calibration": calibration.source,
+        "calibration_details": calibration.details,
+        "camera": cam.as_dict(),
+        "ell_tip_m": calibration.ell_tip,
+        "pivot_px": calibration.pivot_px.tolist(),
+        "spin": "ccw" if spin_used > 0 else "cw",
+        "centring": centring,
+        "marker_colors": {name: c.spec() for name, c in colors.items()} if not automatic else "auto",
+        "stabilized": bool(stab.enabled),
+        "stabilization_precision_px": stab.precision_px,
+        "shake_px": stab.shake[:, :2].tolist() if stab.enabled else None,
+        "frames_tip": int(tracks["tip"].valid.sum()),
+        "frames_ring": int(ring.valid.sum()) if ring is not None else 0,
+        "ring_residual_px_median": float(np.nanmedian(ring_resid)) if np.any(np.isfinite(ring_resid)) else None,
+    }
+    return Observations(
+        t=np.asarray(times, float), alpha=alpha, beta=beta, gamma=gamma,
+        valid_alpha=hit.copy(), valid_beta=hit.copy(), valid_gamma=gamma_ok,
+        markers={name: tr.xy for name, tr in tracks.items()},
+        view=calibration.view, metadata=metadata,
+    )

@@ -1,0 +1,274 @@
+"""From marker pixels to the study's angles: viewing rays, the tip's sphere, the ring's circle.
+
+The tip marker sits on the axis at ``ell_tip`` from the pivot O, so it always lies on the sphere
+of radius ``ell_tip`` about O. Its pixel defines a viewing ray (the full pinhole model, lens
+distortion undone); the ray meets the sphere at a near and a far point, and the axis is
+``n = P / ell_tip = (sin a sin b, -cos a sin b, cos b)``, i.e. ``alpha = atan2(n_x, -n_y)``,
+``beta = acos(n_z)``. A ray that misses the sphere by a hair (noise at the limb) takes the point
+closest to it.
+
+**Front/back ambiguity.** Which of the two points is the tip is decided for the whole recording
+at once (:func:`choose_branches`, a two-state Viterbi path): consecutive frames must stay close on
+the sphere (continuity), the first frame prefers the more upright point, and the precession must
+run the way the rotor's spin drives it: a rotor spinning counter-clockwise seen from above
+(``delta_dot > 0``) makes the axis precess counter-clockwise, alpha increasing (gravity's torque
+``L e_n x (-m g e_z)`` turns the spin's angular momentum that way). The spin direction is given
+(``spin=+1`` or ``-1``) or inferred: the direction whose best path costs less. Views where the two
+points are far apart (the study's top, front and iso cameras) are decided by continuity alone;
+the spin matters where a camera looks across the tip's circle edge-on.
+
+**Gamma.** The ring marker at ``r`` in {3} moves, for given alpha and beta, on the circle
+``Rz(a) Rx(b) Rz(g) r`` (centre ``r_z n``, radius ``hypot(r_x, r_y)``); gamma is the point of that
+circle whose projection is nearest the ring's pixel (a grid search refined by Gauss-Newton, the
+nearer-to-prediction of two close minima when the view makes them ambiguous).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from jaxtyping import Bool, Float
+
+# A ray missing the sphere by less than this fraction of its radius is taken at its closest point.
+LIMB_TOLERANCE = 0.02
+GAMMA_GRID = 96
+RING_MAX_RESIDUAL_PX = 3.0
+
+
+def undistorted(camera, uv: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"]:
+    """Normalised image coordinates ``(x/z, y/z)`` of pixels (lens distortion removed)."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    dist = np.asarray(camera.dist, float)
+    if np.any(dist != 0):
+        pts = cv2.undistortPoints(uv.reshape(-1, 1, 2), np.asarray(camera.K, float), dist).reshape(-1, 2)
+        return pts
+    K = np.asarray(camera.K, float)
+    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
+    x = (uv[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    return np.stack([x, y], axis=1)
+
+
+def pixel_rays(camera, uv: Float[np.ndarray, "n 2"]):
+    """Viewing rays of pixels in world coordinates.
+
+    Returns:
+        ``(origin, directions)``: the camera centre (3,) and unit directions (n, 3).
+    """
+    xy = undistorted(camera, uv)
+    d_cam = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    R = np.asarray(camera.R, float)
+    d = d_cam @ R  # R^T d_cam for each row
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    origin = -R.T @ np.asarray(camera.t, float)
+    return origin, d
+
+
+def project(camera, points: Float[np.ndarray, "*n 3"]) -> Float[np.ndarray, "*n 2"]:
+    """Pixels of world points (with the camera's lens distortion)."""
+    points = np.asarray(points, float)
+    shape = points.shape[:-1]
+    pts = points.reshape(-1, 3)
+    R, t, K = np.asarray(camera.R, float), np.asarray(camera.t, float), np.asarray(camera.K, float)
+    dist = np.asarray(camera.dist, float)
+    if np.any(dist != 0):
+        rvec, _ = cv2.Rodrigues(R)
+        uv, _ = cv2.projectPoints(pts, rvec, t, K, dist)
+        return uv.reshape(*shape, 2)
+    cam = pts @ R.T + t
+    uv = (cam / cam[:, 2:3]) @ K.T
+    return uv[:, :2].reshape(*shape, 2)
+
+
+def ray_sphere(origin, directions: Float[np.ndarray, "n 3"], radius: float):
+    """Where rays from ``origin`` meet the sphere of ``radius`` about the world origin.
+
+    Returns:
+        ``(near, far, hit)``: the two points (n, 3) each (equal at the limb) and whether the ray
+        meets the sphere (or misses it by less than ``LIMB_TOLERANCE`` of the radius).
+    """
+    o = np.asarray(origin, float)
+    b = directions @ o
+    c = o @ o - radius * radius
+    disc = b * b - c
+    closest = -b  # the ray's closest approach to O
+    miss = np.sqrt(np.maximum(0.0, -disc))
+    hit = (disc >= 0) | (miss <= LIMB_TOLERANCE * radius)
+    root = np.sqrt(np.maximum(disc, 0.0))
+    s_near, s_far = closest - root, closest + root
+    near = o + s_near[:, None] * directions
+    far = o + s_far[:, None] * directions
+    # At a grazing miss both points are the closest approach, pushed onto the sphere.
+    for pts in (near, far):
+        pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+        pts *= radius
+    hit &= np.minimum(s_near, s_far) > 0
+    return near, far, hit
+
+
+def axis_angles(n: Float[np.ndarray, "n 3"]):
+    """``(alpha, beta)`` of axis directions ``(sin a sin b, -cos a sin b, cos b)``."""
+    n = np.asarray(n, float)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    alpha = np.arctan2(n[..., 0], -n[..., 1])
+    beta = np.arccos(np.clip(n[..., 2], -1.0, 1.0))
+    return alpha, beta
+
+
+def wrap(angle):
+    """Angles to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, float), 2 * np.pi)
+
+
+def _branch_path(cands, valid, spin: int, spin_weight: float = 4.0):
+    """Viterbi over two candidates per frame; returns (choice per valid frame, total cost)."""
+    idx = np.flatnonzero(valid)
+    m = len(idx)
+    choice = np.zeros(m, int)
+    if m == 0:
+        return choice, 0.0
+    alpha, beta = axis_angles(cands[idx])  # (m, 2) each
+    cost = (1.0 - cands[idx[0], :, 2]) * 0.1  # prefer the more upright point at the start
+    back = np.zeros((m, 2), int)
+    for i in range(1, m):
+        gap = idx[i] - idx[i - 1]
+        prev, cur = cands[idx[i - 1]], cands[idx[i]]
+        step = np.sum((prev[:, None, :] - cur[None, :, :]) ** 2, axis=2) / gap  # (from, to)
+        d_alpha = wrap(alpha[i][None, :] - alpha[i - 1][:, None])
+        chord = np.sin(0.5 * (beta[i][None, :] + beta[i - 1][:, None])) * d_alpha
+        against = np.where(spin * d_alpha < 0, chord, 0.0)
+        total = cost[:, None] + step + spin_weight * against * against / gap
+        back[i] = np.argmin(total, axis=0)
+        cost = total[back[i], [0, 1]]
+    choice[-1] = int(np.argmin(cost))
+    best = float(cost[choice[-1]])
+    for i in range(m - 1, 0, -1):
+        choice[i - 1] = back[i, choice[i]]
+    return choice, best
+
+
+def choose_branches(near, far, hit: Bool[np.ndarray, " n"], spin: int | None = None):
+    """Pick near or far per frame (see the module docstring).
+
+    Arguments:
+        near, far: the ray-sphere points per frame (n, 3).
+        hit: frames where the ray meets the sphere.
+        spin: +1 (rotor counter-clockwise seen from above, alpha increasing), -1, or None to infer.
+
+    Returns:
+        ``(points, spin)``: the chosen point per frame (NaN where not hit) and the spin used.
+    """
+    cands = np.stack([near, far], axis=1)
+    if spin is None:
+        paths = {s: _branch_path(cands, hit, s) for s in (1, -1)}
+        spin = min(paths, key=lambda s: paths[s][1])
+        choice = paths[spin][0]
+    else:
+        choice = _branch_path(cands, hit, spin)[0]
+    out = np.full(near.shape, np.nan)
+    idx = np.flatnonzero(hit)
+    out[idx] = cands[idx, choice]
+    return out, int(spin)
+
+
+def unwrap_valid(angle: Float[np.ndarray, " n"], valid: Bool[np.ndarray, " n"]) -> Float[np.ndarray, " n"]:
+    """Unwrap an angle in time over the valid frames (NaN elsewhere); the first lies in (-pi, pi]."""
+    out = np.full(len(angle), np.nan)
+    idx = np.flatnonzero(valid)
+    if idx.size:
+        out[idx] = np.unwrap(wrap(angle[idx]))
+    return out
+
+
+def frame_axes(alpha, beta):
+    """Columns of ``Rz(a) Rx(b)``: the images e1, e2, n of {3}'s axes before the gamma turn."""
+    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
+    e1 = np.stack([ca, sa, np.zeros_like(ca)], axis=-1)
+    e2 = np.stack([-sa * cb, ca * cb, sb], axis=-1)
+    n = np.stack([sa * sb, -ca * sb, cb], axis=-1)
+    return e1, e2, n
+
+
+def body_point(alpha, beta, gamma, r_body: Float[np.ndarray, "3"]) -> Float[np.ndarray, "n 3"]:
+    """World position of a frame-fixed point ``r_body`` ({3}) at Euler angles (a, b, g)."""
+    e1, e2, n = frame_axes(alpha, beta)
+    rho, phi0, z = np.hypot(r_body[0], r_body[1]), np.arctan2(r_body[1], r_body[0]), r_body[2]
+    phase = np.asarray(gamma, float)[..., None] + phi0
+    return z * n + rho * (np.cos(phase) * e1 + np.sin(phase) * e2)
+
+
+def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[np.ndarray, "3"],
+               valid: Bool[np.ndarray, " n"], max_residual_px: float = RING_MAX_RESIDUAL_PX):
+    """Gamma per frame from the ring marker's pixel, given alpha and beta.
+
+    Arguments:
+        camera: the camera.
+        uv: the ring marker's pixels (n, 2).
+        alpha, beta: the frame's angles (n,).
+        r_body: the ring marker's position in {3}, m.
+        valid: frames with a trusted ring pixel and valid alpha, beta.
+        max_residual_px: a frame whose pixel lies farther than this from the predicted circle is
+            dropped (the ring marker is not where the tip says the frame is).
+
+    Returns:
+        ``(gamma, residual_px, ok)``: gamma wrapped to (-pi, pi] (NaN where not ok), the distance
+        from the pixel to the projected circle, and the frames kept.
+    """
+    n = len(uv)
+    gamma = np.full(n, np.nan)
+    resid = np.full(n, np.nan)
+    idx = np.flatnonzero(valid)
+    if idx.size == 0:
+        return gamma, resid, np.zeros(n, bool)
+    grid = np.linspace(-np.pi, np.pi, GAMMA_GRID, endpoint=False)
+    a, b = np.asarray(alpha)[idx], np.asarray(beta)[idx]
+    pts = body_point(a[:, None], b[:, None], grid[None, :], r_body)  # (m, G, 3)
+    err = np.sum((project(camera, pts) - uv[idx][:, None, :]) ** 2, axis=2)  # (m, G)
+    # The two deepest local minima on the circular grid.
+    is_min = (err <= np.roll(err, 1, axis=1)) & (err <= np.roll(err, -1, axis=1))
+    ranked = np.argsort(np.where(is_min, err, np.inf), axis=1)[:, :2]
+    cands = grid[ranked]  # (m, 2)
+    cand_err = np.take_along_axis(err, ranked, axis=1)
+    cands, cand_res = _refine_gamma(camera, uv[idx], a, b, cands, r_body)
+    cand_res = np.where(np.isfinite(np.take_along_axis(np.where(is_min, err, np.inf), ranked, axis=1)),
+                        cand_res, np.inf)
+    best = np.argmin(cand_res, axis=1)
+    chosen = cands[np.arange(len(idx)), best]
+    res = cand_res[np.arange(len(idx)), best]
+    # Two near-equal minima: take the one nearer the prediction from the previous frames.
+    ambiguous = np.abs(cand_res[:, 0] - cand_res[:, 1]) < 1.0
+    prev = []
+    for i in range(len(idx)):
+        if ambiguous[i] and len(prev) >= 1:
+            (k1, g1) = prev[-1]
+            rate = 0.0
+            if len(prev) >= 2:
+                (k0, g0) = prev[-2]
+                rate = wrap(g1 - g0) / (k1 - k0)
+            pred = g1 + rate * (idx[i] - k1)
+            j = int(np.argmin(np.abs(wrap(cands[i] - pred))))
+            chosen[i], res[i] = cands[i, j], cand_res[i, j]
+        if res[i] <= max_residual_px:
+            prev.append((idx[i], chosen[i]))
+    ok_local = res <= max_residual_px
+    gamma[idx[ok_local]] = wrap(chosen[ok_local])
+    resid[idx] = res
+    ok = np.zeros(n, bool)
+    ok[idx[ok_local]] = True
+    return gamma, resid, ok
+
+
+def _refine_gamma(camera, uv, a, b, cands, r_body, iterations: int = 4, h: float = 1e-4):
+    """Gauss-Newton on gamma for each candidate; returns (gammas, pixel residuals)."""
+    g = cands.copy()
+    aa, bb = a[:, None], b[:, None]
+    for _ in range(iterations):
+        p0 = project(camera, body_point(aa, bb, g, r_body))
+        p1 = project(camera, body_point(aa, bb, g + h, r_body))
+        jac = (p1 - p0) / h  # (m, 2, 2)
+        r = uv[:, None, :] - p0
+        denom = np.sum(jac * jac, axis=2)
+        step = np.where(denom > 0, np.sum(jac * r, axis=2) / np.maximum(denom, 1e-30), 0.0)
+        g = g + np.clip(step, -0.3, 0.3)
+    p = project(camera, body_point(aa, bb, g, r_body))
+    res = np.linalg.norm(uv[:, None, :] - p, axis=2)
+    return g, res

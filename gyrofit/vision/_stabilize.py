@@ -1,0 +1,191 @@
+"""Camera shake from the static background, so that marker positions refer to one steady camera.
+
+A hand-held (or merely bumped) camera moves the whole picture by a fraction of a pixel to a few
+pixels from frame to frame; at the top view's ~30 px tip circle that alone is a degree of alpha.
+The toy moves, the floor and the support do not: each frame is registered to a reference frame on
+the static background's edge pixels by Gauss-Newton (Lucas-Kanade with the reference's gradients,
+a rigid image motion ``p -> c + A(theta) (p - c) + d`` about the image centre ``c``, plus a
+brightness gain and offset for auto-exposure drift).
+
+The true (unshaken) camera is unknown to the extractor, so the shake is taken to average to zero
+over the recording: marker positions are moved from each frame to the *mean* camera position.
+
+The moving region is excluded: pixels that change between frames (the toy, found in the first
+pass over the video) and a disc about each marker track, both dilated.
+"""
+
+from __future__ import annotations
+
+import cv2
+import equinox as eqx
+import numpy as np
+from jaxtyping import Bool, Float
+
+REGISTRATION_BLUR = 1.0  # Gaussian sigma (px) on reference and frames: less noise, smoother gradients
+MAX_POINTS = 6000
+MOTION_SCALE = 4  # the moving-region mask is built at 1/4 resolution
+MOTION_THRESHOLD = 10.0  # grey levels of change (after removing the frame's overall drift)
+MAX_ITERATIONS = 6
+CONVERGED_PX = 2e-3
+
+
+class MotionMask:
+    """Accumulates, frame by frame, where the picture changes (the toy) at reduced resolution."""
+
+    def __init__(self, width: int, height: int):
+        self.size = (max(1, width // MOTION_SCALE), max(1, height // MOTION_SCALE))
+        self.full = (width, height)
+        self.first = None
+        self.changed = np.zeros(self.size[::-1], np.float32)
+
+    def update(self, gray: np.ndarray) -> None:
+        small = cv2.resize(gray, self.size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        if self.first is None:
+            self.first = small
+            return
+        diff = small - self.first
+        diff -= np.median(diff[::4, ::4])  # auto-exposure drift is not motion
+        np.maximum(self.changed, np.abs(diff), out=self.changed)
+
+    def moving(self, dilate_px: int = 10) -> Bool[np.ndarray, "h w"]:
+        """Full-resolution mask of the pixels that moved, dilated by about ``dilate_px``."""
+        small = (self.changed > MOTION_THRESHOLD).astype(np.uint8)
+        r = max(1, int(round(dilate_px / MOTION_SCALE)))
+        small = cv2.dilate(small, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+        return cv2.resize(small, self.full, interpolation=cv2.INTER_NEAREST).astype(bool)
+
+
+def rigid_warp(points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, "3"], center) -> Float[np.ndarray, "n 2"]:
+    """``c + A(theta) (p - c) + d`` for ``shake = (dx, dy, theta)`` (theta in radians, image axes)."""
+    dx, dy, theta = shake
+    c, s = np.cos(theta), np.sin(theta)
+    rel = np.asarray(points, float) - center
+    return np.stack([c * rel[..., 0] - s * rel[..., 1] + center[0] + dx,
+                     s * rel[..., 0] + c * rel[..., 1] + center[1] + dy], axis=-1)
+
+
+def rigid_unwarp(points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, "3"], center) -> Float[np.ndarray, "n 2"]:
+    """The inverse of :func:`rigid_warp`."""
+    dx, dy, theta = shake
+    c, s = np.cos(theta), np.sin(theta)
+    rel = np.asarray(points, float) - center - np.array([dx, dy])
+    return np.stack([c * rel[..., 0] + s * rel[..., 1] + center[0],
+                     -s * rel[..., 0] + c * rel[..., 1] + center[1]], axis=-1)
+
+
+def prepare_gray(frame: np.ndarray) -> np.ndarray:
+    gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    return cv2.GaussianBlur(gray, (0, 0), REGISTRATION_BLUR).astype(np.float32)
+
+
+class BackgroundRegistration:
+    """Registers frames to a reference on its static edge pixels.
+
+    Arguments:
+        reference: the reference frame (BGR).
+        static: True where the scene does not move.
+        seed: seed of the subsampling of edge pixels (deterministic results).
+    """
+
+    def __init__(self, reference: np.ndarray, static: Bool[np.ndarray, "h w"], seed: int = 0):
+        ref = prepare_gray(reference)
+        h, w = ref.shape
+        self.center = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+        gx = cv2.Sobel(ref, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(ref, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        mag = np.hypot(gx, gy)
+        border = 4
+        usable = static.copy()
+        usable[:border], usable[-border:], usable[:, :border], usable[:, -border:] = False, False, False, False
+        vals = mag[usable]
+        self.n_static = int(usable.sum())
+        if vals.size == 0:
+            self.ok = False
+            return
+        threshold = max(0.5, np.percentile(vals, 80))
+        ys, xs = np.nonzero(usable & (mag >= threshold))
+        if xs.size > MAX_POINTS:
+            pick = np.random.default_rng(seed).choice(xs.size, MAX_POINTS, replace=False)
+            ys, xs = ys[pick], xs[pick]
+        self.points = np.stack([xs, ys], axis=1).astype(np.float64)
+        self.ref_values = ref[ys, xs].astype(np.float64)
+        rx, ry = gx[ys, xs].astype(np.float64), gy[ys, xs].astype(np.float64)
+        rel = self.points - self.center
+        self.J = np.stack([rx, ry, -rx * rel[:, 1] + ry * rel[:, 0], -self.ref_values, -np.ones_like(rx)], axis=1)
+        H = self.J.T @ self.J
+        self.ok = xs.size >= 50 and np.linalg.cond(H) < 1e14
+        if not self.ok:
+            return
+        self.H_inv = np.linalg.inv(H)
+        # Expected precision for a grey-level noise of 1 (scales with the actual noise).
+        self.unit_std = np.sqrt(np.diag(self.H_inv)[:3])
+        self._mapx = np.empty((1, len(xs)), np.float32)
+        self._mapy = np.empty((1, len(xs)), np.float32)
+
+    def register(self, frame: np.ndarray, initial: Float[np.ndarray, "3"] | None = None):
+        """Estimate the frame's motion against the reference.
+
+        Returns:
+            ``(shake, residual_std)``: ``shake = (dx, dy, theta)`` mapping reference pixels to
+            this frame's pixels, and the RMS grey-level residual (NaN if it failed).
+        """
+        gray = prepare_gray(frame)
+        q = np.zeros(5)
+        if initial is not None:
+            q[:3] = initial
+        for _ in range(MAX_ITERATIONS):
+            moved = rigid_warp(self.points, q[:3], self.center)
+            self._mapx[0] = moved[:, 0]
+            self._mapy[0] = moved[:, 1]
+            sampled = cv2.remap(gray, self._mapx, self._mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+            r = sampled.astype(np.float64) - (1.0 + q[3]) * self.ref_values - q[4]
+            step = -self.H_inv @ (self.J.T @ r)
+            q += step
+            if abs(step[0]) < CONVERGED_PX and abs(step[1]) < CONVERGED_PX and abs(step[2]) * 300 < CONVERGED_PX:
+                break
+        if not np.all(np.isfinite(q)) or np.hypot(q[0], q[1]) > 50:
+            return np.full(3, np.nan), np.nan
+        return q[:3].copy(), float(np.sqrt(np.mean(r * r)))
+
+
+class Stabilization(eqx.Module):
+    """Each frame's estimated camera motion and how to undo it.
+
+    Attributes:
+        shake: ``(dx, dy, theta)`` per frame relative to the *mean* camera (px, px, rad); zeros
+            where registration was off or failed.
+        center: the rotation centre (the image centre), px.
+        registered: frames whose registration succeeded.
+        enabled: False when the background had too little texture (no correction applied).
+        precision_px: expected one-frame standard error of the shift, px (NaN if disabled).
+    """
+
+    shake: Float[np.ndarray, "n 3"]
+    center: Float[np.ndarray, "2"]
+    registered: Bool[np.ndarray, " n"]
+    enabled: bool = eqx.field(static=True)
+    precision_px: float = eqx.field(static=True)
+
+    def steady(self, xy: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"]:
+        """Marker pixels moved from each frame to the mean camera (NaN stays NaN)."""
+        if not self.enabled:
+            return np.asarray(xy, float)
+        out = np.empty_like(np.asarray(xy, float))
+        for k in range(len(xy)):
+            out[k] = rigid_unwarp(xy[k], self.shake[k], self.center)
+        return out
+
+
+def no_stabilization(n: int, width: int, height: int) -> Stabilization:
+    return Stabilization(shake=np.zeros((n, 3)), center=np.array([(width - 1) / 2, (height - 1) / 2]),
+                         registered=np.zeros(n, bool), enabled=False, precision_px=float("nan"))
+
+
+def relative_to_mean(raw: Float[np.ndarray, "n 3"], ok: Bool[np.ndarray, " n"], center, residual_std: float,
+                     unit_std: Float[np.ndarray, "3"]) -> Stabilization:
+    """Re-express per-frame motions (against a reference frame) against the mean camera."""
+    mean = np.mean(raw[ok], axis=0)
+    shake = np.where(ok[:, None], raw - mean, 0.0)
+    precision = float(residual_std * np.hypot(unit_std[0], unit_std[1]) / np.sqrt(2))
+    return Stabilization(shake=shake, center=np.asarray(center, float), registered=ok.copy(), enabled=True,
+                         precision_px=precision)
