@@ -34,6 +34,7 @@ from ._uncertainty import gauss_newton_covariance, identifiability_warnings
 METHODS = ("lm", "lbfgs")
 FIT_RTOL = 1e-8  # solver tolerances inside the fit: far below the video's angle noise
 FIT_MAX_STEPS = 20_000
+SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
 
 
 @dataclasses.dataclass
@@ -125,6 +126,18 @@ def _split(problem):
 
 
 @eqx.filter_jit
+def _screen(starts, space, dynamic, max_steps):
+    """The cost at every start, from one batched forward solve (no derivatives)."""
+    problem = {**dynamic, "max_steps": max_steps}
+
+    def cost(theta):
+        r = residuals(theta, space, problem)
+        return 0.5 * r @ r
+
+    return jax.vmap(cost)(starts)
+
+
+@eqx.filter_jit
 def _solve_lm(starts, space, dynamic, max_steps, max_iterations):
     """All starts under vmap, then the predicted angles of each: one compiled program."""
     problem = {**dynamic, "max_steps": max_steps}
@@ -184,7 +197,8 @@ def fit(
     *,
     fit_names=DEFAULT_FIT,
     fixed: dict[str, float] | None = None,
-    starts: int = 4,
+    starts: int = 8,
+    refine: int = 2,
     method: str = "lm",
     sigma_deg: dict[str, float] | None = None,
     max_iterations: int = 40,
@@ -209,7 +223,9 @@ def fit(
         params: the gyroscope; default :func:`gyrofit.load_params` ().
         fit_names: the quantities to fit (names as in the CSVs).
         fixed: values for unfitted quantities that override the defaults above.
-        starts: number of starts solved together under ``jax.vmap``.
+        starts: number of starts; their costs are screened together under ``jax.vmap`` and the
+            best ``refine`` of them are optimised together under ``jax.vmap``.
+        refine: how many screened starts to optimise.
         method: ``"lm"`` (Levenberg–Marquardt, forward mode) or ``"lbfgs"`` (optax, reverse mode).
         sigma_deg: expected measurement noise per angle (weights), degrees.
         max_iterations: per start.
@@ -257,8 +273,17 @@ def fit(
     space = FitSpace.around(names, guess)
     problem = _problem(data, params, guess, sigma, rtol, atol)
     dynamic, max_steps = _split(problem)
-    thetas = jnp.asarray(start_points(starts, n_unknowns))
-    bar.set_postfix_str(f"{starts} starts, {method}")
+    if refine < 1:
+        raise InputError(f"refine must be >= 1, got {refine}")
+    candidates = jnp.asarray(start_points(starts, n_unknowns))
+    screened = np.asarray(_screen(candidates, space, dynamic, max_steps))
+    order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))[: min(refine, starts)]
+    # A start far worse than the best is in another basin; refining it only makes the batch wait
+    # for its slow descent. Its slot repeats the best start (the batch keeps one compiled size).
+    far = screened[order] > SCREEN_MARGIN * screened[order[0]]
+    order = np.where(far, order[0], order)
+    thetas = candidates[jnp.asarray(order)]
+    bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {method}")
     bar.update(1)
     solve = _solve_lm if method == "lm" else _solve_lbfgs
     out, costs, jacobians, residual_vectors, predictions = solve(
@@ -295,7 +320,7 @@ def fit(
     if not np.isfinite(costs[best]):
         reason = "every start failed: the simulation did not finish for any of them"
     elif not converged:
-        stalled = bool(np.asarray(getattr(out, "stalled", np.zeros(starts, bool)))[best])
+        stalled = bool(np.asarray(getattr(out, "stalled", np.zeros(len(order), bool)))[best])
         reason = (
             "no step reduced the cost any further before the stopping test passed"
             if stalled
@@ -335,8 +360,10 @@ def fit(
         predicted=predicted,
         method=method,
         starts=[
-            {"cost": float(c), "converged": bool(cv), "iterations": int(it)}
-            for c, cv, it in zip(costs, start_converged, np.asarray(out.iterations))
+            {"start": int(i), "screened_cost": float(screened[i]), "refined": j is not None,
+             **({"cost": float(costs[j]), "converged": bool(start_converged[j]),
+                 "iterations": int(np.asarray(out.iterations)[j])} if j is not None else {})}
+            for i, j in ((i, (list(order).index(i) if i in set(order) else None)) for i in range(starts))
         ],
         sigma_deg=sigma,
     )

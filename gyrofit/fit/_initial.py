@@ -43,7 +43,12 @@ def initial_guess(data: FitData, params: GyroParams, fixed: dict[str, float] | N
     fixed = dict(fixed or {})
     t = data.t
     ma, mb, mg = data.mask_alpha, data.mask_beta, data.mask_gamma
-    precession = _slope(t[ma], data.alpha[ma])
+    # The precession rate at release: the slope at t0 of a parabola through alpha(t), so that a
+    # long record whose precession speeds up (friction) still starts from the right rate.
+    t_alpha = t[ma] - t[0]
+    precession = (
+        float(np.polyfit(t_alpha, data.alpha[ma], 2)[1]) if t_alpha[-1] > 3.0 else _slope(t_alpha, data.alpha[ma])
+    )
     if abs(precession) < 1e-3:
         raise InputError(
             f"{data.source or 'observations'}: alpha barely moves ({precession:.2g} rad/s): no "
