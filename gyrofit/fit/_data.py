@@ -96,14 +96,20 @@ def read_observations(path: str | os.PathLike, view: str = "unknown") -> FitData
 
 
 def from_observations(observations, source: str = "") -> FitData:
-    """Adapt an observations object from :func:`gyrofit.vision.extract` (or anything with
-    ``t``, ``alpha``, ``beta``, ``gamma`` and ``valid`` arrays, and optionally ``view``)."""
+    """Adapt the observations of :func:`gyrofit.vision.extract` (``t``, ``alpha``, ``beta``,
+    ``gamma`` with ``valid_alpha``/``valid_beta``/``valid_gamma``, ``view``, ``metadata``)."""
+
+    def measured(name):
+        values = np.asarray(getattr(observations, name), dtype=float)
+        valid = getattr(observations, f"valid_{name}", None)
+        return values if valid is None else np.where(np.asarray(valid, bool), values, np.nan)
+
+    metadata = getattr(observations, "metadata", {}) or {}
     return fit_data(
         np.asarray(observations.t),
-        np.asarray(observations.alpha),
-        getattr(observations, "beta", None),
-        getattr(observations, "gamma", None),
-        getattr(observations, "valid", None),
+        measured("alpha"),
+        measured("beta"),
+        measured("gamma"),
         view=str(getattr(observations, "view", "unknown") or "unknown"),
-        source=source or str(getattr(observations, "source", "") or ""),
+        source=source or str(metadata.get("video", "") or ""),
     )
