@@ -35,6 +35,8 @@ METHODS = ("lm", "lbfgs")
 FIT_RTOL = 1e-8  # solver tolerances inside the fit: far below the video's angle noise
 FIT_MAX_STEPS = 20_000
 SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
+CONTINUATION_SPAN = 8.0  # s: longer records are fitted over windows doubling up to the whole
+FIRST_WINDOW = 2.0  # s: the first window of a continuation
 
 
 @dataclasses.dataclass
@@ -275,8 +277,22 @@ def fit(
     dynamic, max_steps = _split(problem)
     if refine < 1:
         raise InputError(f"refine must be >= 1, got {refine}")
+    # Continuation for long records: the wrapped residuals of a many-turn record are full of
+    # local minima, so fit the first part, then twice as much, and so on, each stage starting
+    # where the last ended. Windows are masks, so one compiled solver serves every stage.
+    span = float(data.t[-1] - data.t[0])
+    windows = [span]
+    if span > CONTINUATION_SPAN:
+        while windows[0] > FIRST_WINDOW:
+            windows.insert(0, windows[0] / 2)
+    full_masks = {n: dynamic[f"mask_{n}"] for n in ANGLE_NAMES}
+
+    def windowed(limit):
+        inside = jnp.asarray(data.t - data.t[0] <= limit + 1e-9)
+        return {**dynamic, **{f"mask_{n}": full_masks[n] & inside for n in ANGLE_NAMES}}
+
     candidates = jnp.asarray(start_points(starts, n_unknowns))
-    screened = np.asarray(_screen(candidates, space, dynamic, max_steps))
+    screened = np.asarray(_screen(candidates, space, windowed(windows[0]), max_steps))
     order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))[: min(refine, starts)]
     # A start far worse than the best is in another basin; refining it only makes the batch wait
     # for its slow descent. Its slot repeats the best start (the batch keeps one compiled size).
@@ -286,9 +302,13 @@ def fit(
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {method}")
     bar.update(1)
     solve = _solve_lm if method == "lm" else _solve_lbfgs
-    out, costs, jacobians, residual_vectors, predictions = solve(
-        thetas, space, dynamic, max_steps, jnp.asarray(max_iterations, jnp.int32)
-    )
+    for stage, limit in enumerate(windows):
+        out, costs, jacobians, residual_vectors, predictions = solve(
+            thetas, space, windowed(limit), max_steps, jnp.asarray(max_iterations, jnp.int32)
+        )
+        if stage + 1 < len(windows):
+            finite = np.where(np.isfinite(np.asarray(costs)), np.asarray(costs), np.inf)
+            thetas = jnp.broadcast_to(out.theta[int(np.argmin(finite))], thetas.shape)
     costs = np.asarray(costs)
     start_converged = np.asarray(out.converged)
     costs = np.where(np.isfinite(costs), costs, np.inf)

@@ -19,6 +19,16 @@ def _slope(t, values):
     return float(a)
 
 
+def _rate_at_start(t, values, window_s: float = 1.0) -> float:
+    """The rate near release: a straight line through the first ``window_s`` of the record
+    (at least 10 samples). Friction makes rates drift over a long record, and the frame's spin
+    can change within a second, so a fit over the whole record would start in the wrong basin."""
+    inside = (t - t[0]) <= window_s
+    if inside.sum() < 10:
+        inside = np.arange(t.size) < 10
+    return _slope(t[inside], values[inside])
+
+
 def _first_value(t, values, window: int = 8) -> float:
     """The value at the first sample, from a straight line through the first ``window`` samples:
     steadier than one noisy frame."""
@@ -43,12 +53,7 @@ def initial_guess(data: FitData, params: GyroParams, fixed: dict[str, float] | N
     fixed = dict(fixed or {})
     t = data.t
     ma, mb, mg = data.mask_alpha, data.mask_beta, data.mask_gamma
-    # The precession rate at release: the slope at t0 of a parabola through alpha(t), so that a
-    # long record whose precession speeds up (friction) still starts from the right rate.
-    t_alpha = t[ma] - t[0]
-    precession = (
-        float(np.polyfit(t_alpha, data.alpha[ma], 2)[1]) if t_alpha[-1] > 3.0 else _slope(t_alpha, data.alpha[ma])
-    )
+    precession = _rate_at_start(t[ma] - t[0], data.alpha[ma])
     if abs(precession) < 1e-3:
         raise InputError(
             f"{data.source or 'observations'}: alpha barely moves ({precession:.2g} rad/s): no "
@@ -72,12 +77,13 @@ def initial_guess(data: FitData, params: GyroParams, fixed: dict[str, float] | N
         omega_z = fixed["gamma_dot"] + alpha_dot0 * np.cos(beta0)
     elif mg.sum() >= 3:
         # With alpha_dot ~ Omega on average, gamma_dot ~ w_z - Omega cos(beta); w_z is conserved.
-        omega_z = _slope(t[mg], data.gamma[mg]) + precession * np.cos(beta0)
+        omega_z = _rate_at_start(t[mg] - t[0], data.gamma[mg]) + precession * np.cos(beta0)
     else:
         omega_z = 0.0  # no ring marker: the frame's spin is not seen (the fit warns)
     gamma0 = _first_value(t[mg], data.gamma[mg]) if mg.any() else 0.0
     gamma_dot0 = omega_z - alpha_dot0 * np.cos(beta0)
     delta_dot0 = (H_axial - (I_fz + I_rz) * omega_z) / I_rz
+    bearing, pivot = _friction_guess(data, params, precession, H_axial, omega_z, delta_dot0)
     guess = {
         "alpha": _first_value(t[ma], data.alpha[ma]),
         "beta": beta0,
@@ -89,9 +95,34 @@ def initial_guess(data: FitData, params: GyroParams, fixed: dict[str, float] | N
         "delta_dot": float(delta_dot0),
         "t_offset": 0.0,
         "L": float(params.L),
-        "bearing_damping": float(params.bearing_damping),
-        "pivot_damping": float(params.pivot_damping),
+        "bearing_damping": bearing,
+        "pivot_damping": pivot,
     }
     guess.update(fixed)
     guess["precession_rate"] = precession
     return guess
+
+
+def _friction_guess(data, params, precession, H_axial, omega_z, delta_dot):
+    """Friction coefficients that explain how the precession and the frame's spin drift.
+
+    The ball joint's friction drains the axial momentum (-c_p w_z), so the precession speeds up:
+    dH_a/dt / H_a = -dOmega/dt / Omega. The bearing's friction drives the frame's spin against
+    the joint's: c_b delta_dot = c_p w_z + I_fz dw_z/dt. Without a drift both are 0 (the params'
+    own values are kept when the record is too short to tell).
+    """
+    t = data.t - data.t[0]
+    ma, mg = data.mask_alpha, data.mask_gamma
+    if t[ma][-1] - t[ma][0] <= 3.0:
+        return float(params.bearing_damping), float(params.pivot_damping)
+    c2, c1, _ = np.polyfit(t[ma], data.alpha[ma], 2)
+    omega_dot = 2 * c2  # d(precession rate)/dt
+    pivot = 0.0
+    if abs(omega_z) > 1e-3:
+        pivot = max(0.0, float(H_axial * (omega_dot / precession) / omega_z))
+    spin_dot = 0.0
+    if mg.sum() >= 10:
+        g2, _, _ = np.polyfit(t[mg], data.gamma[mg], 2)
+        spin_dot = 2 * g2
+    bearing = max(0.0, float((pivot * omega_z + float(params.I_frame[2]) * spin_dot) / delta_dot))
+    return bearing, pivot
