@@ -65,7 +65,14 @@ def test_hidden_frames_and_no_ring(params):
     truth = np.asarray(CASES["slow_ccw"])
     data = observe(truth, params, ring=False, hidden=range(20, 35))
     result = gf.fit(data, params, progress=False)
-    assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.02)
+    # Without the ring only the axial angular momentum is seen: frame and rotor spin trade off.
+    I_fz, I_rz = float(params.I_frame[2]), float(params.I_rotor[2])
+
+    def axial_momentum(gamma_dot, delta_dot):  # alpha_dot0 = 0, so omega_z = gamma_dot
+        return I_fz * gamma_dot + I_rz * (gamma_dot + delta_dot)
+
+    fitted = axial_momentum(result.fitted["gamma_dot"], result.fitted["delta_dot"])
+    assert fitted == pytest.approx(axial_momentum(truth[6], truth[7]), rel=0.005)
     assert any("gamma_dot is not identifiable without the ring marker" in w for w in result.warnings)
     assert "gamma" not in result.rmse_deg
 
@@ -115,3 +122,23 @@ def test_csv_with_missing_columns(tmp_path):
     path.write_text("t,alpha\n0,0\n")
     with pytest.raises(gyrofit.InputError, match="lacks column"):
         gf.read_observations(path)
+
+
+@pytest.mark.slow
+def test_friction_from_a_long_record(params):
+    # 30 s with bearing and pivot friction: the rotor slows, the frame spins up, the precession
+    # speeds up. The fit starts its friction guesses from those drifts (experiments/
+    # fit_dissipation.py does the same on a rendered video).
+    truth = params.replace(bearing_damping=2.7e-7, pivot_damping=1e-5)
+    x0 = jnp.array([1.0, math.radians(4.0), 0.5, 0.0, 0.0, 0.0, 4.0, 400.0])
+    ts = np.arange(450) / 15.0
+    ys = np.asarray(gyrofit.simulate(x0, jnp.asarray(ts), truth).ys)
+    rng = np.random.default_rng(1)
+    noisy = [ys[:, i] + rng.normal(0, math.radians(s), ts.size) for i, s in ((0, 0.3), (1, 0.2), (2, 1.0))]
+    data = gf.fit_data(ts, *noisy, view="top")
+    result = gf.fit(data, params, fit_names=gf.DEFAULT_FIT + ("bearing_damping", "pivot_damping"),
+                    progress=False)
+    assert result.converged, result.reason
+    assert result.fitted["bearing_damping"] == pytest.approx(2.7e-7, rel=0.05)
+    assert result.fitted["pivot_damping"] == pytest.approx(1e-5, rel=0.1)
+    assert result.fitted["delta_dot"] == pytest.approx(400.0, rel=0.01)
