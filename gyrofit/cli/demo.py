@@ -1,40 +1,81 @@
-"""``gyrofit demo``: the study's four Table 2.1 runs, summarised in one table."""
+"""``gyrofit demo``: the study's Stage 2, automated, on the four recordings in data/videos.
+
+Each recording is extracted with OpenCV and fitted; the table sets the fitted initial conditions
+(with standard errors) beside the study's hand-tuned Table 2.1 and the recordings' ground truth.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import pathlib
+import sys
 
-import jax.numpy as jnp
+import numpy as np
 
+from .._data import data_path
+from .._errors import InputError
 from .._params import load_params
-from .._presets import PRESET_NAMES, preset, preset_view
-from .._simulate import simulate, summarize
+from .._presets import PRESET_NAMES, preset
+from ..fit import fit_video, write_fit_outputs
+
+# The study tuned alpha_dot as well as beta, gamma_dot and delta_dot (its cw_top row starts at
+# alpha_dot = 2 rad/s), so the demo fits it too; see the README on why it trades off with gamma_dot.
+DEMO_FIT = ("beta", "alpha_dot", "gamma_dot", "delta_dot")
+ROWS = (("beta", "beta (deg)", math.degrees), ("alpha_dot", "alpha_dot (rad/s)", float),
+        ("gamma_dot", "gamma_dot (rad/s)", float), ("delta_dot", "delta_dot (rad/s)", float))
+INDEX = {"beta": 1, "alpha_dot": 4, "gamma_dot": 6, "delta_dot": 7}
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "demo",
-        help="simulate the study's four Table 2.1 runs and print a summary table",
-        description="Simulate the four initial conditions of the study's Table 2.1 for 7 s and "
-        "print the mean precession rate, the tilt range and the conservation checks.",
+        help="extract and fit the study's four recordings; compare with Table 2.1",
+        description="The study's Stage 2, automated: extract the angles from the four recordings "
+        "in data/videos, fit beta, alpha_dot, gamma_dot and delta_dot, and print them with "
+        "standard errors beside the study's Table 2.1 and the recordings' ground truth. Plots "
+        "and fit.json files go to --out.",
     )
+    parser.add_argument("--out", default="gyrofit-demo", metavar="DIR",
+                        help="folder for the plots and fit.json files (default ./gyrofit-demo)")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    out = pathlib.Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {str(out)!r} exists and is not a folder")
     params = load_params()
-    ts = jnp.linspace(0.0, 7.0, 234)
-    header = (
-        f"{'preset':<10} {'view':<6} {'precession rad/s':>17} {'beta min deg':>13} "
-        f"{'beta max deg':>13} {'energy drift':>13} {'Lz drift':>10}"
-    )
+    rows, failed = [], []
+    for name in PRESET_NAMES:
+        video = data_path(f"videos/{name}.mp4")
+        if not video.is_file():
+            raise InputError(f"the demo recording {str(video)!r} is missing from the installation")
+        print(f"{name}: extracting and fitting {video.name} ...", file=sys.stderr)
+        result, _ = fit_video(video, params, fit_names=DEMO_FIT, progress=False)
+        write_fit_outputs(result, out / name)
+        truth = np.asarray(json.loads(video.with_suffix(".json").read_text())["truth"][0])
+        rows.append((name, result, np.asarray(preset(name)), truth))
+        if not result.converged:
+            failed.append(f"{name}: {result.reason}")
+
+    header = f"{'recording':<10} {'quantity':<18} {'fitted ± stderr':>22} {'Table 2.1':>10} {'truth':>10}"
     print(header)
     print("-" * len(header))
-    for name in PRESET_NAMES:
-        s = summarize(simulate(preset(name), ts, params))
-        print(
-            f"{name:<10} {preset_view(name):<6} {s['mean_precession_rate']:>+17.4f} "
-            f"{s['beta_min_deg']:>13.3f} {s['beta_max_deg']:>13.3f} "
-            f"{s['energy_drift']:>13.1e} {s['angular_momentum_drift']:>10.1e}"
-        )
+    for name, result, table, truth in rows:
+        for key, label, to_unit in ROWS:
+            value, err = to_unit(result.fitted[key]), result.stderr[key]
+            err = math.degrees(err) if key == "beta" else err
+            print(f"{name:<10} {label:<18} {value:>12.4f} ± {err:<7.2g} "
+                  f"{to_unit(table[INDEX[key]]):>10.4f} {to_unit(truth[INDEX[key]]):>10.4f}")
+        rmse = ", ".join(f"{k} {v:.2f}°" for k, v in result.rmse_deg.items())
+        print(f"{'':<10} {'residual RMS':<18} {rmse}; {'converged' if result.converged else 'NOT converged'}")
+    print(f"plots and fit.json files in {out}/")
+    print("note: alpha_dot and gamma_dot trade off (the data fix alpha_dot cos(beta) + gamma_dot, the "
+          "frame's axial spin, much better than each); see README")
+    if failed:
+        for line in failed:
+            print(f"gyrofit demo: not converged: {line}", file=sys.stderr)
+        return 3
     return 0
