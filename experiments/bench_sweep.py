@@ -55,6 +55,9 @@ import gyrofit  # noqa: E402
 from gyrofit._simulate import body_state  # noqa: E402
 from gyrofit.sweep import SweepGrid, batch_inputs, make_axis, parse_axis, plan_chunk, run_sweep  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_simulate import mujoco_model  # noqa: E402  (the same MJCF model in both benchmarks)
+
 FALL_DEG = 60.0
 TOL = 1e-7
 
@@ -129,30 +132,6 @@ def mujoco_point(model, y0, t_end, cos_fall, timestep=1e-4, check=0.01):
         if 1 - 2 * (x * x + y * y) <= cos_fall:
             return True, (k + 1) * check
     return False, math.nan
-
-
-def mujoco_model(params):
-    import mujoco
-
-    I_f, I_r = np.asarray(params.I_frame), np.asarray(params.I_rotor)
-    L = float(params.L)
-    xml = f"""
-    <mujoco>
-      <option gravity="0 0 {-float(params.g)}" integrator="RK4" timestep="1e-4">
-        <flag contact="disable" constraint="disable"/>
-      </option>
-      <worldbody>
-        <body name="frame">
-          <joint name="pivot" type="ball" pos="0 0 0" damping="0"/>
-          <inertial pos="0 0 {L}" mass="{float(params.m_frame)}" diaginertia="{I_f[0]} {I_f[1]} {I_f[2]}"/>
-          <body name="rotor" pos="0 0 {L}">
-            <joint name="bearing" type="hinge" axis="0 0 1" damping="0"/>
-            <inertial pos="0 0 0" mass="{float(params.m_rotor)}" diaginertia="{I_r[0]} {I_r[1]} {I_r[2]}"/>
-          </body>
-        </body>
-      </worldbody>
-    </mujoco>"""
-    return mujoco.MjModel.from_xml_string(xml)
 
 
 def time_loop(name, run_point, indices, y0s, sweep_fell, sweep_t_fall, n_total):
