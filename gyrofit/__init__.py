@@ -33,6 +33,18 @@ from ._simulate import (  # noqa: E402
 
 __version__ = "0.1.0"
 
+_SUBPACKAGES = ("render", "vision", "fit", "sweep")
+
+
+def __getattr__(name):
+    # gyrofit.render, gyrofit.vision, gyrofit.fit, gyrofit.sweep on first use: `import gyrofit`
+    # stays light (no OpenCV, no matplotlib) for users who only simulate.
+    if name in _SUBPACKAGES:
+        import importlib
+
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'gyrofit' has no attribute {name!r}")
+
 __all__ = [
     "GyroParams",
     "Geometry",
