@@ -46,6 +46,7 @@ from ._markers import (
     reject_jumps,
 )
 from ._observations import Observations
+from ._overlay import check_overlay_path, write_overlay
 from ._stabilize import BackgroundRegistration, Stabilization
 from ._video_reader import VideoInfo, VideoReader, probe_video
 
@@ -63,6 +64,7 @@ __all__ = [
     "VideoReader",
     "auto_marker_colors",
     "automatic_top_calibration",
+    "check_overlay_path",
     "axis_angles",
     "camera_from_dict",
     "choose_branches",
@@ -83,4 +85,5 @@ __all__ = [
     "top_camera",
     "unwrap_valid",
     "wrap",
+    "write_overlay",
 ]

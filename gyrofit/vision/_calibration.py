@@ -522,27 +522,44 @@ def centring_offset(camera, ell: float, tip_uv, valid, spin=None, max_offset_px:
     pts, hit, spin = tip_points(camera, ell, tip_uv, valid, spin)
     if hit.sum() < CENTRING_MIN_FRAMES:
         return np.zeros(2), {"centred": False, "why": f"only {int(hit.sum())} frames"}
-    centre, radius, _, arc = fit_circle(pts[hit, :2])
-    if arc < CENTRING_MIN_ARC_RAD:
-        return np.zeros(2), {"centred": False, "why": f"the tip traced {math.degrees(arc):.0f} deg of its circle"}
+    centre, radius, _, arc0 = fit_circle(pts[hit, :2])
 
     def centre_of(offset):
         p, h, _ = tip_points(camera, ell, tip_uv - offset, valid & hit, spin)
+        if h.sum() < max(CENTRING_MIN_FRAMES, 0.8 * hit.sum()):
+            return None  # the offset pushes rays off the sphere
         return fit_circle(p[h, :2])[0]
 
+    failed = np.zeros(2), {"centred": False, "why": "the centring did not converge"}
     offset = np.zeros(2)
     c = centre
-    for _ in range(6):
+    for _ in range(12):
         eps = 1e-2
-        J = np.stack([(centre_of(offset + d) - c) / eps for d in (np.array([eps, 0.0]), np.array([0.0, eps]))], axis=1)
+        cols = [centre_of(offset + d) for d in (np.array([eps, 0.0]), np.array([0.0, eps]))]
+        if any(col is None for col in cols):
+            return failed
+        J = np.stack([(col - c) / eps for col in cols], axis=1)
         try:
             step = np.linalg.solve(J, -c)
         except np.linalg.LinAlgError:
-            return np.zeros(2), {"centred": False, "why": "singular centring"}
-        offset = offset + step
-        c = centre_of(offset)
+            return failed
+        step *= min(1.0, 1.0 / max(np.linalg.norm(step), 1e-12))  # at most 1 px at a time
+        for _ in range(5):  # backtrack while the centre does not come closer to the axis
+            c_new = centre_of(offset + step)
+            if c_new is not None and np.linalg.norm(c_new) < np.linalg.norm(c):
+                break
+            step *= 0.5
+        else:
+            break
+        offset, c = offset + step, c_new
         if np.max(np.abs(step)) < 1e-4:
             break
+    # The arc is judged after centring: a constant error can crowd the points to one side.
+    p, h, _ = tip_points(camera, ell, tip_uv - offset, valid & hit, spin)
+    arc = fit_circle(p[h, :2])[3] if h.sum() >= 3 else 0.0
+    if arc < CENTRING_MIN_ARC_RAD:
+        return np.zeros(2), {"centred": False, "why": f"the tip traced {math.degrees(max(arc, arc0)):.0f} deg of its "
+                             "circle, too little to centre it"}
     tip_px = np.nanmedian(np.linalg.norm(tip_uv[hit] - project(camera, np.zeros((1, 3)))[0], axis=1))
     limit = max_offset_px if max_offset_px is not None else max(2.0, 0.2 * float(tip_px))
     if not np.all(np.isfinite(offset)) or np.linalg.norm(offset) > limit:

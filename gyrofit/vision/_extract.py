@@ -253,7 +253,7 @@ def extract(
     reader = VideoReader(path, info.fps if (fps is not None or info.kind == "frames") else None)
     n_expected = info.n_frames if info.n_frames > 0 else None
     bar = tqdm(total=None if n_expected is None else 2 * n_expected, unit="frame", desc="extract",
-               disable=not progress, leave=False)
+               disable=None if progress else True, leave=False)
     try:
         tracks, motion, first = _track_markers(reader, colors, automatic, bar, _outline_pivot(calibration))
         n = len(reader.times)

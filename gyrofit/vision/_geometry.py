@@ -119,30 +119,62 @@ def wrap(angle):
     return np.pi - np.mod(np.pi - np.asarray(angle, float), 2 * np.pi)
 
 
-def _branch_path(cands, valid, spin: int, spin_weight: float = 4.0):
-    """Viterbi over two candidates per frame; returns (choice per valid frame, total cost)."""
+def _branch_path(cands, valid, spin: int, spin_weight: float = 1.0, upright_deg: float = 10.0):
+    """Viterbi over two candidates per frame; returns (choice per valid frame, total cost).
+
+    The state is the pair of choices in two consecutive frames, so that the cost can be the
+    path's *bend*: the distance of each point from the constant-velocity prediction of the two
+    before it, in units of the typical bend. The true tip moves smoothly through the limb where
+    the two points meet, while the other point turns back there like a reflection. Added to it:
+    the step itself in units of the typical step (a jump between the two points, which are far
+    apart, costs far more than following either), the precession against ``spin`` in the same
+    units, the change of beta in units of four typical changes (the tilt varies slowly next to the
+    precession), and, in the first frame, a preference for the more upright point.
+    """
     idx = np.flatnonzero(valid)
     m = len(idx)
     choice = np.zeros(m, int)
     if m == 0:
         return choice, 0.0
-    alpha, beta = axis_angles(cands[idx])  # (m, 2) each
-    cost = (1.0 - cands[idx[0], :, 2]) * 0.1  # prefer the more upright point at the start
-    back = np.zeros((m, 2), int)
-    for i in range(1, m):
-        gap = idx[i] - idx[i - 1]
-        prev, cur = cands[idx[i - 1]], cands[idx[i]]
-        step = np.sum((prev[:, None, :] - cur[None, :, :]) ** 2, axis=2) / gap  # (from, to)
-        d_alpha = wrap(alpha[i][None, :] - alpha[i - 1][:, None])
-        chord = np.sin(0.5 * (beta[i][None, :] + beta[i - 1][:, None])) * d_alpha
-        against = np.where(spin * d_alpha < 0, chord, 0.0)
-        total = cost[:, None] + step + spin_weight * against * against / gap
-        back[i] = np.argmin(total, axis=0)
-        cost = total[back[i], [0, 1]]
-    choice[-1] = int(np.argmin(cost))
-    best = float(cost[choice[-1]])
-    for i in range(m - 1, 0, -1):
-        choice[i - 1] = back[i, choice[i]]
+    c = cands[idx]  # (m, 2, 3)
+    alpha, beta = axis_angles(c)
+    t = idx.astype(float)
+    first = (beta[0] / np.radians(upright_deg)) ** 2  # (2,)
+    if m == 1:
+        choice[0] = int(np.argmin(first))
+        return choice, float(first[choice[0]])
+    dt = np.diff(t)
+    steps = np.linalg.norm(c[1:, None, :, :] - c[:-1, :, None, :], axis=3)  # (m-1, from, to)
+    step_unit = max(float(np.median(steps.reshape(m - 1, 4).min(axis=1) / dt)), 1e-4)
+    d_alpha = wrap(alpha[1:, None, :] - alpha[:-1, :, None])  # (m-1, from, to)
+    chord = np.sin(0.5 * (beta[1:, None, :] + beta[:-1, :, None])) * d_alpha
+    against = np.where(spin * d_alpha < 0, chord, 0.0)
+    # Tilt changes slowly next to the precession (the other point's beta swings after the limb).
+    d_beta = np.abs(beta[1:, None, :] - beta[:-1, :, None])
+    beta_unit = max(float(np.median(d_beta.reshape(m - 1, 4).min(axis=1) / dt)), 1e-4)
+    per = dt[:, None, None]
+    pair = ((steps / (step_unit * per)) ** 2 + spin_weight * (against / (step_unit * per)) ** 2
+            + (d_beta / (beta_unit * per)) ** 2 / 16.0)
+    if m >= 3:
+        ratio = (dt[1:] / dt[:-1])[:, None, None, None, None]
+        pred = c[1:-1, None, :, None, :] + (c[1:-1, None, :, None, :] - c[:-2, :, None, None, :]) * ratio
+        bend = np.linalg.norm(c[2:, None, None, :, :] - pred, axis=4)  # (m-2, i, j, l)
+        bend_unit = max(float(np.median(bend.reshape(m - 2, 8).min(axis=1) / dt[1:] ** 2)), 1e-5)
+        bend_cost = (bend / (bend_unit * dt[1:, None, None, None] ** 2)) ** 2
+    # cost[i, j]: best path ending with choice i at frame k-1 and j at frame k.
+    cost = first[:, None] + pair[0]
+    backs = []
+    for k in range(2, m):
+        total = cost[:, :, None] + pair[k - 1][None, :, :] + bend_cost[k - 2]  # (i, j, l)
+        back = np.argmin(total, axis=0)  # best i for each (j, l)
+        cost = np.take_along_axis(total, back[None], axis=0)[0]
+        backs.append(back)
+    j, l = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    best = float(cost[j, l])
+    choice[-1], choice[-2] = l, j
+    for k in range(m - 1, 1, -1):
+        i = backs[k - 2][choice[k - 1], choice[k]]
+        choice[k - 2] = i
     return choice, best
 
 

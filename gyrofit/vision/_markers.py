@@ -20,6 +20,7 @@ keeps NaN coordinates.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Mapping, NamedTuple, Sequence
 
 import cv2
@@ -35,12 +36,13 @@ VALUE_MIN = 50
 MIN_AREA_PX = 4
 # A blob this much smaller / larger than the marker's recent median size is not trusted.
 AREA_LOW, AREA_HIGH = 0.45, 2.5
-SEARCH_RADII = 4.0  # search window half-size in blob radii, on top of the predicted motion
+SEARCH_RADII = 2.5  # search window half-size in blob radii, on top of the predicted motion
 REACQUIRE_AFTER = 3  # misses in a row before the whole frame is searched again
 AREA_HISTORY = 15
 
 
-class MarkerColor(eqx.Module):
+@dataclasses.dataclass(frozen=True)
+class MarkerColor:
     """An HSV box identifying one marker's pixels.
 
     Attributes:
@@ -49,11 +51,11 @@ class MarkerColor(eqx.Module):
         upper: ``(h, s, v)`` upper bounds; ``lower[0] > upper[0]`` wraps the hue through 0.
     """
 
-    name: str = eqx.field(static=True)
-    lower: tuple = eqx.field(static=True)
-    upper: tuple = eqx.field(static=True)
+    name: str
+    lower: tuple
+    upper: tuple
 
-    def __check_init__(self):
+    def __post_init__(self):
         for bound, label in ((self.lower, "lower"), (self.upper, "upper")):
             if len(bound) != 3:
                 raise InputError(f"marker colour {self.name!r}: {label} bound needs h,s,v, got {bound!r}")
@@ -64,6 +66,14 @@ class MarkerColor(eqx.Module):
         if self.lower[1] > self.upper[1] or self.lower[2] > self.upper[2]:
             raise InputError(f"marker colour {self.name!r}: saturation and value need lower <= upper, "
                              f"got {self.lower!r} .. {self.upper!r}")
+        lo, hi = np.array(self.lower, np.uint8), np.array(self.upper, np.uint8)
+        if self.lower[0] > self.upper[0]:  # hue wraps through 0: two boxes
+            boxes = ((lo, np.array([180, hi[1], hi[2]], np.uint8)), (np.array([0, lo[1], lo[2]], np.uint8), hi))
+        else:
+            boxes = ((lo, hi),)
+        object.__setattr__(self, "_boxes", boxes)
+        s_lo = float(self.lower[1])
+        object.__setattr__(self, "_ramp", (s_lo, max(1.0, 0.6 * (float(self.upper[1]) - s_lo))))
 
     @property
     def wraps(self) -> bool:
@@ -71,21 +81,20 @@ class MarkerColor(eqx.Module):
 
     def mask(self, hsv: np.ndarray) -> np.ndarray:
         """``uint8`` mask (255 inside the box) of an HSV image."""
-        lo, hi = np.array(self.lower, np.uint8), np.array(self.upper, np.uint8)
-        if not self.wraps:
-            return cv2.inRange(hsv, lo, hi)
-        first = cv2.inRange(hsv, lo, np.array([180, hi[1], hi[2]], np.uint8))
-        second = cv2.inRange(hsv, np.array([0, lo[1], lo[2]], np.uint8), hi)
-        return cv2.bitwise_or(first, second)
+        (lo, hi), *rest = self._boxes
+        out = cv2.inRange(hsv, lo, hi)
+        for lo2, hi2 in rest:
+            out = cv2.bitwise_or(out, cv2.inRange(hsv, lo2, hi2))
+        return out
 
-    def weights(self, hsv: np.ndarray) -> np.ndarray:
+    def weights(self, hsv: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """Soft membership 0..1: saturation ramped up from the lower bound, hue and value inside."""
-        s = hsv[..., 1].astype(np.float32)
-        s_lo = float(self.lower[1])
-        ramp = max(1.0, 0.6 * (float(self.upper[1]) - s_lo))
-        w = np.clip((s - s_lo) / ramp, 0.0, 1.0)
-        inside = self.mask(hsv) > 0
-        return np.where(inside, w, 0.0).astype(np.float32)
+        s_lo, ramp = self._ramp
+        w = (hsv[..., 1].astype(np.float32) - s_lo) * (1.0 / ramp)
+        np.clip(w, 0.0, 1.0, out=w)
+        inside = self.mask(hsv) if mask is None else mask
+        w[inside == 0] = 0.0
+        return w
 
     def spec(self) -> str:
         """The ``NAME=h1,s1,v1,h2,s2,v2`` form."""
@@ -138,6 +147,9 @@ def default_marker_colors(bgr_by_name: Mapping[str, Sequence[int]] | None = None
     return {name: marker_color_from_bgr(name, bgr) for name, bgr in colors.items()}
 
 
+_DILATE = np.ones((5, 5), np.uint8)
+
+
 class Blob(NamedTuple):
     """A connected patch of a marker's colour: centroid ``(u, v)`` (sub-pixel), area, radius."""
 
@@ -158,7 +170,6 @@ def find_blobs(hsv: np.ndarray, color: MarkerColor, offset=(0, 0), min_area: int
         return []
     order = 1 + np.argsort(-stats[1:, cv2.CC_STAT_AREA])
     blobs = []
-    weights = None
     for i in order:
         area = int(stats[i, cv2.CC_STAT_AREA])
         if area < min_area:
@@ -167,10 +178,9 @@ def find_blobs(hsv: np.ndarray, color: MarkerColor, offset=(0, 0), min_area: int
         pad = 2
         x0, y0 = max(0, x - pad), max(0, y - pad)
         x1, y1 = min(mask.shape[1], x + w + pad), min(mask.shape[0], y + h + pad)
-        if weights is None:
-            weights = color.weights(hsv)
-        own = cv2.dilate((labels[y0:y1, x0:x1] == i).astype(np.uint8), np.ones((5, 5), np.uint8))
-        wgt = weights[y0:y1, x0:x1] * own
+        weights = color.weights(hsv[y0:y1, x0:x1], mask[y0:y1, x0:x1])
+        own = cv2.dilate((labels[y0:y1, x0:x1] == i).astype(np.uint8), _DILATE)
+        wgt = weights * own
         m = cv2.moments(wgt, binaryImage=False)
         if m["m00"] <= 0:
             continue
@@ -179,7 +189,7 @@ def find_blobs(hsv: np.ndarray, color: MarkerColor, offset=(0, 0), min_area: int
     return blobs
 
 
-OUTLINE_RAY_STEP_DEG = 6.0
+OUTLINE_RAY_STEP_DEG = 7.5
 OUTLINE_EXCLUDE_DEG = 50.0  # rays this close to the rod's direction are not used
 OUTLINE_MIN_CONTRAST = 15.0  # grey levels between a ball and its surroundings
 
@@ -205,7 +215,7 @@ def outline_centre(gray: np.ndarray, blob: Blob, away_from: Float[np.ndarray, "2
         toward = np.degrees(np.arctan2(away_from[1] - cy, away_from[0] - cx))
         angles = angles[np.abs((angles - toward + 180.0) % 360.0 - 180.0) > OUTLINE_EXCLUDE_DEG]
     rad = np.radians(angles)
-    step = 0.1
+    step = 0.25
     r = np.arange(0.0, 2.0 * radius + 3.0, step)
     xs = (cx + np.outer(np.cos(rad), r)).astype(np.float32)
     ys = (cy + np.outer(np.sin(rad), r)).astype(np.float32)
@@ -304,7 +314,7 @@ class MarkerTracker:
             full = hsv if hsv is not None else cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
             blobs = find_blobs(full, self.color, min_area=self.min_area)
         else:
-            half = gate + 2.0 * np.sqrt(max(self._recent_areas[-1], 1.0))
+            half = gate + 1.5 * np.sqrt(max(self._recent_areas[-1], 1.0) / np.pi) + 3.0
             x0 = int(max(0, np.floor(predicted[0] - half)))
             y0 = int(max(0, np.floor(predicted[1] - half)))
             x1 = int(min(self.width, np.ceil(predicted[0] + half) + 1))

@@ -21,35 +21,58 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Bool, Float
 
-REGISTRATION_BLUR = 1.0  # Gaussian sigma (px) on reference and frames: less noise, smoother gradients
+# Reference and frames are averaged over 3x3 pixels: less noise, smoother gradients.
 MAX_POINTS = 6000
+MIN_POINTS = 400
+GRADIENT_OVER_TYPICAL = 4.0
 MOTION_SCALE = 4  # the moving-region mask is built at 1/4 resolution
 MOTION_THRESHOLD = 10.0  # grey levels of change (after removing the frame's overall drift)
+MOTION_FRACTION = 0.02
 MAX_ITERATIONS = 6
 CONVERGED_PX = 2e-3
 
 
 class MotionMask:
-    """Accumulates, frame by frame, where the picture changes (the toy) at reduced resolution."""
+    """Accumulates, frame by frame, where the picture changes (the toy) at reduced resolution.
+
+    A pixel moved when it differs from the first frame (less the frame's overall brightness
+    drift) by more than ``MOTION_THRESHOLD`` grey levels, or five times the noise of such
+    differences if that is more, in at least ``MOTION_FRACTION`` of the frames.
+    """
 
     def __init__(self, width: int, height: int):
         self.size = (max(1, width // MOTION_SCALE), max(1, height // MOTION_SCALE))
         self.full = (width, height)
         self.first = None
-        self.changed = np.zeros(self.size[::-1], np.float32)
+        self.threshold = MOTION_THRESHOLD
+        self.count = np.zeros(self.size[::-1], np.int32)
+        self.frames = 0
 
     def update(self, gray: np.ndarray) -> None:
         small = cv2.resize(gray, self.size, interpolation=cv2.INTER_AREA).astype(np.float32)
+        self.frames += 1
         if self.first is None:
+            # Shake moves static edges by a pixel or two (a fraction of a reduced pixel): compare
+            # with the first frame's local range, not its value, so that they do not count.
             self.first = small
+            self.low = cv2.erode(small, np.ones((3, 3), np.uint8))
+            self.high = cv2.dilate(small, np.ones((3, 3), np.uint8))
             return
-        diff = small - self.first
-        diff -= np.median(diff[::4, ::4])  # auto-exposure drift is not motion
-        np.maximum(self.changed, np.abs(diff), out=self.changed)
+        drift = float(np.median((small - self.first)[::2, ::2]))  # auto-exposure drift is not motion
+        if self.frames == 2:
+            mad = float(np.median(np.abs(small - self.first - drift)[::2, ::2]))
+            self.threshold = max(MOTION_THRESHOLD, 5.0 * 1.4826 * mad)
+        shifted = small - drift
+        kernel = np.ones((3, 3), np.uint8)
+        low, high = cv2.erode(shifted, kernel), cv2.dilate(shifted, kernel)
+        # Changed both ways: this frame outside the first's local range, or the first outside this
+        # frame's (an edge of the first frame that moved away).
+        self.count += ((shifted < self.low - self.threshold) | (shifted > self.high + self.threshold)
+                       | (self.first < low - self.threshold) | (self.first > high + self.threshold))
 
     def moving(self, dilate_px: int = 10) -> Bool[np.ndarray, "h w"]:
         """Full-resolution mask of the pixels that moved, dilated by about ``dilate_px``."""
-        small = (self.changed > MOTION_THRESHOLD).astype(np.uint8)
+        small = (self.count >= max(1, MOTION_FRACTION * self.frames)).astype(np.uint8)
         r = max(1, int(round(dilate_px / MOTION_SCALE)))
         small = cv2.dilate(small, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
         return cv2.resize(small, self.full, interpolation=cv2.INTER_NEAREST).astype(bool)
@@ -75,7 +98,7 @@ def rigid_unwarp(points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, "3"]
 
 def prepare_gray(frame: np.ndarray) -> np.ndarray:
     gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-    return cv2.GaussianBlur(gray, (0, 0), REGISTRATION_BLUR).astype(np.float32)
+    return cv2.boxFilter(gray, cv2.CV_32F, (3, 3))
 
 
 class BackgroundRegistration:
@@ -102,7 +125,11 @@ class BackgroundRegistration:
         if vals.size == 0:
             self.ok = False
             return
-        threshold = max(0.5, np.percentile(vals, 80))
+        # Edges, not noise: well above the typical (mostly flat-background) gradient.
+        typical = float(np.median(vals))
+        threshold = max(0.5, GRADIENT_OVER_TYPICAL * typical, float(np.percentile(vals, 50)))
+        if np.count_nonzero(vals >= threshold) < MIN_POINTS:
+            threshold = max(0.5, float(np.percentile(vals, 100.0 * (1 - MIN_POINTS / max(vals.size, 1)))))
         ys, xs = np.nonzero(usable & (mag >= threshold))
         if xs.size > MAX_POINTS:
             pick = np.random.default_rng(seed).choice(xs.size, MAX_POINTS, replace=False)
@@ -111,6 +138,7 @@ class BackgroundRegistration:
         self.ref_values = ref[ys, xs].astype(np.float64)
         rx, ry = gx[ys, xs].astype(np.float64), gy[ys, xs].astype(np.float64)
         rel = self.points - self.center
+        self._rel = rel
         self.J = np.stack([rx, ry, -rx * rel[:, 1] + ry * rel[:, 0], -self.ref_values, -np.ones_like(rx)], axis=1)
         H = self.J.T @ self.J
         self.ok = xs.size >= 50 and np.linalg.cond(H) < 1e14
@@ -133,10 +161,11 @@ class BackgroundRegistration:
         q = np.zeros(5)
         if initial is not None:
             q[:3] = initial
+        px, py = self._rel[:, 0], self._rel[:, 1]
         for _ in range(MAX_ITERATIONS):
-            moved = rigid_warp(self.points, q[:3], self.center)
-            self._mapx[0] = moved[:, 0]
-            self._mapy[0] = moved[:, 1]
+            c, s = np.cos(q[2]), np.sin(q[2])
+            np.add(c * px - s * py, self.center[0] + q[0], out=self._mapx[0], casting="unsafe")
+            np.add(s * px + c * py, self.center[1] + q[1], out=self._mapy[0], casting="unsafe")
             sampled = cv2.remap(gray, self._mapx, self._mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
             r = sampled.astype(np.float64) - (1.0 + q[3]) * self.ref_values - q[4]
             step = -self.H_inv @ (self.J.T @ r)

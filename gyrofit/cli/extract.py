@@ -1,0 +1,113 @@
+"""``gyrofit extract``: measure alpha, beta and gamma in a recording and write them as a CSV."""
+
+from __future__ import annotations
+
+import argparse
+
+from .._errors import InputError
+from .._io import atomic_path, check_writable
+from ..vision import check_overlay_path, extract, parse_marker_hsv, write_overlay
+from ..vision._calibration import VIEWS
+from ._common import add_params_argument, params_from_args, positive_float
+
+DESCRIPTION = """\
+Measure the study's angles in a video of the gyroscope: the precession angle alpha, and the tilt
+beta and frame spin gamma, frame by frame, in radians (unwrapped in time), as a CSV with columns
+t,alpha,beta,gamma,valid,tip_x,tip_y,ring_x,ring_y (empty where not measured).
+
+Markers are found by colour (defaults: the render's tip magenta, ring green; --marker-hsv to
+change them, or 'auto' to find the dominant saturated blobs). Camera shake is measured on the
+static background and removed. Each tip position is turned into (alpha, beta) by intersecting its
+viewing ray with the sphere of radius ell_tip about the pivot; gamma comes from the ring marker.
+
+Calibration: the sidecar NAME.json beside NAME.mp4 when there is one (the camera and marker
+layout `gyrofit render` wrote); else --camera FILE (the sidecar's camera format: K, R, t, dist);
+else --view top calibrates itself: the pivot is the centre of the circle the tip traces (or
+--pivot-px), the scale comes from the ring marker's circle (or --scale-px-per-mm). Image right
+and up are then x0 and y0.
+
+A frame where a marker is not found is marked invalid, never filled in.
+"""
+
+
+def parse_pivot(text: str) -> tuple[float, float]:
+    fields = text.split(",")
+    try:
+        x, y = (float(f) for f in fields)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y (two numbers, pixels)") from None
+    return x, y
+
+
+def marker_hsv_arg(text: str) -> str:
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        parse_marker_hsv(text)
+    except InputError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "extract",
+        help="measure alpha, beta, gamma per frame in a video (CSV, diagnostic overlay)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("video", metavar="VIDEO", help="a video OpenCV reads (mp4, avi, mov, ...) or a folder of frames")
+    parser.add_argument("--view", choices=VIEWS, default=None,
+                        help="the camera's view (default the sidecar's); without a sidecar or --camera only "
+                        "'top' works (automatic calibration)")
+    parser.add_argument("--camera", metavar="FILE",
+                        help="camera JSON in the sidecar's format (K, R, t, dist; or a whole sidecar)")
+    parser.add_argument("--marker-hsv", action="append", type=marker_hsv_arg, default=None,
+                        metavar="NAME=h1,s1,v1,h2,s2,v2",
+                        help="a marker's OpenCV HSV range (hue 0..180; h1 > h2 wraps through red), repeatable, "
+                        "e.g. tip=138,100,50,162,255,255; or 'auto' to find the markers' colours")
+    parser.add_argument("--pivot-px", type=parse_pivot, metavar="X,Y",
+                        help="the pivot O's pixel (instead of the circle fit, or moving the camera)")
+    parser.add_argument("--scale-px-per-mm", type=positive_float, metavar="S",
+                        help="image scale at the tip marker's height, px/mm (automatic top view)")
+    parser.add_argument("--no-sidecar", action="store_true",
+                        help="ignore the sidecar JSON (force the automatic top-view calibration)")
+    parser.add_argument("--fps", type=positive_float, metavar="F",
+                        help="frame rate, for a video without one (e.g. a folder of frames)")
+    parser.add_argument("--spin", choices=("auto", "ccw", "cw"), default="auto",
+                        help="the rotor's spin seen from above (ccw: alpha increases); decides the tip's "
+                        "front/back where the view leaves it ambiguous (default: inferred)")
+    parser.add_argument("--no-stabilize", action="store_true", help="do not measure and remove camera shake")
+    add_params_argument(parser)
+    parser.add_argument("--out", required=True, metavar="CSV", help="observations CSV to write")
+    parser.add_argument("--overlay", metavar="PATH",
+                        help="also write a diagnostic overlay: NAME.png (summary figure) or NAME.mp4 (video)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    check_writable(args.out)  # fail before the work: nothing is written unless all succeeds
+    if args.overlay:
+        check_overlay_path(args.overlay)
+        if str(args.overlay) == str(args.out):
+            raise InputError("--overlay and --out name the same file")
+    marker_hsv = args.marker_hsv
+    if marker_hsv and "auto" in marker_hsv:
+        if len(marker_hsv) > 1:
+            raise InputError("--marker-hsv auto finds every marker's colour; give it alone")
+        marker_hsv = "auto"
+    params = params_from_args(args) if args.params else None
+    obs = extract(
+        args.video, view=args.view, camera=args.camera, marker_hsv=marker_hsv, pivot_px=args.pivot_px,
+        scale_px_per_mm=args.scale_px_per_mm, params=params, progress=True, use_sidecar=not args.no_sidecar,
+        fps=args.fps, spin=args.spin, stabilize=not args.no_stabilize,
+    )
+    with atomic_path(args.out) as tmp:
+        obs.to_csv(tmp)
+        if args.overlay:
+            write_overlay(args.overlay, args.video, obs, progress=True)
+    meta = obs.metadata
+    print(f"{args.video}: {obs.summary()} ({obs.view} view, calibration: {meta['calibration']}, "
+          f"camera shake {'removed' if meta['stabilized'] else 'not removed'})")
+    print(f"wrote {args.out}" + (f" and {args.overlay}" if args.overlay else ""))
+    return 0
