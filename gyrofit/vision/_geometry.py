@@ -19,8 +19,8 @@ the spin matters where a camera looks across the tip's circle edge-on.
 
 **Gamma.** The ring marker at ``r`` in {3} moves, for given alpha and beta, on the circle
 ``Rz(a) Rx(b) Rz(g) r`` (centre ``r_z n``, radius ``hypot(r_x, r_y)``); gamma is the point of that
-circle whose projection is nearest the ring's pixel (a grid search refined by Gauss-Newton, the
-nearer-to-prediction of two close minima when the view makes them ambiguous).
+circle whose projection is nearest the ring's pixel (a grid search refined by Gauss-Newton; where
+the view leaves two minima, the one that keeps gamma(t) smooth, chosen for the whole recording).
 """
 
 from __future__ import annotations
@@ -266,27 +266,50 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
     best = np.argmin(cand_res, axis=1)
     chosen = cands[np.arange(len(idx)), best]
     res = cand_res[np.arange(len(idx)), best]
-    # Two near-equal minima: take the one nearer the prediction from the previous frames.
-    ambiguous = np.abs(cand_res[:, 0] - cand_res[:, 1]) < 1.0
-    prev = []
-    for i in range(len(idx)):
-        if ambiguous[i] and len(prev) >= 1:
-            (k1, g1) = prev[-1]
-            rate = 0.0
-            if len(prev) >= 2:
-                (k0, g0) = prev[-2]
-                rate = wrap(g1 - g0) / (k1 - k0)
-            pred = g1 + rate * (idx[i] - k1)
-            j = int(np.argmin(np.abs(wrap(cands[i] - pred))))
-            chosen[i], res[i] = cands[i, j], cand_res[i, j]
-        if res[i] <= max_residual_px:
-            prev.append((idx[i], chosen[i]))
+    # Each frame's two minima: the reprojection residual and the smoothness of gamma in time
+    # (its bend against the constant-rate prediction) pick one, over the whole recording at once.
+    choice = _smooth_angle_path(cands, cand_res, idx.astype(float))
+    chosen = cands[np.arange(len(idx)), choice]
+    res = cand_res[np.arange(len(idx)), choice]
     ok_local = res <= max_residual_px
     gamma[idx[ok_local]] = wrap(chosen[ok_local])
     resid[idx] = res
     ok = np.zeros(n, bool)
     ok[idx[ok_local]] = True
     return gamma, resid, ok
+
+
+def _smooth_angle_path(cands, resid_px, t, resid_unit_px: float = 0.7):
+    """Viterbi over two angle candidates per frame: residual cost plus the bend of the path.
+
+    The state is the pair of choices in consecutive frames; the bend is the distance of an angle
+    from the constant-rate prediction of the two before it, in units of the typical bend per
+    squared frame interval (so that long gaps, where the marker was hidden, cost little).
+    """
+    m = len(t)
+    unary = np.where(np.isfinite(resid_px), (resid_px / resid_unit_px) ** 2, 1e12)
+    if m < 3:
+        return np.argmin(unary, axis=1)
+    dt = np.diff(t)
+    rate_prev = wrap(cands[1:-1, None, :, None] - cands[:-2, :, None, None]) / dt[:-1, None, None, None]
+    pred = cands[1:-1, None, :, None] + rate_prev * dt[1:, None, None, None]
+    bend = np.abs(wrap(cands[2:, None, None, :] - pred))  # (m-2, i, j, l)
+    scale = dt[1:] * 0.5 * (dt[1:] + dt[:-1])
+    unit = max(float(np.median(bend.reshape(m - 2, 8).min(axis=1) / scale)), 1e-3)
+    bend_cost = (bend / (unit * scale[:, None, None, None])) ** 2 / 9.0
+    cost = unary[0][:, None] + unary[1][None, :]
+    backs = []
+    for k in range(2, m):
+        total = cost[:, :, None] + bend_cost[k - 2] + unary[k][None, None, :]
+        back = np.argmin(total, axis=0)
+        cost = np.take_along_axis(total, back[None], axis=0)[0]
+        backs.append(back)
+    choice = np.zeros(m, int)
+    j, l = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    choice[-1], choice[-2] = l, j
+    for k in range(m - 1, 1, -1):
+        choice[k - 2] = backs[k - 2][choice[k - 1], choice[k]]
+    return choice
 
 
 def _refine_gamma(camera, uv, a, b, cands, r_body, iterations: int = 4, h: float = 1e-4):

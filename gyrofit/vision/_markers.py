@@ -39,6 +39,8 @@ AREA_LOW, AREA_HIGH = 0.45, 2.5
 SEARCH_RADII = 2.5  # search window half-size in blob radii, on top of the predicted motion
 REACQUIRE_AFTER = 3  # misses in a row before the whole frame is searched again
 AREA_HISTORY = 15
+UNKNOWN_MOTION = 0.08  # per frame, in image diagonals, while a marker's velocity is unknown
+MAX_VELOCITY_GAP = 6  # frames between two sightings that still give a velocity
 
 
 @dataclasses.dataclass(frozen=True)
@@ -285,7 +287,7 @@ class MarkerTracker:
         self.areas: list = []
         self.valid: list = []
         self._last = None  # (frame index, position)
-        self._velocity = np.zeros(2)
+        self._velocity = None  # px per frame, once two sightings are close enough in time
         self._misses = 0
         self._recent_areas: list = []
 
@@ -297,9 +299,11 @@ class MarkerTracker:
             return None, None
         k_last, p_last = self._last
         gap = k - k_last
-        predicted = p_last + self._velocity * gap
+        predicted = p_last if self._velocity is None else p_last + self._velocity * gap
         area = self._typical_area() or float(np.mean(self._recent_areas))
         r = np.sqrt(area / np.pi)
+        if self._velocity is None:  # one sighting only: allow any plausible motion
+            return predicted, SEARCH_RADII * r + UNKNOWN_MOTION * np.hypot(self.width, self.height) * gap
         gate = SEARCH_RADII * r + 0.5 * np.linalg.norm(self._velocity) * gap + 2.0 * gap
         return predicted, gate
 
@@ -352,8 +356,7 @@ class MarkerTracker:
         if self._last is not None:
             k_last, p_last = self._last
             gap = k - k_last
-            velocity = (blob.centroid - p_last) / gap
-            self._velocity = velocity if gap <= 2 else np.zeros(2)
+            self._velocity = (blob.centroid - p_last) / gap if gap <= MAX_VELOCITY_GAP else None
         self._last = (k, blob.centroid)
         self._misses = 0
         self._recent_areas = (self._recent_areas + [blob.area])[-AREA_HISTORY:]
