@@ -13,7 +13,7 @@ from .._errors import GyrofitError
 from ._common import ArgumentParser, enable_compilation_cache
 
 # Subcommand modules, in the order --help lists them.
-COMMAND_MODULES = ("simulate", "demo", "render", "extract", "sweep")
+COMMAND_MODULES = ("simulate", "demo", "render", "extract", "fit", "sweep")
 
 
 def build_parser() -> ArgumentParser:

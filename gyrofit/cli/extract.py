@@ -49,17 +49,12 @@ def marker_hsv_arg(text: str) -> str:
     return text
 
 
-def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "extract",
-        help="measure alpha, beta, gamma per frame in a video (CSV, diagnostic overlay)",
-        description=DESCRIPTION,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("video", metavar="VIDEO", help="a video OpenCV reads (mp4, avi, mov, ...) or a folder of frames")
-    parser.add_argument("--view", choices=VIEWS, default=None,
-                        help="the camera's view (default the sidecar's); without a sidecar or --camera only "
-                        "'top' works (automatic calibration)")
+def add_extract_options(parser: argparse.ArgumentParser, include_view: bool = True) -> None:
+    """The options that steer extraction (shared by ``gyrofit extract`` and ``gyrofit fit``)."""
+    if include_view:
+        parser.add_argument("--view", choices=VIEWS, default=None,
+                            help="the camera's view (default the sidecar's); without a sidecar or --camera "
+                            "only 'top' works (automatic calibration)")
     parser.add_argument("--camera", metavar="FILE",
                         help="camera JSON in the sidecar's format (K, R, t, dist; or a whole sidecar)")
     parser.add_argument("--marker-hsv", action="append", type=marker_hsv_arg, default=None,
@@ -78,11 +73,36 @@ def add_parser(subparsers) -> None:
                         help="the rotor's spin seen from above (ccw: alpha increases); decides the tip's "
                         "front/back where the view leaves it ambiguous (default: inferred)")
     parser.add_argument("--no-stabilize", action="store_true", help="do not measure and remove camera shake")
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "extract",
+        help="measure alpha, beta, gamma per frame in a video (CSV, diagnostic overlay)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("video", metavar="VIDEO", help="a video OpenCV reads (mp4, avi, mov, ...) or a folder of frames")
+    add_extract_options(parser)
     add_params_argument(parser)
     parser.add_argument("--out", required=True, metavar="CSV", help="observations CSV to write")
     parser.add_argument("--overlay", metavar="PATH",
                         help="also write a diagnostic overlay: NAME.png (summary figure) or NAME.mp4 (video)")
     parser.set_defaults(func=run)
+
+
+def extract_options(args: argparse.Namespace) -> dict:
+    """Keyword arguments for :func:`gyrofit.vision.extract` from the options above."""
+    marker_hsv = args.marker_hsv
+    if marker_hsv and "auto" in marker_hsv:
+        if len(marker_hsv) > 1:
+            raise InputError("--marker-hsv auto finds every marker's colour; give it alone")
+        marker_hsv = "auto"
+    return dict(
+        view=args.view, camera=args.camera, marker_hsv=marker_hsv, pivot_px=args.pivot_px,
+        scale_px_per_mm=args.scale_px_per_mm, use_sidecar=not args.no_sidecar, fps=args.fps,
+        spin=args.spin, stabilize=not args.no_stabilize,
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,17 +111,8 @@ def run(args: argparse.Namespace) -> int:
         check_overlay_path(args.overlay)
         if str(args.overlay) == str(args.out):
             raise InputError("--overlay and --out name the same file")
-    marker_hsv = args.marker_hsv
-    if marker_hsv and "auto" in marker_hsv:
-        if len(marker_hsv) > 1:
-            raise InputError("--marker-hsv auto finds every marker's colour; give it alone")
-        marker_hsv = "auto"
     params = params_from_args(args) if args.params else None
-    obs = extract(
-        args.video, view=args.view, camera=args.camera, marker_hsv=marker_hsv, pivot_px=args.pivot_px,
-        scale_px_per_mm=args.scale_px_per_mm, params=params, progress=True, use_sidecar=not args.no_sidecar,
-        fps=args.fps, spin=args.spin, stabilize=not args.no_stabilize,
-    )
+    obs = extract(args.video, params=params, progress=True, **extract_options(args))
     with atomic_path(args.out) as tmp:
         obs.to_csv(tmp)
         if args.overlay:

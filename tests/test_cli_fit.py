@@ -1,0 +1,111 @@
+"""`gyrofit fit` and `gyrofit demo` from the command line: outputs, exit codes, bad input."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from test_fit import CASES, N_FRAMES, observe
+
+from gyrofit._data import data_path
+from gyrofit._io import write_csv
+from gyrofit.cli import main
+
+
+def run_cli(args):
+    try:
+        return main(args)
+    except SystemExit as stop:
+        return stop.code
+
+
+def write_obs(path, data):
+    write_csv(path, {"t": data.t, "alpha": data.alpha, "beta": data.beta, "gamma": data.gamma,
+                     "valid": data.mask_alpha})
+
+
+def test_fit_csv(tmp_path, params, capsys):
+    truth = CASES["fast_cw"]
+    write_obs(tmp_path / "obs.csv", observe(truth, params, seed=5))
+    out = tmp_path / "fit"
+    assert run_cli(["fit", str(tmp_path / "obs.csv"), "--view", "top", "--out", str(out)]) == 0
+    doc = json.loads((out / "fit.json").read_text())
+    for key in ("fitted", "stderr", "converged", "loss", "rmse_deg", "iterations", "seconds"):
+        assert key in doc
+    assert set(doc["fitted"]) == {"beta", "gamma_dot", "delta_dot"} == set(doc["stderr"])
+    assert doc["converged"] is True
+    assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
+    assert (out / "fit.png").stat().st_size > 10_000
+    assert "delta_dot" in capsys.readouterr().out
+
+
+def test_fit_not_converged_exits_3(tmp_path, params, capsys):
+    data = observe(CASES["slow_ccw"], params)
+    data.alpha[:] += np.where(np.arange(N_FRAMES) % 10 < 5, 0.3, -0.3)
+    write_obs(tmp_path / "bad.csv", data)
+    out = tmp_path / "fit"
+    assert run_cli(["fit", str(tmp_path / "bad.csv"), "--out", str(out)]) == 3
+    doc = json.loads((out / "fit.json").read_text())
+    assert doc["converged"] is False and "residual RMS" in doc["reason"]
+    assert "not converged" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        ("t,alpha\n0,0\n", "lacks column(s) valid"),
+        ("t,alpha,valid\n" + "".join(f"{k / 30},{k * 0.1},false\n" for k in range(40)), "every frame is invalid"),
+        ("t,alpha,valid\n" + "".join(f"{k / 30},{k * 0.1},true\n" for k in range(4)), "only 4 valid frames"),
+        ("t,alpha,valid\n0,zero,true\n", "alpha = 'zero' is not a number"),
+    ],
+)
+def test_fit_bad_csv(tmp_path, capsys, content, message):
+    (tmp_path / "obs.csv").write_text(content)
+    out = tmp_path / "fit"
+    assert run_cli(["fit", str(tmp_path / "obs.csv"), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not (out / "fit.json").exists()
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--fit", "beta,spin"], "cannot fit 'spin'"),
+        (["--fix", "beta"], "expected NAME=VALUE"),
+        (["--fix", "alpha_dot=fast"], "'fast' is not a number"),
+        (["--starts", "0"], "must be a positive integer"),
+    ],
+)
+def test_fit_bad_options(tmp_path, params, capsys, args, message):
+    write_obs(tmp_path / "obs.csv", observe(CASES["slow_ccw"], params))
+    assert run_cli(["fit", str(tmp_path / "obs.csv"), *args, "--out", str(tmp_path / "fit")]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_fit_missing_video(tmp_path, capsys):
+    assert run_cli(["fit", str(tmp_path / "nope.mp4"), "--out", str(tmp_path / "fit")]) == 2
+    assert "nope.mp4" in capsys.readouterr().err
+    assert not (tmp_path / "fit" / "fit.json").exists()
+
+
+def test_fit_video(tmp_path):
+    # The whole pipeline on a shipped recording: extract (camera from the sidecar), then fit.
+    out = tmp_path / "fit"
+    video = data_path("videos/ccw_iso.mp4")
+    assert run_cli(["fit", str(video), "--out", str(out)]) == 0
+    doc = json.loads((out / "fit.json").read_text())
+    truth = json.loads(video.with_suffix(".json").read_text())["truth"][0]
+    assert doc["view"] == "iso"
+    assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
+    assert abs(math.degrees(doc["fitted"]["beta"] - truth[1])) < 0.3
+    assert (out / "obs.csv").read_text().startswith("t,alpha,beta,gamma,valid")
+
+
+@pytest.mark.slow
+def test_demo(tmp_path, capsys):
+    assert run_cli(["demo", "--out", str(tmp_path / "demo")]) == 0
+    printed = capsys.readouterr().out
+    assert "Table 2.1" in printed and printed.count("converged") >= 4
+    for name in ("ccw_top", "cw_top", "ccw_front", "ccw_iso"):
+        assert (tmp_path / "demo" / name / "fit.json").is_file()
