@@ -23,7 +23,6 @@ import statistics
 import time
 
 import cv2
-import numpy as np
 
 import gyrofit.render as gr
 import gyrofit.vision as gv

@@ -150,9 +150,10 @@ def camera_from_dict(doc: dict, width: int, height: int, view: str = "custom", w
 def read_camera_file(path: str | os.PathLike, width: int, height: int, view: str = "custom") -> Camera:
     """A camera from a JSON file: the sidecar's ``camera`` keys at top level, or a whole sidecar."""
     doc = read_json(path, "camera file")
-    cam = doc.get("camera", doc) if "K" not in doc else doc
-    return camera_from_dict(cam, width, height, view=doc.get("view", view) if isinstance(doc.get("view"), str) else view,
-                            where=f"camera file {str(path)!r}")
+    cam = doc if "K" in doc else doc.get("camera", doc)
+    if doc.get("view") in VIEWS and view == "custom":
+        view = doc["view"]
+    return camera_from_dict(cam, width, height, view=view, where=f"camera file {str(path)!r}")
 
 
 def layout_from_sidecar(doc: dict, where: str) -> dict[str, MarkerLayout]:

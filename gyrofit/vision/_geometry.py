@@ -8,13 +8,16 @@ distortion undone); the ray meets the sphere at a near and a far point, and the 
 closest to it.
 
 **Front/back ambiguity.** Which of the two points is the tip is decided for the whole recording
-at once (:func:`choose_branches`, a two-state Viterbi path): consecutive frames must stay close on
-the sphere (continuity), the first frame prefers the more upright point, and the precession must
-run the way the rotor's spin drives it: a rotor spinning counter-clockwise seen from above
-(``delta_dot > 0``) makes the axis precess counter-clockwise, alpha increasing (gravity's torque
-``L e_n x (-m g e_z)`` turns the spin's angular momentum that way). The spin direction is given
-(``spin=+1`` or ``-1``) or inferred: the direction whose best path costs less. Views where the two
-points are far apart (the study's top, front and iso cameras) are decided by continuity alone;
+at once (:func:`choose_branches`, a Viterbi path over pairs of consecutive choices): the path must
+not jump (each step, in units of the typical step), must not bend (each point against the
+constant-velocity prediction of the two before it: the tip passes smoothly through the limb where
+the two points meet, the other point turns back there), must keep beta slowly varying, the first
+frame prefers the more upright point, and the precession must run the way the rotor's spin drives
+it: a rotor spinning counter-clockwise seen from above (``delta_dot > 0``) makes the axis precess
+counter-clockwise, alpha increasing (gravity's torque ``L e_n x (-m g e_z)`` turns the spin's
+angular momentum that way). The spin direction is given (``spin=+1`` or ``-1``) or inferred: the
+direction whose best path costs less. Views where the two points are far apart (the study's top,
+front and iso cameras, for tilts below the camera's elevation) are decided by continuity alone;
 the spin matters where a camera looks across the tip's circle edge-on.
 
 **Gamma.** The ring marker at ``r`` in {3} moves, for given alpha and beta, on the circle

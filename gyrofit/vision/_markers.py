@@ -167,6 +167,8 @@ def find_blobs(hsv: np.ndarray, color: MarkerColor, offset=(0, 0), min_area: int
         Blobs, largest first, centroids in full-image pixels (OpenCV's centres-at-integers).
     """
     mask = color.mask(hsv)
+    if cv2.countNonZero(mask) < min_area:  # hidden: skip the labelling
+        return []
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     if n <= 1:
         return []
