@@ -78,7 +78,7 @@ def summary_figure(path: str | os.PathLike, video: str | os.PathLike, obs: Obser
         cv2.drawMarker(img, tuple(int(round(c)) for c in pivot), PIVOT_BGR, cv2.MARKER_CROSS, 16, 1, cv2.LINE_AA)
 
     fig = plt.figure(figsize=(13, 6.2), dpi=100)
-    grid = fig.add_gridspec(3, 2, width_ratios=[1.25, 1.0], hspace=0.35, wspace=0.12)
+    grid = fig.add_gridspec(3, 2, width_ratios=[1.25, 1.0], hspace=0.35, wspace=0.22)
     ax_img = fig.add_subplot(grid[:, 0])
     ax_img.imshow(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
     ax_img.set_title(f"{pathlib.Path(video).name}: frame {index} (t = {obs.t[index]:.2f} s), "
