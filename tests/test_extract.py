@@ -167,6 +167,14 @@ def test_degraded_recordings_stay_within_twice_the_goals(name, clips, tmp_path):
         assert a <= 2 * ALPHA_LIMIT[view], (label, a)
         if view == "top":
             assert b <= 2 * BETA_LIMIT_TOP, (label, b)
+        if label == "noise":
+            # The camera shake is still measured (against the mean frame, not one noisy frame).
+            shake = np.asarray(json.loads(gr.sidecar_path(clips[name]).read_text())["recording"]["shake"])[:, :2]
+            shake -= shake.mean(axis=0)
+            measured = np.asarray(obs.metadata["shake_px"])
+            slope = np.sum(measured * shake) / np.sum(shake * shake)
+            residual = np.sqrt(np.mean((measured - shake) ** 2))
+            assert 0.9 <= slope <= 1.1 and residual <= 0.15, (slope, residual)
         others = np.ones(n, bool)
         if "hidden_frames" in kwargs:
             others[hidden] = False

@@ -4,7 +4,7 @@ Two passes over the video (decoding is cheap next to the rest):
 
 1. markers: every frame's tip and ring blobs are tracked (``_markers``), and where the picture
    changes is noted (the toy's region, to keep it out of the background);
-2. camera shake: every frame is registered to the first on the static background
+2. camera shake: every frame is registered to the mean frame on the static background
    (``_stabilize``), and the marker pixels are moved to the mean camera.
 
 Then the calibration (sidecar, camera file or automatic top view, ``_calibration``), the tip's
@@ -50,7 +50,7 @@ from ._markers import (
     parse_marker_hsv,
 )
 from ._observations import Observations
-from ._stabilize import BackgroundRegistration, MotionMask, no_stabilization, relative_to_mean
+from ._stabilize import BackgroundRegistration, MeanFrame, MotionMask, no_stabilization, relative_to_mean
 from ._video_reader import VideoReader, probe_video
 
 AUTO_SAMPLE_FRAMES = 8
@@ -255,7 +255,7 @@ def extract(
     bar = tqdm(total=None if n_expected is None else 2 * n_expected, unit="frame", desc="extract",
                disable=None if progress else True, leave=False)
     try:
-        tracks, motion, first = _track_markers(reader, colors, automatic, bar, _outline_pivot(calibration))
+        tracks, motion, mean_frame = _track_markers(reader, colors, automatic, bar, _outline_pivot(calibration))
         n = len(reader.times)
         if automatic:
             tracks = _name_auto_tracks(tracks)
@@ -266,7 +266,7 @@ def extract(
                              "(check --marker-hsv)")
         stab = no_stabilization(n, width, height)
         if stabilize:
-            stab = _stabilization(reader, first, _static_mask(motion, tracks, width, height), n, bar)
+            stab = _stabilization(reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar)
     finally:
         bar.close()
 
@@ -284,7 +284,7 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
     motion = MotionMask(*size)
     trackers: dict[str, MarkerTracker] = {}
     buffer = []
-    first = None
+    mean_frame = MeanFrame()
 
     def feed(k, frame, gray):
         hsv = None
@@ -297,10 +297,9 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
         trackers = {name: MarkerTracker(c, size, outline_away_from=outline_pivot if name == "tip" else None)
                     for name, c in colors.items()}
     for k, _, frame in reader.frames():
-        if first is None:
-            first = frame.copy()
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         motion.update(gray)
+        mean_frame.update(gray)
         if automatic and not trackers:
             buffer.append((k, frame.copy()))
             if len(buffer) < AUTO_BUFFER_FRAMES:
@@ -319,7 +318,7 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
         trackers = _auto_trackers(buffer, size, outline_pivot)
         for kb, fb in buffer:
             feed(kb, fb, None)
-    return {name: tr.track() for name, tr in trackers.items()}, motion, first
+    return {name: tr.track() for name, tr in trackers.items()}, motion, mean_frame.image
 
 
 def _auto_trackers(buffer, size, outline_pivot):
@@ -329,12 +328,12 @@ def _auto_trackers(buffer, size, outline_pivot):
     return {c.name: MarkerTracker(c, size, outline_away_from=outline_pivot) for c in found}
 
 
-def _stabilization(reader: VideoReader, first, static, n: int, bar):
+def _stabilization(reader: VideoReader, reference, static, n: int, bar):
     width, height = reader.info.width, reader.info.height
     if static.mean() < MIN_STATIC_FRACTION:
         bar.update(n)
         return no_stabilization(n, width, height)
-    reg = BackgroundRegistration(first, static)
+    reg = BackgroundRegistration(reference, static)
     if not reg.ok:
         bar.update(n)
         return no_stabilization(n, width, height)

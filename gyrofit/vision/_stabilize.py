@@ -2,13 +2,18 @@
 
 A hand-held (or merely bumped) camera moves the whole picture by a fraction of a pixel to a few
 pixels from frame to frame; at the top view's ~30 px tip circle that alone is a degree of alpha.
-The toy moves, the floor and the support do not: each frame is registered to a reference frame on
+The toy moves, the floor and the support do not: each frame is registered to a reference image on
 the static background's edge pixels by Gauss-Newton (Lucas-Kanade with the reference's gradients,
 a rigid image motion ``p -> c + A(theta) (p - c) + d`` about the image centre ``c``, plus a
 brightness gain and offset for auto-exposure drift).
 
 The true (unshaken) camera is unknown to the extractor, so the shake is taken to average to zero
 over the recording: marker positions are moved from each frame to the *mean* camera position.
+The reference is the recording's mean frame (:class:`MeanFrame`), which sits at that mean camera
+and has the sensor noise averaged away. A single noisy frame as the reference biases every
+estimate towards zero motion (its noise is in the gradients and the values alike): with the
+first frame as reference a strongly degraded top view kept half its shake (slope 0.5, 0.4 px
+residual, alpha RMS 1.05 deg); with the mean frame, slope 0.96, 0.15 px and 0.65 deg.
 
 The moving region is excluded: pixels that change between frames (the toy, found in the first
 pass over the video) and a disc about each marker track, both dilated.
@@ -97,15 +102,35 @@ def rigid_unwarp(points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, "3"]
 
 
 def prepare_gray(frame: np.ndarray) -> np.ndarray:
-    gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    """A BGR frame (or an already grey image) as float32 grey, averaged over 3x3 pixels."""
+    gray = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     return cv2.boxFilter(gray, cv2.CV_32F, (3, 3))
+
+
+class MeanFrame:
+    """The running mean of a recording's grey frames (the registration's reference)."""
+
+    def __init__(self):
+        self._sum = None
+        self.frames = 0
+
+    def update(self, gray: np.ndarray) -> None:
+        if self._sum is None:
+            self._sum = np.zeros(gray.shape, np.float64)
+        cv2.accumulate(gray, self._sum)
+        self.frames += 1
+
+    @property
+    def image(self) -> np.ndarray:
+        """The mean grey frame, float32 (None before the first frame)."""
+        return None if self._sum is None else (self._sum / self.frames).astype(np.float32)
 
 
 class BackgroundRegistration:
     """Registers frames to a reference on its static edge pixels.
 
     Arguments:
-        reference: the reference frame (BGR).
+        reference: the reference image: a BGR frame or a grey one (e.g. :attr:`MeanFrame.image`).
         static: True where the scene does not move.
         seed: seed of the subsampling of edge pixels (deterministic results).
     """
