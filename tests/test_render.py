@@ -1,6 +1,7 @@
 """gyrofit.render: cameras, meshes, marker ground truth, video files, the recording preset, the CLI."""
 
 import json
+import math
 import os
 
 import cv2
@@ -129,8 +130,15 @@ def test_mesh_follows_geometry(params):
     v = parts["vertical_torus"].vertices  # stands in x3-z3
     assert np.abs(v[:, 1]).max() == pytest.approx(float(g.R_min_v_tor), rel=1e-6)
     assert v[:, 2].max() == pytest.approx(L + float(g.R_maj_v_tor + g.R_min_v_tor))
+    # The rod ends where it enters the knobs (or a bigger marker ball on the top one).
+    inside = math.sqrt(float(g.R_sph) ** 2 - float(g.r_rot) ** 2)
     v = parts["rod"].vertices
-    assert v[:, 2].min() == 0.0 and v[:, 2].max() == pytest.approx(float(g.h_rod))
+    assert v[:, 2].min() == pytest.approx(inside) and v[:, 2].max() == pytest.approx(float(g.h_rod) - inside)
+    side = (v[:, 2] > inside + 1e-9) & (v[:, 2] < float(g.h_rod) - inside - 1e-9)
+    assert side.any() and np.allclose(np.hypot(v[side, 0], v[side, 1]), float(g.r_rot))
+    ball = 1.35 * float(g.R_sph)
+    v = {p.name: p for p in gr.gyroscope_parts(params, balls=[(float(g.h_rod), ball)])}["rod"].vertices
+    assert v[:, 2].max() == pytest.approx(float(g.h_rod) - math.sqrt(ball ** 2 - float(g.r_rot) ** 2))
     assert parts["support"].body == "world" and parts["support"].vertices[:, 2].max() < 0
     assert parts["rotor_torus"].body == "rotor" and parts["rod"].body == "frame"
     for part in parts.values():  # outward normals: closed surfaces, consistently wound

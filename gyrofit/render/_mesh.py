@@ -14,11 +14,13 @@ culled by their projected winding.
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import equinox as eqx
 import numpy as np
 from jaxtyping import Float, Int
 
+from .._errors import InputError
 from .._params import GyroParams
 
 BODY_NAMES = ("world", "frame", "rotor")
@@ -116,12 +118,6 @@ def lathe(profile: Float[np.ndarray, "k 2"], n_around: int):
     return verts, quads, normals.reshape(-1, 3)
 
 
-def cylinder_profile(radius: float, z0: float, z1: float, n_along: int) -> np.ndarray:
-    """Profile of a closed cylinder from z0 to z1, split into ``n_along`` bands (for depth sorting)."""
-    zs = np.linspace(z0, z1, n_along + 1)
-    return np.array([(0.0, z0)] + [(radius, z) for z in zs] + [(0.0, z1)])
-
-
 def _transform(mesh, rotation=None, offset=(0.0, 0.0, 0.0)):
     verts, quads, normals = mesh
     rotation = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
@@ -151,12 +147,57 @@ def support_height(params: GyroParams) -> float:
     return 0.75 * float(params.geometry.h_rod)
 
 
-def gyroscope_parts(params: GyroParams, detail: float = 1.0) -> list[Part]:
+def rod_span(h_rod: float, r_rod: float, balls: Sequence[tuple[float, float]]) -> tuple[float, float]:
+    """Where the rod leaves the balls on its ends: ``(z_bottom, z_top)`` along its axis.
+
+    The rod runs from 0 to ``h_rod``; a ball ``(z, radius)`` centred on the axis hides the rod
+    within ``sqrt(radius**2 - r_rod**2)`` of its centre. Those hidden pieces are not drawn: faces
+    that pass through another surface are what depth-sorting by face centre gets wrong (the rod's
+    last band, reaching the ball's centre, was drawn over the ball's lower part in side views).
+    """
+    bottom, top = 0.0, h_rod
+    for z, radius in balls:
+        if radius <= r_rod:
+            continue
+        inside = math.sqrt(radius * radius - r_rod * r_rod)
+        if z < 0.5 * h_rod:
+            bottom = max(bottom, z + inside)
+        else:
+            top = min(top, z - inside)
+    if not top > bottom:
+        raise InputError(f"the balls on the rod's ends leave none of it: rod {bottom:.4g} .. {top:.4g} m")
+    return bottom, top
+
+
+def cylinder_profile(radius: float, z0: float, z1: float, n_along: int, breaks: Sequence[float] = (),
+                fine: float = 0.0) -> np.ndarray:
+    """A closed cylinder's profile from z0 to z1 in ``n_along`` bands (for depth sorting), cut at ``breaks``.
+
+    With ``fine > 0`` the ends and the planes in ``breaks`` (where the cylinder meets another
+    surface) are also cut ``fine`` either side, so that the bands next to a junction are thin and
+    their centres' depth is the junction's own.
+    """
+    cuts = {z0, z1}
+    for z in (z0, z1, *breaks):
+        cuts.update((z - fine, z, z + fine))
+    cuts = sorted(c for c in cuts if z0 <= c <= z1)
+    band = (z1 - z0) / n_along
+    edges = [z0]
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        if b - a > 1e-9 * band:
+            edges += list(np.linspace(a, b, max(1, round((b - a) / band)) + 1)[1:])
+    return np.array([(0.0, z0)] + [(radius, z) for z in edges] + [(0.0, z1)])
+
+
+def gyroscope_parts(params: GyroParams, detail: float = 1.0,
+                    balls: Sequence[tuple[float, float]] = ()) -> list[Part]:
     """The toy's parts (without markers) for the geometry in ``params``.
 
     Arguments:
         params: the gyroscope; only ``geometry`` and ``L`` are used.
         detail: scales the number of segments (1 gives about 2 300 faces).
+        balls: ``(z, radius)`` of further balls centred on the rod's axis at its ends (a marker on
+            a knob): the rod stops at their surface too (:func:`rod_span`).
 
     Returns:
         A list of :class:`Part`: support (world), rod, tori and knobs (frame), rotor parts (rotor).
@@ -181,7 +222,14 @@ def gyroscope_parts(params: GyroParams, detail: float = 1.0) -> list[Part]:
     parts.append(make_part("support", "world", lathe(profile, n(32)), "support"))
 
     # Frame {3}.
-    parts.append(make_part("rod", "frame", lathe(cylinder_profile(r_rot, 0.0, h_rod, 12), n(12)), "steel"))
+    R_rot, r_tor = float(g.R_maj_rotor), float(g.R_min_rotor)
+    hub_r, hub_half = 2.2 * r_rot, 0.8 * r_tor
+    z0, z1 = rod_span(h_rod, r_rot, [(0.0, R_sph), (h_rod, R_sph), *balls])
+    # The rod passes through the rotor's hub and the vertical ring's tube (at G -+ its radius).
+    R_v = float(g.R_maj_v_tor)
+    rod = cylinder_profile(r_rot, z0, z1, 12, breaks=(L - hub_half, L + hub_half, L - R_v, L + R_v),
+                           fine=0.25 * r_rot)
+    parts.append(make_part("rod", "frame", lathe(rod, n(12)), "steel"))
     parts.append(make_part(
         "horizontal_torus", "frame",
         _transform(torus(float(g.R_maj_H_tor), float(g.R_min_H_tor), n(72), n(8)), offset=G), "steel"))
@@ -192,12 +240,10 @@ def gyroscope_parts(params: GyroParams, detail: float = 1.0) -> list[Part]:
         parts.append(make_part(name, "frame", _transform(sphere(R_sph, n(14), n(8)), offset=(0, 0, z)), "steel"))
 
     # Rotor {4}: torus, a thin web out to the tube and a hub around the rod.
-    R_rot, r_tor = float(g.R_maj_rotor), float(g.R_min_rotor)
     parts.append(make_part("rotor_torus", "rotor", _transform(torus(R_rot, r_tor, n(56), n(12)), offset=G), "rotor"))
     # The web meets the tube just inside its inner equator, so the two barely overlap on screen
     # (overlapping faces are where depth sorting by face centre can go wrong).
     web_half = 0.15 * r_tor
-    hub_r, hub_half = 2.2 * r_rot, 0.8 * r_tor
     web_out = R_rot - 0.97 * r_tor
     rings = np.linspace(hub_r, web_out, 6)
     web = (

@@ -227,7 +227,10 @@ def make_shot(
     for name, marker in markers.items():
         if not isinstance(marker, Marker) or marker.name != name:
             raise InputError(f"markers[{name!r}] must be a Marker named {name!r}")
-    parts = gyroscope_parts(params) + [marker_part(m) for m in markers.values()]
+    # Marker balls on the rod's axis (the tip's, on the top knob) end the rod at their surface.
+    on_axis = [(float(m.position_m[2]), m.radius_m) for m in markers.values()
+               if m.body == "frame" and math.hypot(m.position_m[0], m.position_m[1]) < 1e-9]
+    parts = gyroscope_parts(params, balls=on_axis) + [marker_part(m) for m in markers.values()]
     scene = build_scene(parts, -support_height(params))
     _check_camera_clearance(camera, scene, params)
 
