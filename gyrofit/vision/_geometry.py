@@ -266,12 +266,14 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
     cands, cand_res = _refine_gamma(camera, uv[idx], a, b, cands, r_body)
     cand_res = np.where(np.isfinite(np.take_along_axis(np.where(is_min, err, np.inf), ranked, axis=1)),
                         cand_res, np.inf)
-    best = np.argmin(cand_res, axis=1)
-    chosen = cands[np.arange(len(idx)), best]
-    res = cand_res[np.arange(len(idx)), best]
-    # Each frame's two minima: the reprojection residual and the smoothness of gamma in time
-    # (its bend against the constant-rate prediction) pick one, over the whole recording at once.
-    choice = _smooth_angle_path(cands, cand_res, idx.astype(float))
+    # Each frame's two minima: the reprojection residual and a steady rate in time pick one, over
+    # the whole recording at once. What runs at a steady rate is not gamma itself, which nutates
+    # with alpha, but gamma + integral(cos(beta) d alpha), whose rate is the frame's axial spin
+    # (constant without friction). In near edge-on views the two minima are mirror images running
+    # at about -+ gamma_dot.
+    a_unwrapped = np.unwrap(a)
+    axial = np.concatenate([[0.0], np.cumsum(np.diff(a_unwrapped) * np.cos(0.5 * (b[1:] + b[:-1])))])
+    choice = _constant_rate_path(cands + axial[:, None], cand_res, idx.astype(float))
     chosen = cands[np.arange(len(idx)), choice]
     res = cand_res[np.arange(len(idx)), choice]
     ok_local = res <= max_residual_px
@@ -282,36 +284,69 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
     return gamma, resid, ok
 
 
-def _smooth_angle_path(cands, resid_px, t, resid_unit_px: float = 0.7):
-    """Viterbi over two angle candidates per frame: residual cost plus the bend of the path.
+RATE_BIN = 0.004  # rad per frame, the histogram bin of candidate increments (0.12 rad/s at 30 fps)
+RATE_WINDOW_FRAMES = 45  # half-width of the window the local rate is taken over
+MIN_STEP_SPREAD = np.radians(0.5)
 
-    The state is the pair of choices in consecutive frames; the bend is the distance of an angle
-    from the constant-rate prediction of the two before it, in units of the typical bend per
-    squared frame interval (so that long gaps, where the marker was hidden, cost little).
+
+def _constant_rate_path(cands, resid_px, t, resid_unit_px: float = 0.7):
+    """Viterbi over two angle candidates per frame, for an angle that runs at a steady rate.
+
+    The rate is found first and robustly: of the four increments between consecutive frames'
+    candidates, the true one agrees with its neighbours' and the others scatter, so the mode of
+    their histogram over a sliding window (``RATE_WINDOW_FRAMES`` either side) is the local rate.
+    Then each path pays its reprojection residuals plus, per step, the squared deviation of its
+    increment from that rate in units of the increments' own spread (growing with the gap where
+    frames are missing). A first-order model on purpose: predicting each angle from the two
+    before it fails where the candidates cross and the angle is ill-determined (a noisy pair
+    there extrapolates onto the other branch).
+
+    Arguments:
+        cands: ``(m, 2)`` candidate angles per frame (radians, any branch).
+        resid_px: ``(m, 2)`` their reprojection residuals (inf: no such candidate).
+        t: ``(m,)`` frame indices, increasing.
+
+    Returns:
+        ``(m,)`` the chosen candidate (0 or 1) per frame.
     """
     m = len(t)
-    unary = np.where(np.isfinite(resid_px), (resid_px / resid_unit_px) ** 2, 1e12)
-    if m < 3:
+    usable = np.isfinite(resid_px)
+    unary = np.where(usable, (resid_px / resid_unit_px) ** 2, 1e12)
+    if m < 2:
         return np.argmin(unary, axis=1)
-    dt = np.diff(t)
-    rate_prev = wrap(cands[1:-1, None, :, None] - cands[:-2, :, None, None]) / dt[:-1, None, None, None]
-    pred = cands[1:-1, None, :, None] + rate_prev * dt[1:, None, None, None]
-    bend = np.abs(wrap(cands[2:, None, None, :] - pred))  # (m-2, i, j, l)
-    scale = dt[1:] * 0.5 * (dt[1:] + dt[:-1])
-    unit = max(float(np.median(bend.reshape(m - 2, 8).min(axis=1) / scale)), 1e-3)
-    bend_cost = (bend / (unit * scale[:, None, None, None])) ** 2 / 9.0
-    cost = unary[0][:, None] + unary[1][None, :]
+    dt = np.diff(np.asarray(t, float))
+    step = wrap(cands[1:, None, :] - cands[:-1, :, None])  # (m-1, i, j): candidate i at k-1 to j at k
+    ok = usable[:-1, :, None] & usable[1:, None, :]
+    rates = step / dt[:, None, None]
+    # Sliding-window histograms of the per-frame rates, from cumulative counts over the pairs.
+    lo = float(np.min(rates[ok])) if ok.any() else 0.0
+    n_bins = int(np.ceil((float(np.max(rates[ok])) - lo) / RATE_BIN)) + 1 if ok.any() else 1
+    bins = np.clip(((rates - lo) / RATE_BIN).round().astype(int), 0, n_bins - 1)
+    counts = np.zeros((m - 1, n_bins))
+    pair = np.broadcast_to(np.arange(m - 1)[:, None, None], rates.shape)
+    np.add.at(counts, (pair[ok], bins[ok]), 1.0)
+    counts = cv2.GaussianBlur(counts, (9, 1), 2.0) if n_bins >= 9 else counts  # along the rate axis
+    cum = np.concatenate([np.zeros((1, n_bins)), np.cumsum(counts, axis=0)])
+    mid = 0.5 * (t[1:] + t[:-1])
+    first = np.searchsorted(mid, mid - RATE_WINDOW_FRAMES)
+    last = np.searchsorted(mid, mid + RATE_WINDOW_FRAMES, side="right")
+    rate = lo + RATE_BIN * np.argmax(cum[last] - cum[first], axis=1)  # per frame, for each pair
+    deviation = np.abs(wrap(step - (rate * dt)[:, None, None]))
+    closest = np.where(ok, deviation, np.inf).min(axis=(1, 2))
+    closest = closest[np.isfinite(closest)]
+    spread = max(1.4826 * float(np.median(closest)) if closest.size else 0.0, MIN_STEP_SPREAD)
+    pair_cost = (deviation / (spread * np.sqrt(np.maximum(dt, 1.0)))[:, None, None]) ** 2 / 9.0
+    cost = unary[0].copy()
     backs = []
-    for k in range(2, m):
-        total = cost[:, :, None] + bend_cost[k - 2] + unary[k][None, None, :]
+    for k in range(1, m):
+        total = cost[:, None] + pair_cost[k - 1] + unary[k][None, :]
         back = np.argmin(total, axis=0)
-        cost = np.take_along_axis(total, back[None], axis=0)[0]
+        cost = total[back, np.arange(2)]
         backs.append(back)
     choice = np.zeros(m, int)
-    j, l = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    choice[-1], choice[-2] = l, j
-    for k in range(m - 1, 1, -1):
-        choice[k - 2] = backs[k - 2][choice[k - 1], choice[k]]
+    choice[-1] = int(np.argmin(cost))
+    for k in range(m - 1, 0, -1):
+        choice[k - 1] = backs[k - 1][choice[k]]
     return choice
 
 
