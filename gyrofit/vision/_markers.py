@@ -196,13 +196,18 @@ def find_blobs(hsv: np.ndarray, color: MarkerColor, offset=(0, 0), min_area: int
 OUTLINE_RAY_STEP_DEG = 7.5
 OUTLINE_EXCLUDE_DEG = 50.0  # rays this close to the rod's direction are not used
 OUTLINE_MIN_CONTRAST = 15.0  # grey levels between a ball and its surroundings
+# Gaussian smoothing of the grey image before the edge search: noise moves each crossing, a
+# symmetric blur moves none of a round ball's (alpha RMS on the strongly degraded front view 2.9
+# -> 2.1 deg, clean recordings within +-0.1 deg).
+OUTLINE_SMOOTH_PX = 2.0
 
 
 def outline_centre(gray: np.ndarray, blob: Blob, away_from: Float[np.ndarray, "2"] | None) -> Float[np.ndarray, "2"] | None:
     """The centre of a ball marker from its outline in the grey image (full resolution).
 
     Colour (chroma) is stored at half resolution by video codecs, so the ball's edge is sharper in
-    brightness. Rays from the blob's centroid find where the brightness crosses halfway between
+    brightness. In the grey image, smoothed by ``OUTLINE_SMOOTH_PX``, rays from the blob's
+    centroid find where the brightness crosses halfway between
     the ball's and the surroundings' levels; a circle fitted through those points gives the centre.
     Rays within ``OUTLINE_EXCLUDE_DEG`` of the direction to ``away_from`` (the pivot: the rod
     that carries the ball leaves it that way, and may hide or merge with that side) are not used.
@@ -221,9 +226,16 @@ def outline_centre(gray: np.ndarray, blob: Blob, away_from: Float[np.ndarray, "2
     rad = np.radians(angles)
     step = 0.25
     r = np.arange(0.0, 2.0 * radius + 3.0, step)
-    xs = (cx + np.outer(np.cos(rad), r)).astype(np.float32)
-    ys = (cy + np.outer(np.sin(rad), r)).astype(np.float32)
-    vals = cv2.remap(gray, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    # Smooth only the patch the rays cover (plus the kernel's reach).
+    reach = r[-1] + 3.0 * OUTLINE_SMOOTH_PX + 2.0
+    x0, y0 = max(0, int(cx - reach)), max(0, int(cy - reach))
+    x1, y1 = min(gray.shape[1], int(cx + reach) + 2), min(gray.shape[0], int(cy + reach) + 2)
+    if x1 - x0 < 2 or y1 - y0 < 2:
+        return None
+    patch = cv2.GaussianBlur(gray[y0:y1, x0:x1].astype(np.float32), (0, 0), OUTLINE_SMOOTH_PX)
+    xs = (cx - x0 + np.outer(np.cos(rad), r)).astype(np.float32)
+    ys = (cy - y0 + np.outer(np.sin(rad), r)).astype(np.float32)
+    vals = cv2.remap(patch, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
     inner = np.median(vals[:, r < 0.6 * radius], axis=1)
     outer = np.median(vals[:, (r > 1.4 * radius) & (r < 1.9 * radius)], axis=1)
     contrast = inner - outer
