@@ -376,7 +376,7 @@ def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, in
         g, ring_resid, gamma_ok = ring_gamma(cam, np.where(ok[:, None], steady["ring"], 0.0),
                                              np.where(hit, alpha_raw, 0.0), np.where(hit, beta, 0.0),
                                              ring_body, ok)
-        gamma = unwrap_valid(g, gamma_ok)
+        gamma = g  # unwrapped by ring_gamma, across gaps by the frame's spin rate
 
     metadata = {
         "video": info.path,

@@ -23,7 +23,8 @@ the spin matters where a camera looks across the tip's circle edge-on.
 **Gamma.** The ring marker at ``r`` in {3} moves, for given alpha and beta, on the circle
 ``Rz(a) Rx(b) Rz(g) r`` (centre ``r_z n``, radius ``hypot(r_x, r_y)``); gamma is the point of that
 circle whose projection is nearest the ring's pixel (a grid search refined by Gauss-Newton; where
-the view leaves two minima, the one that keeps gamma(t) smooth, chosen for the whole recording).
+the view leaves two minima, the one whose frame spin keeps a steady rate, chosen for the whole
+recording; the same rate unwraps gamma across frames where the ring was not seen).
 """
 
 from __future__ import annotations
@@ -245,8 +246,9 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
             dropped (the ring marker is not where the tip says the frame is).
 
     Returns:
-        ``(gamma, residual_px, ok)``: gamma wrapped to (-pi, pi] (NaN where not ok), the distance
-        from the pixel to the projected circle, and the frames kept.
+        ``(gamma, residual_px, ok)``: gamma unwrapped in time, the first kept frame's in
+        (-pi, pi] (NaN where not ok); the distance from the pixel to the projected circle; the
+        frames kept.
     """
     n = len(uv)
     gamma = np.full(n, np.nan)
@@ -262,7 +264,6 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
     is_min = (err <= np.roll(err, 1, axis=1)) & (err <= np.roll(err, -1, axis=1))
     ranked = np.argsort(np.where(is_min, err, np.inf), axis=1)[:, :2]
     cands = grid[ranked]  # (m, 2)
-    cand_err = np.take_along_axis(err, ranked, axis=1)
     cands, cand_res = _refine_gamma(camera, uv[idx], a, b, cands, r_body)
     cand_res = np.where(np.isfinite(np.take_along_axis(np.where(is_min, err, np.inf), ranked, axis=1)),
                         cand_res, np.inf)
@@ -273,11 +274,21 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
     # at about -+ gamma_dot.
     a_unwrapped = np.unwrap(a)
     axial = np.concatenate([[0.0], np.cumsum(np.diff(a_unwrapped) * np.cos(0.5 * (b[1:] + b[:-1])))])
-    choice = _constant_rate_path(cands + axial[:, None], cand_res, idx.astype(float))
+    choice, rate = _constant_rate_path(cands + axial[:, None], cand_res, idx.astype(float))
     chosen = cands[np.arange(len(idx)), choice]
     res = cand_res[np.arange(len(idx)), choice]
     ok_local = res <= max_residual_px
-    gamma[idx[ok_local]] = wrap(chosen[ok_local])
+    keep = np.flatnonzero(ok_local)
+    if keep.size:
+        # Unwrap gamma + axial, which advances at the local rate: across a gap (hidden frames) the
+        # whole turns are those that rate predicts, not the smallest step (at 7 rad/s, a half
+        # second's gap is more than half a turn).
+        axis_spin = chosen[keep] + axial[keep]
+        advance = np.concatenate([[0.0], np.cumsum(rate * np.diff(idx))])[keep]
+        predicted = np.diff(advance)
+        steps = predicted + wrap(np.diff(axis_spin) - predicted)
+        unwrapped = wrap(axis_spin[0]) + np.concatenate([[0.0], np.cumsum(steps)])
+        gamma[idx[keep]] = unwrapped - axial[keep]
     resid[idx] = res
     ok = np.zeros(n, bool)
     ok[idx[ok_local]] = True
@@ -307,13 +318,14 @@ def _constant_rate_path(cands, resid_px, t, resid_unit_px: float = 0.7):
         t: ``(m,)`` frame indices, increasing.
 
     Returns:
-        ``(m,)`` the chosen candidate (0 or 1) per frame.
+        ``(choice, rate)``: the chosen candidate (0 or 1) per frame, and the local rate per step
+        between consecutive frames (``(m - 1,)``, radians per unit of ``t``).
     """
     m = len(t)
     usable = np.isfinite(resid_px)
     unary = np.where(usable, (resid_px / resid_unit_px) ** 2, 1e12)
     if m < 2:
-        return np.argmin(unary, axis=1)
+        return np.argmin(unary, axis=1), np.zeros(0)
     dt = np.diff(np.asarray(t, float))
     step = wrap(cands[1:, None, :] - cands[:-1, :, None])  # (m-1, i, j): candidate i at k-1 to j at k
     ok = usable[:-1, :, None] & usable[1:, None, :]
@@ -347,7 +359,7 @@ def _constant_rate_path(cands, resid_px, t, resid_unit_px: float = 0.7):
     choice[-1] = int(np.argmin(cost))
     for k in range(m - 1, 0, -1):
         choice[k - 1] = backs[k - 1][choice[k]]
-    return choice
+    return choice, rate
 
 
 def _refine_gamma(camera, uv, a, b, cands, r_body, iterations: int = 4, h: float = 1e-4):
