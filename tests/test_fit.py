@@ -97,6 +97,18 @@ def test_wrong_model_is_not_confident(params):
     assert "residual RMS" in result.reason
 
 
+def test_unfittable_ring_is_not_confident(params):
+    # alpha and beta fine, but gamma is noise (a ring tracker on the wrong blob): no state fits
+    # it, and a fit that leaves gamma 100 deg off is not reported as converged.
+    data = observe(CASES["slow_ccw"], params)
+    scrambled = np.random.default_rng(4).uniform(-np.pi, np.pi, N_FRAMES)
+    bad = gf.fit_data(data.t, data.alpha, data.beta, scrambled, view="top")
+    result = gf.fit(bad, params, progress=False)
+    assert result.rmse_deg["alpha"] < 3.0 and result.rmse_deg["gamma"] > 12.0
+    assert not result.converged
+    assert "gamma residual RMS" in result.reason
+
+
 def test_bad_observations():
     t = np.arange(N_FRAMES) / 30.0
     with pytest.raises(gyrofit.InputError, match="every frame is invalid"):

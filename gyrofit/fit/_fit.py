@@ -231,7 +231,9 @@ def fit(
         method: ``"lm"`` (Levenberg–Marquardt, forward mode) or ``"lbfgs"`` (optax, reverse mode).
         sigma_deg: expected measurement noise per angle (weights), degrees.
         max_iterations: per start.
-        max_rmse_deg: a fit whose alpha residual RMS exceeds this is reported as not converged.
+        max_rmse_deg: a fit whose alpha residual RMS exceeds this is reported as not converged;
+            so is one whose beta or gamma RMS exceeds it scaled by ``sigma_deg[name] /
+            sigma_deg["alpha"]`` (with the defaults 1.8 deg and 12 deg).
         refine_start: also fit alpha0 (and gamma0, if the ring is observed) as nuisance unknowns
             unless they are fitted or fixed already.
         rtol, atol: ODE tolerances inside the fit.
@@ -348,12 +350,15 @@ def fit(
         )
     else:
         reason = "stopping test passed"
-    if converged and rmse.get("alpha", 0.0) > max_rmse_deg:
-        converged = False
-        reason = (
-            f"alpha residual RMS {rmse['alpha']:.2f} deg exceeds {max_rmse_deg:g} deg: a wrong basin "
-            "or a model/data mismatch"
-        )
+    for name, value in rmse.items():
+        # Each angle against its own noise: alpha's limit, scaled by the angle's sigma.
+        limit = max_rmse_deg * sigma[name] / sigma["alpha"]
+        if converged and value > limit:
+            converged = False
+            reason = (
+                f"{name} residual RMS {value:.2f} deg exceeds {limit:.3g} deg: a wrong basin "
+                "or a model/data mismatch"
+            )
     x0, _, t_offset = assemble(names, jnp.asarray(values), problem["x0"], params, problem["t_offset"])
     fitted_params = assemble(names, jnp.asarray(values), problem["x0"], params, problem["t_offset"])[1]
     return FitResult(

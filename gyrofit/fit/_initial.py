@@ -22,11 +22,23 @@ def _slope(t, values):
 def _rate_at_start(t, values, window_s: float = 1.0) -> float:
     """The rate near release: a straight line through the first ``window_s`` of the record
     (at least 10 samples). Friction makes rates drift over a long record, and the frame's spin
-    can change within a second, so a fit over the whole record would start in the wrong basin."""
+    can change within a second, so a fit over the whole record would start in the wrong basin.
+
+    The angles are unwrapped again here, step by step, with the whole turns across a gap
+    (hidden frames) predicted by the mean rate over consecutive frames: an observations CSV
+    unwrapped by the smallest step turns a fast ring's rate round where frames are missing.
+    """
     inside = (t - t[0]) <= window_s
     if inside.sum() < 10:
         inside = np.arange(t.size) < 10
-    return _slope(t[inside], values[inside])
+    t, values = t[inside], values[inside]
+    dt, step = np.diff(t), np.diff(values)
+    wrapped = (step + np.pi) % (2 * np.pi) - np.pi
+    consecutive = dt <= 1.5 * np.median(dt)
+    rate = wrapped[consecutive].sum() / dt[consecutive].sum() if consecutive.any() else step.sum() / dt.sum()
+    predicted = rate * dt
+    steps = predicted + (step - predicted + np.pi) % (2 * np.pi) - np.pi
+    return _slope(t, values[0] + np.concatenate([[0.0], np.cumsum(steps)]))
 
 
 def _first_value(t, values, window: int = 8) -> float:
