@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from test_fit import CASES, N_FRAMES, observe
 
+import gyrofit.render as gr
+from gyrofit import fit as gf
 from gyrofit._data import data_path
 from gyrofit._io import write_csv
 from gyrofit.cli import main
@@ -100,6 +102,22 @@ def test_fit_video(tmp_path):
     assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     assert abs(math.degrees(doc["fitted"]["beta"] - truth[1])) < 0.3
     assert (out / "obs.csv").read_text().startswith("t,alpha,beta,gamma,valid")
+
+
+def test_fit_rendered_recording_of_opposite_spins(tmp_path, params):
+    # Not a Table 2.1 row: frame and rotor spinning opposite ways, filmed as a lab camera would
+    # (motion blur, noise, compression, shake), extracted with OpenCV and fitted. The same frame
+    # count as test_fit's observations, so the compiled fit is shared.
+    truth = np.array([1.2, math.radians(9.0), 0.7, 0.0, 0.0, 0.0, -4.0, 280.0])
+    shot = gr.make_shot(truth, view="top", t_end=N_FRAMES / 30.0, recording=gr.RECORDING.replace(max_subframes=8),
+                        seed=3, params=params)
+    shot.write(tmp_path / "clip.mp4")
+    result, observations = gf.fit_video(tmp_path / "clip.mp4", params, progress=False)
+    assert observations.n_frames == N_FRAMES
+    assert result.converged, result.reason
+    assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
+    assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3
+    assert result.fitted["gamma_dot"] == pytest.approx(truth[6], rel=0.10)
 
 
 @pytest.mark.slow
