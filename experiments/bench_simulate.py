@@ -23,7 +23,6 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 import gyrofit
-from gyrofit._simulate import _refine  # noqa: F401  (the output grid is plain: spacing 0.03 s)
 
 
 # --- NumPy right-hand side: the same Newton–Euler model, with the constraint forces eliminated

@@ -20,8 +20,6 @@ import math
 import pathlib
 import time
 
-import numpy as np
-
 import gyrofit
 import gyrofit.render as gr
 from gyrofit import fit as gf

@@ -37,24 +37,31 @@ def enable_compilation_cache() -> None:
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
-def positive_float(text: str) -> float:
+def _number(text: str, cast, noun: str, accept, requirement: str):
+    """``cast(text)``, or an argparse error naming the text: not a ``noun``, or not ``requirement``."""
     try:
-        value = float(text)
+        value = cast(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive number")
+        raise argparse.ArgumentTypeError(f"{text!r} is not {noun}") from None
+    if not accept(value):
+        raise argparse.ArgumentTypeError(f"{text!r} {requirement}")
     return value
+
+
+def positive_float(text: str) -> float:
+    return _number(text, float, "a number", lambda v: math.isfinite(v) and v > 0, "must be a positive number")
+
+
+def finite_float(text: str) -> float:
+    return _number(text, float, "a number", math.isfinite, "is not finite")
 
 
 def positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a positive integer")
-    return value
+    return _number(text, int, "an integer", lambda v: v > 0, "must be a positive integer")
+
+
+def non_negative_int(text: str) -> int:
+    return _number(text, int, "an integer", lambda v: v >= 0, "must be a non-negative integer")
 
 
 def add_state_arguments(parser: argparse.ArgumentParser, required: bool = True) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 import pathlib
 
 from .._errors import InputError
@@ -11,7 +10,15 @@ from .._presets import preset_view
 from ..render import RECORDING, VIEW_NAMES, default_markers, make_shot
 from ..render._markers import MARKER_COLORS, check_bgr
 from ..render._video import check_output
-from ._common import add_state_arguments, initial_state, params_from_args, positive_float, positive_int
+from ._common import (
+    add_state_arguments,
+    finite_float,
+    initial_state,
+    non_negative_int,
+    params_from_args,
+    positive_float,
+    positive_int,
+)
 
 DESCRIPTION = f"""\
 Render the gyroscope's motion (simulated from --preset or --ic, or read from a trajectory CSV
@@ -46,26 +53,6 @@ def parse_size(text: str) -> tuple[int, int]:
         if value % 2:
             raise argparse.ArgumentTypeError(f"{text!r}: the {name} must be even (video codecs need even sizes)")
     return width, height
-
-
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a non-negative integer")
-    return value
-
-
-def finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
-    return value
 
 
 def parse_marker_color(text: str) -> tuple[str, tuple[int, int, int]]:

@@ -177,8 +177,8 @@ def heavy_top(x0, params: GyroParams, fall_angle: float, t_end: float = np.inf) 
         A :class:`HeavyTop` (arrays of the broadcast leading shape).
     """
     x0 = np.asarray(x0, dtype=np.float64)
-    beta, gamma = x0[..., 1], x0[..., 2]
-    alpha_dot, beta_dot, gamma_dot = x0[..., 4], x0[..., 5], x0[..., 6]
+    beta = x0[..., 1]
+    alpha_dot, beta_dot = x0[..., 4], x0[..., 5]  # gamma and gamma_dot enter through the axial momentum
     I1 = transverse_inertia(params)
     m = _leaf(params, "m_frame") + _leaf(params, "m_rotor")
     beta_c = 2.0 * m * _leaf(params, "g") * _leaf(params, "L") / I1

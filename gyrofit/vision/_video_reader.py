@@ -187,7 +187,6 @@ class VideoReader:
             yield from self._folder_frames(stride)
             return
         cap = _open_capture(pathlib.Path(self.path))
-        fps = self.info.fps
         stamps, k = [], 0
         try:
             while True:
