@@ -109,6 +109,27 @@ def test_unfittable_ring_is_not_confident(params):
     assert "gamma residual RMS" in result.reason
 
 
+def test_exposure_is_modelled(params):
+    # A camera whose shutter stays open half the frame interval sees each frame's angles averaged
+    # over 1/60 s. Fitting that model (data.exposure_s) matches the data better than instants do.
+    truth = np.asarray(CASES["opposite_signs"])
+    exposure = 1.0 / 60.0
+    ts = np.arange(N_FRAMES) / 30.0
+    fine = (ts[:, None] + exposure * (np.arange(33) / 32 - 0.5)[None, :]).reshape(-1)
+    instants, index = np.unique(np.maximum(fine, 0.0), return_inverse=True)  # held still before release
+    ys = np.asarray(gyrofit.simulate(jnp.asarray(truth), jnp.asarray(instants), params).ys)[index]
+    blurred = ys[:, :3].reshape(N_FRAMES, 33, 3).mean(axis=1)
+    data = gf.fit_data(ts, *blurred.T, view="top", exposure_s=exposure)
+    modelled = gf.fit(data, params, progress=False)
+    instant = gf.fit(data, params, exposure_s=0.0, progress=False)
+    assert modelled.converged and modelled.exposure_s == exposure and instant.exposure_s == 0.0
+    assert modelled.loss < 0.5 * instant.loss
+    assert modelled.fitted["delta_dot"] == pytest.approx(truth[7], rel=1e-4)
+    assert modelled.fitted["gamma_dot"] == pytest.approx(truth[6], rel=0.01)
+    with pytest.raises(gyrofit.InputError, match="exposure"):
+        gf.fit_data(ts, *blurred.T, exposure_s=0.05)  # longer than the frame interval
+
+
 def test_bad_observations():
     t = np.arange(N_FRAMES) / 30.0
     with pytest.raises(gyrofit.InputError, match="every frame is invalid"):

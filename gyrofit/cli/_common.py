@@ -52,6 +52,10 @@ def positive_float(text: str) -> float:
     return _number(text, float, "a number", lambda v: math.isfinite(v) and v > 0, "must be a positive number")
 
 
+def non_negative_float(text: str) -> float:
+    return _number(text, float, "a number", lambda v: math.isfinite(v) and v >= 0, "must be a non-negative number")
+
+
 def finite_float(text: str) -> float:
     return _number(text, float, "a number", math.isfinite, "is not finite")
 

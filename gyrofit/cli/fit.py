@@ -11,7 +11,7 @@ from .._errors import InputError
 from .._io import atomic_path
 from .._simulate import STATE_NAMES
 from ..fit import DEFAULT_FIT, FITTABLE, METHODS, fit, read_observations, write_fit_outputs
-from ._common import add_params_argument, params_from_args, positive_int
+from ._common import add_params_argument, non_negative_float, params_from_args, positive_int
 
 EXIT_NOT_CONVERGED = 3
 
@@ -37,6 +37,9 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--method", choices=METHODS, default="lm",
                         help="lm: Levenberg-Marquardt, forward-mode Jacobians (default); lbfgs: optax "
                         "L-BFGS, reverse-mode gradients")
+    parser.add_argument("--exposure-ms", type=non_negative_float, metavar="MS",
+                        help="the camera's shutter time: each frame is compared with the motion "
+                        "averaged over it (default: a rendered recording's sidecar; else 0, instants)")
     add_params_argument(parser)
 
 
@@ -116,8 +119,9 @@ def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     fixed = parse_fixed(args.fix)
     data = load_input(args, params, out_dir)
+    exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
     result = fit(data, params, fit_names=args.fit, fixed=fixed, starts=args.starts,
-                 method=args.method, progress=True)
+                 method=args.method, exposure_s=exposure_s, progress=True)
     paths = write_fit_outputs(result, out_dir)
     if args.animate:
         paths["animation"] = animate(result, out_dir)

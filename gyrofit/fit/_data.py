@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 
 import numpy as np
@@ -24,6 +25,8 @@ class FitData:
         mask_alpha, mask_beta, mask_gamma: True where the angle is a measurement.
         view: the camera view the angles came from (``top``, ``front``, ``iso`` or ``unknown``).
         source: where the data came from, for reports.
+        exposure_s: the camera's shutter time, s: each frame's angles are the mean over
+            ``t -+ exposure_s / 2`` (0: instantaneous, or unknown).
     """
 
     t: np.ndarray
@@ -35,6 +38,7 @@ class FitData:
     mask_gamma: np.ndarray
     view: str = "unknown"
     source: str = ""
+    exposure_s: float = 0.0
 
     @property
     def n_frames(self) -> int:
@@ -48,12 +52,14 @@ class FitData:
 
 
 def fit_data(
-    t, alpha, beta=None, gamma=None, valid=None, *, view: str = "unknown", source: str = ""
+    t, alpha, beta=None, gamma=None, valid=None, *, view: str = "unknown", source: str = "",
+    exposure_s: float = 0.0,
 ) -> FitData:
     """Build and check :class:`FitData` from arrays (NaN or ``valid`` False = not measured).
 
     Raises:
-        InputError: non-increasing times, too few valid frames, all frames invalid.
+        InputError: non-increasing times, too few valid frames, all frames invalid, an exposure
+            that is negative or longer than the frame interval.
     """
     t = np.asarray(t, dtype=float)
     n = t.size
@@ -78,7 +84,21 @@ def fit_data(
             f"{source or 'observations'}: only {n_valid} valid frames with alpha; a fit needs at "
             f"least {MIN_VALID_FRAMES}"
         )
-    return FitData(t=t, **columns, view=view, source=source)
+    exposure_s = check_exposure(exposure_s, t, source)
+    return FitData(t=t, **columns, view=view, source=source, exposure_s=exposure_s)
+
+
+def check_exposure(exposure_s, t, source: str = "") -> float:
+    """The shutter time as a float, checked against the frame times (0 <= exposure <= interval)."""
+    try:
+        exposure = float(exposure_s)
+    except (TypeError, ValueError):
+        raise InputError(f"{source or 'observations'}: exposure {exposure_s!r} is not a number") from None
+    interval = float(np.min(np.diff(t))) if len(t) > 1 else np.inf
+    if not (math.isfinite(exposure) and 0.0 <= exposure <= interval * (1 + 1e-9)):
+        raise InputError(f"{source or 'observations'}: exposure {exposure_s!r} s must lie between 0 and "
+                         f"the frame interval ({interval:.4g} s)")
+    return exposure
 
 
 def read_observations(path: str | os.PathLike, view: str = "unknown") -> FitData:
@@ -112,4 +132,5 @@ def from_observations(observations, source: str = "") -> FitData:
         measured("gamma"),
         view=str(getattr(observations, "view", "unknown") or "unknown"),
         source=source or str(metadata.get("video", "") or ""),
+        exposure_s=metadata.get("exposure_s") or 0.0,
     )

@@ -23,7 +23,7 @@ from tqdm.auto import tqdm
 from .._errors import InputError
 from .._params import GyroParams, load_params
 from .._simulate import STATE_NAMES
-from ._data import ANGLE_NAMES, FitData
+from ._data import ANGLE_NAMES, FitData, check_exposure
 from ._initial import initial_guess
 from ._lbfgs import lbfgs_minimize
 from ._levenberg_marquardt import levenberg_marquardt
@@ -35,6 +35,7 @@ METHODS = ("lm", "lbfgs")
 FIT_RTOL = 1e-8  # solver tolerances inside the fit: far below the video's angle noise
 FIT_MAX_STEPS = 20_000
 SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
+EXPOSURE_SAMPLES = 5  # instants averaged over an open shutter
 CONTINUATION_SPAN = 8.0  # s: longer records are fitted over windows doubling up to the whole
 FIRST_WINDOW = 2.0  # s: the first window of a continuation
 
@@ -52,6 +53,7 @@ class FitResult:
         rmse_deg: residual RMS per observed angle, degrees.
         x0: the full initial state used (fitted and fixed entries), at the release time.
         warnings: identifiability and quality warnings.
+        exposure_s: the shutter time the simulation was averaged over, s.
     """
 
     names: tuple[str, ...]
@@ -75,6 +77,7 @@ class FitResult:
     method: str
     starts: list[dict[str, Any]]
     sigma_deg: dict[str, float]
+    exposure_s: float = 0.0
 
     def summary(self) -> dict[str, Any]:
         """The JSON document ``fit.json`` holds."""
@@ -96,6 +99,7 @@ class FitResult:
             "method": self.method,
             "starts": self.starts,
             "sigma_deg": self.sigma_deg,
+            "exposure_s": self.exposure_s,
             "n_frames": self.data.n_frames,
             "n_valid": {n: int(self.data.mask(n).sum()) for n in ANGLE_NAMES},
             "view": self.data.view,
@@ -103,13 +107,17 @@ class FitResult:
         }
 
 
-def _problem(data: FitData, params, guess, sigma_deg, rtol, atol):
+def _problem(data: FitData, params, guess, sigma_deg, rtol, atol, exposure_s: float):
     x0 = jnp.asarray([guess[n] for n in STATE_NAMES], dtype=jnp.float64)
+    # Where the shutter stays open a while, each frame is the mean over EXPOSURE_SAMPLES instants
+    # across it (motion blur damps the fast nutation the fit reads alpha_dot0 from).
+    fractions = (np.arange(EXPOSURE_SAMPLES) + 0.5) / EXPOSURE_SAMPLES - 0.5 if exposure_s > 0 else np.zeros(1)
     problem = {
         "x0": x0,
         "params": params,
         "t_offset": jnp.asarray(guess["t_offset"], dtype=jnp.float64),
         "t_rel": jnp.asarray(data.t - data.t[0]),
+        "exposure_offsets": jnp.asarray(exposure_s * fractions),
         "rtol": jnp.asarray(rtol, dtype=jnp.float64),
         "atol": jnp.asarray(atol, dtype=jnp.float64),
         "max_steps": FIT_MAX_STEPS,
@@ -206,6 +214,7 @@ def fit(
     max_iterations: int = 40,
     max_rmse_deg: float = 3.0,
     refine_start: bool = True,
+    exposure_s: float | None = None,
     rtol: float = FIT_RTOL,
     atol: float = FIT_RTOL,
     progress: bool = True,
@@ -236,6 +245,9 @@ def fit(
             sigma_deg["alpha"]`` (with the defaults 1.8 deg and 12 deg).
         refine_start: also fit alpha0 (and gamma0, if the ring is observed) as nuisance unknowns
             unless they are fitted or fixed already.
+        exposure_s: the camera's shutter time, s (default ``data.exposure_s``, which a rendered
+            recording's sidecar gives): each frame is compared with the simulation averaged over
+            it. 0 compares instants.
         rtol, atol: ODE tolerances inside the fit.
         progress: show a progress bar.
 
@@ -275,7 +287,8 @@ def fit(
     bar = tqdm(total=3, desc="fit", unit="stage", disable=not progress, leave=False)
     guess = initial_guess(data, params, fixed)
     space = FitSpace.around(names, guess)
-    problem = _problem(data, params, guess, sigma, rtol, atol)
+    exposure = data.exposure_s if exposure_s is None else check_exposure(exposure_s, data.t, data.source)
+    problem = _problem(data, params, guess, sigma, rtol, atol, exposure)
     dynamic, max_steps = _split(problem)
     if refine < 1:
         raise InputError(f"refine must be >= 1, got {refine}")
@@ -391,4 +404,5 @@ def fit(
             for i, j in ((i, (list(order).index(i) if i in set(order) else None)) for i in range(starts))
         ],
         sigma_deg=sigma,
+        exposure_s=exposure,
     )

@@ -15,14 +15,17 @@ DEFAULT_SIGMA_DEG = {"alpha": 0.5, "beta": 0.3, "gamma": 2.0}  # typical extract
 def predict(theta, space, problem, adjoint=None):
     """Simulated (alpha, beta, gamma) at the observation times for scaled parameters ``theta``.
 
-    ``problem`` holds the arrays of the fit (see :func:`make_problem`); the state x0 holds at the
-    release time ``t_first - t_offset`` (t_offset >= 0: release before the first frame).
+    ``problem`` holds the arrays of the fit (built by ``_fit._problem``); the state x0 holds at
+    the release time ``t_first - t_offset`` (t_offset >= 0: release before the first frame).
+    Each frame's angles are the mean over its ``exposure_offsets`` (one zero: the instant).
     """
     x0, params, t_offset = assemble(
         space.names, space.values(theta), problem["x0"], problem["params"], problem["t_offset"]
     )
     t_offset = jnp.maximum(t_offset, 0.0)  # a release after the first frame is not physical
-    ts = problem["t_rel"] + t_offset
+    offsets = problem["exposure_offsets"]  # instants across each frame's exposure
+    # Before the release the toy is held still at x0: the first exposure may start earlier.
+    ts = jnp.maximum((problem["t_rel"][:, None] + offsets[None, :]).reshape(-1) + t_offset, 0.0)
     traj = simulate(
         x0,
         ts,
@@ -33,7 +36,8 @@ def predict(theta, space, problem, adjoint=None):
         max_steps=problem["max_steps"],
         adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
-    return traj.ys[:, 0], traj.ys[:, 1], traj.ys[:, 2]
+    angles = traj.ys[:, :3].reshape(-1, offsets.shape[0], 3).mean(axis=1)  # unwrapped: means are safe
+    return angles[:, 0], angles[:, 1], angles[:, 2]
 
 
 def residuals(theta, space, problem, adjoint=None):

@@ -276,7 +276,17 @@ def extract(
         calibration = automatic_top_calibration(
             steady["tip"], steady.get("ring"), layout, width, height, pivot_px=pivot_px,
             scale_px_per_mm=scale_px_per_mm, tip_radius_px=tip_radius)
-    return _angles(reader.times, tracks, steady, calibration, stab, spin_sign, info, automatic, colors)
+    exposure_s = _sidecar_exposure(sidecar, info.fps)
+    return _angles(reader.times, tracks, steady, calibration, stab, spin_sign, info, automatic, colors, exposure_s)
+
+
+def _sidecar_exposure(sidecar: dict | None, fps: float) -> float | None:
+    """The shutter time a rendered recording's sidecar states (seconds), else None (unknown)."""
+    settings = ((sidecar or {}).get("recording") or {}).get("settings") or {}
+    fraction = settings.get("exposure")
+    if not isinstance(fraction, (int, float)) or not 0 <= fraction <= 1 or not fps > 0:
+        return None
+    return float(fraction) / float(fps)
 
 
 def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pivot=None):
@@ -352,7 +362,8 @@ def _stabilization(reader: VideoReader, reference, static, n: int, bar):
     return relative_to_mean(raw, ok, reg.center, float(np.nanmedian(resid)), reg.unit_std)
 
 
-def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, info, automatic, colors) -> Observations:
+def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, info, automatic, colors,
+            exposure_s=None) -> Observations:
     n = len(times)
     cam = calibration.camera
     tip_ok = tracks["tip"].valid.copy()
@@ -396,6 +407,8 @@ def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, in
         "frames_tip": int(tracks["tip"].valid.sum()),
         "frames_ring": int(ring.valid.sum()) if ring is not None else 0,
         "ring_residual_px_median": float(np.nanmedian(ring_resid)) if np.any(np.isfinite(ring_resid)) else None,
+        # Each frame's markers are averaged over the shutter time: the fit models that when known.
+        "exposure_s": exposure_s,
     }
     return Observations(
         t=np.asarray(times, float), alpha=alpha, beta=beta, gamma=gamma,
