@@ -12,6 +12,7 @@ Quaternions are ``(w, x, y, z)``, unit, and rotate {3} components into {0}.
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 
@@ -92,3 +93,18 @@ def quat_to_matrix(q: Float[Array, "4"]) -> Float[Array, "3 3"]:
 def wrap_angle(angle):
     """Map an angle to (-pi, pi]."""
     return jnp.pi - jnp.mod(jnp.pi - angle, 2 * jnp.pi)
+
+
+def wrap_angle_np(angle) -> np.ndarray:
+    """:func:`wrap_angle` in NumPy, for host-side code (extraction, reports)."""
+    return np.pi - np.mod(np.pi - np.asarray(angle, float), 2 * np.pi)
+
+
+def unwrap_by_steps(values, predicted_steps) -> np.ndarray:
+    """Unwrap ``values`` (n,) so that each step is ``predicted_steps`` (n - 1,) plus a remainder
+    within half a turn: where samples are far apart (missing frames) the whole turns follow the
+    prediction instead of the smallest step. The first value is kept as it is."""
+    values = np.asarray(values, float)
+    predicted = np.asarray(predicted_steps, float)
+    steps = predicted + wrap_angle_np(np.diff(values) - predicted)
+    return values[0] + np.concatenate([[0.0], np.cumsum(steps)])

@@ -28,7 +28,7 @@ from ._initial import initial_guess
 from ._lbfgs import lbfgs_minimize
 from ._levenberg_marquardt import levenberg_marquardt
 from ._parameters import DEFAULT_FIT, FitSpace, assemble, parse_fit_names
-from ._residuals import DEFAULT_SIGMA_DEG, predict, residuals
+from ._residuals import DEFAULT_SIGMA_DEG, angle_difference, predict, residuals
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
 
 METHODS = ("lm", "lbfgs")
@@ -342,9 +342,7 @@ def fit(
     for name in ANGLE_NAMES:
         mask = data.mask(name)
         if mask.any():
-            diff = predicted[name][mask] - getattr(data, name)[mask]
-            if name != "beta":
-                diff = (diff + np.pi) % (2 * np.pi) - np.pi
+            diff = angle_difference(name, predicted[name][mask], getattr(data, name)[mask])
             rmse[name] = float(np.degrees(np.sqrt(np.mean(diff**2))))
     observed = [n for n in ANGLE_NAMES if data.observed(n)]
     warnings = identifiability_warnings(names, values, stderr, corr, jacobian, observed)

@@ -11,6 +11,7 @@ import numpy as np
 
 from .._errors import InputError
 from .._params import GyroParams
+from .._rotation import unwrap_by_steps, wrap_angle_np
 from ._data import FitData
 
 
@@ -33,12 +34,10 @@ def _rate_at_start(t, values, window_s: float = 1.0) -> float:
         inside = np.arange(t.size) < 10
     t, values = t[inside], values[inside]
     dt, step = np.diff(t), np.diff(values)
-    wrapped = (step + np.pi) % (2 * np.pi) - np.pi
     consecutive = dt <= 1.5 * np.median(dt)
-    rate = wrapped[consecutive].sum() / dt[consecutive].sum() if consecutive.any() else step.sum() / dt.sum()
-    predicted = rate * dt
-    steps = predicted + (step - predicted + np.pi) % (2 * np.pi) - np.pi
-    return _slope(t, values[0] + np.concatenate([[0.0], np.cumsum(steps)]))
+    rate = (wrap_angle_np(step[consecutive]).sum() / dt[consecutive].sum() if consecutive.any()
+            else step.sum() / dt.sum())
+    return _slope(t, unwrap_by_steps(values, rate * dt))
 
 
 def _first_value(t, values, window: int = 8) -> float:

@@ -10,6 +10,7 @@ import numpy as np
 from .._io import atomic_path, write_json
 from ._data import ANGLE_NAMES
 from ._fit import FitResult
+from ._residuals import angle_difference
 
 _LABELS = {"alpha": "precession α", "beta": "tilt β", "gamma": "frame spin γ"}
 
@@ -35,9 +36,7 @@ def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
         ax.plot(t, np.degrees(predicted), "-", lw=1.2, color="tab:red", label="fitted")
         ax.set_ylabel(f"{_LABELS[name]} (deg)")
         ax.grid(alpha=0.3)
-        diff = predicted[mask] - observed[mask]
-        if name != "beta":
-            diff = (diff + np.pi) % (2 * np.pi) - np.pi
+        diff = angle_difference(name, predicted[mask], observed[mask])
         ax_res.plot(t[mask], np.degrees(diff), ".", ms=3, color="tab:gray")
         ax_res.axhline(0, color="k", lw=0.8)
         ax_res.set_ylabel("residual (deg)")

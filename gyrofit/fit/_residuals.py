@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import diffrax
 import jax.numpy as jnp
+import numpy as np
 
-from .._rotation import wrap_angle
+from .._rotation import wrap_angle, wrap_angle_np
 from .._simulate import simulate
 from ._parameters import assemble
 
@@ -53,3 +54,9 @@ def residuals(theta, space, problem, adjoint=None):
     r = jnp.concatenate(blocks)
     # A failed simulation (NaN) must read as a terrible fit, not poison the step logic.
     return jnp.where(jnp.isfinite(r), r, 1e6)
+
+
+def angle_difference(name: str, predicted, observed) -> np.ndarray:
+    """``predicted - observed`` in radians (NumPy), wrapped to (-pi, pi] for alpha and gamma."""
+    diff = np.asarray(predicted, float) - np.asarray(observed, float)
+    return diff if name == "beta" else wrap_angle_np(diff)

@@ -33,6 +33,9 @@ import cv2
 import numpy as np
 from jaxtyping import Bool, Float
 
+from .._rotation import unwrap_by_steps
+from .._rotation import wrap_angle_np as wrap  # angles to (-pi, pi]
+
 # A ray missing the sphere by less than this fraction of its radius is taken at its closest point.
 LIMB_TOLERANCE = 0.02
 GAMMA_GRID = 96
@@ -118,9 +121,6 @@ def axis_angles(n: Float[np.ndarray, "n 3"]):
     return alpha, beta
 
 
-def wrap(angle):
-    """Angles to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, float), 2 * np.pi)
 
 
 def _branch_path(cands, valid, spin: int, spin_weight: float = 1.0, upright_deg: float = 10.0):
@@ -283,12 +283,9 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
         # Unwrap gamma + axial, which advances at the local rate: across a gap (hidden frames) the
         # whole turns are those that rate predicts, not the smallest step (at 7 rad/s, a half
         # second's gap is more than half a turn).
-        axis_spin = chosen[keep] + axial[keep]
+        axis_spin = wrap(chosen[keep] + axial[keep])
         advance = np.concatenate([[0.0], np.cumsum(rate * np.diff(idx))])[keep]
-        predicted = np.diff(advance)
-        steps = predicted + wrap(np.diff(axis_spin) - predicted)
-        unwrapped = wrap(axis_spin[0]) + np.concatenate([[0.0], np.cumsum(steps)])
-        gamma[idx[keep]] = unwrapped - axial[keep]
+        gamma[idx[keep]] = unwrap_by_steps(axis_spin, np.diff(advance)) - axial[keep]
     resid[idx] = res
     ok = np.zeros(n, bool)
     ok[idx[ok_local]] = True
