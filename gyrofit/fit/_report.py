@@ -33,7 +33,10 @@ def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
         predicted = result.predicted[name]
         ax, ax_res = axes[row]
         ax.plot(t[mask], np.degrees(observed[mask]), ".", ms=3, color="tab:blue", label="observed")
-        ax.plot(t, np.degrees(predicted), "-", lw=1.2, color="tab:red", label="fitted")
+        # The model at the frames, as the fit compares it. A line through those points would draw
+        # the tilt's 11 Hz nutation aliased at 30 fps: for beta the points alone.
+        style = dict(ls="none", marker="o", mfc="none", ms=3.5, mew=0.8) if name == "beta" else dict(ls="-", lw=1.2)
+        ax.plot(t, np.degrees(predicted), color="tab:red", label="fitted (at the frames)", **style)
         ax.set_ylabel(f"{_LABELS[name]} (deg)")
         ax.grid(alpha=0.3)
         diff = angle_difference(name, predicted[mask], observed[mask])
