@@ -152,8 +152,7 @@ def rod_span(h_rod: float, r_rod: float, balls: Sequence[tuple[float, float]]) -
 
     The rod runs from 0 to ``h_rod``; a ball ``(z, radius)`` centred on the axis hides the rod
     within ``sqrt(radius**2 - r_rod**2)`` of its centre. Those hidden pieces are not drawn: faces
-    that pass through another surface are what depth-sorting by face centre gets wrong (the rod's
-    last band, reaching the ball's centre, was drawn over the ball's lower part in side views).
+    that pass through another surface are what depth-sorting by face centre can get wrong.
     """
     bottom, top = 0.0, h_rod
     for z, radius in balls:
@@ -170,7 +169,7 @@ def rod_span(h_rod: float, r_rod: float, balls: Sequence[tuple[float, float]]) -
 
 
 def cylinder_profile(radius: float, z0: float, z1: float, n_along: int, breaks: Sequence[float] = (),
-                fine: float = 0.0) -> np.ndarray:
+                     fine: float = 0.0) -> np.ndarray:
     """A closed cylinder's profile from z0 to z1 in ``n_along`` bands (for depth sorting), cut at ``breaks``.
 
     With ``fine > 0`` the ends and the planes in ``breaks`` (where the cylinder meets another

@@ -121,8 +121,6 @@ def axis_angles(n: Float[np.ndarray, "n 3"]):
     return alpha, beta
 
 
-
-
 def _branch_path(cands, valid, spin: int, spin_weight: float = 1.0, upright_deg: float = 10.0):
     """Viterbi over two candidates per frame; returns (choice per valid frame, total cost).
 
