@@ -76,20 +76,28 @@ def recordings() -> dict[str, pathlib.Path]:
     if not path.exists():
         import gyrofit
 
-        shot = gr.make_shot(gyrofit.preset("ccw_top"), view="top", t_end=3.0, recording=gr.RECORDING, seed=1)
+        shot = gr.make_shot(
+            gyrofit.preset("ccw_top"), view="top", t_end=3.0, recording=gr.RECORDING, seed=1
+        )
         shot.write(path, progress=True)
     return {"ccw_top (rendered)": path}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--repeat", type=int, default=3, help="runs per measurement (the median is reported)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--repeat", type=int, default=3, help="runs per measurement (the median is reported)"
+    )
     args = parser.parse_args()
     videos = recordings()
     first = next(iter(videos.values()))
     gv.extract(first, progress=False)  # warm-up: imports, first-call allocations
-    print(f"{'video':22s} {'size':>9s} {'decode':>8s} {'naive':>8s} {'extract':>8s} {'no-shake':>9s} "
-          f"{'auto':>8s}   extract/decode  extract/naive   (frames/s, median of {args.repeat})")
+    print(
+        f"{'video':22s} {'size':>9s} {'decode':>8s} {'naive':>8s} {'extract':>8s} {'no-shake':>9s} "
+        f"{'auto':>8s}   extract/decode  extract/naive   (frames/s, median of {args.repeat})"
+    )
     all_fps = []
     for name, path in videos.items():
         info = gv.probe_video(path)
@@ -99,12 +107,18 @@ def main() -> None:
         nos = statistics.median(extract_fps(path, stabilize=False)[0] for _ in range(args.repeat))
         auto = float("nan")
         if gv.extract(path, progress=False).view == "top":
-            auto = statistics.median(extract_fps(path, view="top", use_sidecar=False)[0] for _ in range(args.repeat))
+            auto = statistics.median(
+                extract_fps(path, view="top", use_sidecar=False)[0] for _ in range(args.repeat)
+            )
         all_fps.append(ext)
-        print(f"{name:22s} {info.width:4d}x{info.height:<4d} {dec:8.0f} {nai:8.0f} {ext:8.0f} {nos:9.0f} {auto:8.0f}"
-              f"   {ext / dec:14.2f}  {ext / nai:13.2f}")
+        print(
+            f"{name:22s} {info.width:4d}x{info.height:<4d} {dec:8.0f} {nai:8.0f} {ext:8.0f} {nos:9.0f} {auto:8.0f}"
+            f"   {ext / dec:14.2f}  {ext / nai:13.2f}"
+        )
     worst = min(all_fps)
-    print(f"\nslowest full extraction: {worst:.0f} frames/s ({'meets' if worst >= 200 else 'misses'} the 200 frames/s goal)")
+    print(
+        f"\nslowest full extraction: {worst:.0f} frames/s ({'meets' if worst >= 200 else 'misses'} the 200 frames/s goal)"
+    )
 
 
 if __name__ == "__main__":

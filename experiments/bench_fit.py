@@ -40,8 +40,14 @@ def synthetic(params, fps=30.0, seconds=7.0, seed=3):
     ys = np.asarray(gyrofit.simulate(jnp.asarray(TRUTH), jnp.asarray(ts), params).ys)
     rng = np.random.default_rng(seed)
     noise = [rng.normal(0, math.radians(s), ts.size) for s in (0.3, 0.2, 1.0)]
-    return gf.fit_data(ts, ys[:, 0] + noise[0], ys[:, 1] + noise[1], ys[:, 2] + noise[2],
-                       view="top", source="benchmark")
+    return gf.fit_data(
+        ts,
+        ys[:, 0] + noise[0],
+        ys[:, 1] + noise[1],
+        ys[:, 2] + noise[2],
+        view="top",
+        source="benchmark",
+    )
 
 
 def scipy_angles(rhs, x0, ts, rtol):
@@ -63,8 +69,15 @@ def scipy_fit(data, params, guess, rtol):
     rhs = numpy_rhs_factory(params)
     sigma = {k: math.radians(v) for k, v in gf.DEFAULT_SIGMA_DEG.items()}
     base = np.array([guess[n] for n in gyrofit.STATE_NAMES])
-    scale = np.array([max(abs(guess[n]) * 0.05, {"beta": 0.02, "alpha": 0.1, "gamma": 0.5,
-                                                   "gamma_dot": 1.0, "delta_dot": 20.0}[n]) for n in NAMES])
+    scale = np.array(
+        [
+            max(
+                abs(guess[n]) * 0.05,
+                {"beta": 0.02, "alpha": 0.1, "gamma": 0.5, "gamma_dot": 1.0, "delta_dot": 20.0}[n],
+            )
+            for n in NAMES
+        ]
+    )
     ts = data.t - data.t[0]
     evaluations = [0]
 
@@ -123,8 +136,10 @@ def main():
     for starts, (seconds, result) in runs.items():
         label = f"gyrofit.fit LM, {starts} start(s) screened, best 2 refined"
         print(f"{label:<48} {seconds:>8.2f} {scipy_s / seconds:>6.1f}x  {errors(result.fitted)}")
-    print(f"{'SciPy least_squares(lm) + solve_ivp DOP853, FD':<48} {scipy_s:>8.2f} {1.0:>6.1f}x  "
-          f"{errors(values)}  ({n_eval} solves, success={ok})")
+    print(
+        f"{'SciPy least_squares(lm) + solve_ivp DOP853, FD':<48} {scipy_s:>8.2f} {1.0:>6.1f}x  "
+        f"{errors(values)}  ({n_eval} solves, success={ok})"
+    )
     print(f"gyrofit cold (compile + fit, 8 starts): {cold:.1f} s")
     figures = {
         "gyrofit_1start_s": runs[1][0],

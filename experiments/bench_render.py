@@ -65,9 +65,13 @@ def matplotlib_seconds_per_frame(shot: gr.Shot, n: int = 5) -> float:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--frames", type=int, default=150, help="plain frames timed per case")
-    parser.add_argument("--recording-frames", type=int, default=12, help="recording-preset frames timed")
+    parser.add_argument(
+        "--recording-frames", type=int, default=12, help="recording-preset frames timed"
+    )
     args = parser.parse_args()
     params = gyrofit.load_params()
     x0 = gyrofit.preset("ccw_iso")
@@ -77,25 +81,42 @@ def main() -> None:
     rows = {}
     for view in ("top", "front", "iso"):
         for ss in (1, 2):
-            shot = gr.make_shot(x0, view=view, size=(640, 480), t_end=t_end, supersample=ss, params=params)
+            shot = gr.make_shot(
+                x0, view=view, size=(640, 480), t_end=t_end, supersample=ss, params=params
+            )
             seconds = time_frames(shot, args.frames)
             rows[(view, ss)] = seconds
-            print(f"{f'plain {view}, supersample {ss}':<34} {1e3 * seconds:>9.2f} {1 / seconds:>9.1f}")
+            print(
+                f"{f'plain {view}, supersample {ss}':<34} {1e3 * seconds:>9.2f} {1 / seconds:>9.1f}"
+            )
 
     start = time.perf_counter()
-    rec = gr.make_shot(x0, view="iso", size=(640, 480), t_end=(args.recording_frames + 2) / 30.0,
-                       recording=gr.RECORDING, seed=0, params=params)
+    rec = gr.make_shot(
+        x0,
+        view="iso",
+        size=(640, 480),
+        t_end=(args.recording_frames + 2) / 30.0,
+        recording=gr.RECORDING,
+        seed=0,
+        params=params,
+    )
     prep = time.perf_counter() - start
     seconds = time_frames(rec, args.recording_frames)
-    print(f"{f'recording iso ({rec.n_subframes} sub-frames)':<34} {1e3 * seconds:>9.1f} {1 / seconds:>9.2f}")
-    print(f"  (recording set-up, one simulation over all sub-frame times incl. compile: {prep:.1f} s)")
+    print(
+        f"{f'recording iso ({rec.n_subframes} sub-frames)':<34} {1e3 * seconds:>9.1f} {1 / seconds:>9.2f}"
+    )
+    print(
+        f"  (recording set-up, one simulation over all sub-frame times incl. compile: {prep:.1f} s)"
+    )
 
     shot = gr.make_shot(x0, view="iso", size=(640, 480), t_end=0.4, supersample=1, params=params)
     peer = matplotlib_seconds_per_frame(shot)
     ours = rows[("iso", 1)]
     print(f"{'peer: matplotlib mplot3d, iso':<34} {1e3 * peer:>9.1f} {1 / peer:>9.1f}")
-    print(f"\ngyrofit.render plain iso is {peer / ours:.0f}x faster than mplot3d on the same mesh "
-          f"({shot.rasterizer.scene.n_faces} quads)")
+    print(
+        f"\ngyrofit.render plain iso is {peer / ours:.0f}x faster than mplot3d on the same mesh "
+        f"({shot.rasterizer.scene.n_faces} quads)"
+    )
     slowest = max(rows.values())
     verdict = "meets" if 1 / slowest >= 30 else "MISSES"
     print(f"slowest plain case: {1 / slowest:.0f} frames/s, {verdict} the 30 frames/s goal")

@@ -30,7 +30,9 @@ import gyrofit
 # Written for speed as a careful NumPy user would: 3-vectors as small arrays, cross products by
 # hand (np.cross costs ~10 us a call on vectors this small), one 4 x 4 np.linalg.solve.
 def _cross(a, b):
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
 
 
 def numpy_rhs_factory(params):
@@ -178,8 +180,14 @@ def main():
     reference = gyrofit.simulate(x0, ts, params, rtol=1e-13, atol=1e-13)
     gyro_err = error_against(reference, traj.quaternion, traj.delta)
     gyro_s = best_of(lambda: gyrofit.simulate(x0, ts, params).ys.block_until_ready(), args.repeats)
-    rows = [("gyrofit (diffrax Dopri8, jit)", f"rtol=atol={gyrofit._simulate.DEFAULT_RTOL:g}",
-             gyro_err, gyro_s)]
+    rows = [
+        (
+            "gyrofit (diffrax Dopri8, jit)",
+            f"rtol=atol={gyrofit._simulate.DEFAULT_RTOL:g}",
+            gyro_err,
+            gyro_s,
+        )
+    ]
 
     chosen = None
     for rtol in (1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
@@ -191,7 +199,9 @@ def main():
     if chosen is None:
         chosen = (rtol, err)
     scipy_s = best_of(lambda: run_scipy(params, y0, ts_np, chosen[0]), max(1, args.repeats // 2))
-    rows.append(("SciPy solve_ivp DOP853, NumPy RHS", f"rtol=atol={chosen[0]:g}", chosen[1], scipy_s))
+    rows.append(
+        ("SciPy solve_ivp DOP853, NumPy RHS", f"rtol=atol={chosen[0]:g}", chosen[1], scipy_s)
+    )
 
     mujoco_s = None
     try:
@@ -209,11 +219,17 @@ def main():
                 break
         if picked is None:
             picked = (timestep, err)
-        mujoco_s = best_of(lambda: run_mujoco(model, y0, ts_np, picked[0]), max(1, args.repeats // 2))
-        rows.append(("MuJoCo RK4 (mj_step, nstep)", f"timestep={picked[0]:g} s", picked[1], mujoco_s))
+        mujoco_s = best_of(
+            lambda: run_mujoco(model, y0, ts_np, picked[0]), max(1, args.repeats // 2)
+        )
+        rows.append(
+            ("MuJoCo RK4 (mj_step, nstep)", f"timestep={picked[0]:g} s", picked[1], mujoco_s)
+        )
 
-    print(f"ccw_iso, 7 s, {len(ts_np)} outputs; accuracy = max orientation/rotor-angle error vs "
-          "gyrofit at 1e-13")
+    print(
+        f"ccw_iso, 7 s, {len(ts_np)} outputs; accuracy = max orientation/rotor-angle error vs "
+        "gyrofit at 1e-13"
+    )
     print(f"{'method':<36} {'setting':<22} {'error rad':>10} {'seconds':>9} {'ratio':>7}")
     for name, setting, err, seconds in rows:
         print(f"{name:<36} {setting:<22} {err:>10.2e} {seconds:>9.4f} {seconds / gyro_s:>6.1f}x")

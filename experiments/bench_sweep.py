@@ -37,16 +37,22 @@ def parse_args():
     parser.add_argument("--t-end", type=float, default=7.0)
     parser.add_argument("--scipy-points", type=int, default=48, help="SciPy subsample (default 48)")
     parser.add_argument("--mujoco-points", type=int, default=8, help="MuJoCo subsample (default 8)")
-    parser.add_argument("--host-devices", type=int, default=0,
-                        help="split the CPU into this many JAX devices (default: JAX's default, 1)")
+    parser.add_argument(
+        "--host-devices",
+        type=int,
+        default=0,
+        help="split the CPU into this many JAX devices (default: JAX's default, 1)",
+    )
     parser.add_argument("--json", help="also write the figures to this JSON file")
     return parser.parse_args()
 
 
 ARGS = parse_args()
 if ARGS.host_devices:  # must precede the first `import jax`
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                               f" --xla_force_host_platform_device_count={ARGS.host_devices}")
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "")
+        + f" --xla_force_host_platform_device_count={ARGS.host_devices}"
+    )
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -98,7 +104,11 @@ def python_rhs(params):
             0.5 * (qw * wx + qy * wz - qz * wy),
             0.5 * (qw * wy - qx * wz + qz * wx),
             0.5 * (qw * wz + qx * wy - qy * wx),
-            wdx, wdy, wdz, dd, ddd,
+            wdx,
+            wdy,
+            wdz,
+            dd,
+            ddd,
             wz + (wx * up0 + wy * up1) / (1.0 + up2),
         ]
 
@@ -142,13 +152,25 @@ def time_loop(name, run_point, indices, y0s, sweep_fell, sweep_t_fall, n_total):
     t_fall = np.array([o[1] for o in outcomes])
     agree = float(np.mean(fell == sweep_fell[indices]))
     both = fell & sweep_fell[indices]
-    dt = float(np.max(np.abs(t_fall[both] - sweep_t_fall[indices][both]))) if both.any() else math.nan
+    dt = (
+        float(np.max(np.abs(t_fall[both] - sweep_t_fall[indices][both])))
+        if both.any()
+        else math.nan
+    )
     per_point = elapsed / len(indices)
-    print(f"{name}: {len(indices)} random points in {elapsed:.2f} s = {1 / per_point:.1f} traj/s; "
-          f"EXTRAPOLATED to {n_total} points: {per_point * n_total:.0f} s; classifies "
-          f"{100 * agree:.0f}% like gyrofit (max |t_fall diff| {dt:.2g} s); {load()}")
-    return {"points": len(indices), "elapsed_s": elapsed, "traj_per_s": 1 / per_point,
-            "extrapolated_full_grid_s": per_point * n_total, "agreement": agree, "max_t_fall_diff_s": dt}
+    print(
+        f"{name}: {len(indices)} random points in {elapsed:.2f} s = {1 / per_point:.1f} traj/s; "
+        f"EXTRAPOLATED to {n_total} points: {per_point * n_total:.0f} s; classifies "
+        f"{100 * agree:.0f}% like gyrofit (max |t_fall diff| {dt:.2g} s); {load()}"
+    )
+    return {
+        "points": len(indices),
+        "elapsed_s": elapsed,
+        "traj_per_s": 1 / per_point,
+        "extrapolated_full_grid_s": per_point * n_total,
+        "agreement": agree,
+        "max_t_fall_diff_s": dt,
+    }
 
 
 def main():
@@ -156,8 +178,10 @@ def main():
     x0 = gyrofit.preset("ccw_top")
     grid = SweepGrid(parse_axis(f"delta_dot:50:600:{ARGS.nx}"), parse_axis(f"beta:0:45:{ARGS.ny}"))
     devices = jax.devices()
-    print(f"grid: {grid.x.name} 50..600 rad/s x {grid.y.name} 0..45 deg = {grid.size} points of "
-          f"{ARGS.t_end:g} s; JAX on {len(devices)} {devices[0].platform} device(s); {load()}")
+    print(
+        f"grid: {grid.x.name} 50..600 rad/s x {grid.y.name} 0..45 deg = {grid.size} points of "
+        f"{ARGS.t_end:g} s; JAX on {len(devices)} {devices[0].platform} device(s); {load()}"
+    )
 
     # Compile once on a grid of one chunk's size, so that the timed run reuses the program.
     expected = plan_chunk(grid.size, len(devices), platform=devices[0].platform)
@@ -169,17 +193,31 @@ def main():
     result = run_sweep(grid, x0, params, t_end=ARGS.t_end, fall_deg=FALL_DEG, progress=True)
     gyro_s = result.elapsed_s
     rate = grid.size / gyro_s
-    print(f"gyrofit.sweep: {grid.size} trajectories in {gyro_s:.1f} s = {rate:.0f} traj/s after compile "
-          f"(warm-up with compile {compile_s:.1f} s; chunk {chunk}); {int(result.fell.sum())} fell; "
-          f"{before} before, {load()} after")
+    print(
+        f"gyrofit.sweep: {grid.size} trajectories in {gyro_s:.1f} s = {rate:.0f} traj/s after compile "
+        f"(warm-up with compile {compile_s:.1f} s; chunk {chunk}); {int(result.fell.sum())} fell; "
+        f"{before} before, {load()} after"
+    )
     if result.analytic is not None:
         agree = float(np.mean(result.analytic["fell"] == result.fell))
-        print(f"  heavy-top prediction (x/y moments averaged) agrees at {100 * agree:.2f}% of points")
-    print(f"  goal: <= 60 s ({'met' if gyro_s <= 60 else 'NOT met'}), aim >= 500 traj/s "
-          f"({'met' if rate >= 500 else 'not met'})")
-    figures = {"grid_points": grid.size, "t_end_s": ARGS.t_end, "devices": len(devices),
-               "gyrofit": {"elapsed_s": gyro_s, "traj_per_s": rate, "compile_s": compile_s,
-                           "chunk": chunk}}
+        print(
+            f"  heavy-top prediction (x/y moments averaged) agrees at {100 * agree:.2f}% of points"
+        )
+    print(
+        f"  goal: <= 60 s ({'met' if gyro_s <= 60 else 'NOT met'}), aim >= 500 traj/s "
+        f"({'met' if rate >= 500 else 'not met'})"
+    )
+    figures = {
+        "grid_points": grid.size,
+        "t_end_s": ARGS.t_end,
+        "devices": len(devices),
+        "gyrofit": {
+            "elapsed_s": gyro_s,
+            "traj_per_s": rate,
+            "compile_s": compile_s,
+            "chunk": chunk,
+        },
+    }
 
     x0s, batch = batch_inputs(grid.axes, grid.point_values(), x0, params)
     y0s = [np.asarray(body_state(jax.numpy.asarray(x))) for x in x0s]
@@ -190,8 +228,15 @@ def main():
 
     rhs = python_rhs(params)
     picks = rng.choice(grid.size, size=min(ARGS.scipy_points, grid.size), replace=False)
-    scipy = time_loop("SciPy solve_ivp DOP853 loop", lambda y0: scipy_point(rhs, y0, ARGS.t_end, cos_fall),
-                      picks, y0s, sweep_fell, sweep_t_fall, grid.size)
+    scipy = time_loop(
+        "SciPy solve_ivp DOP853 loop",
+        lambda y0: scipy_point(rhs, y0, ARGS.t_end, cos_fall),
+        picks,
+        y0s,
+        sweep_fell,
+        sweep_t_fall,
+        grid.size,
+    )
     figures["scipy"] = scipy
     print(f"  ratio: gyrofit is {rate / scipy['traj_per_s']:.0f}x the SciPy loop's throughput")
 
@@ -201,8 +246,15 @@ def main():
         print("MuJoCo: not installed (pip install mujoco); skipped")
     else:
         picks = rng.choice(grid.size, size=min(ARGS.mujoco_points, grid.size), replace=False)
-        mj = time_loop("MuJoCo C loop (RK4, 1e-4 s)", lambda y0: mujoco_point(model, y0, ARGS.t_end, cos_fall),
-                       picks, y0s, sweep_fell, sweep_t_fall, grid.size)
+        mj = time_loop(
+            "MuJoCo C loop (RK4, 1e-4 s)",
+            lambda y0: mujoco_point(model, y0, ARGS.t_end, cos_fall),
+            picks,
+            y0s,
+            sweep_fell,
+            sweep_t_fall,
+            grid.size,
+        )
         figures["mujoco"] = mj
         print(f"  ratio: gyrofit is {rate / mj['traj_per_s']:.0f}x the MuJoCo loop's throughput")
     try:
@@ -211,8 +263,10 @@ def main():
         print("MuJoCo MJX: not installed (needs mujoco-mjx matching the installed mujoco); skipped")
         figures["mjx"] = None
     else:
-        print("MuJoCo MJX: importable, but no batched MJX fall map is written here yet (it could not "
-              "be installed next to mujoco 4 to test one); skipped")
+        print(
+            "MuJoCo MJX: importable, but no batched MJX fall map is written here yet (it could not "
+            "be installed next to mujoco 4 to test one); skipped"
+        )
         figures["mjx"] = None
 
     if ARGS.json:

@@ -65,8 +65,13 @@ def errors(obs: gv.Observations, truth: np.ndarray) -> dict:
     ea = gv.wrap(obs.alpha - truth[:, 0])
     eb = obs.beta - truth[:, 1]
     eg = gv.wrap(obs.gamma - truth[:, 2])
-    return {"alpha_rms_deg": rms_deg(ea), "beta_rms_deg": rms_deg(eb), "gamma_rms_deg": rms_deg(eg),
-            "alpha_valid": float(obs.valid.mean()), "gamma_valid": float(obs.valid_gamma.mean())}
+    return {
+        "alpha_rms_deg": rms_deg(ea),
+        "beta_rms_deg": rms_deg(eb),
+        "gamma_rms_deg": rms_deg(eg),
+        "alpha_valid": float(obs.valid.mean()),
+        "gamma_valid": float(obs.valid_gamma.mean()),
+    }
 
 
 def render_fresh(name: str, params) -> pathlib.Path:
@@ -78,8 +83,15 @@ def render_fresh(name: str, params) -> pathlib.Path:
     # Fewer exposure sub-frames than the preset's 96 keep the renders quick; the markers on the
     # frame (not the 300 rad/s rotor) are what the extractor sees, and they blur smoothly.
     rec = gr.RECORDING.replace(max_subframes=8)
-    shot = gr.make_shot(x0, view=view, t_end=FRESH_T_END, recording=rec, seed=11, params=params,
-                        source={"fresh": name})
+    shot = gr.make_shot(
+        x0,
+        view=view,
+        t_end=FRESH_T_END,
+        recording=rec,
+        seed=11,
+        params=params,
+        source={"fresh": name},
+    )
     shot.write(path, progress=True)
     return path
 
@@ -106,25 +118,39 @@ def evaluate(name: str, path: pathlib.Path, quick: bool, rows: list) -> None:
     n = len(truth)
 
     def record(condition, obs, seconds, hidden=()):
-        row = {"video": name, "view": view, "condition": condition, **errors(obs, truth),
-               "frames_per_s": n / seconds}
+        row = {
+            "video": name,
+            "view": view,
+            "condition": condition,
+            **errors(obs, truth),
+            "frames_per_s": n / seconds,
+        }
         if len(hidden):
             mask = np.zeros(n, bool)
             mask[list(hidden)] = True
             row["hidden_flagged"] = float((~obs.valid[mask]).mean())
             row["others_kept"] = float(obs.valid[~mask].mean())
         rows.append(row)
-        print(f"{name:18s} {view:5s} {condition:22s} alpha {row['alpha_rms_deg']:6.3f}  beta {row['beta_rms_deg']:6.3f}  "
-              f"gamma {row['gamma_rms_deg']:6.3f}  valid {row['alpha_valid']:.3f}"
-              + (f"  hidden flagged {row['hidden_flagged']:.2f} others kept {row['others_kept']:.3f}" if len(hidden) else ""),
-              flush=True)
+        print(
+            f"{name:18s} {view:5s} {condition:22s} alpha {row['alpha_rms_deg']:6.3f}  beta {row['beta_rms_deg']:6.3f}  "
+            f"gamma {row['gamma_rms_deg']:6.3f}  valid {row['alpha_valid']:.3f}"
+            + (
+                f"  hidden flagged {row['hidden_flagged']:.2f} others kept {row['others_kept']:.3f}"
+                if len(hidden)
+                else ""
+            ),
+            flush=True,
+        )
 
     start = time.perf_counter()
     record("sidecar", gv.extract(path, progress=False), time.perf_counter() - start)
     if view == "top":
         start = time.perf_counter()
-        record("automatic (no sidecar)", gv.extract(path, view="top", use_sidecar=False, progress=False),
-               time.perf_counter() - start)
+        record(
+            "automatic (no sidecar)",
+            gv.extract(path, view="top", use_sidecar=False, progress=False),
+            time.perf_counter() - start,
+        )
     table, _ = degradations(n, quick)
     for label, kwargs in table.items():
         dst = OUT / f"{name}__{label}.mp4"
@@ -135,11 +161,18 @@ def evaluate(name: str, path: pathlib.Path, quick: bool, rows: list) -> None:
         if view == "top" and label == "all_moderate":
             start = time.perf_counter()
             obs = gv.extract(dst, view="top", use_sidecar=False, progress=False)
-            record(label + " automatic", obs, time.perf_counter() - start, kwargs.get("hidden_frames", ()))
+            record(
+                label + " automatic",
+                obs,
+                time.perf_counter() - start,
+                kwargs.get("hidden_frames", ()),
+            )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--quick", action="store_true", help="data/videos only, three degradations")
     parser.add_argument("--only", nargs="*", help="names of videos to evaluate")
     args = parser.parse_args()
@@ -155,19 +188,25 @@ def main() -> None:
         if args.only and name not in args.only:
             continue
         evaluate(name, path, args.quick, rows)
-    keys = sorted({k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99)
+    keys = sorted(
+        {k for r in rows for k in r}, key=lambda k: list(rows[0]).index(k) if k in rows[0] else 99
+    )
     table = OUT / "extract_accuracy.csv"
     with open(table, "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=keys)
         writer.writeheader()
         writer.writerows(rows)
     print(f"\nwrote {table}")
-    print("\n| video | view | condition | alpha RMS deg | beta RMS deg | gamma RMS deg | alpha valid | hidden flagged | others kept |")
+    print(
+        "\n| video | view | condition | alpha RMS deg | beta RMS deg | gamma RMS deg | alpha valid | hidden flagged | others kept |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['video']} | {r['view']} | {r['condition']} | {r['alpha_rms_deg']:.3f} | {r['beta_rms_deg']:.3f} | "
-              f"{r['gamma_rms_deg']:.3f} | {r['alpha_valid']:.3f} | {r.get('hidden_flagged', float('nan')):.2f} | "
-              f"{r.get('others_kept', float('nan')):.3f} |")
+        print(
+            f"| {r['video']} | {r['view']} | {r['condition']} | {r['alpha_rms_deg']:.3f} | {r['beta_rms_deg']:.3f} | "
+            f"{r['gamma_rms_deg']:.3f} | {r['alpha_valid']:.3f} | {r.get('hidden_flagged', float('nan')):.2f} | "
+            f"{r.get('others_kept', float('nan')):.3f} |"
+        )
     failures = []
     for r in rows:
         a_lim, b_lim = LIMITS[r["view"]]
@@ -176,7 +215,9 @@ def main() -> None:
             failures.append(f"{r['video']} {r['condition']}")
         if r.get("hidden_flagged", 1.0) < 1.0 or r.get("others_kept", 1.0) < 0.9:
             failures.append(f"{r['video']} {r['condition']} (validity)")
-    print("\nall within the goals" if not failures else "\noutside the goals: " + "; ".join(failures))
+    print(
+        "\nall within the goals" if not failures else "\noutside the goals: " + "; ".join(failures)
+    )
 
 
 if __name__ == "__main__":

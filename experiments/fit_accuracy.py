@@ -60,8 +60,15 @@ def render(name: str, params) -> pathlib.Path:
     # Fewer exposure sub-frames than the preset's 96 keep the renders quick; the markers on the
     # frame (not the rotor) are what the extractor sees, and they blur smoothly.
     recording = gr.RECORDING.replace(max_subframes=8)
-    shot = gr.make_shot(truth_state(name), view=CASES[name][0], t_end=T_END, recording=recording, seed=5,
-                        params=params, source={"fit_accuracy": name})
+    shot = gr.make_shot(
+        truth_state(name),
+        view=CASES[name][0],
+        t_end=T_END,
+        recording=recording,
+        seed=5,
+        params=params,
+        source={"fit_accuracy": name},
+    )
     shot.write(path, progress=True)
     return path
 
@@ -75,11 +82,17 @@ def evaluate(name: str, params) -> dict:
     seconds = time.perf_counter() - start
     gf.write_fit_outputs(result, OUT / name)
     row = {
-        "case": name, "view": view, "converged": result.converged,
-        "beta_deg_true": math.degrees(truth[1]), "beta_err_deg": math.degrees(result.fitted["beta"] - truth[1]),
-        "gamma_dot_true": truth[6], "gamma_dot_rel_err": result.fitted["gamma_dot"] / truth[6] - 1,
-        "delta_dot_true": truth[7], "delta_dot_rel_err": result.fitted["delta_dot"] / truth[7] - 1,
-        "alpha_rmse_deg": result.rmse_deg.get("alpha", float("nan")), "seconds": seconds,
+        "case": name,
+        "view": view,
+        "converged": result.converged,
+        "beta_deg_true": math.degrees(truth[1]),
+        "beta_err_deg": math.degrees(result.fitted["beta"] - truth[1]),
+        "gamma_dot_true": truth[6],
+        "gamma_dot_rel_err": result.fitted["gamma_dot"] / truth[6] - 1,
+        "delta_dot_true": truth[7],
+        "delta_dot_rel_err": result.fitted["delta_dot"] / truth[7] - 1,
+        "alpha_rmse_deg": result.rmse_deg.get("alpha", float("nan")),
+        "seconds": seconds,
     }
     misses = []
     if not result.converged:
@@ -91,14 +104,19 @@ def evaluate(name: str, params) -> dict:
     if view == "top" and abs(row["gamma_dot_rel_err"]) > GAMMA_DOT_REL:
         misses.append("gamma_dot")
     row["misses"] = "; ".join(misses)
-    print(f"{name:18s} {view:5s} beta {row['beta_err_deg']:+.3f} deg  gamma_dot {100 * row['gamma_dot_rel_err']:+6.2f}%  "
-          f"delta_dot {100 * row['delta_dot_rel_err']:+.3f}%  alpha RMS {row['alpha_rmse_deg']:.2f} deg  "
-          f"{seconds:5.1f} s  {'ok' if not misses else 'MISS: ' + row['misses']}", flush=True)
+    print(
+        f"{name:18s} {view:5s} beta {row['beta_err_deg']:+.3f} deg  gamma_dot {100 * row['gamma_dot_rel_err']:+6.2f}%  "
+        f"delta_dot {100 * row['delta_dot_rel_err']:+.3f}%  alpha RMS {row['alpha_rmse_deg']:.2f} deg  "
+        f"{seconds:5.1f} s  {'ok' if not misses else 'MISS: ' + row['misses']}",
+        flush=True,
+    )
     return row
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--only", nargs="*", choices=list(CASES), help="cases to run")
     args = parser.parse_args()
     OUT.mkdir(parents=True, exist_ok=True)
@@ -114,9 +132,11 @@ def main() -> None:
     print("| case | view | β0 true | β0 error | γ̇0 true | γ̇0 error | δ̇0 true | δ̇0 error | α RMS |")
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['case']} | {r['view']} | {r['beta_deg_true']:.1f}° | {r['beta_err_deg']:+.3f}° | "
-              f"{r['gamma_dot_true']:+.1f} | {100 * r['gamma_dot_rel_err']:+.1f}% | {r['delta_dot_true']:+.0f} | "
-              f"{100 * r['delta_dot_rel_err']:+.3f}% | {r['alpha_rmse_deg']:.2f}° |")
+        print(
+            f"| {r['case']} | {r['view']} | {r['beta_deg_true']:.1f}° | {r['beta_err_deg']:+.3f}° | "
+            f"{r['gamma_dot_true']:+.1f} | {100 * r['gamma_dot_rel_err']:+.1f}% | {r['delta_dot_true']:+.0f} | "
+            f"{100 * r['delta_dot_rel_err']:+.3f}% | {r['alpha_rmse_deg']:.2f}° |"
+        )
     misses = [f"{r['case']}: {r['misses']}" for r in rows if r["misses"]]
     print("\nall within the goals" if not misses else "\noutside the goals: " + "; ".join(misses))
 

@@ -38,35 +38,61 @@ def main():
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    params = gyrofit.load_params().replace(bearing_damping=BEARING_DAMPING, pivot_damping=PIVOT_DAMPING)
+    params = gyrofit.load_params().replace(
+        bearing_damping=BEARING_DAMPING, pivot_damping=PIVOT_DAMPING
+    )
     video = out / "friction_top.mp4"
     # A real camera's noise and compression, with a short exposure (a few sub-frames) to keep
     # a 450-frame render quick.
     recording = dataclasses.replace(gr.RECORDING, max_subframes=6)
     start = time.perf_counter()
-    gr.make_shot(TRUTH, params=params, view="top", fps=args.fps, t_end=args.seconds,
-                 recording=recording, seed=11).write(video)
+    gr.make_shot(
+        TRUTH,
+        params=params,
+        view="top",
+        fps=args.fps,
+        t_end=args.seconds,
+        recording=recording,
+        seed=11,
+    ).write(video)
     print(f"rendered {video} in {time.perf_counter() - start:.0f} s")
     observations = extract(video, params=params)
     data = gf.from_observations(observations, source=str(video))
 
     frictionless = gyrofit.load_params()
-    report = {"truth": {"beta": TRUTH[1], "gamma_dot": TRUTH[6], "delta_dot": TRUTH[7],
-                        "bearing_damping": BEARING_DAMPING, "pivot_damping": PIVOT_DAMPING}}
-    for label, names in (("frictionless", gf.DEFAULT_FIT),
-                         ("with_friction", gf.DEFAULT_FIT + ("bearing_damping", "pivot_damping"))):
+    report = {
+        "truth": {
+            "beta": TRUTH[1],
+            "gamma_dot": TRUTH[6],
+            "delta_dot": TRUTH[7],
+            "bearing_damping": BEARING_DAMPING,
+            "pivot_damping": PIVOT_DAMPING,
+        }
+    }
+    for label, names in (
+        ("frictionless", gf.DEFAULT_FIT),
+        ("with_friction", gf.DEFAULT_FIT + ("bearing_damping", "pivot_damping")),
+    ):
         result = gf.fit(data, frictionless, fit_names=names, progress=False)
         gf.write_fit_outputs(result, out / label)
-        report[label] = {"fitted": result.fitted, "stderr": result.stderr,
-                         "rmse_deg": result.rmse_deg, "converged": result.converged,
-                         "reason": result.reason}
+        report[label] = {
+            "fitted": result.fitted,
+            "stderr": result.stderr,
+            "rmse_deg": result.rmse_deg,
+            "converged": result.converged,
+            "reason": result.reason,
+        }
         values = ", ".join(f"{n} = {result.fitted[n]:.5g} ± {result.stderr[n]:.2g}" for n in names)
-        print(f"{label:>22}: {values}; alpha RMS {result.rmse_deg['alpha']:.3f} deg, "
-              f"converged {result.converged}")
+        print(
+            f"{label:>22}: {values}; alpha RMS {result.rmse_deg['alpha']:.3f} deg, "
+            f"converged {result.converged}"
+        )
     (out / "dissipation.json").write_text(json.dumps(report, indent=2))
     for name, truth in (("bearing_damping", BEARING_DAMPING), ("pivot_damping", PIVOT_DAMPING)):
         fitted = report["with_friction"]["fitted"][name]
-        print(f"{name}: fitted {fitted:.3g} N m s, truth {truth:.3g} ({100 * (fitted / truth - 1):+.1f}%)")
+        print(
+            f"{name}: fitted {fitted:.3g} N m s, truth {truth:.3g} ({100 * (fitted / truth - 1):+.1f}%)"
+        )
 
 
 if __name__ == "__main__":

@@ -31,15 +31,23 @@ def make_recordings(names) -> None:
     for name in names:
         start = time.perf_counter()
         shot = gr.make_shot(
-            gyrofit.preset(name), view=gyrofit.preset_view(name), size=(640, 480), fps=30.0,
-            t_end=7.0, recording=gr.RECORDING, seed=SEEDS[name], params=params,
+            gyrofit.preset(name),
+            view=gyrofit.preset_view(name),
+            size=(640, 480),
+            fps=30.0,
+            t_end=7.0,
+            recording=gr.RECORDING,
+            seed=SEEDS[name],
+            params=params,
             source={"preset": name},
         )
         out = VIDEOS / f"{name}.mp4"
         shot.write(out, progress=True)
         size = out.stat().st_size
-        print(f"{name}: {shot.n_frames} frames, {shot.n_subframes} sub-frames each, "
-              f"{size / 1e6:.2f} MB, {time.perf_counter() - start:.0f} s")
+        print(
+            f"{name}: {shot.n_frames} frames, {shot.n_subframes} sub-frames each, "
+            f"{size / 1e6:.2f} MB, {time.perf_counter() - start:.0f} s"
+        )
         if size > MAX_BYTES:
             raise SystemExit(f"{out} is {size} bytes, over the {MAX_BYTES} byte budget")
 
@@ -47,16 +55,28 @@ def make_recordings(names) -> None:
 def make_gif() -> None:
     GIF.parent.mkdir(parents=True, exist_ok=True)
     blur_only = gr.PLAIN.replace(exposure=0.5)
-    shot = gr.make_shot(gyrofit.preset("ccw_iso"), view="iso", size=(320, 240), fps=15.0, t_end=3.0,
-                        recording=blur_only, seed=0, source={"preset": "ccw_iso"})
+    shot = gr.make_shot(
+        gyrofit.preset("ccw_iso"),
+        view="iso",
+        size=(320, 240),
+        fps=15.0,
+        t_end=3.0,
+        recording=blur_only,
+        seed=0,
+        source={"preset": "ccw_iso"},
+    )
     side = shot.write(GIF, progress=True)
     side.unlink()  # the README needs the picture only
     print(f"{GIF.relative_to(REPO)}: {shot.n_frames} frames, {GIF.stat().st_size / 1e6:.2f} MB")
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--only", nargs="*", default=list(SEEDS), choices=list(SEEDS), help="videos to make")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--only", nargs="*", default=list(SEEDS), choices=list(SEEDS), help="videos to make"
+    )
     parser.add_argument("--gif-only", action="store_true", help="make the README GIF only")
     parser.add_argument("--no-gif", action="store_true", help="skip the README GIF")
     args = parser.parse_args()

@@ -36,7 +36,14 @@ import jax.numpy as jnp
 import numpy as np
 
 import gyrofit
-from gyrofit.sweep import SweepGrid, heavy_top, make_axis, maxwell_klein_rotor_spin, parse_axis, run_sweep
+from gyrofit.sweep import (
+    SweepGrid,
+    heavy_top,
+    make_axis,
+    maxwell_klein_rotor_spin,
+    parse_axis,
+    run_sweep,
+)
 from gyrofit.sweep._plot import plot_sweep
 from gyrofit.sweep._result import write_result_files
 
@@ -66,9 +73,9 @@ def analytic_threshold(x0, params, beta0, fall_deg, sign, symmetric) -> float:
 
 
 def symmetrised(params):
-    I = np.asarray(params.I_frame)
-    mean = 0.5 * (I[0] + I[1])
-    return params.replace(I_frame=jnp.array([mean, mean, I[2]]))
+    inertia = np.asarray(params.I_frame)
+    mean = 0.5 * (inertia[0] + inertia[1])
+    return params.replace(I_frame=jnp.array([mean, mean, inertia[2]]))
 
 
 def constraint_5(x0, params, out: pathlib.Path) -> dict:
@@ -79,17 +86,30 @@ def constraint_5(x0, params, out: pathlib.Path) -> dict:
         for beta0 in BETA0_DEG:
             base = np.asarray(x0).copy()
             base[1] = math.radians(beta0)
-            result = run_sweep(SweepGrid(spins), base, params, t_end=T_END, fall_deg=fall_deg,
-                               progress=False, analytic=False)
+            result = run_sweep(
+                SweepGrid(spins),
+                base,
+                params,
+                t_end=T_END,
+                fall_deg=fall_deg,
+                progress=False,
+                analytic=False,
+            )
             fell = result.fell
-            rows.append({
-                "beta0_deg": beta0,
-                "least_ccw_spin": least_stable_spin(spins.values, fell, +1),
-                "least_cw_spin": -least_stable_spin(spins.values, fell, -1),
-                "analytic_ccw": analytic_threshold(x0, params, beta0, fall_deg, +1, symmetrised(params)),
-                "analytic_cw": -analytic_threshold(x0, params, beta0, fall_deg, -1, symmetrised(params)),
-                "stayed_up_below_100": int(np.sum(~fell & (np.abs(spins.values) <= 100))),
-            })
+            rows.append(
+                {
+                    "beta0_deg": beta0,
+                    "least_ccw_spin": least_stable_spin(spins.values, fell, +1),
+                    "least_cw_spin": -least_stable_spin(spins.values, fell, -1),
+                    "analytic_ccw": analytic_threshold(
+                        x0, params, beta0, fall_deg, +1, symmetrised(params)
+                    ),
+                    "analytic_cw": -analytic_threshold(
+                        x0, params, beta0, fall_deg, -1, symmetrised(params)
+                    ),
+                    "stayed_up_below_100": int(np.sum(~fell & (np.abs(spins.values) <= 100))),
+                }
+            )
         results[f"fall_{fall_deg:g}deg"] = rows
     grid = SweepGrid(make_axis("delta_dot", -600, 600, 121), parse_axis("beta:0:45:46"))
     result = run_sweep(grid, x0, params, t_end=T_END, fall_deg=60.0, progress=True, label="ccw_top")
@@ -105,19 +125,28 @@ def constraint_6(x0, params, out: pathlib.Path) -> dict:
     base = np.asarray(x0).copy()
     base[1] = math.radians(4.0)
     grid = SweepGrid(make_axis("delta_dot", -600, 600, 121), make_axis("gamma_dot", -30, 30, 61))
-    result = run_sweep(grid, base, params, t_end=T_END, fall_deg=60.0, progress=True,
-                       label="ccw_top at beta0 = 4 deg")
+    result = run_sweep(
+        grid,
+        base,
+        params,
+        t_end=T_END,
+        fall_deg=60.0,
+        progress=True,
+        label="ccw_top at beta0 = 4 deg",
+    )
     plot_sweep(result, out / "constraint6_delta_dot_gamma_dot.png")
     write_result_files(result, out / "constraint6")
     spin = np.broadcast_to(grid.x.values[None, :], grid.shape)
     frame = np.broadcast_to(grid.y.values[:, None], grid.shape)
     fell = result.fell
-    opposite = (spin * frame < 0)
+    opposite = spin * frame < 0
     fast = np.abs(spin) >= 200
     # The boundary on each side, per gamma_dot row: how far it moves per rad/s of gamma_dot.
     slopes = {}
     for sign, name in ((+1, "ccw"), (-1, "cw")):
-        thresholds = np.array([sign * least_stable_spin(grid.x.values, fell[i], sign) for i in range(grid.shape[0])])
+        thresholds = np.array(
+            [sign * least_stable_spin(grid.x.values, fell[i], sign) for i in range(grid.shape[0])]
+        )
         ok = np.isfinite(thresholds)
         slopes[name] = float(np.polyfit(grid.y.values[ok], thresholds[ok], 1)[0])
     I_f3, I_r3 = float(params.I_frame[2]), float(params.I_rotor[2])
@@ -155,7 +184,8 @@ def conventions(params) -> dict:
     x0 = gyrofit.preset("ccw_top").at[6].set(-4.0)
     summary = gyrofit.summarize(gyrofit.simulate(x0, ts, params))
     rows["ccw_top_gamma_dot_reversed"] = {
-        "delta_dot": 400.0, "gamma_dot": -4.0,
+        "delta_dot": 400.0,
+        "gamma_dot": -4.0,
         "mean_precession_rate": summary["mean_precession_rate"],
         "beta_max_deg": summary["beta_max_deg"],
     }
@@ -174,8 +204,12 @@ def bearing_friction(params) -> dict:
     return {
         "bearing_damping_Nms": damping,
         "rotor_spin_down_time_s": float(params.I_rotor[2]) / damping,
-        "gamma_dot_at": {f"{t:.2f}": float(g) for t, g in zip(np.asarray(ts)[::50], gamma_dot[::50])},
-        "gamma_dot_turns_positive_at_s": float(np.asarray(ts)[crossing[0]]) if crossing.size else None,
+        "gamma_dot_at": {
+            f"{t:.2f}": float(g) for t, g in zip(np.asarray(ts)[::50], gamma_dot[::50])
+        },
+        "gamma_dot_turns_positive_at_s": float(np.asarray(ts)[crossing[0]])
+        if crossing.size
+        else None,
     }
 
 
@@ -200,7 +234,8 @@ def summary_text(c5, c6, conv, fric) -> str:
         lines.append(
             f"| {a['beta0_deg']:g} | {a['least_ccw_spin']:.0f} / {a['least_cw_spin']:.0f} | "
             f"{a['analytic_ccw']:.0f} / {a['analytic_cw']:.0f} | {b['least_ccw_spin']:.0f} / "
-            f"{b['least_cw_spin']:.0f} | {b['analytic_ccw']:.0f} / {b['analytic_cw']:.0f} |")
+            f"{b['least_cw_spin']:.0f} | {b['analytic_ccw']:.0f} / {b['analytic_cw']:.0f} |"
+        )
     lines += [
         "",
         f"Sleeping-top (Maxwell–Klein) bound with the frame's spin gamma_dot = +4: "
@@ -223,9 +258,13 @@ def summary_text(c5, c6, conv, fric) -> str:
         "**Sign convention.** Constraint (5) as printed ('CW: delta_dot > 100') contradicts the study's",
         "own Table 2.1 (CCW rows +400/+500, CW -400) and the right-hand rule: with z0 up, a positive",
         "rate is counter-clockwise seen from above. In gyrofit's conventions the table's CCW rows",
-        "precess counter-clockwise: " + ", ".join(
+        "precess counter-clockwise: "
+        + ", ".join(
             f"{k} delta_dot {v['delta_dot']:+.0f} -> alpha_dot {v['mean_precession_rate']:+.2f} rad/s"
-            for k, v in conv.items() if k in gyrofit.PRESET_NAMES) + ".",
+            for k, v in conv.items()
+            if k in gyrofit.PRESET_NAMES
+        )
+        + ".",
         "So the constraint list has CW and CCW swapped; the table (and gyrofit) have ccw = positive.",
         "",
         "## Constraint (6): gamma_dot and delta_dot of the same sign",
@@ -269,8 +308,13 @@ def main():
     c6 = constraint_6(x0, params, out)
     conv = conventions(params)
     fric = bearing_friction(params)
-    report = {"constraint_5": c5, "constraint_6": c6, "conventions": conv, "bearing_friction": fric,
-              "elapsed_s": time.perf_counter() - start}
+    report = {
+        "constraint_5": c5,
+        "constraint_6": c6,
+        "conventions": conv,
+        "bearing_friction": fric,
+        "elapsed_s": time.perf_counter() - start,
+    }
     (out / "constraints.json").write_text(json.dumps(report, indent=2, default=float) + "\n")
     text = summary_text(c5, c6, conv, fric)
     (out / "constraints.md").write_text(text)

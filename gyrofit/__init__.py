@@ -19,7 +19,7 @@ _jax.config.update("jax_enable_x64", True)
 from ._dynamics import NewtonEuler, euler_rhs, newton_euler  # noqa: E402
 from ._errors import GyrofitError, InputError, ParamsError, SimulationError  # noqa: E402
 from ._invariants import Invariants, invariants, invariants_body  # noqa: E402
-from ._params import GyroParams, Geometry, derive, load_params, params_from_dict  # noqa: E402
+from ._params import Geometry, GyroParams, derive, load_params, params_from_dict  # noqa: E402
 from ._presets import PRESET_NAMES, preset, preset_view  # noqa: E402
 from ._rotation import axis_direction, body_rates, frame_matrix, quat_to_matrix  # noqa: E402
 from ._simulate import (  # noqa: E402
@@ -44,6 +44,7 @@ def __getattr__(name):
 
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'gyrofit' has no attribute {name!r}")
+
 
 __all__ = [
     "GyroParams",

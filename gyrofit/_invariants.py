@@ -23,15 +23,15 @@ class Invariants(NamedTuple):
     rotor_spin: the rotor's angular velocity along its axis, rad/s.
     """
 
-    energy: Float[Array, "..."]
-    angular_momentum_z: Float[Array, "..."]
-    rotor_spin: Float[Array, "..."]
+    energy: Float[Array, ...]
+    angular_momentum_z: Float[Array, ...]
+    rotor_spin: Float[Array, ...]
 
 
 def invariants_body(
     params: GyroParams,
     orientation: Float[Array, "3 3"],
-    omega: Float[Array, "3"],
+    omega: Float[Array, 3],
     delta: Float[Array, ""],
     delta_dot: Float[Array, ""],
 ) -> Invariants:
@@ -47,7 +47,9 @@ def invariants_body(
         + params.m_total * (v_G @ v_G)
     )
     potential = params.m_total * params.g * params.L * orientation[2, 2]
-    h_O = params.I_frame * omega + I_rotor_in_3 @ omega_rotor + params.m_total * jnp.cross(r_OG, v_G)
+    h_O = (
+        params.I_frame * omega + I_rotor_in_3 @ omega_rotor + params.m_total * jnp.cross(r_OG, v_G)
+    )
     return Invariants(
         energy=kinetic + potential,
         angular_momentum_z=orientation[2] @ h_O,
@@ -55,7 +57,7 @@ def invariants_body(
     )
 
 
-def invariants(params: GyroParams, state: Float[Array, "8"]) -> Invariants:
+def invariants(params: GyroParams, state: Float[Array, 8]) -> Invariants:
     """Invariants of one study state X = (alpha, beta, gamma, delta, rates); regular at beta = 0."""
     alpha, beta, gamma, delta = state[0], state[1], state[2], state[3]
     omega = body_rates(beta, gamma, state[4], state[5], state[6])

@@ -8,7 +8,8 @@ import json
 import os
 import pathlib
 import tempfile
-from typing import Any, Iterator, Mapping
+from collections.abc import Iterator, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -117,20 +118,23 @@ def read_csv(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[st
     header = [h.strip() for h in rows[0]]
     missing = [c for c in required if c not in header]
     if missing:
-        raise InputError(f"{str(path)!r} lacks column(s) {', '.join(missing)} "
-                         f"(has: {', '.join(header)})")
+        raise InputError(
+            f"{str(path)!r} lacks column(s) {', '.join(missing)} (has: {', '.join(header)})"
+        )
     body = [r for r in rows[1:] if r]
     words = {"true": 1.0, "false": 0.0, "": np.nan, "nan": np.nan}
     columns: dict[str, list[float]] = {h: [] for h in header}
     for line_no, row in enumerate(body, start=2):
         if len(row) != len(header):
-            raise InputError(f"{str(path)!r} line {line_no}: {len(row)} fields, header has "
-                             f"{len(header)}")
+            raise InputError(
+                f"{str(path)!r} line {line_no}: {len(row)} fields, header has {len(header)}"
+            )
         for name, field in zip(header, row):
             text = field.strip()
             try:
                 columns[name].append(words[text.lower()] if text.lower() in words else float(text))
             except ValueError:
-                raise InputError(f"{str(path)!r} line {line_no}: {name} = {text!r} is not a "
-                                 "number") from None
+                raise InputError(
+                    f"{str(path)!r} line {line_no}: {name} = {text!r} is not a number"
+                ) from None
     return {name: np.asarray(values, dtype=float) for name, values in columns.items()}

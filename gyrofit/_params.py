@@ -74,8 +74,8 @@ class GyroParams(eqx.Module):
 
     m_frame: Float[Array, ""]
     m_rotor: Float[Array, ""]
-    I_frame: Float[Array, "3"]
-    I_rotor: Float[Array, "3"]
+    I_frame: Float[Array, 3]
+    I_rotor: Float[Array, 3]
     L: Float[Array, ""]
     g: Float[Array, ""]
     bearing_damping: Float[Array, ""]
@@ -86,7 +86,7 @@ class GyroParams(eqx.Module):
     def m_total(self) -> Float[Array, ""]:
         return self.m_frame + self.m_rotor
 
-    def replace(self, **changes: Any) -> "GyroParams":
+    def replace(self, **changes: Any) -> GyroParams:
         """A copy with some fields changed, e.g. ``params.replace(L=0.05)``."""
         changes = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in changes.items()}
         return dataclasses.replace(self, **changes)

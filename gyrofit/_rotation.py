@@ -35,14 +35,14 @@ def frame_matrix(alpha, beta, gamma) -> Float[Array, "3 3"]:
     return rot_z(alpha) @ rot_x(beta) @ rot_z(gamma)
 
 
-def axis_direction(alpha, beta) -> Float[Array, "3"]:
+def axis_direction(alpha, beta) -> Float[Array, 3]:
     """Unit vector along the gyroscope's axis (O towards the tip) in {0}."""
     return jnp.stack(
         [jnp.sin(alpha) * jnp.sin(beta), -jnp.cos(alpha) * jnp.sin(beta), jnp.cos(beta)]
     )
 
 
-def body_rates(beta, gamma, alpha_dot, beta_dot, gamma_dot) -> Float[Array, "3"]:
+def body_rates(beta, gamma, alpha_dot, beta_dot, gamma_dot) -> Float[Array, 3]:
     """The frame's angular velocity in {3} from Euler rates (the study's ``3_omega_3``)."""
     sb, cb = jnp.sin(beta), jnp.cos(beta)
     sg, cg = jnp.sin(gamma), jnp.cos(gamma)
@@ -55,7 +55,7 @@ def body_rates(beta, gamma, alpha_dot, beta_dot, gamma_dot) -> Float[Array, "3"]
     )
 
 
-def quat_multiply(p: Float[Array, "4"], q: Float[Array, "4"]) -> Float[Array, "4"]:
+def quat_multiply(p: Float[Array, 4], q: Float[Array, 4]) -> Float[Array, 4]:
     """Hamilton product ``p q``."""
     pw, px, py, pz = p
     qw, qx, qy, qz = q
@@ -69,7 +69,7 @@ def quat_multiply(p: Float[Array, "4"], q: Float[Array, "4"]) -> Float[Array, "4
     )
 
 
-def quat_from_euler(alpha, beta, gamma) -> Float[Array, "4"]:
+def quat_from_euler(alpha, beta, gamma) -> Float[Array, 4]:
     """Unit quaternion of ``frame_matrix(alpha, beta, gamma)``."""
     zero = jnp.zeros_like(alpha)
     qa = jnp.stack([jnp.cos(alpha / 2), zero, zero, jnp.sin(alpha / 2)])
@@ -78,7 +78,7 @@ def quat_from_euler(alpha, beta, gamma) -> Float[Array, "4"]:
     return quat_multiply(quat_multiply(qa, qb), qg)
 
 
-def quat_to_matrix(q: Float[Array, "4"]) -> Float[Array, "3 3"]:
+def quat_to_matrix(q: Float[Array, 4]) -> Float[Array, "3 3"]:
     """Rotation matrix of a quaternion; normalises first, so a slightly drifted norm is harmless."""
     w, x, y, z = q / jnp.sqrt(jnp.sum(q * q))
     return jnp.array(

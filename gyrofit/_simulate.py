@@ -75,7 +75,7 @@ class Trajectory(eqx.Module):
         raise AttributeError(name)
 
 
-def body_state(x0: Float[Array, "8"]) -> Float[Array, "10"]:
+def body_state(x0: Float[Array, 8]) -> Float[Array, 10]:
     """Solver state ``(q, omega, delta, delta_dot, alpha + gamma)`` from a study state."""
     alpha, beta, gamma, delta = x0[0], x0[1], x0[2], x0[3]
     q = quat_from_euler(alpha, beta, gamma)
@@ -89,7 +89,7 @@ def _sum_rate(omega, up):
     return omega[2] + (omega[0] * up[0] + omega[1] * up[1]) / (1.0 + up[2])
 
 
-def body_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:
+def body_vector_field(t, y: Float[Array, 10], params: GyroParams) -> Float[Array, 10]:
     """d/dt of the solver state (diffrax signature ``f(t, y, args)``)."""
     q, omega, delta, delta_dot = y[0:4], y[4:7], y[7], y[8]
     up = quat_to_matrix(q)[2]
@@ -184,8 +184,10 @@ def _check_ts(ts_np: np.ndarray) -> None:
         raise InputError("ts contains a non-finite time")
     if np.any(np.diff(ts_np) <= 0):
         bad = int(np.argmax(np.diff(ts_np) <= 0))
-        raise InputError(f"ts must be strictly increasing: ts[{bad + 1}] = {ts_np[bad + 1]} "
-                         f"<= ts[{bad}] = {ts_np[bad]}")
+        raise InputError(
+            f"ts must be strictly increasing: ts[{bad + 1}] = {ts_np[bad + 1]} "
+            f"<= ts[{bad}] = {ts_np[bad]}"
+        )
 
 
 def simulate(
@@ -264,14 +266,15 @@ def _failure(traj: Trajectory, hit_max_steps: bool, max_steps: int) -> Simulatio
     ts = np.asarray(traj.ts)
     reached = float(ts[finite][-1]) if finite.any() else float(ts[0])
     if hit_max_steps:
-        why = f"the step budget (max_steps={max_steps}) ran out; raise max_steps or loosen rtol/atol"
+        why = (
+            f"the step budget (max_steps={max_steps}) ran out; raise max_steps or loosen rtol/atol"
+        )
     elif not np.all(np.isfinite(np.asarray(traj.ys))) and finite.any():
         why = "the state became non-finite (the axis reached the upside-down pose or blew up)"
     else:
         why = "the step size fell below what float64 resolves"
     return SimulationError(
-        f"simulation failed: the solver reached t = {reached:.6g} s of "
-        f"{float(ts[-1]):.6g} s: {why}"
+        f"simulation failed: the solver reached t = {reached:.6g} s of {float(ts[-1]):.6g} s: {why}"
     )
 
 

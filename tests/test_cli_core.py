@@ -22,7 +22,9 @@ def run_cli(args):
 
 def test_simulate_writes_csv(tmp_path, capsys):
     out = tmp_path / "traj.csv"
-    code = run_cli(["simulate", "--preset", "ccw_top", "--t-end", "1", "--dt", "0.1", "--out", str(out)])
+    code = run_cli(
+        ["simulate", "--preset", "ccw_top", "--t-end", "1", "--dt", "0.1", "--out", str(out)]
+    )
     assert code == 0
     lines = out.read_text().splitlines()
     assert lines[0] == HEADER
@@ -89,7 +91,9 @@ def test_bad_params_file(tmp_path, capsys):
     bad = tmp_path / "toy.toml"
     bad.write_text("[measured]\nm_rotor_g = 45\n")
     out = tmp_path / "t.csv"
-    assert run_cli(["simulate", "--preset", "ccw_top", "--params", str(bad), "--out", str(out)]) == 2
+    assert (
+        run_cli(["simulate", "--preset", "ccw_top", "--params", str(bad), "--out", str(out)]) == 2
+    )
     assert "missing key 'r_rot_mm'" in capsys.readouterr().err
     assert not out.exists()
 
@@ -97,15 +101,33 @@ def test_bad_params_file(tmp_path, capsys):
 def test_installed_entry_point_from_another_folder(tmp_path):
     # The real command line, from a folder that is not the checkout: finds its data files.
     result = subprocess.run(
-        [sys.executable, "-m", "gyrofit", "simulate", "--preset", "cw_top", "--t-end", "0.5",
-         "--out", "t.csv"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "gyrofit",
+            "simulate",
+            "--preset",
+            "cw_top",
+            "--t-end",
+            "0.5",
+            "--out",
+            "t.csv",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
         env={**os.environ, "GYROFIT_CACHE_DIR": ""},
     )
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "t.csv").read_text().startswith(HEADER)
-    bad = subprocess.run([sys.executable, "-m", "gyrofit", "simulate", "--preset", "nope", "--out", "x.csv"],
-                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        [sys.executable, "-m", "gyrofit", "simulate", "--preset", "nope", "--out", "x.csv"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert bad.returncode == 2 and "unknown preset" in bad.stderr
 
 

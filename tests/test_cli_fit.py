@@ -22,8 +22,16 @@ def run_cli(args):
 
 
 def write_obs(path, data):
-    write_csv(path, {"t": data.t, "alpha": data.alpha, "beta": data.beta, "gamma": data.gamma,
-                     "valid": data.mask_alpha})
+    write_csv(
+        path,
+        {
+            "t": data.t,
+            "alpha": data.alpha,
+            "beta": data.beta,
+            "gamma": data.gamma,
+            "valid": data.mask_alpha,
+        },
+    )
 
 
 def test_fit_csv(tmp_path, params, capsys):
@@ -56,8 +64,14 @@ def test_fit_not_converged_exits_3(tmp_path, params, capsys):
     "content, message",
     [
         ("t,alpha\n0,0\n", "lacks column(s) valid"),
-        ("t,alpha,valid\n" + "".join(f"{k / 30},{k * 0.1},false\n" for k in range(40)), "every frame is invalid"),
-        ("t,alpha,valid\n" + "".join(f"{k / 30},{k * 0.1},true\n" for k in range(4)), "only 4 valid frames"),
+        (
+            "t,alpha,valid\n" + "".join(f"{k / 30},{k * 0.1},false\n" for k in range(40)),
+            "every frame is invalid",
+        ),
+        (
+            "t,alpha,valid\n" + "".join(f"{k / 30},{k * 0.1},true\n" for k in range(4)),
+            "only 4 valid frames",
+        ),
         ("t,alpha,valid\n0,zero,true\n", "alpha = 'zero' is not a number"),
     ],
 )
@@ -109,8 +123,14 @@ def test_fit_rendered_recording_of_opposite_spins(tmp_path, params):
     # (motion blur, noise, compression, shake), extracted with OpenCV and fitted. The same frame
     # count as test_fit's observations, so the compiled fit is shared.
     truth = np.array([1.2, math.radians(9.0), 0.7, 0.0, 0.0, 0.0, -4.0, 280.0])
-    shot = gr.make_shot(truth, view="top", t_end=N_FRAMES / 30.0, recording=gr.RECORDING.replace(max_subframes=8),
-                        seed=3, params=params)
+    shot = gr.make_shot(
+        truth,
+        view="top",
+        t_end=N_FRAMES / 30.0,
+        recording=gr.RECORDING.replace(max_subframes=8),
+        seed=3,
+        params=params,
+    )
     shot.write(tmp_path / "clip.mp4")
     result, observations = gf.fit_video(tmp_path / "clip.mp4", params, progress=False)
     assert observations.n_frames == N_FRAMES

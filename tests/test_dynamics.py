@@ -78,7 +78,9 @@ def test_pivot_force_carries_the_weight(params):
 
 def test_steady_spin_has_no_axial_torque(params):
     # A vertical spinning top: no accelerations at all (frictionless bearing, axis on the vertical).
-    sol = gyrofit.newton_euler(params, jnp.array([0.0, 0.0, 1.0]), jnp.array([0, 0, 3.0]), 1.0, 400.0)
+    sol = gyrofit.newton_euler(
+        params, jnp.array([0.0, 0.0, 1.0]), jnp.array([0, 0, 3.0]), 1.0, 400.0
+    )
     np.testing.assert_allclose(np.asarray(sol.omega_dot), 0.0, atol=1e-9)
     assert abs(float(sol.delta_ddot)) < 1e-9
 

@@ -25,8 +25,15 @@ def observe(x0, params, fps=30.0, seed=0, noise_deg=(0.3, 0.2, 1.0), ring=True, 
     valid = np.ones(N_FRAMES, bool)
     valid[list(hidden)] = False
     gamma = ys[:, 2] + noise[2] if ring else None
-    return gf.fit_data(ts, ys[:, 0] + noise[0], ys[:, 1] + noise[1], gamma, valid,
-                       view="top", source=f"synthetic seed {seed}")
+    return gf.fit_data(
+        ts,
+        ys[:, 0] + noise[0],
+        ys[:, 1] + noise[1],
+        gamma,
+        valid,
+        view="top",
+        source=f"synthetic seed {seed}",
+    )
 
 
 # Not Table 2.1: other spins and tilts, both directions, gamma_dot and delta_dot of opposite signs.
@@ -73,7 +80,9 @@ def test_hidden_frames_and_no_ring(params):
 
     fitted = axial_momentum(result.fitted["gamma_dot"], result.fitted["delta_dot"])
     assert fitted == pytest.approx(axial_momentum(truth[6], truth[7]), rel=0.005)
-    assert any("gamma_dot is not identifiable without the ring marker" in w for w in result.warnings)
+    assert any(
+        "gamma_dot is not identifiable without the ring marker" in w for w in result.warnings
+    )
     assert "gamma" not in result.rmse_deg
 
 
@@ -90,8 +99,13 @@ def test_wrong_model_is_not_confident(params):
     # Observations of a gyroscope precessing the other way than the fit may start: the data-driven
     # start follows the data; corrupt alpha with a sawtooth the model cannot follow.
     data = observe(CASES["slow_ccw"], params)
-    bad = gf.fit_data(data.t, data.alpha + np.where(np.arange(N_FRAMES) % 10 < 5, 0.3, -0.3),
-                      data.beta, data.gamma, view="top")
+    bad = gf.fit_data(
+        data.t,
+        data.alpha + np.where(np.arange(N_FRAMES) % 10 < 5, 0.3, -0.3),
+        data.beta,
+        data.gamma,
+        view="top",
+    )
     result = gf.fit(bad, params, progress=False)
     assert not result.converged
     assert "residual RMS" in result.reason
@@ -116,7 +130,9 @@ def test_exposure_is_modelled(params):
     exposure = 1.0 / 60.0
     ts = np.arange(N_FRAMES) / 30.0
     fine = (ts[:, None] + exposure * (np.arange(33) / 32 - 0.5)[None, :]).reshape(-1)
-    instants, index = np.unique(np.maximum(fine, 0.0), return_inverse=True)  # held still before release
+    instants, index = np.unique(
+        np.maximum(fine, 0.0), return_inverse=True
+    )  # held still before release
     ys = np.asarray(gyrofit.simulate(jnp.asarray(truth), jnp.asarray(instants), params).ys)[index]
     blurred = ys[:, :3].reshape(N_FRAMES, 33, 3).mean(axis=1)
     data = gf.fit_data(ts, *blurred.T, view="top", exposure_s=exposure)
@@ -167,10 +183,17 @@ def test_friction_from_a_long_record(params):
     ts = np.arange(450) / 15.0
     ys = np.asarray(gyrofit.simulate(x0, jnp.asarray(ts), truth).ys)
     rng = np.random.default_rng(1)
-    noisy = [ys[:, i] + rng.normal(0, math.radians(s), ts.size) for i, s in ((0, 0.3), (1, 0.2), (2, 1.0))]
+    noisy = [
+        ys[:, i] + rng.normal(0, math.radians(s), ts.size)
+        for i, s in ((0, 0.3), (1, 0.2), (2, 1.0))
+    ]
     data = gf.fit_data(ts, *noisy, view="top")
-    result = gf.fit(data, params, fit_names=gf.DEFAULT_FIT + ("bearing_damping", "pivot_damping"),
-                    progress=False)
+    result = gf.fit(
+        data,
+        params,
+        fit_names=gf.DEFAULT_FIT + ("bearing_damping", "pivot_damping"),
+        progress=False,
+    )
     assert result.converged, result.reason
     assert result.fitted["bearing_damping"] == pytest.approx(2.7e-7, rel=0.05)
     assert result.fitted["pivot_damping"] == pytest.approx(1e-5, rel=0.1)

@@ -23,8 +23,12 @@ def test_study_derived_values(params):
     assert float(params.m_frame) * 1e3 == pytest.approx(28.404, abs=5e-4)
     assert float(params.L) == pytest.approx(0.044, rel=1e-12)
     assert float(params.g) == 9.81
-    np.testing.assert_allclose(np.asarray(params.I_frame) * 1e5, [1.6029, 2.3449, 1.3675], atol=5e-5)
-    np.testing.assert_allclose(np.asarray(params.I_rotor) * 1e5, [1.4165, 1.4165, 2.8120], atol=5e-5)
+    np.testing.assert_allclose(
+        np.asarray(params.I_frame) * 1e5, [1.6029, 2.3449, 1.3675], atol=5e-5
+    )
+    np.testing.assert_allclose(
+        np.asarray(params.I_rotor) * 1e5, [1.4165, 1.4165, 2.8120], atol=5e-5
+    )
     assert float(params.bearing_damping) == 0.0 and float(params.pivot_damping) == 0.0
 
 

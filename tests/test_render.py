@@ -52,7 +52,9 @@ def expected_area(shot, name, k):
 def shots(params):
     """Plain 1 s clips of three presets in their views (one simulation shape: one compile)."""
     return {
-        view: gr.make_shot(gyrofit.preset(name), view=view, size=SIZE, fps=FPS, t_end=T_END, params=params)
+        view: gr.make_shot(
+            gyrofit.preset(name), view=view, size=SIZE, fps=FPS, t_end=T_END, params=params
+        )
         for name, view in (("cw_top", "top"), ("ccw_front", "front"), ("ccw_iso", "iso"))
     }
 
@@ -62,7 +64,11 @@ def shots(params):
 
 @pytest.mark.parametrize("view", ["top", "front", "iso", "custom"])
 def test_projection_equals_opencv(view):
-    extra = {"azimuth_deg": 63.0, "elevation_deg": -20.0, "distance_m": 0.5, "focal_px": 700.0} if view == "custom" else {}
+    extra = (
+        {"azimuth_deg": 63.0, "elevation_deg": -20.0, "distance_m": 0.5, "focal_px": 700.0}
+        if view == "custom"
+        else {}
+    )
     camera = gr.view_camera(view, 640, 480, 0.088, **extra)
     rng = np.random.default_rng(0)
     points = rng.uniform(-0.08, 0.12, size=(200, 3))
@@ -78,12 +84,16 @@ def test_projection_equals_opencv(view):
 
 def test_view_orientations():
     top = gr.view_camera("top", 640, 480, 0.088)
-    o, x, y, z = gr.project_points(top, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]]))
+    o, x, y, z = gr.project_points(
+        top, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]])
+    )
     assert x[0] > o[0] and abs(x[1] - o[1]) < 1e-9  # x0 points right
     assert y[1] < o[1] and abs(y[0] - o[0]) < 1e-9  # y0 points up
     assert top.center[2] > 0.1 and np.allclose(top.center[:2], 0)
     front = gr.view_camera("front", 640, 480, 0.088)
-    o, x, y, z = gr.project_points(front, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]]))
+    o, x, y, z = gr.project_points(
+        front, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]])
+    )
     assert x[0] > o[0] and z[1] < o[1]  # x0 right, z0 up
     assert front.center[1] < 0 and front.R[2] @ [0, 1, 0] == pytest.approx(1.0)  # looks along +y0
     iso = gr.view_camera("iso", 640, 480, 0.088)
@@ -99,7 +109,10 @@ def test_view_orientations():
         ({"view": "top", "width": 0}, "must be positive"),
         ({"view": "top", "height": 3}, "must be even"),
         ({"view": "top", "focal_px": -5.0}, "focal length must be a positive number"),
-        ({"view": "custom", "azimuth_deg": 0.0, "elevation_deg": 95.0}, "elevation must lie in -90..90"),
+        (
+            {"view": "custom", "azimuth_deg": 0.0, "elevation_deg": 95.0},
+            "elevation must lie in -90..90",
+        ),
     ],
 )
 def test_camera_errors(kwargs, message):
@@ -133,12 +146,16 @@ def test_mesh_follows_geometry(params):
     # The rod ends where it enters the knobs (or a bigger marker ball on the top one).
     inside = math.sqrt(float(g.R_sph) ** 2 - float(g.r_rot) ** 2)
     v = parts["rod"].vertices
-    assert v[:, 2].min() == pytest.approx(inside) and v[:, 2].max() == pytest.approx(float(g.h_rod) - inside)
+    assert v[:, 2].min() == pytest.approx(inside) and v[:, 2].max() == pytest.approx(
+        float(g.h_rod) - inside
+    )
     side = (v[:, 2] > inside + 1e-9) & (v[:, 2] < float(g.h_rod) - inside - 1e-9)
     assert side.any() and np.allclose(np.hypot(v[side, 0], v[side, 1]), float(g.r_rot))
     ball = 1.35 * float(g.R_sph)
-    v = {p.name: p for p in gr.gyroscope_parts(params, balls=[(float(g.h_rod), ball)])}["rod"].vertices
-    assert v[:, 2].max() == pytest.approx(float(g.h_rod) - math.sqrt(ball ** 2 - float(g.r_rot) ** 2))
+    v = {p.name: p for p in gr.gyroscope_parts(params, balls=[(float(g.h_rod), ball)])}[
+        "rod"
+    ].vertices
+    assert v[:, 2].max() == pytest.approx(float(g.h_rod) - math.sqrt(ball**2 - float(g.r_rot) ** 2))
     assert parts["support"].body == "world" and parts["support"].vertices[:, 2].max() < 0
     assert parts["rotor_torus"].body == "rotor" and parts["rod"].body == "frame"
     for part in parts.values():  # outward normals: closed surfaces, consistently wound
@@ -171,8 +188,9 @@ def test_default_markers(params):
 @pytest.mark.parametrize("view", ["top", "front", "iso"])
 def test_marker_colours_stand_apart_from_the_body(params, view):
     """No body, support, floor or backdrop pixel falls in a marker's colour band."""
-    bare = gr.make_shot(gyrofit.preset("ccw_iso"), view=view, size=SIZE, t_end=T_END, markers={},
-                        params=params)
+    bare = gr.make_shot(
+        gyrofit.preset("ccw_iso"), view=view, size=SIZE, t_end=T_END, markers={}, params=params
+    )
     for k in (0, 15):
         image, _ = bare.plain_frame(k)
         for bgr in gr.MARKER_COLORS.values():
@@ -233,17 +251,35 @@ def test_rotor_hides_a_marker_behind_it(params):
     """A marker under the rotor's rim is hidden from the top, and seen from below."""
     g = params.geometry
     L, R, r = float(params.L), float(g.R_maj_rotor), float(g.R_min_rotor)
-    under = gr.Marker(name="under", body="rotor", position_m=np.array([R, 0, L - r - 0.001]),
-                      radius_m=0.002, bgr=(0, 0, 255))
-    over = gr.Marker(name="over", body="rotor", position_m=np.array([-R, 0, L + r + 0.001]),
-                     radius_m=0.002, bgr=(0, 255, 0))
+    under = gr.Marker(
+        name="under",
+        body="rotor",
+        position_m=np.array([R, 0, L - r - 0.001]),
+        radius_m=0.002,
+        bgr=(0, 0, 255),
+    )
+    over = gr.Marker(
+        name="over",
+        body="rotor",
+        position_m=np.array([-R, 0, L + r + 0.001]),
+        radius_m=0.002,
+        bgr=(0, 255, 0),
+    )
     x0 = np.asarray(gyrofit.preset("ccw_top")).copy()
     x0[1] = 0.0
     x0[3] = np.pi / 2  # rotor markers away from the vertical ring
     markers = {"under": under, "over": over}
     top = gr.make_shot(x0, view="top", size=SIZE, t_end=2 / FPS, params=params, markers=markers)
-    below = gr.make_shot(x0, view="custom", azimuth_deg=0.0, elevation_deg=-60.0, size=SIZE,
-                         t_end=2 / FPS, params=params, markers=markers)
+    below = gr.make_shot(
+        x0,
+        view="custom",
+        azimuth_deg=0.0,
+        elevation_deg=-60.0,
+        size=SIZE,
+        t_end=2 / FPS,
+        params=params,
+        markers=markers,
+    )
     for shot, hidden, shown in ((top, "under", "over"), (below, None, "under")):
         image, labels = shot.plain_frame(0, labels=True)
         names = ("background",) + shot.rasterizer.scene.part_names
@@ -276,7 +312,17 @@ def test_mp4_frame_count_fps_and_truth_agree(shots, tmp_path, params):
     assert len(frames) == doc["n_frames"] == len(doc["truth"]) == len(doc["t"]) == int(T_END * FPS)
     assert frames[0].shape == (doc["height"], doc["width"], 3) == (SIZE[1], SIZE[0], 3)
     assert doc["fps"] == FPS and doc["view"] == "top"
-    assert set(doc) >= {"fps", "n_frames", "width", "height", "view", "camera", "markers", "params", "truth"}
+    assert set(doc) >= {
+        "fps",
+        "n_frames",
+        "width",
+        "height",
+        "view",
+        "camera",
+        "markers",
+        "params",
+        "truth",
+    }
     assert set(doc["camera"]) == {"K", "R", "t", "dist"}
     assert {"tip", "ring"} <= set(doc["markers"])
     assert doc["params"] == params.as_dict()
@@ -287,7 +333,10 @@ def test_mp4_frame_count_fps_and_truth_agree(shots, tmp_path, params):
     np.testing.assert_allclose(doc["truth"], reference, atol=1e-8)
     # the decoded video shows the frames that were drawn
     assert np.mean(np.abs(frames[10].astype(float) - shot.plain_frame(10)[0])) < 4.0
-    assert os.listdir(tmp_path) == ["clip.json", "clip.mp4"] or sorted(os.listdir(tmp_path)) == ["clip.json", "clip.mp4"]
+    assert os.listdir(tmp_path) == ["clip.json", "clip.mp4"] or sorted(os.listdir(tmp_path)) == [
+        "clip.json",
+        "clip.mp4",
+    ]
 
 
 def test_gif_strip_and_frame_folder(shots, tmp_path):
@@ -319,11 +368,25 @@ def test_failed_write_leaves_nothing(shots, tmp_path):
 
     for name in ("a.mp4", "a.gif", "a.png", "a"):
         with pytest.raises(RuntimeError, match="disk full"):
-            gr.write_clip(tmp_path / name, broken(), fps=FPS, width=SIZE[0], height=SIZE[1],
-                          n_frames=shot.n_frames, sidecar={})
+            gr.write_clip(
+                tmp_path / name,
+                broken(),
+                fps=FPS,
+                width=SIZE[0],
+                height=SIZE[1],
+                n_frames=shot.n_frames,
+                sidecar={},
+            )
     with pytest.raises(gyrofit.InputError, match="expected 30 frames, got 3"):
-        gr.write_clip(tmp_path / "b.mp4", (shot.plain_frame(k)[0] for k in range(3)), fps=FPS,
-                      width=SIZE[0], height=SIZE[1], n_frames=30, sidecar={})
+        gr.write_clip(
+            tmp_path / "b.mp4",
+            (shot.plain_frame(k)[0] for k in range(3)),
+            fps=FPS,
+            width=SIZE[0],
+            height=SIZE[1],
+            n_frames=30,
+            sidecar={},
+        )
     assert os.listdir(tmp_path) == []
 
 
@@ -332,8 +395,15 @@ def test_failed_write_leaves_nothing(shots, tmp_path):
 
 @pytest.fixture(scope="module")
 def recording(params):
-    return gr.make_shot(gyrofit.preset("ccw_top"), view="top", size=SIZE, t_end=6 / FPS,
-                        recording=gr.RECORDING, seed=3, params=params)
+    return gr.make_shot(
+        gyrofit.preset("ccw_top"),
+        view="top",
+        size=SIZE,
+        t_end=6 / FPS,
+        recording=gr.RECORDING,
+        seed=3,
+        params=params,
+    )
 
 
 def test_recording_preset(recording, params):
@@ -342,8 +412,15 @@ def test_recording_preset(recording, params):
     assert len(frames) == 6 and shot.n_subframes >= 48  # a 400 rad/s rotor needs many sub-frames
     again = list(shot.frames())
     np.testing.assert_array_equal(frames[2], again[2])  # seeded
-    other = gr.make_shot(gyrofit.preset("ccw_top"), view="top", size=SIZE, t_end=6 / FPS,
-                         recording=gr.RECORDING, seed=4, params=params)
+    other = gr.make_shot(
+        gyrofit.preset("ccw_top"),
+        view="top",
+        size=SIZE,
+        t_end=6 / FPS,
+        recording=gr.RECORDING,
+        seed=4,
+        params=params,
+    )
     assert np.any(next(iter(other.frames())) != frames[0])
     doc = shot.sidecar()
     assert doc["recording"]["seed"] == 3 and len(doc["recording"]["shake"]) == 6
@@ -351,7 +428,9 @@ def test_recording_preset(recording, params):
     for k, frame in enumerate(frames):
         plain = shot.plain_frame(k)[0]
         # the spinning rotor's marker is smeared round the rim; the slow frame's stay sharp
-        assert blob(frame, shot.markers["rim"].bgr)[1] < 0.3 * blob(plain, shot.markers["rim"].bgr)[1]
+        assert (
+            blob(frame, shot.markers["rim"].bgr)[1] < 0.3 * blob(plain, shot.markers["rim"].bgr)[1]
+        )
         for name in ("tip", "ring"):
             centroid, area = blob(frame, shot.markers[name].bgr)
             assert area > 0.5 * expected_area(shot, name, k)
@@ -385,26 +464,70 @@ def test_blur_before_t0_uses_time_reversal(params):
 
 def test_cli_render_preset_and_traj(tmp_path, capsys, params):
     out = tmp_path / "top.mp4"
-    assert run_cli(["render", "--preset", "cw_top", "--t-end", "1", "--size", "320x240", "--out", str(out)]) == 0
+    assert (
+        run_cli(
+            ["render", "--preset", "cw_top", "--t-end", "1", "--size", "320x240", "--out", str(out)]
+        )
+        == 0
+    )
     doc = json.loads((tmp_path / "top.json").read_text())
     assert doc["view"] == "top" and doc["n_frames"] == 30 and doc["source"] == {"preset": "cw_top"}
     assert "wrote 30 frames" in capsys.readouterr().out
 
     traj = tmp_path / "traj.csv"
-    assert run_cli(["simulate", "--preset", "ccw_front", "--t-end", "1", "--dt", "0.03", "--out", str(traj)]) == 0
+    assert (
+        run_cli(
+            [
+                "simulate",
+                "--preset",
+                "ccw_front",
+                "--t-end",
+                "1",
+                "--dt",
+                "0.03",
+                "--out",
+                str(traj),
+            ]
+        )
+        == 0
+    )
     out = tmp_path / "front.gif"
-    assert run_cli(["render", "--traj", str(traj), "--view", "front", "--size", "160x120", "--fps", "30",
-                    "--markers", "tip,ring", "--marker-color", "tip=0,0,255", "--out", str(out)]) == 0
+    assert (
+        run_cli(
+            [
+                "render",
+                "--traj",
+                str(traj),
+                "--view",
+                "front",
+                "--size",
+                "160x120",
+                "--fps",
+                "30",
+                "--markers",
+                "tip,ring",
+                "--marker-color",
+                "tip=0,0,255",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     doc = json.loads((tmp_path / "front.json").read_text())
     assert doc["n_frames"] == 30 and set(doc["markers"]) == {"tip", "ring"}
     assert doc["markers"]["tip"]["bgr"] == [0, 0, 255]
-    reference = np.asarray(gyrofit.simulate(gyrofit.preset("ccw_front"), np.arange(30) / FPS, params).ys)
+    reference = np.asarray(
+        gyrofit.simulate(gyrofit.preset("ccw_front"), np.arange(30) / FPS, params).ys
+    )
     truth = np.asarray(doc["truth"])
     # quintic Hermite through 0.03 s rows: close, though the nutation is fast at that spacing
     np.testing.assert_allclose(truth[:, :4], reference[:, :4], atol=2e-4)
     np.testing.assert_allclose(truth[:, 4:7], reference[:, 4:7], atol=0.3)
     np.testing.assert_allclose(truth[:, 7], reference[:, 7], rtol=1e-6)
-    np.testing.assert_allclose(truth[::9], reference[::9], atol=1e-9)  # exact at the rows (t = 0, 0.3, ...)
+    np.testing.assert_allclose(
+        truth[::9], reference[::9], atol=1e-9
+    )  # exact at the rows (t = 0, 0.3, ...)
 
 
 @pytest.mark.parametrize(
@@ -448,11 +571,14 @@ def test_cli_render_errors(tmp_path, capsys, args, message):
     assert os.listdir(out.parent) == []
 
 
-@pytest.mark.parametrize("target, message", [
-    ("missing/video.mp4", "does not exist"),
-    ("video.avi", "unknown output type '.avi'"),
-    ("readonly/video.mp4", "is not writable"),
-])
+@pytest.mark.parametrize(
+    "target, message",
+    [
+        ("missing/video.mp4", "does not exist"),
+        ("video.avi", "unknown output type '.avi'"),
+        ("readonly/video.mp4", "is not writable"),
+    ],
+)
 def test_cli_render_unwritable(tmp_path, capsys, target, message):
     (tmp_path / "readonly").mkdir()
     (tmp_path / "readonly").chmod(0o500)
@@ -481,7 +607,10 @@ def test_shipped_recordings(params):
         assert video.stat().st_size <= 2_000_000
         doc = json.loads(side.read_text())
         assert doc["view"] == gyrofit.preset_view(name) and doc["fps"] == 30.0
-        assert doc["n_frames"] == len(doc["truth"]) == 210 and (doc["width"], doc["height"]) == (640, 480)
+        assert doc["n_frames"] == len(doc["truth"]) == 210 and (doc["width"], doc["height"]) == (
+            640,
+            480,
+        )
         assert doc["recording"]["settings"] == gr.RECORDING.as_dict()
         capture = cv2.VideoCapture(str(video))
         count = 0

@@ -33,9 +33,7 @@ def test_presets_conserve_invariants(params, name):
 def test_random_states_conserve_invariants(params):
     rng = np.random.default_rng(7)
     for _ in range(3):
-        x0 = np.concatenate(
-            [rng.uniform(-3, 3, 4) * [1, 0.2, 1, 1], rng.normal(0, [2, 1, 5, 300])]
-        )
+        x0 = np.concatenate([rng.uniform(-3, 3, 4) * [1, 0.2, 1, 1], rng.normal(0, [2, 1, 5, 300])])
         x0[1] = abs(x0[1]) + 0.02
         traj = gyrofit.simulate(x0, grid(7.0), params, **TIGHT)
         # The axis may swing far from vertical at these random rates; energy and momentum hold.
@@ -114,8 +112,15 @@ def test_passage_through_vertical_matches_pendulum(params):
     I_O = float(params.I_frame[0] + params.I_rotor[0] + params.m_total * params.L**2)
     k = float(params.m_total * params.g * params.L) / I_O
     ts = np.asarray(traj.ts)
-    ref = solve_ivp(lambda t, y: [y[1], k * np.sin(y[0])], (0, t_end), [theta0, rate0], t_eval=ts,
-                    rtol=1e-12, atol=1e-12, method="DOP853")
+    ref = solve_ivp(
+        lambda t, y: [y[1], k * np.sin(y[0])],
+        (0, t_end),
+        [theta0, rate0],
+        t_eval=ts,
+        rtol=1e-12,
+        atol=1e-12,
+        method="DOP853",
+    )
     theta = ref.y[0]
     assert theta.min() < -0.3  # it really went over the top
     expected_tip = np.column_stack([0 * theta, -np.sin(theta), np.cos(theta)])

@@ -22,6 +22,7 @@ from gyrofit._io import read_csv
 from gyrofit.cli import main
 from gyrofit.sweep import (
     SweepGrid,
+    _sweep,
     batch_inputs,
     elliptic_f,
     heavy_top,
@@ -33,7 +34,6 @@ from gyrofit.sweep import (
     sweep_vector_field,
     transverse_inertia,
 )
-from gyrofit.sweep import _sweep
 
 CHUNK = 32
 T_END = 3.0
@@ -41,9 +41,9 @@ T_END = 3.0
 
 def symmetric(params):
     """The study's toy with the frame made axisymmetric (xx = yy = their mean)."""
-    I = np.asarray(params.I_frame)
-    mean = 0.5 * (I[0] + I[1])
-    return params.replace(I_frame=jnp.array([mean, mean, I[2]]))
+    inertia = np.asarray(params.I_frame)
+    mean = 0.5 * (inertia[0] + inertia[1])
+    return params.replace(I_frame=jnp.array([mean, mean, inertia[2]]))
 
 
 def sweep(grid, x0, params, **kw):
@@ -57,7 +57,9 @@ def sweep(grid, x0, params, **kw):
 def test_parse_axis_units_and_values():
     beta = parse_axis("beta:0:30:4")
     np.testing.assert_allclose(beta.spec_values, [0, 10, 20, 30])
-    np.testing.assert_allclose(beta.values, np.radians([0, 10, 20, 30]))  # degrees in, radians inside
+    np.testing.assert_allclose(
+        beta.values, np.radians([0, 10, 20, 30])
+    )  # degrees in, radians inside
     assert beta.unit == "deg" and beta.is_angle and beta.is_state
     spin = parse_axis("delta_dot:100:400:4")
     np.testing.assert_allclose(spin.values, [100, 200, 300, 400])  # rates are never converted
@@ -170,7 +172,9 @@ def test_heavy_top_turning_points_are_roots(params):
     I3f, I3r = float(p.I_frame[2]), float(p.I_rotor[2])
     w3 = x0[:, 4] * u0 + x0[:, 6]
     a = (I3f * w3 + I3r * (w3 + x0[:, 7])) / I1
-    energy = 0.5 * I1 * (x0[:, 5] ** 2 + (x0[:, 4] * np.sin(x0[:, 1])) ** 2) + m * 9.81 * float(p.L) * u0
+    energy = (
+        0.5 * I1 * (x0[:, 5] ** 2 + (x0[:, 4] * np.sin(x0[:, 1])) ** 2) + m * 9.81 * float(p.L) * u0
+    )
     b = (I1 * x0[:, 4] * np.sin(x0[:, 1]) ** 2 + a * I1 * u0) / I1
     alpha_e, beta_c = 2 * energy / I1, 2 * m * 9.81 * float(p.L) / I1
 
@@ -237,7 +241,9 @@ def test_fall_time_and_turning_points_match_analytic(symmetric_map):
     tol = math.radians(2e-3)
     np.testing.assert_allclose(result["max_beta"][up], top["beta_max"][up], atol=tol)
     np.testing.assert_allclose(result["min_beta"][up], top["beta_min"][up], atol=tol)
-    np.testing.assert_allclose(result["nutation_amplitude"][up], top["nutation_amplitude"][up], atol=tol)
+    np.testing.assert_allclose(
+        result["nutation_amplitude"][up], top["nutation_amplitude"][up], atol=tol
+    )
     # Starting beyond the fall angle counts as fallen at t = 0.
     assert np.all(result["t_fall"][started_fallen] == 0) and np.all(fell[started_fallen])
     assert np.all(np.isnan(result["t_fall"][~fell]))
@@ -297,7 +303,7 @@ def test_tolerances_justified_by_the_core(params):
         i, j = np.unravel_index(k, grid.shape)
         if np.any(beta >= result.fall_angle):
             n = int(np.argmax(beta >= result.fall_angle))
-            t_fall = np.interp(result.fall_angle, beta[n - 1:n + 1], ts[n - 1:n + 1])
+            t_fall = np.interp(result.fall_angle, beta[n - 1 : n + 1], ts[n - 1 : n + 1])
             assert result.fell[i, j]
             assert result["t_fall"][i, j] == pytest.approx(t_fall, abs=2e-5)
             checked_fall += 1
@@ -334,9 +340,12 @@ SHARD_SCRIPT = textwrap.dedent(
 
 
 def test_sharded_run_equals_unsharded():
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    proc = subprocess.run([sys.executable, "-c", SHARD_SCRIPT], capture_output=True, text=True,
-                          env=env, timeout=300)
+    env = dict(
+        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", SHARD_SCRIPT], capture_output=True, text=True, env=env, timeout=300
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = json.loads(proc.stdout.strip().splitlines()[-1])
     assert report["devices"] == 4 and report["chunk"] == 8
@@ -361,12 +370,37 @@ def _no_compilation_cache(monkeypatch):
 
 def test_cli_writes_csv_npz_json_png(tmp_path, capsys):
     out = tmp_path / "map"
-    code = run_cli(["sweep", "--preset", "ccw_top", "--x", "delta_dot:60:600:8", "--y", "beta:0:60:4",
-                    "--t-end", "1", "--no-progress", "--out", str(out)])
+    code = run_cli(
+        [
+            "sweep",
+            "--preset",
+            "ccw_top",
+            "--x",
+            "delta_dot:60:600:8",
+            "--y",
+            "beta:0:60:4",
+            "--t-end",
+            "1",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
-    table = read_csv(out / "sweep.csv", required=("delta_dot", "beta", "beta_deg", "fell", "t_fall",
-                                                  "max_beta_deg", "nutation_amplitude_deg",
-                                                  "mean_precession_rate", "analytic_fell"))
+    table = read_csv(
+        out / "sweep.csv",
+        required=(
+            "delta_dot",
+            "beta",
+            "beta_deg",
+            "fell",
+            "t_fall",
+            "max_beta_deg",
+            "nutation_amplitude_deg",
+            "mean_precession_rate",
+            "analytic_fell",
+        ),
+    )
     assert len(table["fell"]) == 32
     np.testing.assert_allclose(table["beta_deg"][::8], [0, 20, 40, 60])
     np.testing.assert_allclose(table["beta"], np.radians(table["beta_deg"]))
@@ -386,8 +420,21 @@ def test_cli_writes_csv_npz_json_png(tmp_path, capsys):
 
 def test_cli_one_axis_over_a_parameter(tmp_path):
     out = tmp_path / "length"
-    code = run_cli(["sweep", "--ic", "96,10,45,0,0,0,0,300", "--degrees", "--x", "L_m:0.02:0.2:32",
-                    "--t-end", "1", "--no-progress", "--out", str(out)])
+    code = run_cli(
+        [
+            "sweep",
+            "--ic",
+            "96,10,45,0,0,0,0,300",
+            "--degrees",
+            "--x",
+            "L_m:0.02:0.2:32",
+            "--t-end",
+            "1",
+            "--no-progress",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 0
     table = read_csv(out / "sweep.csv", required=("L_m", "fell"))
     fell = table["fell"]
@@ -418,8 +465,17 @@ def test_cli_errors(tmp_path, capsys, args, message):
 
 
 def test_cli_out_parent_must_exist(tmp_path, capsys):
-    code = run_cli(["sweep", "--preset", "ccw_top", "--x", "delta_dot:1:2:4", "--out",
-                    str(tmp_path / "missing" / "map")])
+    code = run_cli(
+        [
+            "sweep",
+            "--preset",
+            "ccw_top",
+            "--x",
+            "delta_dot:1:2:4",
+            "--out",
+            str(tmp_path / "missing" / "map"),
+        ]
+    )
     assert code == 2 and "does not exist" in capsys.readouterr().err
 
 
@@ -436,21 +492,55 @@ def test_multi_process_run_equals_unsharded(tmp_path):
     give the single-process results."""
     spec = ["--x", "delta_dot:60:600:8", "--y", "beta:0:63:4", "--t-end", "0.6"]
     out = tmp_path / "mp"
-    env = dict(os.environ, JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{_free_port()}", JAX_NUM_PROCESSES="2",
-               JAX_PLATFORMS="cpu", GYROFIT_CACHE_DIR="", XLA_FLAGS="")
-    command = [sys.executable, "-m", "gyrofit", "sweep", "--preset", "ccw_top", *spec, "--chunk", "8",
-               "--cpu-devices", "2", "--no-progress", "--out", str(out)]
-    procs = [subprocess.Popen(command, env=dict(env, JAX_PROCESS_ID=str(k)), stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for k in range(2)]
+    env = dict(
+        os.environ,
+        JAX_COORDINATOR_ADDRESS=f"127.0.0.1:{_free_port()}",
+        JAX_NUM_PROCESSES="2",
+        JAX_PLATFORMS="cpu",
+        GYROFIT_CACHE_DIR="",
+        XLA_FLAGS="",
+    )
+    command = [
+        sys.executable,
+        "-m",
+        "gyrofit",
+        "sweep",
+        "--preset",
+        "ccw_top",
+        *spec,
+        "--chunk",
+        "8",
+        "--cpu-devices",
+        "2",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
+    procs = [
+        subprocess.Popen(
+            command,
+            env=dict(env, JAX_PROCESS_ID=str(k)),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for k in range(2)
+    ]
     outputs = [p.communicate(timeout=300) for p in procs]
-    for p, (stdout, stderr) in zip(procs, outputs):
+    for p, (_, stderr) in zip(procs, outputs):
         assert p.returncode == 0, stderr[-3000:]
     assert "on 4 device(s)" in outputs[0][0]
     table = read_csv(out / "sweep.csv")
     grid = SweepGrid(parse_axis("delta_dot:60:600:8"), parse_axis("beta:0:63:4"))
-    single = sweep(grid, gyrofit.preset("ccw_top"), gyrofit.load_params(), t_end=0.6, analytic=False)
-    for name, column in (("fell", "fell"), ("t_fall", "t_fall"), ("max_beta", "max_beta_deg"),
-                         ("mean_precession_rate", "mean_precession_rate")):
+    single = sweep(
+        grid, gyrofit.preset("ccw_top"), gyrofit.load_params(), t_end=0.6, analytic=False
+    )
+    for name, column in (
+        ("fell", "fell"),
+        ("t_fall", "t_fall"),
+        ("max_beta", "max_beta_deg"),
+        ("mean_precession_rate", "mean_precession_rate"),
+    ):
         expected = single[name].reshape(-1).astype(float)
         if column.endswith("_deg"):
             expected = np.degrees(expected)
@@ -460,11 +550,14 @@ def test_multi_process_run_equals_unsharded(tmp_path):
 
 def test_analytic_model_declines_friction(params):
     grid = SweepGrid(parse_axis("delta_dot:100:400:4"))
-    fields, note = _sweep.analytic_on_grid(grid, gyrofit.preset("ccw_top"),
-                                           params.replace(bearing_damping=1e-6), 1.0, 7.0)
+    fields, note = _sweep.analytic_on_grid(
+        grid, gyrofit.preset("ccw_top"), params.replace(bearing_damping=1e-6), 1.0, 7.0
+    )
     assert fields is None and note.startswith("not applicable: friction")
     fields, note = _sweep.analytic_on_grid(grid, gyrofit.preset("ccw_top"), params, 1.0, 7.0)
-    assert fields["fell"].shape == (4,) and note.startswith("approximate: x and y moments about O differ by 4.5%")
+    assert fields["fell"].shape == (4,) and note.startswith(
+        "approximate: x and y moments about O differ by 4.5%"
+    )
 
 
 @pytest.mark.parametrize("beta_dot0", [3.0, -3.0])

@@ -26,7 +26,9 @@ def build_parser() -> ArgumentParser:
     from .. import __version__
 
     parser.add_argument("--version", action="version", version=f"gyrofit {__version__}")
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
+    subparsers = parser.add_subparsers(
+        dest="command", metavar="COMMAND", parser_class=ArgumentParser
+    )
     for name in COMMAND_MODULES:
         importlib.import_module(f".{name}", __name__).add_parser(subparsers)
     return parser

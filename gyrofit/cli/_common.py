@@ -49,11 +49,19 @@ def _number(text: str, cast, noun: str, accept, requirement: str):
 
 
 def positive_float(text: str) -> float:
-    return _number(text, float, "a number", lambda v: math.isfinite(v) and v > 0, "must be a positive number")
+    return _number(
+        text, float, "a number", lambda v: math.isfinite(v) and v > 0, "must be a positive number"
+    )
 
 
 def non_negative_float(text: str) -> float:
-    return _number(text, float, "a number", lambda v: math.isfinite(v) and v >= 0, "must be a non-negative number")
+    return _number(
+        text,
+        float,
+        "a number",
+        lambda v: math.isfinite(v) and v >= 0,
+        "must be a non-negative number",
+    )
 
 
 def finite_float(text: str) -> float:

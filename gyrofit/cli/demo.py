@@ -23,8 +23,12 @@ from ..fit import fit_video, write_fit_outputs
 # The study tuned alpha_dot as well as beta, gamma_dot and delta_dot (its cw_top row starts at
 # alpha_dot = 2 rad/s), so the demo fits it too; see the README on why it trades off with gamma_dot.
 DEMO_FIT = ("beta", "alpha_dot", "gamma_dot", "delta_dot")
-ROWS = (("beta", "beta (deg)", math.degrees), ("alpha_dot", "alpha_dot (rad/s)", float),
-        ("gamma_dot", "gamma_dot (rad/s)", float), ("delta_dot", "delta_dot (rad/s)", float))
+ROWS = (
+    ("beta", "beta (deg)", math.degrees),
+    ("alpha_dot", "alpha_dot (rad/s)", float),
+    ("gamma_dot", "gamma_dot (rad/s)", float),
+    ("delta_dot", "delta_dot (rad/s)", float),
+)
 INDEX = {"beta": 1, "alpha_dot": 4, "gamma_dot": 6, "delta_dot": 7}
 
 
@@ -37,8 +41,12 @@ def add_parser(subparsers) -> None:
         "standard errors beside the study's Table 2.1 and the recordings' ground truth. Plots "
         "and fit.json files go to --out.",
     )
-    parser.add_argument("--out", default="gyrofit-demo", metavar="DIR",
-                        help="folder for the plots and fit.json files (default ./gyrofit-demo)")
+    parser.add_argument(
+        "--out",
+        default="gyrofit-demo",
+        metavar="DIR",
+        help="folder for the plots and fit.json files (default ./gyrofit-demo)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -67,13 +75,19 @@ def run(args: argparse.Namespace) -> int:
         for key, label, to_unit in ROWS:
             value, err = to_unit(result.fitted[key]), result.stderr[key]
             err = math.degrees(err) if key == "beta" else err
-            print(f"{name:<10} {label:<18} {value:>12.4f} ± {err:<7.2g} "
-                  f"{to_unit(table[INDEX[key]]):>10.4f} {to_unit(truth[INDEX[key]]):>10.4f}")
+            print(
+                f"{name:<10} {label:<18} {value:>12.4f} ± {err:<7.2g} "
+                f"{to_unit(table[INDEX[key]]):>10.4f} {to_unit(truth[INDEX[key]]):>10.4f}"
+            )
         rmse = ", ".join(f"{k} {v:.2f}°" for k, v in result.rmse_deg.items())
-        print(f"{'':<10} {'residual RMS':<18} {rmse}; {'converged' if result.converged else 'NOT converged'}")
+        print(
+            f"{'':<10} {'residual RMS':<18} {rmse}; {'converged' if result.converged else 'NOT converged'}"
+        )
     print(f"plots and fit.json files in {out}/")
-    print("note: alpha_dot and gamma_dot trade off (the data fix alpha_dot cos(beta) + gamma_dot, the "
-          "frame's axial spin, much better than each); see README")
+    print(
+        "note: alpha_dot and gamma_dot trade off (the data fix alpha_dot cos(beta) + gamma_dot, the "
+        "frame's axial spin, much better than each); see README"
+    )
     if failed:
         for line in failed:
             print(f"gyrofit demo: not converged: {line}", file=sys.stderr)

@@ -52,27 +52,60 @@ def marker_hsv_arg(text: str) -> str:
 def add_extract_options(parser: argparse.ArgumentParser, include_view: bool = True) -> None:
     """The options that steer extraction (shared by ``gyrofit extract`` and ``gyrofit fit``)."""
     if include_view:
-        parser.add_argument("--view", choices=VIEWS, default=None,
-                            help="the camera's view (default the sidecar's); without a sidecar or --camera "
-                            "only 'top' works (automatic calibration)")
-    parser.add_argument("--camera", metavar="FILE",
-                        help="camera JSON in the sidecar's format (K, R, t, dist; or a whole sidecar)")
-    parser.add_argument("--marker-hsv", action="append", type=marker_hsv_arg, default=None,
-                        metavar="NAME=h1,s1,v1,h2,s2,v2",
-                        help="a marker's OpenCV HSV range (hue 0..180; h1 > h2 wraps through red), repeatable, "
-                        "e.g. tip=138,100,50,162,255,255; or 'auto' to find the markers' colours")
-    parser.add_argument("--pivot-px", type=parse_pivot, metavar="X,Y",
-                        help="the pivot O's pixel (instead of the circle fit, or moving the camera)")
-    parser.add_argument("--scale-px-per-mm", type=positive_float, metavar="S",
-                        help="image scale at the tip marker's height, px/mm (automatic top view)")
-    parser.add_argument("--no-sidecar", action="store_true",
-                        help="ignore the sidecar JSON (force the automatic top-view calibration)")
-    parser.add_argument("--fps", type=positive_float, metavar="F",
-                        help="frame rate, for a video without one (e.g. a folder of frames)")
-    parser.add_argument("--spin", choices=("auto", "ccw", "cw"), default="auto",
-                        help="the rotor's spin seen from above (ccw: alpha increases); decides the tip's "
-                        "front/back where the view leaves it ambiguous (default: inferred)")
-    parser.add_argument("--no-stabilize", action="store_true", help="do not measure and remove camera shake")
+        parser.add_argument(
+            "--view",
+            choices=VIEWS,
+            default=None,
+            help="the camera's view (default the sidecar's); without a sidecar or --camera "
+            "only 'top' works (automatic calibration)",
+        )
+    parser.add_argument(
+        "--camera",
+        metavar="FILE",
+        help="camera JSON in the sidecar's format (K, R, t, dist; or a whole sidecar)",
+    )
+    parser.add_argument(
+        "--marker-hsv",
+        action="append",
+        type=marker_hsv_arg,
+        default=None,
+        metavar="NAME=h1,s1,v1,h2,s2,v2",
+        help="a marker's OpenCV HSV range (hue 0..180; h1 > h2 wraps through red), repeatable, "
+        "e.g. tip=138,100,50,162,255,255; or 'auto' to find the markers' colours",
+    )
+    parser.add_argument(
+        "--pivot-px",
+        type=parse_pivot,
+        metavar="X,Y",
+        help="the pivot O's pixel (instead of the circle fit, or moving the camera)",
+    )
+    parser.add_argument(
+        "--scale-px-per-mm",
+        type=positive_float,
+        metavar="S",
+        help="image scale at the tip marker's height, px/mm (automatic top view)",
+    )
+    parser.add_argument(
+        "--no-sidecar",
+        action="store_true",
+        help="ignore the sidecar JSON (force the automatic top-view calibration)",
+    )
+    parser.add_argument(
+        "--fps",
+        type=positive_float,
+        metavar="F",
+        help="frame rate, for a video without one (e.g. a folder of frames)",
+    )
+    parser.add_argument(
+        "--spin",
+        choices=("auto", "ccw", "cw"),
+        default="auto",
+        help="the rotor's spin seen from above (ccw: alpha increases); decides the tip's "
+        "front/back where the view leaves it ambiguous (default: inferred)",
+    )
+    parser.add_argument(
+        "--no-stabilize", action="store_true", help="do not measure and remove camera shake"
+    )
 
 
 def add_parser(subparsers) -> None:
@@ -82,12 +115,19 @@ def add_parser(subparsers) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("video", metavar="VIDEO", help="a video OpenCV reads (mp4, avi, mov, ...) or a folder of frames")
+    parser.add_argument(
+        "video",
+        metavar="VIDEO",
+        help="a video OpenCV reads (mp4, avi, mov, ...) or a folder of frames",
+    )
     add_extract_options(parser)
     add_params_argument(parser)
     parser.add_argument("--out", required=True, metavar="CSV", help="observations CSV to write")
-    parser.add_argument("--overlay", metavar="PATH",
-                        help="also write a diagnostic overlay: NAME.png (summary figure) or NAME.mp4 (video)")
+    parser.add_argument(
+        "--overlay",
+        metavar="PATH",
+        help="also write a diagnostic overlay: NAME.png (summary figure) or NAME.mp4 (video)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -99,9 +139,15 @@ def extract_options(args: argparse.Namespace) -> dict:
             raise InputError("--marker-hsv auto finds every marker's colour; give it alone")
         marker_hsv = "auto"
     return dict(
-        view=args.view, camera=args.camera, marker_hsv=marker_hsv, pivot_px=args.pivot_px,
-        scale_px_per_mm=args.scale_px_per_mm, use_sidecar=not args.no_sidecar, fps=args.fps,
-        spin=args.spin, stabilize=not args.no_stabilize,
+        view=args.view,
+        camera=args.camera,
+        marker_hsv=marker_hsv,
+        pivot_px=args.pivot_px,
+        scale_px_per_mm=args.scale_px_per_mm,
+        use_sidecar=not args.no_sidecar,
+        fps=args.fps,
+        spin=args.spin,
+        stabilize=not args.no_stabilize,
     )
 
 
@@ -118,7 +164,9 @@ def run(args: argparse.Namespace) -> int:
         if args.overlay:
             write_overlay(args.overlay, args.video, obs, progress=True)
     meta = obs.metadata
-    print(f"{args.video}: {obs.summary()} ({obs.view} view, calibration: {meta['calibration']}, "
-          f"camera shake {'removed' if meta['stabilized'] else 'not removed'})")
+    print(
+        f"{args.video}: {obs.summary()} ({obs.view} view, calibration: {meta['calibration']}, "
+        f"camera shake {'removed' if meta['stabilized'] else 'not removed'})"
+    )
     print(f"wrote {args.out}" + (f" and {args.overlay}" if args.overlay else ""))
     return 0

@@ -32,14 +32,26 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         help="hold an unfitted quantity at VALUE (SI; angles in radians), e.g. --fix alpha_dot=2; "
         "repeatable",
     )
-    parser.add_argument("--starts", type=positive_int, default=8,
-                        help="starts screened together under vmap; the best 2 are refined (default 8)")
-    parser.add_argument("--method", choices=METHODS, default="lm",
-                        help="lm: Levenberg-Marquardt, forward-mode Jacobians (default); lbfgs: optax "
-                        "L-BFGS, reverse-mode gradients")
-    parser.add_argument("--exposure-ms", type=non_negative_float, metavar="MS",
-                        help="the camera's shutter time: each frame is compared with the motion "
-                        "averaged over it (default: a rendered recording's sidecar; else 0, instants)")
+    parser.add_argument(
+        "--starts",
+        type=positive_int,
+        default=8,
+        help="starts screened together under vmap; the best 2 are refined (default 8)",
+    )
+    parser.add_argument(
+        "--method",
+        choices=METHODS,
+        default="lm",
+        help="lm: Levenberg-Marquardt, forward-mode Jacobians (default); lbfgs: optax "
+        "L-BFGS, reverse-mode gradients",
+    )
+    parser.add_argument(
+        "--exposure-ms",
+        type=non_negative_float,
+        metavar="MS",
+        help="the camera's shutter time: each frame is compared with the motion "
+        "averaged over it (default: a rendered recording's sidecar; else 0, instants)",
+    )
     add_params_argument(parser)
 
 
@@ -48,8 +60,15 @@ def parse_fixed(items: list[str]) -> dict[str, float]:
     for item in items:
         name, sep, value = item.partition("=")
         name = name.strip()
-        if not sep or name not in STATE_NAMES + ("t_offset", "L", "bearing_damping", "pivot_damping"):
-            raise InputError(f"--fix {item!r}: expected NAME=VALUE with NAME one of {', '.join(FITTABLE)}")
+        if not sep or name not in STATE_NAMES + (
+            "t_offset",
+            "L",
+            "bearing_damping",
+            "pivot_damping",
+        ):
+            raise InputError(
+                f"--fix {item!r}: expected NAME=VALUE with NAME one of {', '.join(FITTABLE)}"
+            )
         try:
             number = float(value)
         except ValueError:
@@ -70,14 +89,20 @@ def add_parser(subparsers) -> None:
         "when the fit did not converge (fit.json then says why).",
     )
     parser.add_argument("input", metavar="VIDEO|OBS.csv", help="a video, or observations CSV")
-    parser.add_argument("--view", choices=("top", "front", "iso", "custom"),
-                        help="the camera view (default: the video's sidecar; for a CSV, a label)")
+    parser.add_argument(
+        "--view",
+        choices=("top", "front", "iso", "custom"),
+        help="the camera view (default: the video's sidecar; for a CSV, a label)",
+    )
     from .extract import add_extract_options
 
     add_extract_options(parser, include_view=False)
     add_fit_options(parser)
-    parser.add_argument("--animate", action="store_true",
-                        help="also render the fitted motion as fit.gif (320x240, 10 fps)")
+    parser.add_argument(
+        "--animate",
+        action="store_true",
+        help="also render the fitted motion as fit.gif (320x240, 10 fps)",
+    )
     parser.add_argument("--out", required=True, metavar="DIR", help="folder for fit.json and plots")
     parser.set_defaults(func=run)
 
@@ -89,8 +114,16 @@ def animate(result, out_dir: pathlib.Path) -> pathlib.Path:
     view = result.data.view if result.data.view in ("top", "front", "iso") else "iso"
     span = float(result.data.t[-1] - result.data.t[0]) + result.t_offset
     path = out_dir / "fit.gif"
-    shot = gr.make_shot(result.x0, params=result.params, view=view, size=(320, 240), fps=10.0,
-                        t_end=max(span, 0.1), recording=gr.PLAIN, supersample=1)
+    shot = gr.make_shot(
+        result.x0,
+        params=result.params,
+        view=view,
+        size=(320, 240),
+        fps=10.0,
+        t_end=max(span, 0.1),
+        recording=gr.PLAIN,
+        supersample=1,
+    )
     shot.write(path)
     return path
 
@@ -120,8 +153,16 @@ def run(args: argparse.Namespace) -> int:
     fixed = parse_fixed(args.fix)
     data = load_input(args, params, out_dir)
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
-    result = fit(data, params, fit_names=args.fit, fixed=fixed, starts=args.starts,
-                 method=args.method, exposure_s=exposure_s, progress=True)
+    result = fit(
+        data,
+        params,
+        fit_names=args.fit,
+        fixed=fixed,
+        starts=args.starts,
+        method=args.method,
+        exposure_s=exposure_s,
+        progress=True,
+    )
     paths = write_fit_outputs(result, out_dir)
     if args.animate:
         paths["animation"] = animate(result, out_dir)

@@ -29,8 +29,8 @@ Frame k shows t = k/fps.
 Output by suffix: .mp4 (OpenCV mp4v), .gif, .png (a strip of 8 frames), or a folder name without
 a suffix (one PNG per frame).
 
-Markers (BGR): tip magenta {MARKER_COLORS['tip']} on the top knob, ring green
-{MARKER_COLORS['ring']} on the horizontal ring, rim yellow {MARKER_COLORS['rim']} on the rotor.
+Markers (BGR): tip magenta {MARKER_COLORS["tip"]} on the top knob, ring green
+{MARKER_COLORS["ring"]} on the horizontal ring, rim yellow {MARKER_COLORS["rim"]} on the rotor.
 
 --recording applies the recording preset: motion blur over a half-frame exposure (sub-frames, so
 a 400 rad/s rotor blurs), lens softness, vignetting, brightness -6 and contrast 0.9 with a slow
@@ -51,7 +51,9 @@ def parse_size(text: str) -> tuple[int, int]:
         if value <= 0:
             raise argparse.ArgumentTypeError(f"{text!r}: the {name} must be positive")
         if value % 2:
-            raise argparse.ArgumentTypeError(f"{text!r}: the {name} must be even (video codecs need even sizes)")
+            raise argparse.ArgumentTypeError(
+                f"{text!r}: the {name} must be even (video codecs need even sizes)"
+            )
     return width, height
 
 
@@ -79,53 +81,123 @@ def add_parser(subparsers) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_state_arguments(parser, required=False)
-    parser.add_argument("--traj", metavar="CSV",
-                        help="trajectory CSV from `gyrofit simulate` (t,alpha,...,delta_dot), "
-                        "interpolated at the frame times (instead of --preset/--ic)")
-    parser.add_argument("--view", choices=VIEW_NAMES, default=None,
-                        help="camera: top (down z0), front (along +y0), iso (MATLAB's view(3)) or "
-                        "custom (needs --azimuth, --elevation); default the preset's view, else iso")
-    parser.add_argument("--azimuth", type=finite_float, metavar="DEG",
-                        help="viewpoint azimuth about z0 from the -y0 side (MATLAB view), degrees")
-    parser.add_argument("--elevation", type=finite_float, metavar="DEG",
-                        help="viewpoint elevation above the floor plane, degrees (-90..90)")
-    parser.add_argument("--distance", type=positive_float, metavar="M",
-                        help="camera distance from its aim point on the z0 axis, metres")
-    parser.add_argument("--focal", type=positive_float, metavar="PX",
-                        help="focal length, pixels (default 1.5 x image width)")
-    parser.add_argument("--fps", type=positive_float, default=30.0, help="frames per second (default 30)")
-    parser.add_argument("--size", type=parse_size, default=(640, 480), metavar="WxH",
-                        help="image size, even numbers (default 640x480)")
-    parser.add_argument("--t-end", type=positive_float, default=None, metavar="S",
-                        help="clip length, s (default 7; with --traj its whole span)")
-    parser.add_argument("--recording", action="store_true",
-                        help="apply the recording preset (motion blur, noise, exposure drift, JPEG, shake)")
-    parser.add_argument("--seed", type=non_negative_int, default=0,
-                        help="seed of the recording's random draws (default 0)")
-    parser.add_argument("--markers", default="tip,ring,rim", metavar="LIST",
-                        help="markers to draw, comma-separated from tip, ring, rim (default all; "
-                        "'none' for none)")
-    parser.add_argument("--marker-color", type=parse_marker_color, action="append", default=[],
-                        metavar="NAME=B,G,R", help="recolour a marker (repeatable), e.g. tip=0,0,255")
-    parser.add_argument("--supersample", type=positive_int, default=2, choices=(1, 2, 3, 4),
-                        help="anti-aliasing factor (default 2)")
-    parser.add_argument("--out", required=True, metavar="PATH",
-                        help="video to write: NAME.mp4, NAME.gif, NAME.png (strip) or a folder NAME; "
-                        "the sidecar is NAME.json")
+    parser.add_argument(
+        "--traj",
+        metavar="CSV",
+        help="trajectory CSV from `gyrofit simulate` (t,alpha,...,delta_dot), "
+        "interpolated at the frame times (instead of --preset/--ic)",
+    )
+    parser.add_argument(
+        "--view",
+        choices=VIEW_NAMES,
+        default=None,
+        help="camera: top (down z0), front (along +y0), iso (MATLAB's view(3)) or "
+        "custom (needs --azimuth, --elevation); default the preset's view, else iso",
+    )
+    parser.add_argument(
+        "--azimuth",
+        type=finite_float,
+        metavar="DEG",
+        help="viewpoint azimuth about z0 from the -y0 side (MATLAB view), degrees",
+    )
+    parser.add_argument(
+        "--elevation",
+        type=finite_float,
+        metavar="DEG",
+        help="viewpoint elevation above the floor plane, degrees (-90..90)",
+    )
+    parser.add_argument(
+        "--distance",
+        type=positive_float,
+        metavar="M",
+        help="camera distance from its aim point on the z0 axis, metres",
+    )
+    parser.add_argument(
+        "--focal",
+        type=positive_float,
+        metavar="PX",
+        help="focal length, pixels (default 1.5 x image width)",
+    )
+    parser.add_argument(
+        "--fps", type=positive_float, default=30.0, help="frames per second (default 30)"
+    )
+    parser.add_argument(
+        "--size",
+        type=parse_size,
+        default=(640, 480),
+        metavar="WxH",
+        help="image size, even numbers (default 640x480)",
+    )
+    parser.add_argument(
+        "--t-end",
+        type=positive_float,
+        default=None,
+        metavar="S",
+        help="clip length, s (default 7; with --traj its whole span)",
+    )
+    parser.add_argument(
+        "--recording",
+        action="store_true",
+        help="apply the recording preset (motion blur, noise, exposure drift, JPEG, shake)",
+    )
+    parser.add_argument(
+        "--seed",
+        type=non_negative_int,
+        default=0,
+        help="seed of the recording's random draws (default 0)",
+    )
+    parser.add_argument(
+        "--markers",
+        default="tip,ring,rim",
+        metavar="LIST",
+        help="markers to draw, comma-separated from tip, ring, rim (default all; 'none' for none)",
+    )
+    parser.add_argument(
+        "--marker-color",
+        type=parse_marker_color,
+        action="append",
+        default=[],
+        metavar="NAME=B,G,R",
+        help="recolour a marker (repeatable), e.g. tip=0,0,255",
+    )
+    parser.add_argument(
+        "--supersample",
+        type=positive_int,
+        default=2,
+        choices=(1, 2, 3, 4),
+        help="anti-aliasing factor (default 2)",
+    )
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="PATH",
+        help="video to write: NAME.mp4, NAME.gif, NAME.png (strip) or a folder NAME; "
+        "the sidecar is NAME.json",
+    )
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    chosen = [flag for flag, value in (("--preset", args.preset), ("--ic", args.ic), ("--traj", args.traj)) if value]
+    chosen = [
+        flag
+        for flag, value in (("--preset", args.preset), ("--ic", args.ic), ("--traj", args.traj))
+        if value
+    ]
     if len(chosen) != 1:
-        raise InputError("give exactly one of --preset, --ic or --traj"
-                         + (f" (got {' and '.join(chosen)})" if chosen else ""))
+        raise InputError(
+            "give exactly one of --preset, --ic or --traj"
+            + (f" (got {' and '.join(chosen)})" if chosen else "")
+        )
     if args.traj and args.degrees:
         raise InputError("--degrees applies to --ic only, not to --traj")
     check_output(args.out)  # before the work, so a bad path fails fast and writes nothing
     params = params_from_args(args)
     view = args.view or (preset_view(args.preset) if args.preset else "iso")
-    names = [] if args.markers.strip().lower() == "none" else [n.strip() for n in args.markers.split(",") if n.strip()]
+    names = (
+        []
+        if args.markers.strip().lower() == "none"
+        else [n.strip() for n in args.markers.split(",") if n.strip()]
+    )
     if len(set(names)) != len(names):
         raise InputError(f"--markers lists a marker twice: {args.markers!r}")
     colors = dict(args.marker_color)
@@ -141,14 +213,28 @@ def run(args: argparse.Namespace) -> int:
         x0, label = initial_state(args)
         source = {"preset": args.preset} if args.preset else {"ic": [float(v) for v in x0]}
     shot = make_shot(
-        x0, traj=args.traj, params=params, view=view, size=args.size, fps=args.fps, t_end=args.t_end,
-        recording=RECORDING if args.recording else None, seed=args.seed, markers=markers,
-        azimuth_deg=args.azimuth, elevation_deg=args.elevation, distance_m=args.distance,
-        focal_px=args.focal, supersample=args.supersample, source=source,
+        x0,
+        traj=args.traj,
+        params=params,
+        view=view,
+        size=args.size,
+        fps=args.fps,
+        t_end=args.t_end,
+        recording=RECORDING if args.recording else None,
+        seed=args.seed,
+        markers=markers,
+        azimuth_deg=args.azimuth,
+        elevation_deg=args.elevation,
+        distance_m=args.distance,
+        focal_px=args.focal,
+        supersample=args.supersample,
+        source=source,
     )
     side = shot.write(args.out, progress=True)
     width, height = args.size
-    print(f"wrote {shot.n_frames} frames ({width}x{height}, {args.fps:g} fps, {view} view"
-          f"{', recording preset' if args.recording else ''}) to {args.out}")
+    print(
+        f"wrote {shot.n_frames} frames ({width}x{height}, {args.fps:g} fps, {view} view"
+        f"{', recording preset' if args.recording else ''}) to {args.out}"
+    )
     print(f"wrote the sidecar {side}")
     return 0

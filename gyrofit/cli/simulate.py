@@ -8,7 +8,13 @@ import numpy as np
 
 from .._io import check_writable, write_csv
 from .._simulate import DEFAULT_ATOL, DEFAULT_RTOL, simulate, summarize, trajectory_dict
-from ._common import add_state_arguments, initial_state, output_times, params_from_args, positive_float
+from ._common import (
+    add_state_arguments,
+    initial_state,
+    output_times,
+    params_from_args,
+    positive_float,
+)
 
 
 def add_parser(subparsers) -> None:
@@ -19,14 +25,32 @@ def add_parser(subparsers) -> None:
         "write t,alpha,...,delta_dot (SI, radians) at every output time from 0 to --t-end.",
     )
     add_state_arguments(parser)
-    parser.add_argument("--t-end", type=positive_float, default=7.0, metavar="S",
-                        help="end time, s (default 7, as in the study)")
-    parser.add_argument("--dt", type=positive_float, default=0.03, metavar="S",
-                        help="output spacing, s (default 0.03, the study's step)")
-    parser.add_argument("--rtol", type=positive_float, default=DEFAULT_RTOL,
-                        help=f"relative tolerance (default {DEFAULT_RTOL:g})")
-    parser.add_argument("--atol", type=positive_float, default=DEFAULT_ATOL,
-                        help=f"absolute tolerance (default {DEFAULT_ATOL:g})")
+    parser.add_argument(
+        "--t-end",
+        type=positive_float,
+        default=7.0,
+        metavar="S",
+        help="end time, s (default 7, as in the study)",
+    )
+    parser.add_argument(
+        "--dt",
+        type=positive_float,
+        default=0.03,
+        metavar="S",
+        help="output spacing, s (default 0.03, the study's step)",
+    )
+    parser.add_argument(
+        "--rtol",
+        type=positive_float,
+        default=DEFAULT_RTOL,
+        help=f"relative tolerance (default {DEFAULT_RTOL:g})",
+    )
+    parser.add_argument(
+        "--atol",
+        type=positive_float,
+        default=DEFAULT_ATOL,
+        help=f"absolute tolerance (default {DEFAULT_ATOL:g})",
+    )
     parser.add_argument("--out", required=True, metavar="CSV", help="trajectory CSV to write")
     parser.set_defaults(func=run)
 

@@ -10,7 +10,13 @@ import sys
 import textwrap
 
 from .._errors import InputError
-from ._common import add_state_arguments, initial_state, params_from_args, positive_float, positive_int
+from ._common import (
+    add_state_arguments,
+    initial_state,
+    params_from_args,
+    positive_float,
+    positive_int,
+)
 
 EPILOG = """\
 axis names (NAME in --x/--y; angles in DEGREES, rates in rad/s, parameters in SI):
@@ -41,34 +47,77 @@ def add_parser(subparsers) -> None:
             "Writes sweep.csv (one row per point: the swept variables, fell, t_fall, max_beta_deg, "
             "min_beta_deg, nutation_amplitude_deg, mean_precession_rate, ...), sweep.npz (axes and "
             "metric grids), sweep.json (settings) and heatmap.png (with the heavy-top turning-point "
-            "boundary and the Maxwell-Klein sleeping-top bound) into --out.", width=92),
+            "boundary and the Maxwell-Klein sleeping-top bound) into --out.",
+            width=92,
+        ),
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_state_arguments(parser)
-    parser.add_argument("--x", required=True, metavar="NAME:START:STOP:N",
-                        help="first axis, e.g. delta_dot:50:600:128")
+    parser.add_argument(
+        "--x",
+        required=True,
+        metavar="NAME:START:STOP:N",
+        help="first axis, e.g. delta_dot:50:600:128",
+    )
     parser.add_argument("--y", metavar="NAME:START:STOP:N", help="second axis, e.g. beta:0:45:64")
-    parser.add_argument("--t-end", type=positive_float, default=7.0, metavar="S",
-                        help="simulated span, s (default 7, as in the study)")
-    parser.add_argument("--fall-deg", type=positive_float, default=60.0, metavar="DEG",
-                        help="tilt beta that counts as fallen, degrees (default 60)")
-    parser.add_argument("--rtol", type=positive_float, default=1e-7,
-                        help="relative tolerance (default 1e-7: plenty for a map)")
-    parser.add_argument("--atol", type=positive_float, default=1e-7,
-                        help="absolute tolerance (default 1e-7)")
-    parser.add_argument("--max-steps", type=positive_int, default=50_000, metavar="N",
-                        help="solver step budget per point (default 50000)")
-    parser.add_argument("--chunk", type=positive_int, metavar="N",
-                        help="points per batched solve (default: by device type and --max-memory-mb)")
-    parser.add_argument("--max-memory-mb", type=positive_float, default=1024.0, metavar="MB",
-                        help="device memory one chunk may use, all devices together (default 1024)")
-    parser.add_argument("--cpu-devices", type=positive_int, metavar="N",
-                        help="split the CPU into N JAX devices and shard over them (e.g. the core "
-                        "count; default: JAX's single CPU device)")
+    parser.add_argument(
+        "--t-end",
+        type=positive_float,
+        default=7.0,
+        metavar="S",
+        help="simulated span, s (default 7, as in the study)",
+    )
+    parser.add_argument(
+        "--fall-deg",
+        type=positive_float,
+        default=60.0,
+        metavar="DEG",
+        help="tilt beta that counts as fallen, degrees (default 60)",
+    )
+    parser.add_argument(
+        "--rtol",
+        type=positive_float,
+        default=1e-7,
+        help="relative tolerance (default 1e-7: plenty for a map)",
+    )
+    parser.add_argument(
+        "--atol", type=positive_float, default=1e-7, help="absolute tolerance (default 1e-7)"
+    )
+    parser.add_argument(
+        "--max-steps",
+        type=positive_int,
+        default=50_000,
+        metavar="N",
+        help="solver step budget per point (default 50000)",
+    )
+    parser.add_argument(
+        "--chunk",
+        type=positive_int,
+        metavar="N",
+        help="points per batched solve (default: by device type and --max-memory-mb)",
+    )
+    parser.add_argument(
+        "--max-memory-mb",
+        type=positive_float,
+        default=1024.0,
+        metavar="MB",
+        help="device memory one chunk may use, all devices together (default 1024)",
+    )
+    parser.add_argument(
+        "--cpu-devices",
+        type=positive_int,
+        metavar="N",
+        help="split the CPU into N JAX devices and shard over them (e.g. the core "
+        "count; default: JAX's single CPU device)",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--out", required=True, metavar="DIR",
-                        help="output folder (created if missing; its parent must exist)")
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder (created if missing; its parent must exist)",
+    )
     parser.set_defaults(func=run)
 
 
@@ -89,8 +138,11 @@ def _split_cpu(n: int) -> None:
 
     if xla_bridge.backends_are_initialized():
         raise InputError("--cpu-devices must take effect before JAX starts, and it already has")
-    flags = [f for f in os.environ.get("XLA_FLAGS", "").split()
-             if not f.startswith("--xla_force_host_platform_device_count")]
+    flags = [
+        f
+        for f in os.environ.get("XLA_FLAGS", "").split()
+        if not f.startswith("--xla_force_host_platform_device_count")
+    ]
     os.environ["XLA_FLAGS"] = " ".join(flags + [f"--xla_force_host_platform_device_count={n}"])
 
 
@@ -123,9 +175,18 @@ def run(args: argparse.Namespace) -> int:
             for name in ("sweep.csv", "sweep.npz", "sweep.json", "heatmap.png"):
                 check_writable(out / name)  # before the work: a bad folder fails fast
         result = run_sweep(
-            grid, x0, params, t_end=args.t_end, fall_deg=args.fall_deg, rtol=args.rtol,
-            atol=args.atol, max_steps=args.max_steps, chunk_size=args.chunk,
-            memory_limit_mb=args.max_memory_mb, progress=not args.no_progress, label=label,
+            grid,
+            x0,
+            params,
+            t_end=args.t_end,
+            fall_deg=args.fall_deg,
+            rtol=args.rtol,
+            atol=args.atol,
+            max_steps=args.max_steps,
+            chunk_size=args.chunk,
+            memory_limit_mb=args.max_memory_mb,
+            progress=not args.no_progress,
+            label=label,
         )
         if not writer:
             return 0
@@ -138,15 +199,20 @@ def run(args: argparse.Namespace) -> int:
     n_fell = int(result.fell.sum())
     n_failed = int((~result["success"]).sum())
     rate = grid.size / result.elapsed_s if result.elapsed_s > 0 else math.nan
-    print(f"{label}: {grid.size} points, {n_fell} fell (beta >= {args.fall_deg:g} deg within "
-          f"{args.t_end:g} s), {grid.size - n_fell} stayed up; {result.elapsed_s:.1f} s on "
-          f"{result.n_devices} device(s) ({rate:.0f} points/s, compilation included)")
+    print(
+        f"{label}: {grid.size} points, {n_fell} fell (beta >= {args.fall_deg:g} deg within "
+        f"{args.t_end:g} s), {grid.size - n_fell} stayed up; {result.elapsed_s:.1f} s on "
+        f"{result.n_devices} device(s) ({rate:.0f} points/s, compilation included)"
+    )
     if result.analytic is not None:
         agree = float((result.analytic["fell"] == result.fell).mean())
         note = f" ({result.analytic_note})" if result.analytic_note else ""
         print(f"heavy-top prediction agrees at {100 * agree:.1f}% of points{note}")
     if n_failed:
-        print(f"gyrofit sweep: warning: the solver failed at {n_failed} point(s) (success = false, "
-              "metrics empty); raise --max-steps or loosen --rtol/--atol", file=sys.stderr)
+        print(
+            f"gyrofit sweep: warning: the solver failed at {n_failed} point(s) (success = false, "
+            "metrics empty); raise --max-steps or loosen --rtol/--atol",
+            file=sys.stderr,
+        )
     print(f"wrote {paths['csv']}, {paths['npz']}, {paths['json']}, {png}")
     return 0

@@ -7,9 +7,9 @@ from ._lbfgs import lbfgs_minimize
 from ._levenberg_marquardt import levenberg_marquardt
 from ._parameters import DEFAULT_FIT, FITTABLE, parse_fit_names
 from ._report import plot_fit, write_fit_outputs
-from ._video import fit_video
 from ._residuals import DEFAULT_SIGMA_DEG, predict, residuals
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
+from ._video import fit_video
 
 __all__ = [
     "DEFAULT_FIT",

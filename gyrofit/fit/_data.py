@@ -52,7 +52,14 @@ class FitData:
 
 
 def fit_data(
-    t, alpha, beta=None, gamma=None, valid=None, *, view: str = "unknown", source: str = "",
+    t,
+    alpha,
+    beta=None,
+    gamma=None,
+    valid=None,
+    *,
+    view: str = "unknown",
+    source: str = "",
     exposure_s: float = 0.0,
 ) -> FitData:
     """Build and check :class:`FitData` from arrays (NaN or ``valid`` False = not measured).
@@ -72,7 +79,9 @@ def fit_data(
     for name, values in (("alpha", alpha), ("beta", beta), ("gamma", gamma)):
         values = np.full(n, np.nan) if values is None else np.asarray(values, dtype=float)
         if values.shape != (n,):
-            raise InputError(f"{source or 'observations'}: {name} has {values.size} values, t has {n}")
+            raise InputError(
+                f"{source or 'observations'}: {name} has {values.size} values, t has {n}"
+            )
         mask = valid & np.isfinite(values)
         columns[name] = np.where(mask, values, np.nan)
         columns[f"mask_{name}"] = mask
@@ -93,11 +102,15 @@ def check_exposure(exposure_s, t, source: str = "") -> float:
     try:
         exposure = float(exposure_s)
     except (TypeError, ValueError):
-        raise InputError(f"{source or 'observations'}: exposure {exposure_s!r} is not a number") from None
+        raise InputError(
+            f"{source or 'observations'}: exposure {exposure_s!r} is not a number"
+        ) from None
     interval = float(np.min(np.diff(t))) if len(t) > 1 else np.inf
     if not (math.isfinite(exposure) and 0.0 <= exposure <= interval * (1 + 1e-9)):
-        raise InputError(f"{source or 'observations'}: exposure {exposure_s!r} s must lie between 0 and "
-                         f"the frame interval ({interval:.4g} s)")
+        raise InputError(
+            f"{source or 'observations'}: exposure {exposure_s!r} s must lie between 0 and "
+            f"the frame interval ({interval:.4g} s)"
+        )
     return exposure
 
 

@@ -84,7 +84,10 @@ class FitResult:
         return {
             "fitted": self.fitted,
             "stderr": self.stderr,
-            "correlation": {"names": list(self.names), "matrix": np.round(self.correlation, 6).tolist()},
+            "correlation": {
+                "names": list(self.names),
+                "matrix": np.round(self.correlation, 6).tolist(),
+            },
             "converged": self.converged,
             "reason": self.reason,
             "loss": self.loss,
@@ -111,7 +114,11 @@ def _problem(data: FitData, params, guess, sigma_deg, rtol, atol, exposure_s: fl
     x0 = jnp.asarray([guess[n] for n in STATE_NAMES], dtype=jnp.float64)
     # Where the shutter stays open a while, each frame is the mean over EXPOSURE_SAMPLES instants
     # across it (motion blur damps the fast nutation the fit reads alpha_dot0 from).
-    fractions = (np.arange(EXPOSURE_SAMPLES) + 0.5) / EXPOSURE_SAMPLES - 0.5 if exposure_s > 0 else np.zeros(1)
+    fractions = (
+        (np.arange(EXPOSURE_SAMPLES) + 0.5) / EXPOSURE_SAMPLES - 0.5
+        if exposure_s > 0
+        else np.zeros(1)
+    )
     problem = {
         "x0": x0,
         "params": params,
@@ -158,7 +165,13 @@ def _solve_lm(starts, space, dynamic, max_steps, max_iterations):
             lambda th: residuals(th, space, problem, forward), theta0, max_iterations=max_iterations
         )
         # LM's last accepted Jacobian and residuals are those at its answer.
-        return result, result.cost, result.jacobian, result.residuals, predict(result.theta, space, problem)
+        return (
+            result,
+            result.cost,
+            result.jacobian,
+            result.residuals,
+            predict(result.theta, space, problem),
+        )
 
     return jax.vmap(one)(starts)
 
@@ -268,7 +281,8 @@ def fit(
     nuisance_names = ()
     if refine_start:
         nuisance_names = tuple(
-            n for n in ("alpha", "gamma")
+            n
+            for n in ("alpha", "gamma")
             if n not in names and n not in fixed and (n == "alpha" or data.observed("gamma"))
         )
     requested, names = names, names + nuisance_names
@@ -287,7 +301,9 @@ def fit(
     bar = tqdm(total=3, desc="fit", unit="stage", disable=not progress, leave=False)
     guess = initial_guess(data, params, fixed)
     space = FitSpace.around(names, guess)
-    exposure = data.exposure_s if exposure_s is None else check_exposure(exposure_s, data.t, data.source)
+    exposure = (
+        data.exposure_s if exposure_s is None else check_exposure(exposure_s, data.t, data.source)
+    )
     problem = _problem(data, params, guess, sigma, rtol, atol, exposure)
     dynamic, max_steps = _split(problem)
     if refine < 1:
@@ -370,8 +386,12 @@ def fit(
                 f"{name} residual RMS {value:.2f} deg exceeds {limit:.3g} deg: a wrong basin "
                 "or a model/data mismatch"
             )
-    x0, _, t_offset = assemble(names, jnp.asarray(values), problem["x0"], params, problem["t_offset"])
-    fitted_params = assemble(names, jnp.asarray(values), problem["x0"], params, problem["t_offset"])[1]
+    x0, _, t_offset = assemble(
+        names, jnp.asarray(values), problem["x0"], params, problem["t_offset"]
+    )
+    fitted_params = assemble(
+        names, jnp.asarray(values), problem["x0"], params, problem["t_offset"]
+    )[1]
     return FitResult(
         names=requested,
         fitted={n: float(values[names.index(n)]) for n in requested},
@@ -396,10 +416,23 @@ def fit(
         predicted=predicted,
         method=method,
         starts=[
-            {"start": int(i), "screened_cost": float(screened[i]), "refined": j is not None,
-             **({"cost": float(costs[j]), "converged": bool(start_converged[j]),
-                 "iterations": int(np.asarray(out.iterations)[j])} if j is not None else {})}
-            for i, j in ((i, (list(order).index(i) if i in set(order) else None)) for i in range(starts))
+            {
+                "start": int(i),
+                "screened_cost": float(screened[i]),
+                "refined": j is not None,
+                **(
+                    {
+                        "cost": float(costs[j]),
+                        "converged": bool(start_converged[j]),
+                        "iterations": int(np.asarray(out.iterations)[j]),
+                    }
+                    if j is not None
+                    else {}
+                ),
+            }
+            for i, j in (
+                (i, (list(order).index(i) if i in set(order) else None)) for i in range(starts)
+            )
         ],
         sigma_deg=sigma,
         exposure_s=exposure,

@@ -35,8 +35,11 @@ def _rate_at_start(t, values, window_s: float = 1.0) -> float:
     t, values = t[inside], values[inside]
     dt, step = np.diff(t), np.diff(values)
     consecutive = dt <= 1.5 * np.median(dt)
-    rate = (wrap_angle_np(step[consecutive]).sum() / dt[consecutive].sum() if consecutive.any()
-            else step.sum() / dt.sum())
+    rate = (
+        wrap_angle_np(step[consecutive]).sum() / dt[consecutive].sum()
+        if consecutive.any()
+        else step.sum() / dt.sum()
+    )
     return _slope(t, unwrap_by_steps(values, rate * dt))
 
 

@@ -6,7 +6,8 @@ Gradients come from reverse-mode autodiff through the ODE solve (diffrax's defau
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

@@ -16,16 +16,34 @@ EXTRA_NAMES = ("t_offset", "L", "bearing_damping", "pivot_damping")
 FITTABLE = STATE_NAMES + EXTRA_NAMES
 PARAM_FIELDS = {"L": "L", "bearing_damping": "bearing_damping", "pivot_damping": "pivot_damping"}
 UNITS = {
-    "alpha": "rad", "beta": "rad", "gamma": "rad", "delta": "rad",
-    "alpha_dot": "rad/s", "beta_dot": "rad/s", "gamma_dot": "rad/s", "delta_dot": "rad/s",
-    "t_offset": "s", "L": "m", "bearing_damping": "N m s", "pivot_damping": "N m s",
+    "alpha": "rad",
+    "beta": "rad",
+    "gamma": "rad",
+    "delta": "rad",
+    "alpha_dot": "rad/s",
+    "beta_dot": "rad/s",
+    "gamma_dot": "rad/s",
+    "delta_dot": "rad/s",
+    "t_offset": "s",
+    "L": "m",
+    "bearing_damping": "N m s",
+    "pivot_damping": "N m s",
 }
 # Typical sizes: the optimiser sees (value - start) / scale, so every unknown is O(1). Without
 # this, delta_dot ~ 400 rad/s and beta ~ 0.07 rad differ by 4 orders and adam/L-BFGS wander.
 _FLOOR_SCALE = {
-    "alpha": 0.1, "beta": 0.02, "gamma": 0.5, "delta": 1.0,
-    "alpha_dot": 0.5, "beta_dot": 0.5, "gamma_dot": 1.0, "delta_dot": 20.0,
-    "t_offset": 0.05, "L": 0.005, "bearing_damping": 1e-7, "pivot_damping": 1e-6,
+    "alpha": 0.1,
+    "beta": 0.02,
+    "gamma": 0.5,
+    "delta": 1.0,
+    "alpha_dot": 0.5,
+    "beta_dot": 0.5,
+    "gamma_dot": 1.0,
+    "delta_dot": 20.0,
+    "t_offset": 0.05,
+    "L": 0.005,
+    "bearing_damping": 1e-7,
+    "pivot_damping": 1e-6,
 }
 
 
@@ -55,7 +73,7 @@ class FitSpace(eqx.Module):
     scale: jnp.ndarray
 
     @staticmethod
-    def around(names, start_values: dict[str, float]) -> "FitSpace":
+    def around(names, start_values: dict[str, float]) -> FitSpace:
         start = jnp.asarray([start_values[n] for n in names], dtype=jnp.float64)
         scale = jnp.asarray(
             [max(_FLOOR_SCALE[n], 0.05 * abs(start_values[n])) for n in names], dtype=jnp.float64

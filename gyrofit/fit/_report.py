@@ -25,8 +25,13 @@ def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
     data = result.data
     t = data.t
     rows = [n for n in ANGLE_NAMES if data.observed(n)]
-    fig, axes = plt.subplots(len(rows), 2, figsize=(11, 2.6 * len(rows)), squeeze=False,
-                             gridspec_kw={"width_ratios": [2.2, 1]})
+    fig, axes = plt.subplots(
+        len(rows),
+        2,
+        figsize=(11, 2.6 * len(rows)),
+        squeeze=False,
+        gridspec_kw={"width_ratios": [2.2, 1]},
+    )
     for row, name in enumerate(rows):
         mask = data.mask(name)
         observed = getattr(data, name)
@@ -35,7 +40,11 @@ def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
         ax.plot(t[mask], np.degrees(observed[mask]), ".", ms=3, color="tab:blue", label="observed")
         # The model at the frames, as the fit compares it. A line through those points would draw
         # the tilt's 11 Hz nutation aliased at 30 fps: for beta the points alone.
-        style = dict(ls="none", marker="o", mfc="none", ms=3.5, mew=0.8) if name == "beta" else dict(ls="-", lw=1.2)
+        style = (
+            dict(ls="none", marker="o", mfc="none", ms=3.5, mew=0.8)
+            if name == "beta"
+            else dict(ls="-", lw=1.2)
+        )
         ax.plot(t, np.degrees(predicted), color="tab:red", label="fitted (at the frames)", **style)
         ax.set_ylabel(f"{_LABELS[name]} (deg)")
         ax.grid(alpha=0.3)

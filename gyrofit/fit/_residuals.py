@@ -37,7 +37,9 @@ def predict(theta, space, problem, adjoint=None):
         max_steps=problem["max_steps"],
         adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
-    angles = traj.ys[:, :3].reshape(-1, offsets.shape[0], 3).mean(axis=1)  # unwrapped: means are safe
+    angles = (
+        traj.ys[:, :3].reshape(-1, offsets.shape[0], 3).mean(axis=1)
+    )  # unwrapped: means are safe
     return angles[:, 0], angles[:, 1], angles[:, 2]
 
 
@@ -45,7 +47,11 @@ def residuals(theta, space, problem, adjoint=None):
     """Weighted residual vector (alpha, beta, gamma blocks); zero where not observed."""
     alpha, beta, gamma = predict(theta, space, problem, adjoint)
     blocks = []
-    for name, simulated, wrap in (("alpha", alpha, True), ("beta", beta, False), ("gamma", gamma, True)):
+    for name, simulated, wrap in (
+        ("alpha", alpha, True),
+        ("beta", beta, False),
+        ("gamma", gamma, True),
+    ):
         observed = problem[name]
         mask = problem[f"mask_{name}"]
         diff = simulated - jnp.where(mask, observed, 0.0)

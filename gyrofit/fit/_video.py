@@ -40,7 +40,12 @@ def fit_video(
     observations = extract(video, params=params, progress=progress, **extract_options)
     data = from_observations(observations, source=os.fspath(video))
     result: FitResult = fit(
-        data, params, fit_names=fit_names, fixed=fixed, starts=starts, method=method,
+        data,
+        params,
+        fit_names=fit_names,
+        fixed=fixed,
+        starts=starts,
+        method=method,
         progress=progress,
     )
     return result, observations

@@ -54,14 +54,14 @@ class Camera(eqx.Module):
 
     K: Float[np.ndarray, "3 3"]
     R: Float[np.ndarray, "3 3"]
-    t: Float[np.ndarray, "3"]
-    dist: Float[np.ndarray, "5"]
+    t: Float[np.ndarray, 3]
+    dist: Float[np.ndarray, 5]
     width: int = eqx.field(static=True)
     height: int = eqx.field(static=True)
     view: str = eqx.field(static=True, default="custom")
 
     @property
-    def center(self) -> Float[np.ndarray, "3"]:
+    def center(self) -> Float[np.ndarray, 3]:
         """The camera's optical centre in world coordinates, ``-R^T t``."""
         return -self.R.T @ self.t
 
@@ -110,7 +110,9 @@ def view_rotation(azimuth_deg: float, elevation_deg: float) -> Float[np.ndarray,
     point; the camera looks back along it, with image right ``(cos az, sin az, 0)``.
     """
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
-    towards_viewer = np.array([math.sin(az) * math.cos(el), -math.cos(az) * math.cos(el), math.sin(el)])
+    towards_viewer = np.array(
+        [math.sin(az) * math.cos(el), -math.cos(az) * math.cos(el), math.sin(el)]
+    )
     forward = -towards_viewer
     right = np.array([math.cos(az), math.sin(az), 0.0])
     down = np.cross(forward, right)
@@ -124,7 +126,7 @@ def look_at_camera(
     focal_px: float,
     width: int,
     height: int,
-    target: Float[np.ndarray, "3"] = (0.0, 0.0, 0.0),
+    target: Float[np.ndarray, 3] = (0.0, 0.0, 0.0),
     view: str = "custom",
 ) -> Camera:
     """A camera ``distance_m`` from ``target``, seen from MATLAB's ``view(az, el)`` direction.
@@ -172,7 +174,9 @@ def check_image_size(width, height) -> None:
         if value <= 0:
             raise InputError(f"image {name} must be positive, got {value}")
         if value % 2:
-            raise InputError(f"image {name} must be even (video codecs need even sizes), got {value}")
+            raise InputError(
+                f"image {name} must be even (video codecs need even sizes), got {value}"
+            )
         if value > MAX_IMAGE_SIDE:
             raise InputError(f"image {name} {value} exceeds the maximum {MAX_IMAGE_SIDE}")
 
@@ -214,6 +218,12 @@ def view_camera(
     check_image_size(width, height)
     focal = DEFAULT_FOCAL_PER_WIDTH * width if focal_px is None else focal_px
     return look_at_camera(
-        azimuth, elevation, distance, focal, width, height,
-        target=(0.0, 0.0, aim0 * toy_height_m), view=view,
+        azimuth,
+        elevation,
+        distance,
+        focal,
+        width,
+        height,
+        target=(0.0, 0.0, aim0 * toy_height_m),
+        view=view,
     )

@@ -18,7 +18,7 @@ floor and backdrop neutral grey, so none of them falls in a marker's hue band at
 from __future__ import annotations
 
 import math
-from typing import Mapping
+from collections.abc import Mapping
 
 import equinox as eqx
 import numpy as np
@@ -47,18 +47,24 @@ class Marker(eqx.Module):
 
     name: str = eqx.field(static=True)
     body: str = eqx.field(static=True)
-    position_m: Float[np.ndarray, "3"]
+    position_m: Float[np.ndarray, 3]
     radius_m: float = eqx.field(static=True)
     bgr: tuple = eqx.field(static=True)
 
     def __check_init__(self):
         if self.body not in MARKER_BODIES:
-            raise InputError(f"marker {self.name!r}: body must be 'frame' or 'rotor', got {self.body!r}")
+            raise InputError(
+                f"marker {self.name!r}: body must be 'frame' or 'rotor', got {self.body!r}"
+            )
         pos = np.asarray(self.position_m, dtype=float)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise InputError(f"marker {self.name!r}: position_m must be three finite numbers, got {self.position_m!r}")
+            raise InputError(
+                f"marker {self.name!r}: position_m must be three finite numbers, got {self.position_m!r}"
+            )
         if not (math.isfinite(self.radius_m) and self.radius_m > 0):
-            raise InputError(f"marker {self.name!r}: radius_m must be positive, got {self.radius_m!r}")
+            raise InputError(
+                f"marker {self.name!r}: radius_m must be positive, got {self.radius_m!r}"
+            )
         check_bgr(self.bgr, f"marker {self.name!r}")
 
     def as_dict(self) -> dict:
@@ -96,7 +102,11 @@ def default_markers(
     layout = {
         "tip": ("frame", (0.0, 0.0, float(g.h_rod)), 1.35 * float(g.R_sph)),
         "ring": ("frame", (0.0, float(g.R_maj_H_tor), L), 2.5 * float(g.R_min_H_tor)),
-        "rim": ("rotor", (float(g.R_maj_rotor), 0.0, L + float(g.R_min_rotor)), 0.62 * float(g.R_min_rotor)),
+        "rim": (
+            "rotor",
+            (float(g.R_maj_rotor), 0.0, L + float(g.R_min_rotor)),
+            0.62 * float(g.R_min_rotor),
+        ),
     }
     colors = dict(colors or {})
     unknown = [n for n in list(names) + list(colors) if n not in layout]
@@ -106,7 +116,10 @@ def default_markers(
     for name in names:
         body, pos, radius = layout[name]
         markers[name] = Marker(
-            name=name, body=body, position_m=np.asarray(pos), radius_m=radius,
+            name=name,
+            body=body,
+            position_m=np.asarray(pos),
+            radius_m=radius,
             bgr=tuple(int(c) for c in colors.get(name, MARKER_COLORS[name])),
         )
     return markers

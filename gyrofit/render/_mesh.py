@@ -14,7 +14,7 @@ culled by their projected winding.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import equinox as eqx
 import numpy as np
@@ -129,12 +129,16 @@ def make_part(name: str, body: str, mesh, material) -> Part:
     bgr, ka, kd, ks, shininess = MATERIALS[material] if isinstance(material, str) else material
     verts, quads, normals = mesh
     return Part(
-        name=name, body=body,
+        name=name,
+        body=body,
         vertices=np.ascontiguousarray(verts, dtype=float),
         quads=np.ascontiguousarray(quads, dtype=np.int64),
         normals=np.ascontiguousarray(normals, dtype=float),
-        bgr=tuple(float(c) for c in bgr), ambient=float(ka), diffuse=float(kd),
-        specular=float(ks), shininess=float(shininess),
+        bgr=tuple(float(c) for c in bgr),
+        ambient=float(ka),
+        diffuse=float(kd),
+        specular=float(ks),
+        shininess=float(shininess),
     )
 
 
@@ -147,7 +151,9 @@ def support_height(params: GyroParams) -> float:
     return 0.75 * float(params.geometry.h_rod)
 
 
-def rod_span(h_rod: float, r_rod: float, balls: Sequence[tuple[float, float]]) -> tuple[float, float]:
+def rod_span(
+    h_rod: float, r_rod: float, balls: Sequence[tuple[float, float]]
+) -> tuple[float, float]:
     """Where the rod leaves the balls on its ends: ``(z_bottom, z_top)`` along its axis.
 
     The rod runs from 0 to ``h_rod``; a ball ``(z, radius)`` centred on the axis hides the rod
@@ -164,12 +170,20 @@ def rod_span(h_rod: float, r_rod: float, balls: Sequence[tuple[float, float]]) -
         else:
             top = min(top, z - inside)
     if not top > bottom:
-        raise InputError(f"the balls on the rod's ends leave none of it: rod {bottom:.4g} .. {top:.4g} m")
+        raise InputError(
+            f"the balls on the rod's ends leave none of it: rod {bottom:.4g} .. {top:.4g} m"
+        )
     return bottom, top
 
 
-def cylinder_profile(radius: float, z0: float, z1: float, n_along: int, breaks: Sequence[float] = (),
-                     fine: float = 0.0) -> np.ndarray:
+def cylinder_profile(
+    radius: float,
+    z0: float,
+    z1: float,
+    n_along: int,
+    breaks: Sequence[float] = (),
+    fine: float = 0.0,
+) -> np.ndarray:
     """A closed cylinder's profile from z0 to z1 in ``n_along`` bands (for depth sorting), cut at ``breaks``.
 
     With ``fine > 0`` the ends and the planes in ``breaks`` (where the cylinder meets another
@@ -188,8 +202,9 @@ def cylinder_profile(radius: float, z0: float, z1: float, n_along: int, breaks: 
     return np.array([(0.0, z0)] + [(radius, z) for z in edges] + [(0.0, z1)])
 
 
-def gyroscope_parts(params: GyroParams, detail: float = 1.0,
-                    balls: Sequence[tuple[float, float]] = ()) -> list[Part]:
+def gyroscope_parts(
+    params: GyroParams, detail: float = 1.0, balls: Sequence[tuple[float, float]] = ()
+) -> list[Part]:
     """The toy's parts (without markers) for the geometry in ``params``.
 
     Arguments:
@@ -214,9 +229,14 @@ def gyroscope_parts(params: GyroParams, detail: float = 1.0,
     col_r = 0.065 * h_rod
     cup_r, cup_top, cup_bottom = 1.7 * R_sph, -0.35 * R_sph, -3.0 * R_sph
     profile = [
-        (0.0, floor_z), (base_r, floor_z), (base_r, floor_z + base_h), (col_r, floor_z + base_h),
-        (col_r, floor_z + base_h + 0.5 * (cup_bottom - floor_z - base_h)), (col_r, cup_bottom),
-        (cup_r, cup_top), (0.0, cup_top),
+        (0.0, floor_z),
+        (base_r, floor_z),
+        (base_r, floor_z + base_h),
+        (col_r, floor_z + base_h),
+        (col_r, floor_z + base_h + 0.5 * (cup_bottom - floor_z - base_h)),
+        (col_r, cup_bottom),
+        (cup_r, cup_top),
+        (0.0, cup_top),
     ]
     parts.append(make_part("support", "world", lathe(profile, n(32)), "support"))
 
@@ -226,30 +246,57 @@ def gyroscope_parts(params: GyroParams, detail: float = 1.0,
     z0, z1 = rod_span(h_rod, r_rot, [(0.0, R_sph), (h_rod, R_sph), *balls])
     # The rod passes through the rotor's hub and the vertical ring's tube (at G -+ its radius).
     R_v = float(g.R_maj_v_tor)
-    rod = cylinder_profile(r_rot, z0, z1, 12, breaks=(L - hub_half, L + hub_half, L - R_v, L + R_v),
-                           fine=0.25 * r_rot)
+    rod = cylinder_profile(
+        r_rot, z0, z1, 12, breaks=(L - hub_half, L + hub_half, L - R_v, L + R_v), fine=0.25 * r_rot
+    )
     parts.append(make_part("rod", "frame", lathe(rod, n(12)), "steel"))
-    parts.append(make_part(
-        "horizontal_torus", "frame",
-        _transform(torus(float(g.R_maj_H_tor), float(g.R_min_H_tor), n(72), n(8)), offset=G), "steel"))
-    parts.append(make_part(
-        "vertical_torus", "frame",
-        _transform(torus(float(g.R_maj_v_tor), float(g.R_min_v_tor), n(64), n(8)), _Z_TO_Y, G), "steel"))
+    parts.append(
+        make_part(
+            "horizontal_torus",
+            "frame",
+            _transform(torus(float(g.R_maj_H_tor), float(g.R_min_H_tor), n(72), n(8)), offset=G),
+            "steel",
+        )
+    )
+    parts.append(
+        make_part(
+            "vertical_torus",
+            "frame",
+            _transform(torus(float(g.R_maj_v_tor), float(g.R_min_v_tor), n(64), n(8)), _Z_TO_Y, G),
+            "steel",
+        )
+    )
     for name, z in (("top_knob", h_rod), ("bottom_knob", 0.0)):
-        parts.append(make_part(name, "frame", _transform(sphere(R_sph, n(14), n(8)), offset=(0, 0, z)), "steel"))
+        parts.append(
+            make_part(
+                name, "frame", _transform(sphere(R_sph, n(14), n(8)), offset=(0, 0, z)), "steel"
+            )
+        )
 
     # Rotor {4}: torus, a thin web out to the tube and a hub around the rod.
-    parts.append(make_part("rotor_torus", "rotor", _transform(torus(R_rot, r_tor, n(56), n(12)), offset=G), "rotor"))
+    parts.append(
+        make_part(
+            "rotor_torus", "rotor", _transform(torus(R_rot, r_tor, n(56), n(12)), offset=G), "rotor"
+        )
+    )
     # The web meets the tube just inside its inner equator, so the two barely overlap on screen
     # (overlapping faces are where depth sorting by face centre can go wrong).
     web_half = 0.15 * r_tor
     web_out = R_rot - 0.97 * r_tor
     rings = np.linspace(hub_r, web_out, 6)
     web = (
-        [(0.0, L - web_half)] + [(r, L - web_half) for r in rings]
-        + [(r, L + web_half) for r in rings[::-1]] + [(0.0, L + web_half)]
+        [(0.0, L - web_half)]
+        + [(r, L - web_half) for r in rings]
+        + [(r, L + web_half) for r in rings[::-1]]
+        + [(0.0, L + web_half)]
     )
     parts.append(make_part("rotor_web", "rotor", lathe(web, n(48)), "rotor_web"))
-    parts.append(make_part(
-        "rotor_hub", "rotor", lathe(cylinder_profile(hub_r, L - hub_half, L + hub_half, 2), n(16)), "steel"))
+    parts.append(
+        make_part(
+            "rotor_hub",
+            "rotor",
+            lathe(cylinder_profile(hub_r, L - hub_half, L + hub_half, 2), n(16)),
+            "steel",
+        )
+    )
     return parts

@@ -23,10 +23,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
+from .._dynamics import euler_rhs
 from .._errors import InputError
 from .._io import read_csv
 from .._params import GyroParams
-from .._dynamics import euler_rhs
 from .._simulate import STATE_NAMES, simulate
 
 _MIN_SIN_BETA = 1e-3
@@ -145,11 +145,15 @@ def read_trajectory(path: str | os.PathLike) -> dict[str, np.ndarray]:
     for name in ("t",) + STATE_NAMES:
         bad = np.flatnonzero(~np.isfinite(table[name]))
         if bad.size:
-            raise InputError(f"trajectory {str(path)!r} row {bad[0] + 2}: {name} is not a finite number")
+            raise InputError(
+                f"trajectory {str(path)!r} row {bad[0] + 2}: {name} is not a finite number"
+            )
     steps = np.diff(t)
     if np.any(steps <= 0):
         row = int(np.argmax(steps <= 0)) + 3
-        raise InputError(f"trajectory {str(path)!r} row {row}: t = {t[row - 2]:g} does not increase")
+        raise InputError(
+            f"trajectory {str(path)!r} row {row}: t = {t[row - 2]:g} does not increase"
+        )
     return {name: table[name] for name in ("t",) + STATE_NAMES}
 
 
@@ -187,9 +191,12 @@ def interpolated_motion(
     s2, s3, s4, s5 = s**2, s**3, s**4, s**5
     cubic = (2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2)
     quintic = (
-        1 - 10 * s3 + 15 * s4 - 6 * s5, s - 6 * s3 + 8 * s4 - 3 * s5,
-        0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5, 0.5 * s3 - s4 + 0.5 * s5,
-        -4 * s3 + 7 * s4 - 3 * s5, 10 * s3 - 15 * s4 + 6 * s5,
+        1 - 10 * s3 + 15 * s4 - 6 * s5,
+        s - 6 * s3 + 8 * s4 - 3 * s5,
+        0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5,
+        0.5 * s3 - s4 + 0.5 * s5,
+        -4 * s3 + 7 * s4 - 3 * s5,
+        10 * s3 - 15 * s4 + 6 * s5,
     )
     states = np.empty((times.size, 8))
     for k in range(4):
@@ -200,8 +207,14 @@ def interpolated_motion(
         else:
             q0, q1, q2, q3, q4, q5 = quintic
             ddy = acc[:, k]
-            states[:, k] = (q0 * y[i] + q1 * h * dy[i] + q2 * h * h * ddy[i]
-                            + q3 * h * h * ddy[i + 1] + q4 * h * dy[i + 1] + q5 * y[i + 1])
+            states[:, k] = (
+                q0 * y[i]
+                + q1 * h * dy[i]
+                + q2 * h * h * ddy[i]
+                + q3 * h * h * ddy[i + 1]
+                + q4 * h * dy[i + 1]
+                + q5 * y[i + 1]
+            )
     for k in range(4, 8):
         y = table[STATE_NAMES[k]]
         if acc is None:
@@ -217,7 +230,12 @@ def interpolated_motion(
 def frame_count(t_end: float, fps: float) -> int:
     """Frames in a clip of ``t_end`` seconds: ``floor(t_end * fps)`` (frame k at t = k / fps)."""
     for name, value in (("fps", fps), ("t_end", t_end)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        if (
+            isinstance(value, bool)
+            or not isinstance(value, (int, float))
+            or not math.isfinite(value)
+            or value <= 0
+        ):
             raise InputError(f"{name} must be a positive number, got {value!r}")
     n = int(math.floor(t_end * fps + 1e-9))
     if n < 1:

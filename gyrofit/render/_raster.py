@@ -13,9 +13,9 @@ starts from.
 
 from __future__ import annotations
 
+import cv2
 import equinox as eqx
 import numpy as np
-import cv2
 from jaxtyping import Float, Int, UInt8
 
 from .._errors import InputError
@@ -95,12 +95,19 @@ def build_scene(parts: list[Part], floor_z: float) -> Scene:
         face_ranges.append((f0, n_f))
     cat = lambda xs: np.ascontiguousarray(np.concatenate(xs))  # noqa: E731
     return Scene(
-        vertices=cat(verts), quads=cat(quads), normals=cat(normals),
-        base_bgr=cat(material["base_bgr"]), ambient=cat(material["ambient"]),
-        diffuse=cat(material["diffuse"]), specular=cat(material["specular"]),
-        shininess=cat(material["shininess"]), face_part=cat(face_part),
-        part_names=tuple(p.name for p in ordered), vertex_ranges=tuple(vertex_ranges),
-        face_ranges=tuple(face_ranges), floor_z=float(floor_z),
+        vertices=cat(verts),
+        quads=cat(quads),
+        normals=cat(normals),
+        base_bgr=cat(material["base_bgr"]),
+        ambient=cat(material["ambient"]),
+        diffuse=cat(material["diffuse"]),
+        specular=cat(material["specular"]),
+        shininess=cat(material["shininess"]),
+        face_part=cat(face_part),
+        part_names=tuple(p.name for p in ordered),
+        vertex_ranges=tuple(vertex_ranges),
+        face_ranges=tuple(face_ranges),
+        floor_z=float(floor_z),
     )
 
 
@@ -113,8 +120,15 @@ def scaled_camera(camera: Camera, factor: int) -> Camera:
     K[1, 1] *= factor
     K[0, 2] = (K[0, 2] + 0.5) * factor - 0.5  # pixel centres stay at integer coordinates
     K[1, 2] = (K[1, 2] + 0.5) * factor - 0.5
-    return Camera(K=K, R=camera.R, t=camera.t, dist=camera.dist, width=camera.width * factor,
-                  height=camera.height * factor, view=camera.view)
+    return Camera(
+        K=K,
+        R=camera.R,
+        t=camera.t,
+        dist=camera.dist,
+        width=camera.width * factor,
+        height=camera.height * factor,
+        view=camera.view,
+    )
 
 
 def _unit(v):
@@ -143,11 +157,18 @@ def _fill_world_polygon(img, camera: Camera, poly_world, bgr) -> None:
     uv = (cam[:, :2] / cam[:, 2:3]) * camera.K[[0, 1], [0, 1]] + camera.K[[0, 1], [2, 2]]
     # Far-away corners can overflow int32 in fixed point; OpenCV clips to the image anyway.
     uv = np.clip(uv, -1e5, 1e5)
-    cv2.fillConvexPoly(img, np.round(uv * _SUBPIXEL).astype(np.int32), tuple(float(c) for c in bgr),
-                       cv2.LINE_AA, SUBPIXEL_BITS)
+    cv2.fillConvexPoly(
+        img,
+        np.round(uv * _SUBPIXEL).astype(np.int32),
+        tuple(float(c) for c in bgr),
+        cv2.LINE_AA,
+        SUBPIXEL_BITS,
+    )
 
 
-def render_background(camera: Camera, floor_z: float, shadow_radius_m: float = 0.0) -> UInt8[np.ndarray, "h w 3"]:
+def render_background(
+    camera: Camera, floor_z: float, shadow_radius_m: float = 0.0
+) -> UInt8[np.ndarray, "h w 3"]:
     """The static backdrop and tiled floor seen by ``camera`` (plus a soft contact shadow).
 
     Arguments:
@@ -161,20 +182,30 @@ def render_background(camera: Camera, floor_z: float, shadow_radius_m: float = 0
     h, w = camera.height, camera.width
     top, bottom = (np.asarray(c, float) for c in BACKDROP_BGR)
     ramp = np.linspace(0.0, 1.0, h)[:, None, None]
-    img = np.ascontiguousarray(np.broadcast_to((1 - ramp) * top + ramp * bottom, (h, w, 3)).astype(np.uint8))
+    img = np.ascontiguousarray(
+        np.broadcast_to((1 - ramp) * top + ramp * bottom, (h, w, 3)).astype(np.uint8)
+    )
     n = int(round(FLOOR_HALF_SIZE_M / FLOOR_TILE_M))
     edges = np.linspace(-FLOOR_HALF_SIZE_M, FLOOR_HALF_SIZE_M, 2 * n + 1)
     for i in range(2 * n):
         for j in range(2 * n):
             x0, x1, y0, y1 = edges[i], edges[i + 1], edges[j], edges[j + 1]
-            tile = np.array([[x0, y0, floor_z], [x1, y0, floor_z], [x1, y1, floor_z], [x0, y1, floor_z]])
+            tile = np.array(
+                [[x0, y0, floor_z], [x1, y0, floor_z], [x1, y1, floor_z], [x0, y1, floor_z]]
+            )
             _fill_world_polygon(img, camera, tile, FLOOR_BGR[(i + j) % 2])
     if shadow_radius_m > 0:
         shade = np.zeros((h, w), np.float32)
         angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
         for scale, weight in ((1.25, 0.10), (1.0, 0.12), (0.8, 0.14)):
-            ring = np.stack([scale * shadow_radius_m * np.cos(angles),
-                             scale * shadow_radius_m * np.sin(angles), np.full_like(angles, floor_z)], -1)
+            ring = np.stack(
+                [
+                    scale * shadow_radius_m * np.cos(angles),
+                    scale * shadow_radius_m * np.sin(angles),
+                    np.full_like(angles, floor_z),
+                ],
+                -1,
+            )
             layer = np.zeros((h, w), np.float32)
             _fill_world_polygon(layer, camera, ring, (1.0,))
             shade += weight * layer
@@ -201,7 +232,9 @@ class Rasterizer(eqx.Module):
     _render_camera: Camera
     _light_cam: Float[np.ndarray, "2 3"]
 
-    def __init__(self, scene: Scene, camera: Camera, supersample: int = 1, shadow_radius_m: float = 0.0):
+    def __init__(
+        self, scene: Scene, camera: Camera, supersample: int = 1, shadow_radius_m: float = 0.0
+    ):
         if supersample not in (1, 2, 3, 4):
             raise InputError(f"supersample must be 1, 2, 3 or 4, got {supersample!r}")
         self.scene = scene
@@ -258,7 +291,9 @@ class Rasterizer(eqx.Module):
         half = key + view
         half /= np.linalg.norm(half, axis=1, keepdims=True)
         spec = np.maximum(np.sum(n * half, axis=1), 0.0) ** scene.shininess[order]
-        color = scene.base_bgr[order] * (scene.ambient[order] + scene.diffuse[order] * lambert)[:, None]
+        color = (
+            scene.base_bgr[order] * (scene.ambient[order] + scene.diffuse[order] * lambert)[:, None]
+        )
         color += (255.0 * scene.specular[order] * spec)[:, None]
         color = np.clip(np.rint(color), 0, 255).astype(np.int32).tolist()
 

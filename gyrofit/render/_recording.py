@@ -60,30 +60,55 @@ class RecordingSettings(eqx.Module):
     jitter_deg: float = 0.0
 
     def __check_init__(self):
-        for name in ("exposure", "blur_step_rad", "defocus_px", "vignetting", "contrast", "flicker",
-                     "read_noise", "shot_noise", "jitter_px", "jitter_deg", "brightness"):
+        for name in (
+            "exposure",
+            "blur_step_rad",
+            "defocus_px",
+            "vignetting",
+            "contrast",
+            "flicker",
+            "read_noise",
+            "shot_noise",
+            "jitter_px",
+            "jitter_deg",
+            "brightness",
+        ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, (int, float))
+                or not math.isfinite(value)
+            ):
                 raise InputError(f"recording setting {name} must be a finite number, got {value!r}")
             if name != "brightness" and value < 0:
                 raise InputError(f"recording setting {name} must be >= 0, got {value!r}")
         if self.exposure > 1:
-            raise InputError(f"recording setting exposure is a fraction of the frame interval (0..1), got {self.exposure!r}")
+            raise InputError(
+                f"recording setting exposure is a fraction of the frame interval (0..1), got {self.exposure!r}"
+            )
         if self.blur_step_rad == 0:
             raise InputError("recording setting blur_step_rad must be positive")
         if self.vignetting >= 1:
-            raise InputError(f"recording setting vignetting must be below 1, got {self.vignetting!r}")
-        for name, low, high in (("subframes", 0, 1024), ("max_subframes", 1, 1024), ("jpeg_quality", 0, 100)):
+            raise InputError(
+                f"recording setting vignetting must be below 1, got {self.vignetting!r}"
+            )
+        for name, low, high in (
+            ("subframes", 0, 1024),
+            ("max_subframes", 1, 1024),
+            ("jpeg_quality", 0, 100),
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-                raise InputError(f"recording setting {name} must be an integer in {low}..{high}, got {value!r}")
+                raise InputError(
+                    f"recording setting {name} must be an integer in {low}..{high}, got {value!r}"
+                )
 
     @property
     def is_plain(self) -> bool:
         """True when no effect is on (frames are the rasteriser's output as is)."""
         return self.as_dict() == PLAIN.as_dict()
 
-    def replace(self, **changes) -> "RecordingSettings":
+    def replace(self, **changes) -> RecordingSettings:
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict:
@@ -92,9 +117,20 @@ class RecordingSettings(eqx.Module):
 
 PLAIN = RecordingSettings()
 RECORDING = RecordingSettings(
-    exposure=0.5, subframes=0, blur_step_rad=0.1, max_subframes=96, defocus_px=0.6,
-    vignetting=0.18, brightness=-6.0, contrast=0.9, flicker=3.0, read_noise=2.0, shot_noise=0.06,
-    jpeg_quality=75, jitter_px=0.5, jitter_deg=0.05,
+    exposure=0.5,
+    subframes=0,
+    blur_step_rad=0.1,
+    max_subframes=96,
+    defocus_px=0.6,
+    vignetting=0.18,
+    brightness=-6.0,
+    contrast=0.9,
+    flicker=3.0,
+    read_noise=2.0,
+    shot_noise=0.06,
+    jpeg_quality=75,
+    jitter_px=0.5,
+    jitter_deg=0.05,
 )
 
 
@@ -109,7 +145,9 @@ def subframe_count(settings: RecordingSettings, fps: float, max_rate: float) -> 
     return int(min(settings.max_subframes, max(2, math.ceil(turn / settings.blur_step_rad))))
 
 
-def subframe_offsets(settings: RecordingSettings, fps: float, n_sub: int) -> Float[np.ndarray, " s"]:
+def subframe_offsets(
+    settings: RecordingSettings, fps: float, n_sub: int
+) -> Float[np.ndarray, " s"]:
     """Sub-frame times relative to the frame time, centred on it (0 alone without blur)."""
     if n_sub == 1:
         return np.zeros(1)
@@ -132,15 +170,26 @@ def smooth_noise(rng: np.random.Generator, n: int, dt: float, tau: float, std: f
 class CameraEffects:
     """The per-clip random draws and per-frame image processing of :class:`RecordingSettings`."""
 
-    def __init__(self, settings: RecordingSettings, n_frames: int, fps: float, width: int, height: int, seed: int):
+    def __init__(
+        self,
+        settings: RecordingSettings,
+        n_frames: int,
+        fps: float,
+        width: int,
+        height: int,
+        seed: int,
+    ):
         self.settings = settings
         self.rng = np.random.default_rng(seed)
         rng, s, dt = self.rng, settings, 1.0 / fps
-        self.jitter = np.stack([
-            smooth_noise(rng, n_frames, dt, JITTER_TIME_CONSTANT_S, s.jitter_px),
-            smooth_noise(rng, n_frames, dt, JITTER_TIME_CONSTANT_S, s.jitter_px),
-            smooth_noise(rng, n_frames, dt, JITTER_TIME_CONSTANT_S, s.jitter_deg),
-        ], axis=1)  # (dx px, dy px, rotation deg) per frame
+        self.jitter = np.stack(
+            [
+                smooth_noise(rng, n_frames, dt, JITTER_TIME_CONSTANT_S, s.jitter_px),
+                smooth_noise(rng, n_frames, dt, JITTER_TIME_CONSTANT_S, s.jitter_px),
+                smooth_noise(rng, n_frames, dt, JITTER_TIME_CONSTANT_S, s.jitter_deg),
+            ],
+            axis=1,
+        )  # (dx px, dy px, rotation deg) per frame
         period = rng.uniform(*FLICKER_PERIOD_S)
         phase = rng.uniform(0, 2 * np.pi)
         t = np.arange(n_frames) * dt
@@ -149,7 +198,9 @@ class CameraEffects:
         self.gain_map = None
         if s.vignetting > 0:
             y, x = np.mgrid[0:height, 0:width].astype(np.float32)
-            r2 = ((x - self.center[0]) ** 2 + (y - self.center[1]) ** 2) / (self.center[0] ** 2 + self.center[1] ** 2)
+            r2 = ((x - self.center[0]) ** 2 + (y - self.center[1]) ** 2) / (
+                self.center[0] ** 2 + self.center[1] ** 2
+            )
             self.gain_map = (1.0 - s.vignetting * r2)[..., None].astype(np.float32)
 
     def apply(self, k: int, image: Float[np.ndarray, "h w 3"]) -> UInt8[np.ndarray, "h w 3"]:
@@ -161,8 +212,13 @@ class CameraEffects:
         if dx or dy or angle:
             M = cv2.getRotationMatrix2D(self.center, float(angle), 1.0)
             M[:, 2] += (dx, dy)
-            img = cv2.warpAffine(img, M, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR,
-                                 borderMode=cv2.BORDER_REPLICATE)
+            img = cv2.warpAffine(
+                img,
+                M,
+                (img.shape[1], img.shape[0]),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
         if s.defocus_px > 0:
             img = cv2.GaussianBlur(img, (0, 0), s.defocus_px)
         if self.gain_map is not None:

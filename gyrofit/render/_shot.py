@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Iterator, Mapping
+from collections.abc import Iterator, Mapping
 
 import cv2
 import equinox as eqx
@@ -76,7 +76,14 @@ class Shot(eqx.Module):
 
     def effects(self) -> CameraEffects:
         """The recording's random draws (the same for every call: seeded)."""
-        return CameraEffects(self.recording, self.n_frames, self.fps, self.camera.width, self.camera.height, self.seed)
+        return CameraEffects(
+            self.recording,
+            self.n_frames,
+            self.fps,
+            self.camera.width,
+            self.camera.height,
+            self.seed,
+        )
 
     def plain_frame(self, k: int, labels: bool = False):
         """Frame ``k`` without any recording effect, at t_k exactly: ``(image, labels or None)``."""
@@ -88,7 +95,13 @@ class Shot(eqx.Module):
         Arguments:
             progress: show a tqdm progress bar.
         """
-        bar = tqdm(total=self.n_frames, unit="frame", desc="render", disable=None if progress else True, leave=False)
+        bar = tqdm(
+            total=self.n_frames,
+            unit="frame",
+            desc="render",
+            disable=None if progress else True,
+            leave=False,
+        )
         try:
             if self.recording.is_plain:
                 for k in range(self.n_frames):
@@ -146,17 +159,27 @@ class Shot(eqx.Module):
         """Write the clip (``.mp4``, ``.gif``, ``.png`` strip or a folder) and its sidecar
         ``NAME.json``, atomically. Returns the sidecar's path."""
         return write_clip(
-            path, self.frames(progress), fps=self.fps, width=self.camera.width,
-            height=self.camera.height, n_frames=self.n_frames, sidecar=self.sidecar(),
+            path,
+            self.frames(progress),
+            fps=self.fps,
+            width=self.camera.width,
+            height=self.camera.height,
+            n_frames=self.n_frames,
+            sidecar=self.sidecar(),
         )
 
 
 def _check_camera_clearance(camera: Camera, scene, params: GyroParams) -> None:
     # Everything on the frame and rotor stays within a sphere about O; the support is fixed.
-    (w0, w1), (m0, m1) = scene.vertex_ranges[0], (scene.vertex_ranges[1][0], scene.vertex_ranges[2][1])
+    (w0, w1), (m0, m1) = (
+        scene.vertex_ranges[0],
+        (scene.vertex_ranges[1][0], scene.vertex_ranges[2][1]),
+    )
     reach = float(np.max(np.linalg.norm(scene.vertices[m0:m1], axis=1)))
-    nearest = min(float(to_camera(camera, np.zeros(3))[2]) - reach,
-                  float(np.min(to_camera(camera, scene.vertices[w0:w1])[:, 2])))
+    nearest = min(
+        float(to_camera(camera, np.zeros(3))[2]) - reach,
+        float(np.min(to_camera(camera, scene.vertices[w0:w1])[:, 2])),
+    )
     if nearest <= NEAR_PLANE_M:
         raise InputError(
             "the camera is too close to the gyroscope (part of it would be behind the camera); "
@@ -214,35 +237,57 @@ def make_shot(
         raise InputError(f"recording must be RecordingSettings, got {type(recording).__name__}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise InputError(f"seed must be a non-negative integer, got {seed!r}")
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
+    if (
+        isinstance(fps, bool)
+        or not isinstance(fps, (int, float))
+        or not math.isfinite(fps)
+        or fps <= 0
+    ):
         raise InputError(f"fps must be a positive number, got {fps!r}")
     if not isinstance(size, (tuple, list)) or len(size) != 2:
         raise InputError(f"size must be (width, height), got {size!r}")
     width, height = size
     h_rod = float(params.geometry.h_rod)
     if camera is None:
-        camera = view_camera(view, width, height, h_rod, azimuth_deg=azimuth_deg,
-                             elevation_deg=elevation_deg, distance_m=distance_m, focal_px=focal_px)
+        camera = view_camera(
+            view,
+            width,
+            height,
+            h_rod,
+            azimuth_deg=azimuth_deg,
+            elevation_deg=elevation_deg,
+            distance_m=distance_m,
+            focal_px=focal_px,
+        )
     markers = default_markers(params) if markers is None else dict(markers)
     for name, marker in markers.items():
         if not isinstance(marker, Marker) or marker.name != name:
             raise InputError(f"markers[{name!r}] must be a Marker named {name!r}")
     # Marker balls on the rod's axis (the tip's, on the top knob) end the rod at their surface.
-    on_axis = [(float(m.position_m[2]), m.radius_m) for m in markers.values()
-               if m.body == "frame" and math.hypot(m.position_m[0], m.position_m[1]) < 1e-9]
+    on_axis = [
+        (float(m.position_m[2]), m.radius_m)
+        for m in markers.values()
+        if m.body == "frame" and math.hypot(m.position_m[0], m.position_m[1]) < 1e-9
+    ]
     parts = gyroscope_parts(params, balls=on_axis) + [marker_part(m) for m in markers.values()]
     scene = build_scene(parts, -support_height(params))
     _check_camera_clearance(camera, scene, params)
 
     table = None
     if traj is not None:
-        table = read_trajectory(traj) if isinstance(traj, (str, os.PathLike)) else {k: np.asarray(v, float) for k, v in traj.items()}
+        table = (
+            read_trajectory(traj)
+            if isinstance(traj, (str, os.PathLike))
+            else {k: np.asarray(v, float) for k, v in traj.items()}
+        )
         t0, t_last = float(table["t"][0]), float(table["t"][-1])
         span = t_last - t0
         t_end = span if t_end is None else t_end
         n = frame_count(t_end, fps)
         if t0 + (n - 1) / fps > t_last + 1e-9:
-            raise InputError(f"the trajectory covers {span:g} s, shorter than the {t_end:g} s asked for")
+            raise InputError(
+                f"the trajectory covers {span:g} s, shorter than the {t_end:g} s asked for"
+            )
         max_rate = float(np.max(np.abs(np.stack([table[s] for s in STATE_NAMES[4:]])).sum(axis=0)))
         source = source or {"traj": str(traj) if isinstance(traj, (str, os.PathLike)) else "table"}
     else:
@@ -259,14 +304,26 @@ def make_shot(
     frame_times = t0 + np.arange(n) / fps
     sub_times = frame_times[:, None] + offsets[None, :]
     times = np.concatenate([frame_times, sub_times.ravel()])
-    motion = interpolated_motion(table, times, params) if table is not None else simulated_motion(x0, times, params)
+    motion = (
+        interpolated_motion(table, times, params)
+        if table is not None
+        else simulated_motion(x0, times, params)
+    )
     rotations = motion.body_rotations()
     poses = rotations[n:].reshape(n, n_sub, 3, 3, 3)
     rasterizer = Rasterizer(scene, camera, supersample, shadow_radius_m=0.4 * h_rod)
     return Shot(
-        rasterizer=rasterizer, markers=markers, params=params, fps=float(fps),
-        frame_times=frame_times, truth=motion.states[:n], frame_poses=rotations[:n], poses=poses, recording=recording,
-        seed=int(seed), source=source,
+        rasterizer=rasterizer,
+        markers=markers,
+        params=params,
+        fps=float(fps),
+        frame_times=frame_times,
+        truth=motion.states[:n],
+        frame_poses=rotations[:n],
+        poses=poses,
+        recording=recording,
+        seed=int(seed),
+        source=source,
     )
 
 

@@ -13,7 +13,7 @@ import os
 import pathlib
 import shutil
 import tempfile
-from typing import Callable, Iterable
+from collections.abc import Callable, Iterable
 
 import cv2
 import numpy as np
@@ -54,7 +54,9 @@ def check_output(path: str | os.PathLike) -> str:
     path = pathlib.Path(path)
     if kind == "folder":
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
-            raise InputError(f"cannot write frames into {str(path)!r}: it exists and is not an empty folder")
+            raise InputError(
+                f"cannot write frames into {str(path)!r}: it exists and is not an empty folder"
+            )
         check_writable(path.parent / "probe.png")
     else:
         check_writable(path)
@@ -65,8 +67,14 @@ def check_output(path: str | os.PathLike) -> str:
 class _Mp4:
     def __init__(self, path, fps, width, height):
         bitrate = int(max(MP4_MIN_BITRATE, MP4_BITS_PER_PIXEL * width * height * fps))
-        self.writer = cv2.VideoWriter(str(path), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), float(fps),
-                                      (width, height), [cv2.VIDEOWRITER_PROP_BITRATE, bitrate])
+        self.writer = cv2.VideoWriter(
+            str(path),
+            cv2.CAP_FFMPEG,
+            cv2.VideoWriter_fourcc(*"mp4v"),
+            float(fps),
+            (width, height),
+            [cv2.VIDEOWRITER_PROP_BITRATE, bitrate],
+        )
         if not self.writer.isOpened():
             raise InputError(f"OpenCV cannot open an mp4v writer for {str(path)!r}")
 
@@ -98,18 +106,34 @@ class _Gif:
 class _Strip:
     def __init__(self, path, fps, width, height, n_frames, n_tiles=STRIP_FRAMES):
         self.path, self.fps = path, fps
-        self.wanted = set(np.unique(np.rint(np.linspace(0, n_frames - 1, min(n_tiles, n_frames))).astype(int)).tolist())
+        self.wanted = set(
+            np.unique(
+                np.rint(np.linspace(0, n_frames - 1, min(n_tiles, n_frames))).astype(int)
+            ).tolist()
+        )
         self.tiles = []
         self.scale = min(1.0, STRIP_TILE_MAX_WIDTH / width)
 
     def write(self, k, frame):
         if k not in self.wanted:
             return
-        tile = frame if self.scale == 1 else cv2.resize(frame, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        tile = (
+            frame
+            if self.scale == 1
+            else cv2.resize(frame, None, fx=self.scale, fy=self.scale, interpolation=cv2.INTER_AREA)
+        )
         tile = tile.copy()
         size = max(0.4, tile.shape[1] / 640)
-        cv2.putText(tile, f"t = {k / self.fps:.2f} s", (8, int(24 * size)), cv2.FONT_HERSHEY_SIMPLEX,
-                    0.6 * size, (20, 20, 20), max(1, int(round(1.5 * size))), cv2.LINE_AA)
+        cv2.putText(
+            tile,
+            f"t = {k / self.fps:.2f} s",
+            (8, int(24 * size)),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.6 * size,
+            (20, 20, 20),
+            max(1, int(round(1.5 * size))),
+            cv2.LINE_AA,
+        )
         self.tiles.append(tile)
 
     def close(self):
@@ -119,7 +143,7 @@ class _Strip:
         sheet = np.full((rows * h, cols * w, 3), 255, np.uint8)
         for i, tile in enumerate(self.tiles):
             r, c = divmod(i, cols)
-            sheet[r * h:(r + 1) * h, c * w:(c + 1) * w] = tile
+            sheet[r * h : (r + 1) * h, c * w : (c + 1) * w] = tile
         if not cv2.imwrite(str(self.path), sheet):
             raise InputError(f"OpenCV could not write the PNG {str(self.path)!r}")
 
@@ -190,7 +214,9 @@ def write_clip(
         try:
             for frame in frames:
                 if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
-                    raise InputError(f"frame {count} is {frame.shape} {frame.dtype}, expected ({height}, {width}, 3) uint8")
+                    raise InputError(
+                        f"frame {count} is {frame.shape} {frame.dtype}, expected ({height}, {width}, 3) uint8"
+                    )
                 sink.write(count, frame)
                 count += 1
         except BaseException:

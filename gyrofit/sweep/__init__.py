@@ -16,3 +16,34 @@ from ._result import SweepResult, write_result_files
 from ._shard import batch_mesh, initialize_distributed, sharded_solver
 from ._solve import PointSummary, SolveSettings, make_settings, solve_point, solve_points
 from ._sweep import analytic_on_grid, plan_chunk, run_sweep
+
+__all__ = [
+    "analytic_on_grid",
+    "axial_momentum",
+    "AXIS_NAMES",
+    "axisymmetry_defect",
+    "batch_inputs",
+    "batch_mesh",
+    "elliptic_f",
+    "heavy_top",
+    "HeavyTop",
+    "initialize_distributed",
+    "make_axis",
+    "make_settings",
+    "maxwell_klein_rotor_spin",
+    "parse_axis",
+    "plan_chunk",
+    "PointSummary",
+    "run_sweep",
+    "sharded_solver",
+    "sleeping_top_margin",
+    "solve_point",
+    "solve_points",
+    "SolveSettings",
+    "sweep_vector_field",
+    "SweepAxis",
+    "SweepGrid",
+    "SweepResult",
+    "transverse_inertia",
+    "write_result_files",
+]

@@ -77,7 +77,10 @@ def axisymmetry_defect(params: GyroParams) -> float:
 
 
 def is_frictionless(params: GyroParams) -> bool:
-    return bool(np.all(_leaf(params, "bearing_damping") == 0) and np.all(_leaf(params, "pivot_damping") == 0))
+    return bool(
+        np.all(_leaf(params, "bearing_damping") == 0)
+        and np.all(_leaf(params, "pivot_damping") == 0)
+    )
 
 
 def axial_momentum(x0, params: GyroParams) -> np.ndarray:
@@ -107,7 +110,9 @@ def maxwell_klein_rotor_spin(params: GyroParams, frame_axial_rate=0.0) -> np.nda
         frame_axial_rate: the frame's spin about its axis ``w3 = alpha_dot cos(beta) + gamma_dot``.
     """
     m = _leaf(params, "m_frame") + _leaf(params, "m_rotor")
-    critical_L3 = np.sqrt(4.0 * transverse_inertia(params) * m * _leaf(params, "g") * _leaf(params, "L"))
+    critical_L3 = np.sqrt(
+        4.0 * transverse_inertia(params) * m * _leaf(params, "g") * _leaf(params, "L")
+    )
     I_frame, I_rotor = _leaf(params, "I_frame"), _leaf(params, "I_rotor")
     return (critical_L3 - (I_frame[..., 2] + I_rotor[..., 2]) * frame_axial_rate) / I_rotor[..., 2]
 
@@ -178,7 +183,10 @@ def heavy_top(x0, params: GyroParams, fall_angle: float, t_end: float = np.inf) 
     """
     x0 = np.asarray(x0, dtype=np.float64)
     beta = x0[..., 1]
-    alpha_dot, beta_dot = x0[..., 4], x0[..., 5]  # gamma and gamma_dot enter through the axial momentum
+    alpha_dot, beta_dot = (
+        x0[..., 4],
+        x0[..., 5],
+    )  # gamma and gamma_dot enter through the axial momentum
     I1 = transverse_inertia(params)
     m = _leaf(params, "m_frame") + _leaf(params, "m_rotor")
     beta_c = 2.0 * m * _leaf(params, "g") * _leaf(params, "L") / I1

@@ -113,7 +113,9 @@ def make_axis(name: str, start: float, stop: float, n: int) -> SweepAxis:
         if not math.isfinite(value):
             raise InputError(f"{name}: {what} = {value!r} is not finite")
     if n == 1 and start != stop:
-        raise InputError(f"{name}: N = 1 gives a single value; set START = STOP (got {start} and {stop})")
+        raise InputError(
+            f"{name}: N = 1 gives a single value; set START = STOP (got {start} and {stop})"
+        )
     spec_values = np.linspace(float(start), float(stop), int(n))
     values = np.radians(spec_values) if name in ANGLE_NAMES else spec_values.copy()
     if name in PARAM_AXES:
@@ -140,7 +142,9 @@ def parse_axis(spec: str) -> SweepAxis:
         )
     name, start_text, stop_text, n_text = parts
     if name not in AXIS_NAMES:
-        raise InputError(f"unknown sweep variable {name!r} in {spec!r} (choose from: {', '.join(AXIS_NAMES)})")
+        raise InputError(
+            f"unknown sweep variable {name!r} in {spec!r} (choose from: {', '.join(AXIS_NAMES)})"
+        )
     bounds = []
     for what, text in (("START", start_text), ("STOP", stop_text)):
         try:
@@ -168,7 +172,9 @@ class SweepGrid:
 
     def __post_init__(self):
         if self.y is not None and self.y.name == self.x.name:
-            raise InputError(f"--x and --y both sweep {self.x.name!r}; choose two different variables")
+            raise InputError(
+                f"--x and --y both sweep {self.x.name!r}; choose two different variables"
+            )
 
     @property
     def axes(self) -> tuple[SweepAxis, ...]:
@@ -220,7 +226,7 @@ def check_grid_params(grid: SweepGrid, params: GyroParams) -> None:
 def batch_inputs(
     axes: tuple[SweepAxis, ...],
     values: Float[np.ndarray, "n k"],
-    x0: Float[Array, "8"],
+    x0: Float[Array, 8],
     params: GyroParams,
 ) -> tuple[Float[np.ndarray, "n 8"], GyroParams]:
     """Initial states and parameters for a batch of points: the base values with the swept ones set.
@@ -238,8 +244,10 @@ def batch_inputs(
     n = values.shape[0]
     x0s = np.tile(np.asarray(x0, dtype=np.float64), (n, 1))
     fields = {
-        f.name: np.broadcast_to(np.asarray(getattr(params, f.name), dtype=np.float64),
-                                (n,) + np.shape(getattr(params, f.name))).copy()
+        f.name: np.broadcast_to(
+            np.asarray(getattr(params, f.name), dtype=np.float64),
+            (n,) + np.shape(getattr(params, f.name)),
+        ).copy()
         for f in dataclasses.fields(params)
         if f.name != "geometry"
     }

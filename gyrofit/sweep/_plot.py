@@ -29,7 +29,9 @@ FELL_COLOR = "#d9d9d9"
 def _fine_axis(axis: SweepAxis) -> SweepAxis:
     if len(axis) == 1:
         return axis
-    return make_axis(axis.name, float(axis.spec_values[0]), float(axis.spec_values[-1]), FINE_POINTS)
+    return make_axis(
+        axis.name, float(axis.spec_values[0]), float(axis.spec_values[-1]), FINE_POINTS
+    )
 
 
 def analytic_curves(result: SweepResult):
@@ -71,12 +73,21 @@ def _edges(values: np.ndarray) -> np.ndarray:
 def _contour(ax, fine, fields, legend):
     X, Y = np.meshgrid(fine.x.spec_values, fine.y.spec_values)
     styles = (
-        ("falls_margin", dict(colors="black", linewidths=2.0, linestyles="solid"),
-         "heavy top: lower turning point = fall angle"),
-        ("within_margin", dict(colors="white", linewidths=1.2, linestyles="dotted"),
-         "heavy top: falls exactly at t_end"),
-        ("sleeping_margin", dict(colors="#e7298a", linewidths=1.5, linestyles="dashed"),
-         "Maxwell–Klein: L3² = 4 I1 m g L"),
+        (
+            "falls_margin",
+            dict(colors="black", linewidths=2.0, linestyles="solid"),
+            "heavy top: lower turning point = fall angle",
+        ),
+        (
+            "within_margin",
+            dict(colors="white", linewidths=1.2, linestyles="dotted"),
+            "heavy top: falls exactly at t_end",
+        ),
+        (
+            "sleeping_margin",
+            dict(colors="#e7298a", linewidths=1.5, linestyles="dashed"),
+            "Maxwell–Klein: L3² = 4 I1 m g L",
+        ),
     )
     for key, style, label in styles:
         field = fields[key]
@@ -116,8 +127,10 @@ def plot_sweep(result: SweepResult, path) -> pathlib.Path:
 
 def _title(result: SweepResult, note: str) -> str:
     names = " x ".join(a.name for a in result.grid.axes)
-    title = (f"{result.label}: sweep over {names}, {result.grid.size} points, "
-             f"t_end {result.t_end:g} s, fall at beta = {math.degrees(result.fall_angle):g} deg")
+    title = (
+        f"{result.label}: sweep over {names}, {result.grid.size} points, "
+        f"t_end {result.t_end:g} s, fall at beta = {math.degrees(result.fall_angle):g} deg"
+    )
     if note:
         title += "\n" + textwrap.shorten(f"analytic curves {note}", width=100)
     return title
@@ -146,7 +159,9 @@ def _plot_2d(plt, result: SweepResult, fine, fields, note):
             _contour(ax, fine, fields, legend)
 
     t_fall = np.where(fell, result["t_fall"], np.nan)
-    panel(axes[0, 0], t_fall, "time to fall (blue: stayed up)", "magma", bad=STAYED_UP_COLOR, unit="s")
+    panel(
+        axes[0, 0], t_fall, "time to fall (blue: stayed up)", "magma", bad=STAYED_UP_COLOR, unit="s"
+    )
     panel(axes[0, 1], np.degrees(result["max_beta"]), "max tilt beta", "viridis", unit="deg")
     nutation = np.degrees(result["nutation_amplitude"])
     positive = nutation[(~fell) & (nutation > 0) & np.isfinite(nutation)]
@@ -155,21 +170,42 @@ def _plot_2d(plt, result: SweepResult, fine, fields, note):
         vmin = max(positive.min(), positive.max() * 1e-6)
         norm = LogNorm(vmin=vmin, vmax=positive.max())
         nutation = np.maximum(nutation, vmin)  # a sleeping top's 0 shows as the least colour
-    panel(axes[1, 0], nutation, "nutation amplitude (grey: fell)", "cividis", norm=norm, mask=fell,
-          unit="deg")
+    panel(
+        axes[1, 0],
+        nutation,
+        "nutation amplitude (grey: fell)",
+        "cividis",
+        norm=norm,
+        mask=fell,
+        unit="deg",
+    )
     rate = np.where(fell, np.nan, result["mean_precession_rate"])
     finite = rate[np.isfinite(rate)]
     span = float(np.max(np.abs(finite))) if finite.size else 1.0
     span = span if span > 0 else 1.0
-    panel(axes[1, 1], rate, "mean precession rate (grey: fell)", "RdBu_r",
-          norm=TwoSlopeNorm(vcenter=0.0, vmin=-span, vmax=span), mask=fell, unit="rad/s")
+    panel(
+        axes[1, 1],
+        rate,
+        "mean precession rate (grey: fell)",
+        "RdBu_r",
+        norm=TwoSlopeNorm(vcenter=0.0, vmin=-span, vmax=span),
+        mask=fell,
+        unit="rad/s",
+    )
     handles = [Patch(color=STAYED_UP_COLOR, label=f"stayed up for {result.t_end:g} s")]
-    handles += [Line2D([], [], color=s["colors"], lw=s["linewidths"], ls=s["linestyles"], label=label)
-                for label, s in legend.items()]
+    handles += [
+        Line2D([], [], color=s["colors"], lw=s["linewidths"], ls=s["linestyles"], label=label)
+        for label, s in legend.items()
+    ]
     if fine is None:
         handles.append(Patch(color="none", label=f"no analytic curve: {note}"))
-    fig.legend(handles=handles, loc="outside lower center", ncol=min(4, len(handles)),
-               facecolor="#bdbdbd", framealpha=0.9)
+    fig.legend(
+        handles=handles,
+        loc="outside lower center",
+        ncol=min(4, len(handles)),
+        facecolor="#bdbdbd",
+        framealpha=0.9,
+    )
     fig.suptitle(_title(result, note if fine is not None else ""))
     return fig
 
@@ -178,7 +214,9 @@ def _plot_1d(plt, result: SweepResult, fine, fields, note):
     grid = result.grid
     x = grid.x.spec_values
     fell = result["fell"]
-    fig, (ax_beta, ax_time) = plt.subplots(2, 1, figsize=(10, 8), sharex=True, constrained_layout=True)
+    fig, (ax_beta, ax_time) = plt.subplots(
+        2, 1, figsize=(10, 8), sharex=True, constrained_layout=True
+    )
     fall_deg = math.degrees(result.fall_angle)
     ax_beta.plot(x, np.degrees(result["max_beta"]), "o-", ms=3, label="max beta (sweep)")
     ax_beta.plot(x, np.degrees(result["min_beta"]), "s-", ms=3, label="min beta (sweep)")
@@ -189,20 +227,31 @@ def _plot_1d(plt, result: SweepResult, fine, fields, note):
         x0s, batch = batch_inputs(fine.axes, fine.point_values(), result.x0, result.params)
         with np.errstate(all="ignore"):
             top = heavy_top(x0s, batch, result.fall_angle, result.t_end)
-        ax_beta.plot(xf, np.degrees(top.beta_max), "k--", lw=1, label="heavy top: lower turning point")
-        ax_beta.plot(xf, np.degrees(top.beta_min), "k:", lw=1, label="heavy top: upper turning point")
+        ax_beta.plot(
+            xf, np.degrees(top.beta_max), "k--", lw=1, label="heavy top: lower turning point"
+        )
+        ax_beta.plot(
+            xf, np.degrees(top.beta_min), "k:", lw=1, label="heavy top: upper turning point"
+        )
         finite = np.isfinite(top.t_fall)
         ax_time.plot(xf[finite], top.t_fall[finite], "k-", lw=1, label="heavy top: time to fall")
-        for key, style, label in (("falls_margin", "k", "turning point = fall angle"),
-                                  ("sleeping_margin", "#e7298a", "Maxwell-Klein bound")):
+        for key, style, label in (
+            ("falls_margin", "k", "turning point = fall angle"),
+            ("sleeping_margin", "#e7298a", "Maxwell-Klein bound"),
+        ):
             field = fields[key]
             crossings = np.nonzero(np.diff(np.sign(field)) != 0)[0]
             for i, k in enumerate(crossings):
                 # Linear interpolation of the zero between the two fine points.
                 x_cross = xf[k] - field[k] * (xf[k + 1] - xf[k]) / (field[k + 1] - field[k])
                 for ax in (ax_beta, ax_time):
-                    ax.axvline(x_cross, color=style, ls="--" if key == "sleeping_margin" else "-",
-                               lw=1.2, label=label if (i == 0 and ax is ax_beta) else None)
+                    ax.axvline(
+                        x_cross,
+                        color=style,
+                        ls="--" if key == "sleeping_margin" else "-",
+                        lw=1.2,
+                        label=label if (i == 0 and ax is ax_beta) else None,
+                    )
     for ax in (ax_beta, ax_time):
         lo, hi = _edges(x)[0], _edges(x)[-1]
         for k in np.nonzero(fell)[0]:

@@ -137,7 +137,8 @@ class SweepResult:
             "processes": self.n_processes,
             "chunk_size": self.chunk_size,
             "elapsed_s": self.elapsed_s,
-            "analytic": (self.analytic_note or "not computed") if self.analytic is None
+            "analytic": (self.analytic_note or "not computed")
+            if self.analytic is None
             else (self.analytic_note or "exact"),
         }
 

@@ -31,7 +31,9 @@ BATCH_AXIS = "batch"
 def _int_env(name: str) -> int:
     text = os.environ.get(name)
     if text is None:
-        raise InputError(f"JAX_COORDINATOR_ADDRESS is set but {name} is not (a multi-host launch needs both)")
+        raise InputError(
+            f"JAX_COORDINATOR_ADDRESS is set but {name} is not (a multi-host launch needs both)"
+        )
     try:
         return int(text)
     except ValueError:
@@ -80,7 +82,9 @@ def initialize_distributed() -> bool:
         num_processes = _int_env("JAX_NUM_PROCESSES")
         process_id = _int_env("JAX_PROCESS_ID")
         if not 0 <= process_id < num_processes:
-            raise InputError(f"JAX_PROCESS_ID={process_id} must lie in [0, JAX_NUM_PROCESSES={num_processes})")
+            raise InputError(
+                f"JAX_PROCESS_ID={process_id} must lie in [0, JAX_NUM_PROCESSES={num_processes})"
+            )
         jax.distributed.initialize(address, num_processes=num_processes, process_id=process_id)
     else:
         jax.distributed.initialize()

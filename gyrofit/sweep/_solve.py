@@ -144,7 +144,7 @@ def _cos_beta_extremes(times, cosb, dcos):
     return jnp.min(candidates), jnp.max(candidates)
 
 
-def initial_summary(y0: Float[Array, "10"]) -> Float[Array, "5"]:
+def initial_summary(y0: Float[Array, 10]) -> Float[Array, 5]:
     """Running summaries before the first step."""
     cos0, _ = _cos_beta_and_rate(y0)
     alpha0, usable0 = _alpha_of(y0)
@@ -202,17 +202,19 @@ class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolve
         low, high = _cos_beta_extremes(times, cosb, dcos)
         alpha1, usable1 = _alpha_of(y1)
         turned = jnp.where((summary[4] > 0) & usable1, wrap_angle(alpha1 - summary[3]), 0.0)
-        summary = jnp.stack([
-            jnp.minimum(summary[0], low),
-            jnp.maximum(summary[1], high),
-            summary[2] + turned,
-            alpha1,
-            usable1.astype(y1.dtype),
-        ])
+        summary = jnp.stack(
+            [
+                jnp.minimum(summary[0], low),
+                jnp.maximum(summary[1], high),
+                summary[2] + turned,
+                alpha1,
+                usable1.astype(y1.dtype),
+            ]
+        )
         return y1, y_error, dense_info, (inner_state, summary), result
 
 
-def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettings) -> PointSummary:
+def solve_point(x0: Float[Array, 8], params: GyroParams, settings: SolveSettings) -> PointSummary:
     """Integrate one point until the fall or t_end and reduce it to a :class:`PointSummary`."""
     cos_beta0 = jnp.cos(x0[1])
     fell_at_start = cos_beta0 <= settings.cos_fall
@@ -254,7 +256,9 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
     # precession after the event (the extremes there are beyond the fall angle, clipped below).
     alpha_event, usable_event = _alpha_of(last)
     overshoot = wrap_angle(summary_state[3] - alpha_event)
-    precession = precession - jnp.where(event & usable_event & (summary_state[4] > 0), overshoot, 0.0)
+    precession = precession - jnp.where(
+        event & usable_event & (summary_state[4] > 0), overshoot, 0.0
+    )
     max_beta = jnp.arccos(jnp.clip(cos_min, -1.0, 1.0))
     min_beta = jnp.arccos(jnp.clip(cos_max, -1.0, 1.0))
     fall_angle = jnp.arccos(settings.cos_fall)
@@ -276,7 +280,9 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
     )
     # A failed solve reports NaN rather than numbers from a partial run.
     return jax.tree.map(
-        lambda v: jnp.where(summary.success, v, nan) if jnp.issubdtype(v.dtype, jnp.floating) else v,
+        lambda v: (
+            jnp.where(summary.success, v, nan) if jnp.issubdtype(v.dtype, jnp.floating) else v
+        ),
         summary,
     )
 

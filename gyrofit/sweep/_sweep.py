@@ -13,11 +13,24 @@ from tqdm.auto import tqdm
 
 from .._errors import InputError
 from .._params import GyroParams, load_params
-from ._analytic import axial_momentum, axisymmetry_defect, heavy_top, is_frictionless, transverse_inertia
+from ._analytic import (
+    axial_momentum,
+    axisymmetry_defect,
+    heavy_top,
+    is_frictionless,
+    transverse_inertia,
+)
 from ._grid import SweepGrid, batch_inputs, check_grid_params
 from ._result import SweepResult
 from ._shard import batch_mesh, gather, sharded_solver, solve_sharded
-from ._solve import DEFAULT_ATOL, DEFAULT_MAX_STEPS, DEFAULT_RTOL, METRIC_NAMES, make_settings, solve_points_jit
+from ._solve import (
+    DEFAULT_ATOL,
+    DEFAULT_MAX_STEPS,
+    DEFAULT_RTOL,
+    METRIC_NAMES,
+    make_settings,
+    solve_points_jit,
+)
 
 DEFAULT_MEMORY_LIMIT_MB = 1024.0  # device memory one chunk may use, all devices together
 # Points per device and chunk: enough to fill the vector units; more only delays the progress bar.
@@ -146,8 +159,11 @@ def run_sweep(
     devices = jax.devices() if devices is None else list(devices)
     n_devices = len(devices)
     chunk = plan_chunk(
-        grid.size, n_devices, memory_limit_mb=memory_limit_mb,
-        chunk_size=chunk_size, platform=devices[0].platform,
+        grid.size,
+        n_devices,
+        memory_limit_mb=memory_limit_mb,
+        chunk_size=chunk_size,
+        platform=devices[0].platform,
     )
     if n_devices > 1:
         mesh = batch_mesh(devices)
@@ -165,14 +181,21 @@ def run_sweep(
     # A vmapped adaptive solve runs until its slowest member is done: batch points of similar
     # cost together (cost ~ fastest frequency x time until the fall), then put results back.
     all_values = grid.point_values()
-    order = np.argsort(estimated_cost(grid, all_values, x0, params, fall_angle, t_end), kind="stable")
+    order = np.argsort(
+        estimated_cost(grid, all_values, x0, params, fall_angle, t_end), kind="stable"
+    )
     flat = {name: None for name in METRIC_NAMES}
     started = time.perf_counter()
-    bar = tqdm(total=grid.size, unit="pt", desc="sweep", disable=not progress or jax.process_index() != 0,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=grid.size,
+        unit="pt",
+        desc="sweep",
+        disable=not progress or jax.process_index() != 0,
+        dynamic_ncols=True,
+    )
     with bar:
         for start in range(0, grid.size, chunk):
-            indices = order[start:start + chunk]
+            indices = order[start : start + chunk]
             values = all_values[indices]
             real = len(values)
             if real < chunk:  # pad with the last point so that every chunk compiles alike
@@ -191,14 +214,28 @@ def run_sweep(
     if analytic:
         analytic_grid, note = analytic_on_grid(grid, x0, params, fall_angle, t_end)
     return SweepResult(
-        grid=grid, metrics=metrics, x0=x0, params=params, t_end=float(t_end), fall_angle=fall_angle,
-        rtol=float(rtol), atol=float(atol), max_steps=int(max_steps),
-        label=label, n_devices=n_devices, n_processes=jax.process_count(), chunk_size=chunk,
-        elapsed_s=elapsed, analytic=analytic_grid, analytic_note=note,
+        grid=grid,
+        metrics=metrics,
+        x0=x0,
+        params=params,
+        t_end=float(t_end),
+        fall_angle=fall_angle,
+        rtol=float(rtol),
+        atol=float(atol),
+        max_steps=int(max_steps),
+        label=label,
+        n_devices=n_devices,
+        n_processes=jax.process_count(),
+        chunk_size=chunk,
+        elapsed_s=elapsed,
+        analytic=analytic_grid,
+        analytic_note=note,
     )
 
 
-def estimated_cost(grid: SweepGrid, values, x0, params: GyroParams, fall_angle: float, t_end: float):
+def estimated_cost(
+    grid: SweepGrid, values, x0, params: GyroParams, fall_angle: float, t_end: float
+):
     """A proxy for each point's solver steps: its fastest frequency times its simulated span.
 
     The frequency is the largest of the nutation rate ``|L3| / I1``, the frame's angular speed and
@@ -226,8 +263,9 @@ def analytic_note(params: GyroParams) -> tuple[bool, str]:
         return False, "not applicable: friction (the heavy-top constants of motion decay)"
     defect = axisymmetry_defect(params)
     if defect > AXISYMMETRY_TOL:
-        return True, (f"approximate: x and y moments about O differ by {100 * defect:.1f}%, "
-                      "their mean used")
+        return True, (
+            f"approximate: x and y moments about O differ by {100 * defect:.1f}%, their mean used"
+        )
     return True, ""
 
 
@@ -242,4 +280,6 @@ def analytic_on_grid(grid: SweepGrid, x0, params: GyroParams, fall_angle: float,
     if not applies:
         return None, note
     top = heavy_top(x0s, batch, fall_angle, t_end)
-    return {name: np.asarray(value).reshape(grid.shape) for name, value in top._asdict().items()}, note
+    return {
+        name: np.asarray(value).reshape(grid.shape) for name, value in top._asdict().items()
+    }, note

@@ -33,9 +33,17 @@ import numpy as np
 from jaxtyping import Float
 
 from .._errors import InputError
-from ._geometry import axis_angles, body_point, choose_branches, pixel_rays, project, ray_sphere, ring_gamma
 from .._params import GyroParams, load_params
 from ..render import Camera, default_markers, sidecar_path
+from ._geometry import (
+    axis_angles,
+    body_point,
+    choose_branches,
+    pixel_rays,
+    project,
+    ray_sphere,
+    ring_gamma,
+)
 
 VIEWS = ("top", "front", "iso", "custom")
 AXIS_TOLERANCE = 1e-3  # the tip marker's distance from the axis, relative to its height
@@ -55,7 +63,7 @@ class MarkerLayout(eqx.Module):
 
     name: str = eqx.field(static=True)
     body: str = eqx.field(static=True)
-    position_m: Float[np.ndarray, "3"]
+    position_m: Float[np.ndarray, 3]
     bgr: tuple = eqx.field(static=True)
     radius_m: float = eqx.field(static=True)
 
@@ -80,7 +88,7 @@ class Calibration(eqx.Module):
     details: dict = eqx.field(static=True, default_factory=dict)
 
     @property
-    def pivot_px(self) -> Float[np.ndarray, "2"]:
+    def pivot_px(self) -> Float[np.ndarray, 2]:
         """The pivot O's pixel."""
         from ._geometry import project
 
@@ -94,11 +102,15 @@ def read_json(path: str | os.PathLike, what: str) -> dict:
     except FileNotFoundError:
         raise InputError(f"cannot read {what} {str(path)!r}: no such file") from None
     except (OSError, UnicodeDecodeError) as err:
-        raise InputError(f"cannot read {what} {str(path)!r}: {getattr(err, 'strerror', None) or err}") from None
+        raise InputError(
+            f"cannot read {what} {str(path)!r}: {getattr(err, 'strerror', None) or err}"
+        ) from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as err:
-        raise InputError(f"{what} {str(path)!r} is not valid JSON ({err.msg} at line {err.lineno})") from None
+        raise InputError(
+            f"{what} {str(path)!r} is not valid JSON ({err.msg} at line {err.lineno})"
+        ) from None
     if not isinstance(doc, dict):
         raise InputError(f"{what} {str(path)!r} must hold a JSON object")
     return doc
@@ -118,12 +130,16 @@ def _matrix(doc: dict, key: str, shape, where: str) -> np.ndarray:
     except (TypeError, ValueError):
         raise InputError(f"{where}: camera {key} is not numeric") from None
     if arr.shape != shape or not np.all(np.isfinite(arr)):
-        raise InputError(f"{where}: camera {key} must be {'x'.join(map(str, shape))} finite numbers, "
-                         f"got shape {arr.shape}")
+        raise InputError(
+            f"{where}: camera {key} must be {'x'.join(map(str, shape))} finite numbers, "
+            f"got shape {arr.shape}"
+        )
     return arr
 
 
-def camera_from_dict(doc: dict, width: int, height: int, view: str = "custom", where: str = "camera") -> Camera:
+def camera_from_dict(
+    doc: dict, width: int, height: int, view: str = "custom", where: str = "camera"
+) -> Camera:
     """A :class:`gyrofit.render.Camera` from the sidecar's ``camera`` keys (validated).
 
     Raises:
@@ -141,13 +157,17 @@ def camera_from_dict(doc: dict, width: int, height: int, view: str = "custom", w
             raise InputError(f"{where}: camera dist must be 4, 5, 8, 12 or 14 OpenCV coefficients")
         dist = d
     if K[0, 0] <= 0 or K[1, 1] <= 0 or np.any(K[2] != (0, 0, 1)) or K[1, 0] != 0:
-        raise InputError(f"{where}: camera K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0")
+        raise InputError(
+            f"{where}: camera K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"
+        )
     if np.max(np.abs(R @ R.T - np.eye(3))) > 1e-4 or np.linalg.det(R) < 0:
         raise InputError(f"{where}: camera R is not a rotation matrix")
     return Camera(K=K, R=R, t=t, dist=dist, width=int(width), height=int(height), view=view)
 
 
-def read_camera_file(path: str | os.PathLike, width: int, height: int, view: str = "custom") -> Camera:
+def read_camera_file(
+    path: str | os.PathLike, width: int, height: int, view: str = "custom"
+) -> Camera:
     """A camera from a JSON file: the sidecar's ``camera`` keys at top level, or a whole sidecar."""
     doc = read_json(path, "camera file")
     cam = doc if "K" in doc else doc.get("camera", doc)
@@ -168,7 +188,9 @@ def layout_from_sidecar(doc: dict, where: str) -> dict[str, MarkerLayout]:
             bgr = tuple(int(c) for c in m["bgr"])
             radius = float(m.get("radius_m", 0.0))
         except (KeyError, TypeError, ValueError):
-            raise InputError(f"{where}: marker {name!r} needs body, position_m (3 numbers) and bgr") from None
+            raise InputError(
+                f"{where}: marker {name!r} needs body, position_m (3 numbers) and bgr"
+            ) from None
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
             raise InputError(f"{where}: marker {name!r} position_m must be three numbers")
         out[name] = MarkerLayout(name=name, body=body, position_m=pos, bgr=bgr, radius_m=radius)
@@ -178,8 +200,13 @@ def layout_from_sidecar(doc: dict, where: str) -> dict[str, MarkerLayout]:
 def layout_from_params(params: GyroParams) -> dict[str, MarkerLayout]:
     """The render's default marker layout for a toy (tip, ring, rim)."""
     return {
-        name: MarkerLayout(name=name, body=m.body, position_m=np.asarray(m.position_m, float), bgr=tuple(m.bgr),
-                           radius_m=float(m.radius_m))
+        name: MarkerLayout(
+            name=name,
+            body=m.body,
+            position_m=np.asarray(m.position_m, float),
+            bgr=tuple(m.bgr),
+            radius_m=float(m.radius_m),
+        )
         for name, m in default_markers(params).items()
     }
 
@@ -187,12 +214,21 @@ def layout_from_params(params: GyroParams) -> dict[str, MarkerLayout]:
 def tip_length(markers: dict[str, MarkerLayout]) -> float:
     """``ell_tip``: the tip marker's distance from O (it must sit on the axis, on the frame)."""
     if "tip" not in markers:
-        raise InputError("no 'tip' marker: the tip's colour and position are needed to measure the axis")
+        raise InputError(
+            "no 'tip' marker: the tip's colour and position are needed to measure the axis"
+        )
     tip = markers["tip"]
     pos = np.asarray(tip.position_m, float)
     ell = float(np.linalg.norm(pos))
-    if tip.body != "frame" or ell <= 0 or math.hypot(pos[0], pos[1]) > AXIS_TOLERANCE * ell or pos[2] <= 0:
-        raise InputError(f"the tip marker must sit on the frame's axis above the pivot, got {tip.body} {pos.tolist()}")
+    if (
+        tip.body != "frame"
+        or ell <= 0
+        or math.hypot(pos[0], pos[1]) > AXIS_TOLERANCE * ell
+        or pos[2] <= 0
+    ):
+        raise InputError(
+            f"the tip marker must sit on the frame's axis above the pivot, got {tip.body} {pos.tolist()}"
+        )
     return ell
 
 
@@ -202,7 +238,13 @@ def top_camera(width: int, height: int, pivot_px, focal_px: float, distance_m: f
     cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
     K = np.array([[focal_px, 0.0, cx], [0.0, focal_px, cy], [0.0, 0.0, 1.0]])
     R = np.diag([1.0, -1.0, -1.0])
-    t = np.array([(pivot_px[0] - cx) * distance_m / focal_px, (pivot_px[1] - cy) * distance_m / focal_px, distance_m])
+    t = np.array(
+        [
+            (pivot_px[0] - cx) * distance_m / focal_px,
+            (pivot_px[1] - cy) * distance_m / focal_px,
+            distance_m,
+        ]
+    )
     return Camera(K=K, R=R, t=t, dist=np.zeros(5), width=int(width), height=int(height), view="top")
 
 
@@ -292,8 +334,10 @@ def ring_circle_ratio(ring_xy, tip_xy, pivot):
     which lies on the pivot-tip line at the fraction ``k``. Returns ``(k, rho, rms)``."""
     ok = np.all(np.isfinite(ring_xy), axis=1) & np.all(np.isfinite(tip_xy), axis=1)
     if ok.sum() < 10:
-        raise InputError("the ring marker was found in too few frames to calibrate the scale "
-                         "(give --scale-px-per-mm)")
+        raise InputError(
+            "the ring marker was found in too few frames to calibrate the scale "
+            "(give --scale-px-per-mm)"
+        )
     d = tip_xy[ok] - pivot
     w0 = ring_xy[ok] - pivot
     k, rho = 0.5, float(np.mean(np.linalg.norm(w0, axis=1)))
@@ -325,17 +369,23 @@ def _ring_residuals(camera, ell, tip_xy, ring_xy, ring_body, frames):
     pts, _ = choose_branches(near, far, hit, 1)
     pts = np.where(hit[:, None], pts, np.array([0.0, 0.0, ell]))
     a, b = axis_angles(pts)
-    g, _, ok = ring_gamma(camera, ring_xy[frames], a, b, ring_body, np.ones(len(a), bool), max_residual_px=np.inf)
+    g, _, ok = ring_gamma(
+        camera, ring_xy[frames], a, b, ring_body, np.ones(len(a), bool), max_residual_px=np.inf
+    )
     pred = project(camera, body_point(a, b, np.where(ok, g, 0.0), ring_body))
     return (ring_xy[frames] - pred).ravel()
 
 
-def _refine_scales(tip_xy, ring_xy, markers, width, height, pivot, s_tip, s_ring, fixed_tip, iterations=8):
+def _refine_scales(
+    tip_xy, ring_xy, markers, width, height, pivot, s_tip, s_ring, fixed_tip, iterations=8
+):
     """Gauss-Newton on the scales at the tip's and the ring's heights (px/m)."""
     ell = tip_length(markers)
     ring_body = np.asarray(markers["ring"].position_m, float)
     z_ring = float(ring_body[2])
-    frames = np.flatnonzero(np.all(np.isfinite(tip_xy), axis=1) & np.all(np.isfinite(ring_xy), axis=1))
+    frames = np.flatnonzero(
+        np.all(np.isfinite(tip_xy), axis=1) & np.all(np.isfinite(ring_xy), axis=1)
+    )
     theta = np.array([s_tip, s_ring], float)
     free = [1] if fixed_tip else [0, 1]
 
@@ -343,8 +393,14 @@ def _refine_scales(tip_xy, ring_xy, markers, width, height, pivot, s_tip, s_ring
         focal, distance = _focal_distance(th[0], th[1], ell, z_ring)
         if focal is None:
             return None
-        return _ring_residuals(top_camera(width, height, pivot, focal, distance), ell, tip_xy, ring_xy, ring_body,
-                               frames)
+        return _ring_residuals(
+            top_camera(width, height, pivot, focal, distance),
+            ell,
+            tip_xy,
+            ring_xy,
+            ring_body,
+            frames,
+        )
 
     r = residuals(theta)
     for _ in range(iterations):
@@ -407,8 +463,12 @@ def automatic_top_calibration(
                 "the pivot; give --pivot-px X,Y"
             )
         pivot = centre
-        details.update(pivot_from="tip circle fit", tip_circle_radius_px=radius, tip_circle_rms_px=rms,
-                       tip_circle_arc_deg=math.degrees(arc))
+        details.update(
+            pivot_from="tip circle fit",
+            tip_circle_radius_px=radius,
+            tip_circle_rms_px=rms,
+            tip_circle_arc_deg=math.degrees(arc),
+        )
     else:
         pivot = np.asarray(pivot_px, float)
         if pivot.shape != (2,) or not np.all(np.isfinite(pivot)):
@@ -416,7 +476,11 @@ def automatic_top_calibration(
         details.update(pivot_from="given", pivot_given=True)
     details["pivot_px"] = pivot.tolist()
     ring = markers.get("ring")
-    have_ring = ring is not None and ring_xy is not None and np.sum(np.all(np.isfinite(ring_xy), axis=1)) >= 10
+    have_ring = (
+        ring is not None
+        and ring_xy is not None
+        and np.sum(np.all(np.isfinite(ring_xy), axis=1)) >= 10
+    )
     s_tip = None if scale_px_per_mm is None else 1000.0 * float(scale_px_per_mm)  # px per metre
     if s_tip is not None and not (math.isfinite(s_tip) and s_tip > 0):
         raise InputError(f"--scale-px-per-mm must be a positive number, got {scale_px_per_mm!r}")
@@ -429,8 +493,10 @@ def automatic_top_calibration(
         if s_tip is None:
             # G's image sits at k of the way to the tip: k = (z_ring s_ring) / (ell s_tip).
             if not (0.05 < k < 1.0):
-                raise InputError(f"the ring marker's circle gives an implausible geometry (centre ratio {k:.3f}); "
-                                 "give --scale-px-per-mm")
+                raise InputError(
+                    f"the ring marker's circle gives an implausible geometry (centre ratio {k:.3f}); "
+                    "give --scale-px-per-mm"
+                )
             s_tip = z_ring * s_ring / (k * ell)
             details["scale_from"] = "ring circle (radius and centre)"
         else:
@@ -440,16 +506,19 @@ def automatic_top_calibration(
             # The simple ratio ignores perspective across the tilted ring (its low side looks
             # smaller): refine both scales on the ring's reprojection through the full camera.
             fixed_tip = details["scale_from"] == "given"
-            s_tip, s_ring, rms_px = _refine_scales(tip_xy, ring_xy, markers, width, height, pivot, s_tip, s_ring,
-                                                   fixed_tip)
+            s_tip, s_ring, rms_px = _refine_scales(
+                tip_xy, ring_xy, markers, width, height, pivot, s_tip, s_ring, fixed_tip
+            )
             focal, distance = _focal_distance(s_tip, s_ring, ell, z_ring)
             details.update(ring_reprojection_rms_px=rms_px, scale_px_per_mm_at_ring=s_ring / 1000.0)
     else:
         if s_tip is None:
             tip = markers["tip"]
             if tip_radius_px is None or not tip.radius_m:
-                raise InputError("the top view without a sidecar needs a scale: give --scale-px-per-mm "
-                                 "(or track the ring marker)")
+                raise InputError(
+                    "the top view without a sidecar needs a scale: give --scale-px-per-mm "
+                    "(or track the ring marker)"
+                )
             s_tip = tip_radius_px / tip.radius_m
             details["scale_from"] = "tip ball size"
         else:
@@ -461,7 +530,9 @@ def automatic_top_calibration(
         focal = s_tip * (distance - ell)
     details.update(scale_px_per_mm_at_tip=s_tip / 1000.0, focal_px=focal, camera_height_m=distance)
     camera = top_camera(width, height, pivot, focal, distance)
-    return Calibration(camera=camera, markers=markers, ell_tip=ell, view="top", source="automatic", details=details)
+    return Calibration(
+        camera=camera, markers=markers, ell_tip=ell, view="top", source="automatic", details=details
+    )
 
 
 def sidecar_calibration(doc: dict, where: str, width: int, height: int) -> Calibration:
@@ -471,15 +542,25 @@ def sidecar_calibration(doc: dict, where: str, width: int, height: int) -> Calib
     view = doc.get("view") if doc.get("view") in VIEWS else "custom"
     for key, value in (("width", width), ("height", height)):
         if key in doc and int(doc[key]) != value:
-            raise InputError(f"{where}: it describes a {doc.get('width')}x{doc.get('height')} video, "
-                             f"the video is {width}x{height}")
+            raise InputError(
+                f"{where}: it describes a {doc.get('width')}x{doc.get('height')} video, "
+                f"the video is {width}x{height}"
+            )
     camera = camera_from_dict(doc["camera"], width, height, view=view, where=where)
     markers = layout_from_sidecar(doc, where)
-    return Calibration(camera=camera, markers=markers, ell_tip=tip_length(markers), view=view, source="sidecar",
-                       details={"sidecar": where})
+    return Calibration(
+        camera=camera,
+        markers=markers,
+        ell_tip=tip_length(markers),
+        view=view,
+        source="sidecar",
+        details={"sidecar": where},
+    )
 
 
-def file_calibration(path, width: int, height: int, params: GyroParams | None, view: str | None) -> Calibration:
+def file_calibration(
+    path, width: int, height: int, params: GyroParams | None, view: str | None
+) -> Calibration:
     """A calibration from a camera file; markers from the file (a whole sidecar) or the params."""
     doc = read_json(path, "camera file")
     camera = read_camera_file(path, width, height, view=view or "custom")
@@ -488,8 +569,14 @@ def file_calibration(path, width: int, height: int, params: GyroParams | None, v
         markers = layout_from_sidecar(doc, where)
     else:
         markers = layout_from_params(params if params is not None else load_params())
-    return Calibration(camera=camera, markers=markers, ell_tip=tip_length(markers), view=view or camera.view,
-                       source="camera file", details={"camera_file": str(path)})
+    return Calibration(
+        camera=camera,
+        markers=markers,
+        ell_tip=tip_length(markers),
+        view=view or camera.view,
+        source="camera file",
+        details={"camera_file": str(path)},
+    )
 
 
 CENTRING_MIN_ARC_RAD = math.radians(300.0)
@@ -506,7 +593,9 @@ def tip_points(camera, ell: float, tip_uv, valid, spin=None):
     return pts, hit, spin
 
 
-def centring_offset(camera, ell: float, tip_uv, valid, spin=None, max_offset_px: float | None = None):
+def centring_offset(
+    camera, ell: float, tip_uv, valid, spin=None, max_offset_px: float | None = None
+):
     """The image offset of the tip marker that centres the circle it traces on the vertical axis.
 
     The tip circles the vertical through O (gravity is symmetric about it), so the centre of the
@@ -559,11 +648,23 @@ def centring_offset(camera, ell: float, tip_uv, valid, spin=None, max_offset_px:
     p, h, _ = tip_points(camera, ell, tip_uv - offset, valid & hit, spin)
     arc = fit_circle(p[h, :2])[3] if h.sum() >= 3 else 0.0
     if arc < CENTRING_MIN_ARC_RAD:
-        return np.zeros(2), {"centred": False, "why": f"the tip traced {math.degrees(max(arc, arc0)):.0f} deg of its "
-                             "circle, too little to centre it"}
-    tip_px = np.nanmedian(np.linalg.norm(tip_uv[hit] - project(camera, np.zeros((1, 3)))[0], axis=1))
+        return np.zeros(2), {
+            "centred": False,
+            "why": f"the tip traced {math.degrees(max(arc, arc0)):.0f} deg of its "
+            "circle, too little to centre it",
+        }
+    tip_px = np.nanmedian(
+        np.linalg.norm(tip_uv[hit] - project(camera, np.zeros((1, 3)))[0], axis=1)
+    )
     limit = max_offset_px if max_offset_px is not None else max(2.0, 0.2 * float(tip_px))
     if not np.all(np.isfinite(offset)) or np.linalg.norm(offset) > limit:
-        return np.zeros(2), {"centred": False, "why": f"the centring offset {offset.round(2).tolist()} px is implausible"}
-    return offset, {"centred": True, "offset_px": offset.tolist(), "tip_arc_deg": math.degrees(arc),
-                    "centre_before_mm": (1000 * centre).tolist()}
+        return np.zeros(2), {
+            "centred": False,
+            "why": f"the centring offset {offset.round(2).tolist()} px is implausible",
+        }
+    return offset, {
+        "centred": True,
+        "offset_px": offset.tolist(),
+        "tip_arc_deg": math.degrees(arc),
+        "centre_before_mm": (1000 * centre).tolist(),
+    }

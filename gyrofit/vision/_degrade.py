@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -22,7 +22,9 @@ from ._markers import marker_color_from_bgr
 from ._video_reader import VideoReader
 
 
-def hide_markers(frame: np.ndarray, colors_bgr: Iterable[Sequence[int]], grow_px: int = 4) -> np.ndarray:
+def hide_markers(
+    frame: np.ndarray, colors_bgr: Iterable[Sequence[int]], grow_px: int = 4
+) -> np.ndarray:
     """The frame with every pixel of the given marker colours painted out from its surroundings."""
     hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
     mask = np.zeros(frame.shape[:2], np.uint8)
@@ -30,7 +32,9 @@ def hide_markers(frame: np.ndarray, colors_bgr: Iterable[Sequence[int]], grow_px
         mask |= marker_color_from_bgr(f"m{i}", bgr, hue_tolerance=20).mask(hsv)
     if not mask.any():
         return frame.copy()
-    mask = cv2.dilate(mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1)))
+    mask = cv2.dilate(
+        mask, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * grow_px + 1, 2 * grow_px + 1))
+    )
     return cv2.inpaint(frame, mask, 5, cv2.INPAINT_TELEA)
 
 
@@ -65,12 +69,21 @@ def degrade_video(
         raise InputError(f"degraded copy must be an .mp4, got {str(dst)!r}")
     reader = VideoReader(src)
     info = reader.info
-    colors = list(hidden_colors) if hidden_colors is not None else [MARKER_COLORS["tip"], MARKER_COLORS["ring"]]
+    colors = (
+        list(hidden_colors)
+        if hidden_colors is not None
+        else [MARKER_COLORS["tip"], MARKER_COLORS["ring"]]
+    )
     hidden = set(int(k) for k in hidden_frames)
     rng = np.random.default_rng(seed)
     with atomic_path(dst) as tmp:
-        writer = cv2.VideoWriter(str(tmp), cv2.CAP_FFMPEG, cv2.VideoWriter_fourcc(*"mp4v"), info.fps,
-                                 (info.width, info.height))
+        writer = cv2.VideoWriter(
+            str(tmp),
+            cv2.CAP_FFMPEG,
+            cv2.VideoWriter_fourcc(*"mp4v"),
+            info.fps,
+            (info.width, info.height),
+        )
         if not writer.isOpened():
             raise InputError(f"OpenCV cannot open an mp4v writer for {str(dst)!r}")
         try:
@@ -83,7 +96,9 @@ def degrade_video(
                     out += rng.normal(0.0, noise_std, out.shape).astype(np.float32)
                 out = np.clip(np.rint(out), 0, 255).astype(np.uint8)
                 if jpeg_quality:
-                    ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+                    ok, buf = cv2.imencode(
+                        ".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
+                    )
                     out = cv2.imdecode(buf, cv2.IMREAD_COLOR)
                 writer.write(out)
         finally:
@@ -91,7 +106,12 @@ def degrade_video(
     side = sidecar_path(src)
     if side.is_file():
         doc = json.loads(side.read_text(encoding="utf-8"))
-        doc["degraded"] = {"noise_std": noise_std, "blur_px": blur_px, "jpeg_quality": jpeg_quality,
-                           "hidden_frames": sorted(hidden), "seed": seed}
+        doc["degraded"] = {
+            "noise_std": noise_std,
+            "blur_px": blur_px,
+            "jpeg_quality": jpeg_quality,
+            "hidden_frames": sorted(hidden),
+            "seed": seed,
+        }
         write_json(sidecar_path(dst), doc)
     return dst

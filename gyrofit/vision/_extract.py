@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import os
 import pathlib
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -32,13 +32,13 @@ from ._calibration import (
     automatic_top_calibration,
     camera_from_dict,
     centring_offset,
-    tip_points,
     file_calibration,
     find_sidecar,
     layout_from_params,
     read_json,
     sidecar_calibration,
     tip_length,
+    tip_points,
 )
 from ._geometry import axis_angles, ring_gamma, unwrap_valid
 from ._markers import (
@@ -50,12 +50,20 @@ from ._markers import (
     parse_marker_hsv,
 )
 from ._observations import Observations
-from ._stabilize import BackgroundRegistration, MeanFrame, MotionMask, no_stabilization, relative_to_mean
+from ._stabilize import (
+    BackgroundRegistration,
+    MeanFrame,
+    MotionMask,
+    no_stabilization,
+    relative_to_mean,
+)
 from ._video_reader import VideoReader, probe_video
 
 AUTO_SAMPLE_FRAMES = 8
 AUTO_BUFFER_FRAMES = 24
-MARKER_MASK_RADII = 2.5  # the registration ignores this many blob radii (plus a margin) about markers
+MARKER_MASK_RADII = (
+    2.5  # the registration ignores this many blob radii (plus a margin) about markers
+)
 MIN_STATIC_FRACTION = 0.05
 SIDE_VIEW_DEG = 70.0
 SPIN_NAMES = {"ccw": 1, "cw": -1, "auto": None, None: None, 1: 1, -1: -1}
@@ -72,13 +80,18 @@ def _marker_colors(marker_hsv, layout) -> tuple[dict[str, MarkerColor], bool]:
             colors[name] = marker_color_from_bgr(name, layout[name].bgr)
     if marker_hsv is None:
         return colors, False
-    items = marker_hsv.items() if isinstance(marker_hsv, Mapping) else enumerate(
-        [marker_hsv] if isinstance(marker_hsv, (str, MarkerColor)) else marker_hsv)
+    items = (
+        marker_hsv.items()
+        if isinstance(marker_hsv, Mapping)
+        else enumerate([marker_hsv] if isinstance(marker_hsv, (str, MarkerColor)) else marker_hsv)
+    )
     for key, spec in items:
         if isinstance(spec, MarkerColor):
             color = spec
         elif isinstance(key, str) and not (isinstance(spec, str) and "=" in spec):
-            color = parse_marker_hsv(f"{key}={spec if isinstance(spec, str) else ','.join(map(str, spec))}")
+            color = parse_marker_hsv(
+                f"{key}={spec if isinstance(spec, str) else ','.join(map(str, spec))}"
+            )
         else:
             if isinstance(spec, str) and spec.strip().lower() == "auto":
                 raise InputError("'auto' replaces all marker colours; give it alone")
@@ -96,11 +109,17 @@ def _name_auto_tracks(tracks: dict[str, MarkerTrack]) -> dict[str, MarkerTrack]:
         spread[key] = float(np.sqrt(np.sum(np.var(pts, axis=0)))) if len(pts) >= 3 else math.inf
     order = sorted((k for k in tracks if np.isfinite(spread[k])), key=lambda k: spread[k])
     names = ["tip", "ring"] + [f"marker{i}" for i in range(3, 3 + len(order))]
-    return {names[i]: MarkerTrack(name=names[i], xy=tracks[k].xy, area=tracks[k].area, valid=tracks[k].valid)
-            for i, k in enumerate(order)}
+    return {
+        names[i]: MarkerTrack(
+            name=names[i], xy=tracks[k].xy, area=tracks[k].area, valid=tracks[k].valid
+        )
+        for i, k in enumerate(order)
+    }
 
 
-def _static_mask(motion: MotionMask, tracks: dict[str, MarkerTrack], width: int, height: int) -> np.ndarray:
+def _static_mask(
+    motion: MotionMask, tracks: dict[str, MarkerTrack], width: int, height: int
+) -> np.ndarray:
     moving = motion.moving().astype(np.uint8)
     for tr in tracks.values():
         if not tr.valid.any():
@@ -118,8 +137,15 @@ def _apply_pivot(camera: Camera, pivot_px) -> Camera:
         raise InputError(f"pivot pixel must be two numbers X,Y, got {pivot_px!r}")
     t = np.asarray(camera.t, float)
     ray = np.linalg.solve(np.asarray(camera.K, float), np.array([pivot[0], pivot[1], 1.0]))
-    return Camera(K=camera.K, R=camera.R, t=ray * t[2], dist=camera.dist, width=camera.width, height=camera.height,
-                  view=camera.view)
+    return Camera(
+        K=camera.K,
+        R=camera.R,
+        t=ray * t[2],
+        dist=camera.dist,
+        width=camera.width,
+        height=camera.height,
+        view=camera.view,
+    )
 
 
 def _outline_pivot(calibration: Calibration | None):
@@ -203,8 +229,10 @@ def extract(
     if sidecar is not None:
         side_view = sidecar.get("view")
         if view is not None and side_view in VIEWS and side_view != view and camera is None:
-            raise InputError(f"--view {view} contradicts the {where}, which says view {side_view} "
-                             "(use --no-sidecar to ignore it)")
+            raise InputError(
+                f"--view {view} contradicts the {where}, which says view {side_view} "
+                "(use --no-sidecar to ignore it)"
+            )
     params = params if params is not None else load_params()
 
     # Calibration sources other than the automatic one are known before the markers.
@@ -213,38 +241,71 @@ def extract(
         if isinstance(camera, Camera):
             cam = camera
         elif isinstance(camera, Mapping):
-            cam = camera_from_dict(dict(camera.get("camera", camera)), width, height, view=view or "custom")
+            cam = camera_from_dict(
+                dict(camera.get("camera", camera)), width, height, view=view or "custom"
+            )
         else:
             calibration = file_calibration(camera, width, height, params, view)
             cam = None
         if cam is not None:
-            markers = (sidecar_calibration(sidecar, where, width, height).markers if sidecar is not None
-                       else layout_from_params(params))
-            calibration = Calibration(camera=cam, markers=markers, ell_tip=tip_length(markers),
-                                      view=view or cam.view, source="camera", details={})
+            markers = (
+                sidecar_calibration(sidecar, where, width, height).markers
+                if sidecar is not None
+                else layout_from_params(params)
+            )
+            calibration = Calibration(
+                camera=cam,
+                markers=markers,
+                ell_tip=tip_length(markers),
+                view=view or cam.view,
+                source="camera",
+                details={},
+            )
         elif sidecar is not None:
-            calibration = Calibration(camera=calibration.camera, markers=sidecar_calibration(sidecar, where, width, height).markers,
-                                      ell_tip=calibration.ell_tip, view=calibration.view, source=calibration.source,
-                                      details=calibration.details)
+            calibration = Calibration(
+                camera=calibration.camera,
+                markers=sidecar_calibration(sidecar, where, width, height).markers,
+                ell_tip=calibration.ell_tip,
+                view=calibration.view,
+                source=calibration.source,
+                details=calibration.details,
+            )
     elif sidecar is not None:
         calibration = sidecar_calibration(sidecar, where, width, height)
         if view is not None:
-            calibration = Calibration(camera=calibration.camera, markers=calibration.markers, ell_tip=calibration.ell_tip,
-                                      view=view, source=calibration.source, details=calibration.details)
+            calibration = Calibration(
+                camera=calibration.camera,
+                markers=calibration.markers,
+                ell_tip=calibration.ell_tip,
+                view=view,
+                source=calibration.source,
+                details=calibration.details,
+            )
     else:
         if view is None:
-            raise InputError(f"{str(path)!r} has no sidecar JSON: give --view top (automatic calibration) "
-                             "or --camera FILE")
+            raise InputError(
+                f"{str(path)!r} has no sidecar JSON: give --view top (automatic calibration) "
+                "or --camera FILE"
+            )
         if view != "top":
-            raise InputError(f"the {view} view needs a camera: give --camera FILE (the sidecar's camera "
-                             "format); only the top view calibrates itself")
+            raise InputError(
+                f"the {view} view needs a camera: give --camera FILE (the sidecar's camera "
+                "format); only the top view calibrates itself"
+            )
     if calibration is not None and scale_px_per_mm is not None:
-        raise InputError("--scale-px-per-mm applies to the automatic top-view calibration only "
-                         "(the camera already fixes the scale)")
+        raise InputError(
+            "--scale-px-per-mm applies to the automatic top-view calibration only "
+            "(the camera already fixes the scale)"
+        )
     if calibration is not None and pivot_px is not None:
-        calibration = Calibration(camera=_apply_pivot(calibration.camera, pivot_px), markers=calibration.markers,
-                                  ell_tip=calibration.ell_tip, view=calibration.view, source=calibration.source,
-                                  details={**calibration.details, "pivot_given": True})
+        calibration = Calibration(
+            camera=_apply_pivot(calibration.camera, pivot_px),
+            markers=calibration.markers,
+            ell_tip=calibration.ell_tip,
+            view=calibration.view,
+            source=calibration.source,
+            details={**calibration.details, "pivot_given": True},
+        )
     layout = calibration.markers if calibration is not None else layout_from_params(params)
     colors, automatic = _marker_colors(marker_hsv, layout)
     if not automatic and "tip" not in colors:
@@ -252,21 +313,32 @@ def extract(
 
     reader = VideoReader(path, info.fps if (fps is not None or info.kind == "frames") else None)
     n_expected = info.n_frames if info.n_frames > 0 else None
-    bar = tqdm(total=None if n_expected is None else 2 * n_expected, unit="frame", desc="extract",
-               disable=None if progress else True, leave=False)
+    bar = tqdm(
+        total=None if n_expected is None else 2 * n_expected,
+        unit="frame",
+        desc="extract",
+        disable=None if progress else True,
+        leave=False,
+    )
     try:
-        tracks, motion, mean_frame = _track_markers(reader, colors, automatic, bar, _outline_pivot(calibration))
+        tracks, motion, mean_frame = _track_markers(
+            reader, colors, automatic, bar, _outline_pivot(calibration)
+        )
         n = len(reader.times)
         if automatic:
             tracks = _name_auto_tracks(tracks)
         tip = tracks.get("tip")
         if tip is None or not tip.valid.any():
             spec = colors["tip"].spec() if "tip" in colors else "automatic colours"
-            raise InputError(f"no markers found: the tip marker ({spec}) is in none of the {n} frames "
-                             "(check --marker-hsv)")
+            raise InputError(
+                f"no markers found: the tip marker ({spec}) is in none of the {n} frames "
+                "(check --marker-hsv)"
+            )
         stab = no_stabilization(n, width, height)
         if stabilize:
-            stab = _stabilization(reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar)
+            stab = _stabilization(
+                reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar
+            )
     finally:
         bar.close()
 
@@ -274,10 +346,28 @@ def extract(
     if calibration is None:
         tip_radius = math.sqrt(np.nanmedian(tracks["tip"].area) / math.pi)
         calibration = automatic_top_calibration(
-            steady["tip"], steady.get("ring"), layout, width, height, pivot_px=pivot_px,
-            scale_px_per_mm=scale_px_per_mm, tip_radius_px=tip_radius)
+            steady["tip"],
+            steady.get("ring"),
+            layout,
+            width,
+            height,
+            pivot_px=pivot_px,
+            scale_px_per_mm=scale_px_per_mm,
+            tip_radius_px=tip_radius,
+        )
     exposure_s = _sidecar_exposure(sidecar, info.fps)
-    return _angles(reader.times, tracks, steady, calibration, stab, spin_sign, info, automatic, colors, exposure_s)
+    return _angles(
+        reader.times,
+        tracks,
+        steady,
+        calibration,
+        stab,
+        spin_sign,
+        info,
+        automatic,
+        colors,
+        exposure_s,
+    )
 
 
 def _sidecar_exposure(sidecar: dict | None, fps: float) -> float | None:
@@ -304,8 +394,10 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
             tr.update(k, frame, hsv, gray)
 
     if not automatic:
-        trackers = {name: MarkerTracker(c, size, outline_away_from=outline_pivot if name == "tip" else None)
-                    for name, c in colors.items()}
+        trackers = {
+            name: MarkerTracker(c, size, outline_away_from=outline_pivot if name == "tip" else None)
+            for name, c in colors.items()
+        }
     for k, _, frame in reader.frames():
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         motion.update(gray)
@@ -362,8 +454,18 @@ def _stabilization(reader: VideoReader, reference, static, n: int, bar):
     return relative_to_mean(raw, ok, reg.center, float(np.nanmedian(resid)), reg.unit_std)
 
 
-def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, info, automatic, colors,
-            exposure_s=None) -> Observations:
+def _angles(
+    times,
+    tracks,
+    steady,
+    calibration: Calibration,
+    stab,
+    spin_sign,
+    info,
+    automatic,
+    colors,
+    exposure_s=None,
+) -> Observations:
     n = len(times)
     cam = calibration.camera
     tip_ok = tracks["tip"].valid.copy()
@@ -384,9 +486,14 @@ def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, in
     if ring is not None and "ring" in calibration.markers:
         ring_body = np.asarray(calibration.markers["ring"].position_m, float)
         ok = ring.valid & hit
-        g, ring_resid, gamma_ok = ring_gamma(cam, np.where(ok[:, None], steady["ring"], 0.0),
-                                             np.where(hit, alpha_raw, 0.0), np.where(hit, beta, 0.0),
-                                             ring_body, ok)
+        g, ring_resid, gamma_ok = ring_gamma(
+            cam,
+            np.where(ok[:, None], steady["ring"], 0.0),
+            np.where(hit, alpha_raw, 0.0),
+            np.where(hit, beta, 0.0),
+            ring_body,
+            ok,
+        )
         gamma = g  # unwrapped by ring_gamma, across gaps by the frame's spin rate
 
     metadata = {
@@ -400,19 +507,29 @@ def _angles(times, tracks, steady, calibration: Calibration, stab, spin_sign, in
         "pivot_px": calibration.pivot_px.tolist(),
         "spin": "ccw" if spin_used > 0 else "cw",
         "centring": centring,
-        "marker_colors": {name: c.spec() for name, c in colors.items()} if not automatic else "auto",
+        "marker_colors": {name: c.spec() for name, c in colors.items()}
+        if not automatic
+        else "auto",
         "stabilized": bool(stab.enabled),
         "stabilization_precision_px": stab.precision_px,
         "shake_px": stab.shake[:, :2].tolist() if stab.enabled else None,
         "frames_tip": int(tracks["tip"].valid.sum()),
         "frames_ring": int(ring.valid.sum()) if ring is not None else 0,
-        "ring_residual_px_median": float(np.nanmedian(ring_resid)) if np.any(np.isfinite(ring_resid)) else None,
+        "ring_residual_px_median": float(np.nanmedian(ring_resid))
+        if np.any(np.isfinite(ring_resid))
+        else None,
         # Each frame's markers are averaged over the shutter time: the fit models that when known.
         "exposure_s": exposure_s,
     }
     return Observations(
-        t=np.asarray(times, float), alpha=alpha, beta=beta, gamma=gamma,
-        valid_alpha=hit.copy(), valid_beta=hit.copy(), valid_gamma=gamma_ok,
+        t=np.asarray(times, float),
+        alpha=alpha,
+        beta=beta,
+        gamma=gamma,
+        valid_alpha=hit.copy(),
+        valid_beta=hit.copy(),
+        valid_gamma=gamma_ok,
         markers={name: tr.xy for name, tr in tracks.items()},
-        view=calibration.view, metadata=metadata,
+        view=calibration.view,
+        metadata=metadata,
     )

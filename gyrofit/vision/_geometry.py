@@ -47,7 +47,9 @@ def undistorted(camera, uv: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"
     uv = np.asarray(uv, float).reshape(-1, 2)
     dist = np.asarray(camera.dist, float)
     if np.any(dist != 0):
-        pts = cv2.undistortPoints(uv.reshape(-1, 1, 2), np.asarray(camera.K, float), dist).reshape(-1, 2)
+        pts = cv2.undistortPoints(uv.reshape(-1, 1, 2), np.asarray(camera.K, float), dist).reshape(
+            -1, 2
+        )
         return pts
     K = np.asarray(camera.K, float)
     y = (uv[:, 1] - K[1, 2]) / K[1, 1]
@@ -155,11 +157,17 @@ def _branch_path(cands, valid, spin: int, spin_weight: float = 1.0, upright_deg:
     d_beta = np.abs(beta[1:, None, :] - beta[:-1, :, None])
     beta_unit = max(float(np.median(d_beta.reshape(m - 1, 4).min(axis=1) / dt)), 1e-4)
     per = dt[:, None, None]
-    pair = ((steps / (step_unit * per)) ** 2 + spin_weight * (against / (step_unit * per)) ** 2
-            + (d_beta / (beta_unit * per)) ** 2 / 16.0)
+    pair = (
+        (steps / (step_unit * per)) ** 2
+        + spin_weight * (against / (step_unit * per)) ** 2
+        + (d_beta / (beta_unit * per)) ** 2 / 16.0
+    )
     if m >= 3:
         ratio = (dt[1:] / dt[:-1])[:, None, None, None, None]
-        pred = c[1:-1, None, :, None, :] + (c[1:-1, None, :, None, :] - c[:-2, :, None, None, :]) * ratio
+        pred = (
+            c[1:-1, None, :, None, :]
+            + (c[1:-1, None, :, None, :] - c[:-2, :, None, None, :]) * ratio
+        )
         bend = np.linalg.norm(c[2:, None, None, :, :] - pred, axis=4)  # (m-2, i, j, l)
         bend_unit = max(float(np.median(bend.reshape(m - 2, 8).min(axis=1) / dt[1:] ** 2)), 1e-5)
         bend_cost = (bend / (bend_unit * dt[1:, None, None, None] ** 2)) ** 2
@@ -171,9 +179,9 @@ def _branch_path(cands, valid, spin: int, spin_weight: float = 1.0, upright_deg:
         back = np.argmin(total, axis=0)  # best i for each (j, l)
         cost = np.take_along_axis(total, back[None], axis=0)[0]
         backs.append(back)
-    j, l = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    best = float(cost[j, l])
-    choice[-1], choice[-2] = l, j
+    j, last = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    best = float(cost[j, last])
+    choice[-1], choice[-2] = last, j
     for k in range(m - 1, 1, -1):
         i = backs[k - 2][choice[k - 1], choice[k]]
         choice[k - 2] = i
@@ -204,7 +212,9 @@ def choose_branches(near, far, hit: Bool[np.ndarray, " n"], spin: int | None = N
     return out, int(spin)
 
 
-def unwrap_valid(angle: Float[np.ndarray, " n"], valid: Bool[np.ndarray, " n"]) -> Float[np.ndarray, " n"]:
+def unwrap_valid(
+    angle: Float[np.ndarray, " n"], valid: Bool[np.ndarray, " n"]
+) -> Float[np.ndarray, " n"]:
     """Unwrap an angle in time over the valid frames (NaN elsewhere); the first lies in (-pi, pi]."""
     out = np.full(len(angle), np.nan)
     idx = np.flatnonzero(valid)
@@ -222,7 +232,7 @@ def frame_axes(alpha, beta):
     return e1, e2, n
 
 
-def body_point(alpha, beta, gamma, r_body: Float[np.ndarray, "3"]) -> Float[np.ndarray, "n 3"]:
+def body_point(alpha, beta, gamma, r_body: Float[np.ndarray, 3]) -> Float[np.ndarray, "n 3"]:
     """World position of a frame-fixed point ``r_body`` ({3}) at Euler angles (a, b, g)."""
     e1, e2, n = frame_axes(alpha, beta)
     rho, phi0, z = np.hypot(r_body[0], r_body[1]), np.arctan2(r_body[1], r_body[0]), r_body[2]
@@ -230,8 +240,15 @@ def body_point(alpha, beta, gamma, r_body: Float[np.ndarray, "3"]) -> Float[np.n
     return z * n + rho * (np.cos(phase) * e1 + np.sin(phase) * e2)
 
 
-def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[np.ndarray, "3"],
-               valid: Bool[np.ndarray, " n"], max_residual_px: float = RING_MAX_RESIDUAL_PX):
+def ring_gamma(
+    camera,
+    uv: Float[np.ndarray, "n 2"],
+    alpha,
+    beta,
+    r_body: Float[np.ndarray, 3],
+    valid: Bool[np.ndarray, " n"],
+    max_residual_px: float = RING_MAX_RESIDUAL_PX,
+):
     """Gamma per frame from the ring marker's pixel, given alpha and beta.
 
     Arguments:
@@ -263,15 +280,20 @@ def ring_gamma(camera, uv: Float[np.ndarray, "n 2"], alpha, beta, r_body: Float[
     ranked = np.argsort(np.where(is_min, err, np.inf), axis=1)[:, :2]
     cands = grid[ranked]  # (m, 2)
     cands, cand_res = _refine_gamma(camera, uv[idx], a, b, cands, r_body)
-    cand_res = np.where(np.isfinite(np.take_along_axis(np.where(is_min, err, np.inf), ranked, axis=1)),
-                        cand_res, np.inf)
+    cand_res = np.where(
+        np.isfinite(np.take_along_axis(np.where(is_min, err, np.inf), ranked, axis=1)),
+        cand_res,
+        np.inf,
+    )
     # Each frame's two minima: the reprojection residual and a steady rate in time pick one, over
     # the whole recording at once. What runs at a steady rate is not gamma itself, which nutates
     # with alpha, but gamma + integral(cos(beta) d alpha), whose rate is the frame's axial spin
     # (constant without friction). In near edge-on views the two minima are mirror images running
     # at about -+ gamma_dot.
     a_unwrapped = np.unwrap(a)
-    axial = np.concatenate([[0.0], np.cumsum(np.diff(a_unwrapped) * np.cos(0.5 * (b[1:] + b[:-1])))])
+    axial = np.concatenate(
+        [[0.0], np.cumsum(np.diff(a_unwrapped) * np.cos(0.5 * (b[1:] + b[:-1])))]
+    )
     choice, rate = _constant_rate_path(cands + axial[:, None], cand_res, idx.astype(float))
     chosen = cands[np.arange(len(idx)), choice]
     res = cand_res[np.arange(len(idx)), choice]
@@ -322,7 +344,9 @@ def _constant_rate_path(cands, resid_px, t, resid_unit_px: float = 0.7):
     if m < 2:
         return np.argmin(unary, axis=1), np.zeros(0)
     dt = np.diff(np.asarray(t, float))
-    step = wrap(cands[1:, None, :] - cands[:-1, :, None])  # (m-1, i, j): candidate i at k-1 to j at k
+    step = wrap(
+        cands[1:, None, :] - cands[:-1, :, None]
+    )  # (m-1, i, j): candidate i at k-1 to j at k
     ok = usable[:-1, :, None] & usable[1:, None, :]
     rates = step / dt[:, None, None]
     # Sliding-window histograms of the per-frame rates, from cumulative counts over the pairs.

@@ -21,7 +21,8 @@ keeps NaN coordinates.
 from __future__ import annotations
 
 import dataclasses
-from typing import Mapping, NamedTuple, Sequence
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
 
 import cv2
 import equinox as eqx
@@ -60,17 +61,26 @@ class MarkerColor:
     def __post_init__(self):
         for bound, label in ((self.lower, "lower"), (self.upper, "upper")):
             if len(bound) != 3:
-                raise InputError(f"marker colour {self.name!r}: {label} bound needs h,s,v, got {bound!r}")
+                raise InputError(
+                    f"marker colour {self.name!r}: {label} bound needs h,s,v, got {bound!r}"
+                )
             h, s, v = bound
             if not (0 <= h <= 180 and 0 <= s <= 255 and 0 <= v <= 255):
-                raise InputError(f"marker colour {self.name!r}: {label} bound {bound!r} is outside "
-                                 "hue 0..180, saturation 0..255, value 0..255")
+                raise InputError(
+                    f"marker colour {self.name!r}: {label} bound {bound!r} is outside "
+                    "hue 0..180, saturation 0..255, value 0..255"
+                )
         if self.lower[1] > self.upper[1] or self.lower[2] > self.upper[2]:
-            raise InputError(f"marker colour {self.name!r}: saturation and value need lower <= upper, "
-                             f"got {self.lower!r} .. {self.upper!r}")
+            raise InputError(
+                f"marker colour {self.name!r}: saturation and value need lower <= upper, "
+                f"got {self.lower!r} .. {self.upper!r}"
+            )
         lo, hi = np.array(self.lower, np.uint8), np.array(self.upper, np.uint8)
         if self.lower[0] > self.upper[0]:  # hue wraps through 0: two boxes
-            boxes = ((lo, np.array([180, hi[1], hi[2]], np.uint8)), (np.array([0, lo[1], lo[2]], np.uint8), hi))
+            boxes = (
+                (lo, np.array([180, hi[1], hi[2]], np.uint8)),
+                (np.array([0, lo[1], lo[2]], np.uint8), hi),
+            )
         else:
             boxes = ((lo, hi),)
         object.__setattr__(self, "_boxes", boxes)
@@ -113,7 +123,9 @@ def parse_marker_hsv(text: str) -> MarkerColor:
     name = name.strip()
     fields = [f.strip() for f in rest.split(",")]
     if not sep or not name or len(fields) != 6:
-        raise InputError(f"marker HSV {text!r} is not NAME=h1,s1,v1,h2,s2,v2 (e.g. tip=138,100,50,162,255,255)")
+        raise InputError(
+            f"marker HSV {text!r} is not NAME=h1,s1,v1,h2,s2,v2 (e.g. tip=138,100,50,162,255,255)"
+        )
     try:
         values = [int(f) for f in fields]
     except ValueError:
@@ -126,7 +138,9 @@ def bgr_hue(bgr: Sequence[int]) -> int:
     return int(cv2.cvtColor(np.uint8([[list(bgr)]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
 
 
-def marker_color_from_bgr(name: str, bgr: Sequence[int], hue_tolerance: int = HUE_TOLERANCE) -> MarkerColor:
+def marker_color_from_bgr(
+    name: str, bgr: Sequence[int], hue_tolerance: int = HUE_TOLERANCE
+) -> MarkerColor:
     """An HSV box around a saturated BGR colour's hue.
 
     Raises:
@@ -134,14 +148,21 @@ def marker_color_from_bgr(name: str, bgr: Sequence[int], hue_tolerance: int = HU
     """
     hsv = cv2.cvtColor(np.uint8([[list(bgr)]]), cv2.COLOR_BGR2HSV)[0, 0]
     if hsv[1] < 1.5 * SATURATION_MIN:
-        raise InputError(f"marker {name!r}: colour {tuple(bgr)!r} is too grey to find by its hue "
-                         "(give --marker-hsv)")
+        raise InputError(
+            f"marker {name!r}: colour {tuple(bgr)!r} is too grey to find by its hue "
+            "(give --marker-hsv)"
+        )
     h = int(hsv[0])
-    return MarkerColor(name=name, lower=((h - hue_tolerance) % 180, SATURATION_MIN, VALUE_MIN),
-                       upper=((h + hue_tolerance) % 180, 255, 255))
+    return MarkerColor(
+        name=name,
+        lower=((h - hue_tolerance) % 180, SATURATION_MIN, VALUE_MIN),
+        upper=((h + hue_tolerance) % 180, 255, 255),
+    )
 
 
-def default_marker_colors(bgr_by_name: Mapping[str, Sequence[int]] | None = None) -> dict[str, MarkerColor]:
+def default_marker_colors(
+    bgr_by_name: Mapping[str, Sequence[int]] | None = None,
+) -> dict[str, MarkerColor]:
     """HSV boxes for the render's markers (tip magenta, ring green, rim yellow) or given colours."""
     from ..render import MARKER_COLORS
 
@@ -155,12 +176,14 @@ _DILATE = np.ones((5, 5), np.uint8)
 class Blob(NamedTuple):
     """A connected patch of a marker's colour: centroid ``(u, v)`` (sub-pixel), area, radius."""
 
-    centroid: Float[np.ndarray, "2"]
+    centroid: Float[np.ndarray, 2]
     area: float
     radius: float
 
 
-def find_blobs(hsv: np.ndarray, color: MarkerColor, offset=(0, 0), min_area: int = MIN_AREA_PX) -> list[Blob]:
+def find_blobs(
+    hsv: np.ndarray, color: MarkerColor, offset=(0, 0), min_area: int = MIN_AREA_PX
+) -> list[Blob]:
     """Blobs of one colour in an HSV image (or a window of one at ``offset`` = its top-left).
 
     Returns:
@@ -202,7 +225,9 @@ OUTLINE_MIN_CONTRAST = 15.0  # grey levels between a ball and its surroundings
 OUTLINE_SMOOTH_PX = 2.0
 
 
-def outline_centre(gray: np.ndarray, blob: Blob, away_from: Float[np.ndarray, "2"] | None) -> Float[np.ndarray, "2"] | None:
+def outline_centre(
+    gray: np.ndarray, blob: Blob, away_from: Float[np.ndarray, 2] | None
+) -> Float[np.ndarray, 2] | None:
     """The centre of a ball marker from its outline in the grey image (full resolution).
 
     Colour (chroma) is stored at half resolution by video codecs, so the ball's edge is sharper in
@@ -235,7 +260,9 @@ def outline_centre(gray: np.ndarray, blob: Blob, away_from: Float[np.ndarray, "2
     patch = cv2.GaussianBlur(gray[y0:y1, x0:x1].astype(np.float32), (0, 0), OUTLINE_SMOOTH_PX)
     xs = (cx - x0 + np.outer(np.cos(rad), r)).astype(np.float32)
     ys = (cy - y0 + np.outer(np.sin(rad), r)).astype(np.float32)
-    vals = cv2.remap(patch, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+    vals = cv2.remap(patch, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE).astype(
+        np.float64
+    )
     inner = np.median(vals[:, r < 0.6 * radius], axis=1)
     outer = np.median(vals[:, (r > 1.4 * radius) & (r < 1.9 * radius)], axis=1)
     contrast = inner - outer
@@ -291,12 +318,19 @@ class MarkerTracker:
     Call :meth:`update` with each frame in order.
     """
 
-    def __init__(self, color: MarkerColor, image_size: tuple[int, int], min_area: int = MIN_AREA_PX,
-                 outline_away_from=None):
+    def __init__(
+        self,
+        color: MarkerColor,
+        image_size: tuple[int, int],
+        min_area: int = MIN_AREA_PX,
+        outline_away_from=None,
+    ):
         self.color = color
         self.width, self.height = image_size
         self.min_area = min_area
-        self.outline_away_from = None if outline_away_from is None else np.asarray(outline_away_from, float)
+        self.outline_away_from = (
+            None if outline_away_from is None else np.asarray(outline_away_from, float)
+        )
         self.xy: list = []
         self.areas: list = []
         self.valid: list = []
@@ -317,7 +351,9 @@ class MarkerTracker:
         area = self._typical_area() or float(np.mean(self._recent_areas))
         r = np.sqrt(area / np.pi)
         if self._velocity is None:  # one sighting only: allow any plausible motion
-            return predicted, SEARCH_RADII * r + UNKNOWN_MOTION * np.hypot(self.width, self.height) * gap
+            return predicted, SEARCH_RADII * r + UNKNOWN_MOTION * np.hypot(
+                self.width, self.height
+            ) * gap
         gate = SEARCH_RADII * r + 0.5 * np.linalg.norm(self._velocity) * gap + 2.0 * gap
         return predicted, gate
 
@@ -325,7 +361,13 @@ class MarkerTracker:
         """True when frame ``k`` will be searched whole (no track to follow)."""
         return self._window(k)[0] is None
 
-    def update(self, k: int, image: np.ndarray, hsv: np.ndarray | None = None, gray: np.ndarray | None = None) -> None:
+    def update(
+        self,
+        k: int,
+        image: np.ndarray,
+        hsv: np.ndarray | None = None,
+        gray: np.ndarray | None = None,
+    ) -> None:
         """Find the marker in frame ``k`` (BGR ``image``; its HSV and grey versions if at hand)."""
         predicted, gate = self._window(k)
         if predicted is None:
@@ -339,7 +381,11 @@ class MarkerTracker:
             y1 = int(min(self.height, np.ceil(predicted[1] + half) + 1))
             blobs = []
             if x1 > x0 and y1 > y0:
-                window = hsv[y0:y1, x0:x1] if hsv is not None else cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+                window = (
+                    hsv[y0:y1, x0:x1]
+                    if hsv is not None
+                    else cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2HSV)
+                )
                 blobs = find_blobs(window, self.color, offset=(x0, y0), min_area=self.min_area)
         chosen = self._choose(blobs, predicted, gate)
         if chosen is None:
@@ -396,8 +442,13 @@ class MarkerTracker:
         return MarkerTrack(name=self.color.name, xy=xy, area=area, valid=valid)
 
 
-def reject_jumps(xy: Float[np.ndarray, "n 2"], valid: Bool[np.ndarray, " n"], area: Float[np.ndarray, " n"],
-                 half_window: int = 3, tolerance_radii: float = 1.5) -> Bool[np.ndarray, " n"]:
+def reject_jumps(
+    xy: Float[np.ndarray, "n 2"],
+    valid: Bool[np.ndarray, " n"],
+    area: Float[np.ndarray, " n"],
+    half_window: int = 3,
+    tolerance_radii: float = 1.5,
+) -> Bool[np.ndarray, " n"]:
     """Drop detections that jump off the smooth path their neighbours trace.
 
     Each valid point is compared with a quadratic in time fitted to the valid points within
@@ -428,8 +479,12 @@ def reject_jumps(xy: Float[np.ndarray, "n 2"], valid: Bool[np.ndarray, " n"], ar
     return keep
 
 
-def auto_marker_colors(samples: Sequence[np.ndarray], max_markers: int = 3, min_area: int = MIN_AREA_PX,
-                       max_area_fraction: float = 0.01) -> list[MarkerColor]:
+def auto_marker_colors(
+    samples: Sequence[np.ndarray],
+    max_markers: int = 3,
+    min_area: int = MIN_AREA_PX,
+    max_area_fraction: float = 0.01,
+) -> list[MarkerColor]:
     """Find the dominant saturated compact blobs in a few frames and one HSV range per hue.
 
     Saturated pixels (S >= 100, V >= 50) are histogrammed by hue; each histogram peak is a
@@ -471,8 +526,11 @@ def auto_marker_colors(samples: Sequence[np.ndarray], max_markers: int = 3, min_
     image_area = samples[0].shape[0] * samples[0].shape[1]
     scored = []
     for h in candidates:
-        color = MarkerColor(name=f"hue{h}", lower=((h - HUE_TOLERANCE) % 180, SATURATION_MIN, VALUE_MIN),
-                            upper=((h + HUE_TOLERANCE) % 180, 255, 255))
+        color = MarkerColor(
+            name=f"hue{h}",
+            lower=((h - HUE_TOLERANCE) % 180, SATURATION_MIN, VALUE_MIN),
+            upper=((h + HUE_TOLERANCE) % 180, 255, 255),
+        )
         hits = 0
         for hsv in hsvs:
             mask = color.mask(hsv)
@@ -490,7 +548,9 @@ def auto_marker_colors(samples: Sequence[np.ndarray], max_markers: int = 3, min_
         if hits >= max(1, int(np.ceil(0.6 * len(hsvs)))):
             scored.append((hits, h, color))
     if not scored:
-        raise InputError("found no marker: no small saturated blob of one colour in the sampled frames "
-                         "(give the marker colours with --marker-hsv)")
+        raise InputError(
+            "found no marker: no small saturated blob of one colour in the sampled frames "
+            "(give the marker colours with --marker-hsv)"
+        )
     scored.sort(key=lambda s: (-s[0], -smooth[s[1]]))
     return [c for _, _, c in scored[:max_markers]]

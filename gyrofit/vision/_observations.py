@@ -50,10 +50,14 @@ class Observations(eqx.Module):
         n = len(self.t)
         for name in ("alpha", "beta", "gamma", "valid_alpha", "valid_beta", "valid_gamma"):
             if len(getattr(self, name)) != n:
-                raise InputError(f"observations: {name} has {len(getattr(self, name))} entries, t has {n}")
+                raise InputError(
+                    f"observations: {name} has {len(getattr(self, name))} entries, t has {n}"
+                )
         for name, xy in self.markers.items():
             if np.shape(xy) != (n, 2):
-                raise InputError(f"observations: marker {name!r} pixels must be ({n}, 2), got {np.shape(xy)}")
+                raise InputError(
+                    f"observations: marker {name!r} pixels must be ({n}, 2), got {np.shape(xy)}"
+                )
 
     @property
     def n_frames(self) -> int:
@@ -73,7 +77,9 @@ class Observations(eqx.Module):
             "gamma": np.where(self.valid_gamma, self.gamma, np.nan),
             "valid": np.asarray(self.valid, bool),
         }
-        names = [n for n in ("tip", "ring") if n in self.markers] + sorted(n for n in self.markers if n not in ("tip", "ring"))
+        names = [n for n in ("tip", "ring") if n in self.markers] + sorted(
+            n for n in self.markers if n not in ("tip", "ring")
+        )
         for name in names:
             xy = np.asarray(self.markers[name], float)
             cols[f"{name}_x"], cols[f"{name}_y"] = xy[:, 0], xy[:, 1]
@@ -84,7 +90,7 @@ class Observations(eqx.Module):
         write_csv(path, self.columns(), float_format="%.10g")
 
     @classmethod
-    def from_csv(cls, path: str | os.PathLike, view: str = "custom") -> "Observations":
+    def from_csv(cls, path: str | os.PathLike, view: str = "custom") -> Observations:
         """Read observations written by :meth:`to_csv` (or any CSV with those columns).
 
         Raises:
@@ -104,13 +110,22 @@ class Observations(eqx.Module):
                 base = name[:-2]
                 markers[base] = np.stack([cols[name], cols[f"{base}_y"]], axis=1)
         return cls(
-            t=t, alpha=alpha, beta=beta, gamma=gamma,
-            valid_alpha=valid & np.isfinite(alpha), valid_beta=valid & np.isfinite(beta),
-            valid_gamma=np.isfinite(gamma), markers=markers, view=view, metadata={"source": str(path)},
+            t=t,
+            alpha=alpha,
+            beta=beta,
+            gamma=gamma,
+            valid_alpha=valid & np.isfinite(alpha),
+            valid_beta=valid & np.isfinite(beta),
+            valid_gamma=np.isfinite(gamma),
+            markers=markers,
+            view=view,
+            metadata={"source": str(path)},
         )
 
     def summary(self) -> str:
         """One line: frames, how many measured, the time span."""
         n = self.n_frames
-        return (f"{n} frames over {self.t[-1] - self.t[0]:.3g} s: alpha/beta in {int(self.valid.sum())}, "
-                f"gamma in {int(np.sum(self.valid_gamma))}")
+        return (
+            f"{n} frames over {self.t[-1] - self.t[0]:.3g} s: alpha/beta in {int(self.valid.sum())}, "
+            f"gamma in {int(np.sum(self.valid_gamma))}"
+        )

@@ -34,7 +34,9 @@ def check_overlay_path(path: str | os.PathLike) -> pathlib.Path:
     """Fail early on an overlay path that cannot be written or has an unknown suffix."""
     path = pathlib.Path(path)
     if path.suffix.lower() not in OVERLAY_SUFFIXES:
-        raise InputError(f"cannot write overlay {str(path)!r}: use .png (a summary figure) or .mp4/.avi (a video)")
+        raise InputError(
+            f"cannot write overlay {str(path)!r}: use .png (a summary figure) or .mp4/.avi (a video)"
+        )
     return check_writable(path)
 
 
@@ -53,7 +55,9 @@ def _frame_at(video: str | os.PathLike, index: int, fps: float | None) -> np.nda
     raise InputError(f"video {str(video)!r} has no frame {index}")
 
 
-def summary_figure(path: str | os.PathLike, video: str | os.PathLike, obs: Observations, fps: float | None = None) -> None:
+def summary_figure(
+    path: str | os.PathLike, video: str | os.PathLike, obs: Observations, fps: float | None = None
+) -> None:
     """Write the PNG summary (see the module docstring)."""
     import matplotlib
 
@@ -70,24 +74,50 @@ def summary_figure(path: str | os.PathLike, video: str | os.PathLike, obs: Obser
             continue
         pts = xy[np.all(np.isfinite(xy), axis=1)]
         if len(pts) >= 2:
-            cv2.polylines(img, [np.round(pts * 4).astype(np.int32)], False, color, 1, cv2.LINE_AA, shift=2)
+            cv2.polylines(
+                img, [np.round(pts * 4).astype(np.int32)], False, color, 1, cv2.LINE_AA, shift=2
+            )
         if np.all(np.isfinite(xy[index])):
-            cv2.circle(img, tuple(np.round(xy[index] * 4).astype(int)), 4 * 9, (255, 255, 255), 1, cv2.LINE_AA, shift=2)
+            cv2.circle(
+                img,
+                tuple(np.round(xy[index] * 4).astype(int)),
+                4 * 9,
+                (255, 255, 255),
+                1,
+                cv2.LINE_AA,
+                shift=2,
+            )
     pivot = _pivot(obs)
     if pivot is not None and np.all(np.isfinite(pivot)):
-        cv2.drawMarker(img, tuple(int(round(c)) for c in pivot), PIVOT_BGR, cv2.MARKER_CROSS, 16, 1, cv2.LINE_AA)
+        cv2.drawMarker(
+            img,
+            tuple(int(round(c)) for c in pivot),
+            PIVOT_BGR,
+            cv2.MARKER_CROSS,
+            16,
+            1,
+            cv2.LINE_AA,
+        )
 
     fig = plt.figure(figsize=(13, 6.2), dpi=100)
     grid = fig.add_gridspec(3, 2, width_ratios=[1.25, 1.0], hspace=0.35, wspace=0.22)
     ax_img = fig.add_subplot(grid[:, 0])
     ax_img.imshow(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-    ax_img.set_title(f"{pathlib.Path(video).name}: frame {index} (t = {obs.t[index]:.2f} s), "
-                     "traced tip (magenta) and ring (green), pivot +", fontsize=9)
+    ax_img.set_title(
+        f"{pathlib.Path(video).name}: frame {index} (t = {obs.t[index]:.2f} s), "
+        "traced tip (magenta) and ring (green), pivot +",
+        fontsize=9,
+    )
     ax_img.axis("off")
     t = obs.t
     missing = ~obs.valid
-    for row, (name, values, ok) in enumerate((("alpha", obs.alpha, obs.valid_alpha), ("beta", obs.beta, obs.valid_beta),
-                                              ("gamma", obs.gamma, obs.valid_gamma))):
+    for row, (name, values, ok) in enumerate(
+        (
+            ("alpha", obs.alpha, obs.valid_alpha),
+            ("beta", obs.beta, obs.valid_beta),
+            ("gamma", obs.gamma, obs.valid_gamma),
+        )
+    ):
         ax = fig.add_subplot(grid[row, 1])
         ax.plot(t, np.degrees(np.where(ok, values, np.nan)), lw=1.0, color="C0")
         bad = ~ok
@@ -100,8 +130,11 @@ def summary_figure(path: str | os.PathLike, video: str | os.PathLike, obs: Obser
         ax.grid(alpha=0.3)
         if row == 2:
             ax.set_xlabel("t (s)", fontsize=9)
-    fig.suptitle(f"gyrofit extract: {obs.summary()}; view {obs.view}, calibration "
-                 f"{obs.metadata.get('calibration', '?')}, {int(missing.sum())} frames without alpha/beta", fontsize=10)
+    fig.suptitle(
+        f"gyrofit extract: {obs.summary()}; view {obs.view}, calibration "
+        f"{obs.metadata.get('calibration', '?')}, {int(missing.sum())} frames without alpha/beta",
+        fontsize=10,
+    )
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
@@ -124,16 +157,38 @@ def _strip_chart(width: int, height: int, t, alpha):
         breaks = np.flatnonzero(np.diff(idx) > 1) + 1
         for seg in np.split(np.arange(len(idx)), breaks):
             if len(seg) >= 2:
-                cv2.polylines(chart, [np.round(pts[seg] * 4).astype(np.int32)], False, (255, 200, 80), 1, cv2.LINE_AA, shift=2)
-        cv2.putText(chart, f"alpha {lo:.0f}..{hi:.0f} deg", (10, 12), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (230, 230, 230), 1, cv2.LINE_AA)
+                cv2.polylines(
+                    chart,
+                    [np.round(pts[seg] * 4).astype(np.int32)],
+                    False,
+                    (255, 200, 80),
+                    1,
+                    cv2.LINE_AA,
+                    shift=2,
+                )
+        cv2.putText(
+            chart,
+            f"alpha {lo:.0f}..{hi:.0f} deg",
+            (10, 12),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.38,
+            (230, 230, 230),
+            1,
+            cv2.LINE_AA,
+        )
     for k in np.flatnonzero(~ok):
         x = int(round(x_of(t[k])))
         cv2.line(chart, (x, height - 4), (x, height - 1), MISS_BGR, 1)
     return chart, x_of
 
 
-def overlay_video(path: str | os.PathLike, video: str | os.PathLike, obs: Observations, fps: float | None = None,
-                  progress: bool = False) -> None:
+def overlay_video(
+    path: str | os.PathLike,
+    video: str | os.PathLike,
+    obs: Observations,
+    fps: float | None = None,
+    progress: bool = False,
+) -> None:
     """Write the annotated video (see the module docstring)."""
     path = pathlib.Path(path)
     reader = VideoReader(video, fps)
@@ -144,27 +199,61 @@ def overlay_video(path: str | os.PathLike, video: str | os.PathLike, obs: Observ
     tip, ring = obs.markers.get("tip"), obs.markers.get("ring")
     scale = max(0.35, width / 1100)
     fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() == ".mp4" else "MJPG"))
-    bar = tqdm(total=obs.n_frames, unit="frame", desc="overlay", disable=None if progress else True, leave=False)
+    bar = tqdm(
+        total=obs.n_frames,
+        unit="frame",
+        desc="overlay",
+        disable=None if progress else True,
+        leave=False,
+    )
     with atomic_path(path) as tmp:
-        writer = cv2.VideoWriter(str(tmp), cv2.CAP_FFMPEG, fourcc, float(reader.info.fps), (width, height + chart_h))
+        writer = cv2.VideoWriter(
+            str(tmp), cv2.CAP_FFMPEG, fourcc, float(reader.info.fps), (width, height + chart_h)
+        )
         if not writer.isOpened():
             raise InputError(f"OpenCV cannot open a video writer for {str(path)!r}")
         try:
-            for k, t, frame in reader.frames():
+            for k, _, frame in reader.frames():
                 if k >= obs.n_frames:
-                    raise InputError(f"video {str(video)!r} has more frames than the observations ({obs.n_frames})")
+                    raise InputError(
+                        f"video {str(video)!r} has more frames than the observations ({obs.n_frames})"
+                    )
                 img = frame.copy()
                 if tip is not None:
                     lo = max(0, k - TRAIL_FRAMES)
-                    trail = tip[lo:k + 1]
+                    trail = tip[lo : k + 1]
                     trail = trail[np.all(np.isfinite(trail), axis=1)]
                     if len(trail) >= 2:
-                        cv2.polylines(img, [np.round(trail * 4).astype(np.int32)], False, TIP_BGR, 1, cv2.LINE_AA, shift=2)
+                        cv2.polylines(
+                            img,
+                            [np.round(trail * 4).astype(np.int32)],
+                            False,
+                            TIP_BGR,
+                            1,
+                            cv2.LINE_AA,
+                            shift=2,
+                        )
                 for xy, r in ((tip, 16), (ring, 12)):
                     if xy is not None and np.all(np.isfinite(xy[k])):
-                        cv2.circle(img, tuple(np.round(xy[k] * 4).astype(int)), 4 * r, (255, 255, 255), 1, cv2.LINE_AA, shift=2)
+                        cv2.circle(
+                            img,
+                            tuple(np.round(xy[k] * 4).astype(int)),
+                            4 * r,
+                            (255, 255, 255),
+                            1,
+                            cv2.LINE_AA,
+                            shift=2,
+                        )
                 if pivot is not None:
-                    cv2.drawMarker(img, tuple(int(round(c)) for c in pivot), PIVOT_BGR, cv2.MARKER_CROSS, 14, 1, cv2.LINE_AA)
+                    cv2.drawMarker(
+                        img,
+                        tuple(int(round(c)) for c in pivot),
+                        PIVOT_BGR,
+                        cv2.MARKER_CROSS,
+                        14,
+                        1,
+                        cv2.LINE_AA,
+                    )
                 if obs.valid[k]:
                     text = f"t={obs.t[k]:.3f}s  alpha={np.degrees(obs.alpha[k]):.1f}  beta={np.degrees(obs.beta[k]):.2f}"
                     if obs.valid_gamma[k]:
@@ -173,10 +262,19 @@ def overlay_video(path: str | os.PathLike, video: str | os.PathLike, obs: Observ
                 else:
                     text, color = f"t={obs.t[k]:.3f}s  tip not found: frame invalid", MISS_BGR
                     if tip is not None and k > 0 and np.all(np.isfinite(tip[k - 1])):
-                        cv2.drawMarker(img, tuple(int(round(c)) for c in tip[k - 1]), MISS_BGR, cv2.MARKER_TILTED_CROSS, 16, 2)
+                        cv2.drawMarker(
+                            img,
+                            tuple(int(round(c)) for c in tip[k - 1]),
+                            MISS_BGR,
+                            cv2.MARKER_TILTED_CROSS,
+                            16,
+                            2,
+                        )
                 (tw, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, 1)
                 cv2.rectangle(img, (0, 0), (tw + 16, th + 14), (25, 25, 25), -1)
-                cv2.putText(img, text, (8, th + 7), cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA)
+                cv2.putText(
+                    img, text, (8, th + 7), cv2.FONT_HERSHEY_SIMPLEX, scale, color, 1, cv2.LINE_AA
+                )
                 strip = chart.copy()
                 x = int(round(x_of(obs.t[k])))
                 cv2.line(strip, (x, 0), (x, chart_h - 1), (255, 255, 255), 1)
@@ -187,8 +285,14 @@ def overlay_video(path: str | os.PathLike, video: str | os.PathLike, obs: Observ
             bar.close()
 
 
-def write_overlay(path: str | os.PathLike, video: str | os.PathLike, obs: Observations, *, fps: float | None = None,
-                  progress: bool = False) -> None:
+def write_overlay(
+    path: str | os.PathLike,
+    video: str | os.PathLike,
+    obs: Observations,
+    *,
+    fps: float | None = None,
+    progress: bool = False,
+) -> None:
     """Write a diagnostic overlay: ``.png`` summary figure or ``.mp4``/``.avi`` annotated video.
 
     Arguments:

@@ -63,7 +63,9 @@ class MotionMask:
             self.low = cv2.erode(small, np.ones((3, 3), np.uint8))
             self.high = cv2.dilate(small, np.ones((3, 3), np.uint8))
             return
-        drift = float(np.median((small - self.first)[::2, ::2]))  # auto-exposure drift is not motion
+        drift = float(
+            np.median((small - self.first)[::2, ::2])
+        )  # auto-exposure drift is not motion
         if self.frames == 2:
             mad = float(np.median(np.abs(small - self.first - drift)[::2, ::2]))
             self.threshold = max(MOTION_THRESHOLD, 5.0 * 1.4826 * mad)
@@ -72,33 +74,53 @@ class MotionMask:
         low, high = cv2.erode(shifted, kernel), cv2.dilate(shifted, kernel)
         # Changed both ways: this frame outside the first's local range, or the first outside this
         # frame's (an edge of the first frame that moved away).
-        self.count += ((shifted < self.low - self.threshold) | (shifted > self.high + self.threshold)
-                       | (self.first < low - self.threshold) | (self.first > high + self.threshold))
+        self.count += (
+            (shifted < self.low - self.threshold)
+            | (shifted > self.high + self.threshold)
+            | (self.first < low - self.threshold)
+            | (self.first > high + self.threshold)
+        )
 
     def moving(self, dilate_px: int = 10) -> Bool[np.ndarray, "h w"]:
         """Full-resolution mask of the pixels that moved, dilated by about ``dilate_px``."""
         small = (self.count >= max(1, MOTION_FRACTION * self.frames)).astype(np.uint8)
         r = max(1, int(round(dilate_px / MOTION_SCALE)))
-        small = cv2.dilate(small, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+        small = cv2.dilate(
+            small, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        )
         return cv2.resize(small, self.full, interpolation=cv2.INTER_NEAREST).astype(bool)
 
 
-def rigid_warp(points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, "3"], center) -> Float[np.ndarray, "n 2"]:
+def rigid_warp(
+    points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, 3], center
+) -> Float[np.ndarray, "n 2"]:
     """``c + A(theta) (p - c) + d`` for ``shake = (dx, dy, theta)`` (theta in radians, image axes)."""
     dx, dy, theta = shake
     c, s = np.cos(theta), np.sin(theta)
     rel = np.asarray(points, float) - center
-    return np.stack([c * rel[..., 0] - s * rel[..., 1] + center[0] + dx,
-                     s * rel[..., 0] + c * rel[..., 1] + center[1] + dy], axis=-1)
+    return np.stack(
+        [
+            c * rel[..., 0] - s * rel[..., 1] + center[0] + dx,
+            s * rel[..., 0] + c * rel[..., 1] + center[1] + dy,
+        ],
+        axis=-1,
+    )
 
 
-def rigid_unwarp(points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, "3"], center) -> Float[np.ndarray, "n 2"]:
+def rigid_unwarp(
+    points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, 3], center
+) -> Float[np.ndarray, "n 2"]:
     """The inverse of :func:`rigid_warp`."""
     dx, dy, theta = shake
     c, s = np.cos(theta), np.sin(theta)
     rel = np.asarray(points, float) - center - np.array([dx, dy])
-    return np.stack([c * rel[..., 0] + s * rel[..., 1] + center[0],
-                     -s * rel[..., 0] + c * rel[..., 1] + center[1]], axis=-1)
+    return np.stack(
+        [
+            c * rel[..., 0] + s * rel[..., 1] + center[0],
+            -s * rel[..., 0] + c * rel[..., 1] + center[1],
+        ],
+        axis=-1,
+    )
 
 
 def prepare_gray(frame: np.ndarray) -> np.ndarray:
@@ -144,7 +166,12 @@ class BackgroundRegistration:
         mag = np.hypot(gx, gy)
         border = 4
         usable = static.copy()
-        usable[:border], usable[-border:], usable[:, :border], usable[:, -border:] = False, False, False, False
+        usable[:border], usable[-border:], usable[:, :border], usable[:, -border:] = (
+            False,
+            False,
+            False,
+            False,
+        )
         vals = mag[usable]
         self.n_static = int(usable.sum())
         if vals.size == 0:
@@ -154,7 +181,9 @@ class BackgroundRegistration:
         typical = float(np.median(vals))
         threshold = max(0.5, GRADIENT_OVER_TYPICAL * typical, float(np.percentile(vals, 50)))
         if np.count_nonzero(vals >= threshold) < MIN_POINTS:
-            threshold = max(0.5, float(np.percentile(vals, 100.0 * (1 - MIN_POINTS / max(vals.size, 1)))))
+            threshold = max(
+                0.5, float(np.percentile(vals, 100.0 * (1 - MIN_POINTS / max(vals.size, 1))))
+            )
         ys, xs = np.nonzero(usable & (mag >= threshold))
         if xs.size > MAX_POINTS:
             pick = np.random.default_rng(seed).choice(xs.size, MAX_POINTS, replace=False)
@@ -164,7 +193,9 @@ class BackgroundRegistration:
         rx, ry = gx[ys, xs].astype(np.float64), gy[ys, xs].astype(np.float64)
         rel = self.points - self.center
         self._rel = rel
-        self.J = np.stack([rx, ry, -rx * rel[:, 1] + ry * rel[:, 0], -self.ref_values, -np.ones_like(rx)], axis=1)
+        self.J = np.stack(
+            [rx, ry, -rx * rel[:, 1] + ry * rel[:, 0], -self.ref_values, -np.ones_like(rx)], axis=1
+        )
         H = self.J.T @ self.J
         self.ok = xs.size >= 50 and np.linalg.cond(H) < 1e14
         if not self.ok:
@@ -175,7 +206,7 @@ class BackgroundRegistration:
         self._mapx = np.empty((1, len(xs)), np.float32)
         self._mapy = np.empty((1, len(xs)), np.float32)
 
-    def register(self, frame: np.ndarray, initial: Float[np.ndarray, "3"] | None = None):
+    def register(self, frame: np.ndarray, initial: Float[np.ndarray, 3] | None = None):
         """Estimate the frame's motion against the reference.
 
         Returns:
@@ -191,11 +222,17 @@ class BackgroundRegistration:
             c, s = np.cos(q[2]), np.sin(q[2])
             np.add(c * px - s * py, self.center[0] + q[0], out=self._mapx[0], casting="unsafe")
             np.add(s * px + c * py, self.center[1] + q[1], out=self._mapy[0], casting="unsafe")
-            sampled = cv2.remap(gray, self._mapx, self._mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+            sampled = cv2.remap(
+                gray, self._mapx, self._mapy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+            )[0]
             r = sampled.astype(np.float64) - (1.0 + q[3]) * self.ref_values - q[4]
             step = -self.H_inv @ (self.J.T @ r)
             q += step
-            if abs(step[0]) < CONVERGED_PX and abs(step[1]) < CONVERGED_PX and abs(step[2]) * 300 < CONVERGED_PX:
+            if (
+                abs(step[0]) < CONVERGED_PX
+                and abs(step[1]) < CONVERGED_PX
+                and abs(step[2]) * 300 < CONVERGED_PX
+            ):
                 break
         if not np.all(np.isfinite(q)) or np.hypot(q[0], q[1]) > 50:
             return np.full(3, np.nan), np.nan
@@ -215,7 +252,7 @@ class Stabilization(eqx.Module):
     """
 
     shake: Float[np.ndarray, "n 3"]
-    center: Float[np.ndarray, "2"]
+    center: Float[np.ndarray, 2]
     registered: Bool[np.ndarray, " n"]
     enabled: bool = eqx.field(static=True)
     precision_px: float = eqx.field(static=True)
@@ -231,15 +268,30 @@ class Stabilization(eqx.Module):
 
 
 def no_stabilization(n: int, width: int, height: int) -> Stabilization:
-    return Stabilization(shake=np.zeros((n, 3)), center=np.array([(width - 1) / 2, (height - 1) / 2]),
-                         registered=np.zeros(n, bool), enabled=False, precision_px=float("nan"))
+    return Stabilization(
+        shake=np.zeros((n, 3)),
+        center=np.array([(width - 1) / 2, (height - 1) / 2]),
+        registered=np.zeros(n, bool),
+        enabled=False,
+        precision_px=float("nan"),
+    )
 
 
-def relative_to_mean(raw: Float[np.ndarray, "n 3"], ok: Bool[np.ndarray, " n"], center, residual_std: float,
-                     unit_std: Float[np.ndarray, "3"]) -> Stabilization:
+def relative_to_mean(
+    raw: Float[np.ndarray, "n 3"],
+    ok: Bool[np.ndarray, " n"],
+    center,
+    residual_std: float,
+    unit_std: Float[np.ndarray, 3],
+) -> Stabilization:
     """Re-express per-frame motions (against a reference frame) against the mean camera."""
     mean = np.mean(raw[ok], axis=0)
     shake = np.where(ok[:, None], raw - mean, 0.0)
     precision = float(residual_std * np.hypot(unit_std[0], unit_std[1]) / np.sqrt(2))
-    return Stabilization(shake=shake, center=np.asarray(center, float), registered=ok.copy(), enabled=True,
-                         precision_px=precision)
+    return Stabilization(
+        shake=shake,
+        center=np.asarray(center, float),
+        registered=ok.copy(),
+        enabled=True,
+        precision_px=precision,
+    )

@@ -16,7 +16,7 @@ import contextlib
 import math
 import os
 import pathlib
-from typing import Iterator
+from collections.abc import Iterator
 
 import cv2
 import equinox as eqx
@@ -122,19 +122,27 @@ def probe_video(path: str | os.PathLike, fps: float | None = None) -> VideoInfo:
     if path.is_dir():
         files = _frame_files(path)
         if not files:
-            raise InputError(f"cannot read video {str(path)!r}: the folder holds no frame images (zero frames)")
+            raise InputError(
+                f"cannot read video {str(path)!r}: the folder holds no frame images (zero frames)"
+            )
         first = cv2.imread(str(files[0]), cv2.IMREAD_COLOR)
         if first is None:
-            raise InputError(f"cannot read video {str(path)!r}: {files[0].name!r} is not an image OpenCV reads")
+            raise InputError(
+                f"cannot read video {str(path)!r}: {files[0].name!r} is not an image OpenCV reads"
+            )
         if fps is None:
             raise InputError(
                 f"video {str(path)!r} has no frame rate (a folder of frames); give the frame rate "
                 "(--fps) or keep its sidecar JSON beside it"
             )
-        return VideoInfo(str(path), int(first.shape[1]), int(first.shape[0]), float(fps), len(files), "frames")
+        return VideoInfo(
+            str(path), int(first.shape[1]), int(first.shape[0]), float(fps), len(files), "frames"
+        )
     if path.suffix.lower() in IMAGE_SUFFIXES:
-        raise InputError(f"cannot read video {str(path)!r}: it is a single image, not a video "
-                         "(give a video file or a folder of frames)")
+        raise InputError(
+            f"cannot read video {str(path)!r}: it is a single image, not a video "
+            "(give a video file or a folder of frames)"
+        )
     if path.stat().st_size == 0:
         raise InputError(f"cannot read video {str(path)!r}: the file is empty")
     cap = _open_capture(path)
@@ -156,7 +164,9 @@ def probe_video(path: str | os.PathLike, fps: float | None = None) -> VideoInfo:
             )
         fps = container_fps
     if width <= 0 or height <= 0:
-        raise InputError(f"cannot read video {str(path)!r}: OpenCV reports a {width}x{height} frame size")
+        raise InputError(
+            f"cannot read video {str(path)!r}: OpenCV reports a {width}x{height} frame size"
+        )
     return VideoInfo(str(path), width, height, float(fps), n_frames, "video")
 
 
@@ -214,21 +224,31 @@ class VideoReader:
 
     def _check_frame(self, k: int, frame: np.ndarray) -> None:
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-            raise InputError(f"video {self.path!r}: frame {k} is {frame.shape} {frame.dtype}, expected colour uint8")
+            raise InputError(
+                f"video {self.path!r}: frame {k} is {frame.shape} {frame.dtype}, expected colour uint8"
+            )
         if frame.shape[:2] != (self.info.height, self.info.width):
-            raise InputError(f"video {self.path!r}: frame {k} is {frame.shape[1]}x{frame.shape[0]}, "
-                             f"the video is {self.info.width}x{self.info.height}")
+            raise InputError(
+                f"video {self.path!r}: frame {k} is {frame.shape[1]}x{frame.shape[0]}, "
+                f"the video is {self.info.width}x{self.info.height}"
+            )
 
     def _finish(self, count: int, stamps: Float[np.ndarray, " n"]) -> None:
         if count == 0:
-            raise InputError(f"cannot read video {self.path!r}: no frame decodes (zero frames, or a corrupt file)")
+            raise InputError(
+                f"cannot read video {self.path!r}: no frame decodes (zero frames, or a corrupt file)"
+            )
         promised = self.info.n_frames
         if promised > 0 and count < promised - FRAME_COUNT_SLACK:
-            raise InputError(f"video {self.path!r} is truncated or corrupt: only {count} of its "
-                             f"{promised} frames decode")
+            raise InputError(
+                f"video {self.path!r} is truncated or corrupt: only {count} of its "
+                f"{promised} frames decode"
+            )
         if self.times is not None and len(self.times) != count:
-            raise InputError(f"video {self.path!r} changed while being read ({count} frames now, "
-                             f"{len(self.times)} before)")
+            raise InputError(
+                f"video {self.path!r} changed while being read ({count} frames now, "
+                f"{len(self.times)} before)"
+            )
         self.times = frame_times(stamps, self.info.fps, use_stamps=not self._fps_given)
 
     def _folder_frames(self, stride: int):
@@ -238,7 +258,9 @@ class VideoReader:
                 continue
             frame = cv2.imread(str(name), cv2.IMREAD_COLOR)
             if frame is None:
-                raise InputError(f"video {self.path!r}: {name.name!r} is not an image OpenCV reads (corrupt frame)")
+                raise InputError(
+                    f"video {self.path!r}: {name.name!r} is not an image OpenCV reads (corrupt frame)"
+                )
             self._check_frame(k, frame)
             yield k, k / self.info.fps, frame
         self.times = np.arange(len(files)) / self.info.fps
@@ -251,7 +273,9 @@ class VideoReader:
         return self.times
 
 
-def frame_times(stamps: Float[np.ndarray, " n"], fps: float, use_stamps: bool = True) -> Float[np.ndarray, " n"]:
+def frame_times(
+    stamps: Float[np.ndarray, " n"], fps: float, use_stamps: bool = True
+) -> Float[np.ndarray, " n"]:
     """Frame times from the container's per-frame timestamps, or ``k / fps``.
 
     Arguments:
