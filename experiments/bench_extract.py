@@ -112,12 +112,14 @@ def main() -> None:
             )
         all_fps.append(ext)
         print(
-            f"{name:22s} {info.width:4d}x{info.height:<4d} {dec:8.0f} {nai:8.0f} {ext:8.0f} {nos:9.0f} {auto:8.0f}"
+            f"{name:22s} {info.width:4d}x{info.height:<4d} {dec:8.0f} {nai:8.0f} {ext:8.0f} "
+            f"{nos:9.0f} {auto:8.0f}"
             f"   {ext / dec:14.2f}  {ext / nai:13.2f}"
         )
     worst = min(all_fps)
     print(
-        f"\nslowest full extraction: {worst:.0f} frames/s ({'meets' if worst >= 200 else 'misses'} the 200 frames/s goal)"
+        f"\nslowest full extraction: {worst:.0f} frames/s "
+        f"({'meets' if worst >= 200 else 'misses'} the 200 frames/s goal)"
     )
 
 

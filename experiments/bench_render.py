@@ -103,7 +103,8 @@ def main() -> None:
     prep = time.perf_counter() - start
     seconds = time_frames(rec, args.recording_frames)
     print(
-        f"{f'recording iso ({rec.n_subframes} sub-frames)':<34} {1e3 * seconds:>9.1f} {1 / seconds:>9.2f}"
+        f"{f'recording iso ({rec.n_subframes} sub-frames)':<34} {1e3 * seconds:>9.1f} "
+        f"{1 / seconds:>9.2f}"
     )
     print(
         f"  (recording set-up, one simulation over all sub-frame times incl. compile: {prep:.1f} s)"

@@ -1,4 +1,5 @@
-"""Benchmark: gyrofit.simulate against SciPy DOP853 (NumPy right-hand side) and MuJoCo, at matched accuracy.
+"""Benchmark: gyrofit.simulate against SciPy DOP853 (NumPy right-hand side) and MuJoCo, at \
+matched accuracy.
 
 One run, same machine, same problem: the study's ccw_iso row, 7 s, outputs every 0.03 s. Accuracy is
 chart-free: the largest rotation angle between a run's frame orientation and a tight reference
@@ -123,6 +124,8 @@ def mujoco_model(params):
 
     I_f, I_r = np.asarray(params.I_frame), np.asarray(params.I_rotor)
     L = float(params.L)
+    diag_f = f"{I_f[0]} {I_f[1]} {I_f[2]}"
+    diag_r = f"{I_r[0]} {I_r[1]} {I_r[2]}"
     xml = f"""
     <mujoco>
       <option gravity="0 0 {-float(params.g)}" integrator="RK4" timestep="1e-4">
@@ -131,10 +134,10 @@ def mujoco_model(params):
       <worldbody>
         <body name="frame">
           <joint name="pivot" type="ball" pos="0 0 0" damping="0"/>
-          <inertial pos="0 0 {L}" mass="{float(params.m_frame)}" diaginertia="{I_f[0]} {I_f[1]} {I_f[2]}"/>
+          <inertial pos="0 0 {L}" mass="{float(params.m_frame)}" diaginertia="{diag_f}"/>
           <body name="rotor" pos="0 0 {L}">
             <joint name="bearing" type="hinge" axis="0 0 1" damping="0"/>
-            <inertial pos="0 0 0" mass="{float(params.m_rotor)}" diaginertia="{I_r[0]} {I_r[1]} {I_r[2]}"/>
+            <inertial pos="0 0 0" mass="{float(params.m_rotor)}" diaginertia="{diag_r}"/>
           </body>
         </body>
       </worldbody>

@@ -194,9 +194,9 @@ def main():
     gyro_s = result.elapsed_s
     rate = grid.size / gyro_s
     print(
-        f"gyrofit.sweep: {grid.size} trajectories in {gyro_s:.1f} s = {rate:.0f} traj/s after compile "
-        f"(warm-up with compile {compile_s:.1f} s; chunk {chunk}); {int(result.fell.sum())} fell; "
-        f"{before} before, {load()} after"
+        f"gyrofit.sweep: {grid.size} trajectories in {gyro_s:.1f} s = {rate:.0f} traj/s "
+        f"after compile (warm-up with compile {compile_s:.1f} s; chunk {chunk}); "
+        f"{int(result.fell.sum())} fell; {before} before, {load()} after"
     )
     if result.analytic is not None:
         agree = float(np.mean(result.analytic["fell"] == result.fell))

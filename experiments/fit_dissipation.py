@@ -1,4 +1,5 @@
-"""Experiment: estimate bearing friction from a long video where precession speeds up as the rotor slows.
+"""Experiment: estimate bearing friction from a long video where precession speeds up as the \
+rotor slows.
 
 The study names friction as its main discrepancy, growing with time. Bearing friction alone only
 moves spin from the rotor to the frame (the axial momentum is conserved, so the precession keeps
@@ -91,7 +92,8 @@ def main():
     for name, truth in (("bearing_damping", BEARING_DAMPING), ("pivot_damping", PIVOT_DAMPING)):
         fitted = report["with_friction"]["fitted"][name]
         print(
-            f"{name}: fitted {fitted:.3g} N m s, truth {truth:.3g} ({100 * (fitted / truth - 1):+.1f}%)"
+            f"{name}: fitted {fitted:.3g} N m s, truth {truth:.3g} "
+            f"({100 * (fitted / truth - 1):+.1f}%)"
         )
 
 

@@ -193,7 +193,8 @@ def conventions(params) -> dict:
 
 
 def bearing_friction(params) -> dict:
-    """Frame spin under bearing friction when it starts against the rotor (ccw_top, gamma_dot -4)."""
+    """Frame spin under bearing friction when it starts against the rotor
+    (ccw_top, gamma_dot -4)."""
     damping = 1e-6  # N m s: the rotor's spin-down time I_rotor_zz / c is then ~28 s
     rubbing = params.replace(bearing_damping=damping)
     x0 = gyrofit.preset("ccw_top").at[6].set(-4.0)
@@ -224,10 +225,12 @@ def summary_text(c5, c6, conv, fric) -> str:
         "",
         "## Constraint (5): |delta_dot| > 100 rad/s",
         "",
-        "Least |delta_dot| that keeps the toy up for 7 s (sweeps 5 rad/s apart; analytic: the heavy",
+        "Least |delta_dot| that keeps the toy up for 7 s (sweeps 5 rad/s apart; "
+        "analytic: the heavy",
         "top with the frame's xx/yy moments averaged):",
         "",
-        "| beta0 (deg) | fall past 60 deg: ccw / cw | analytic | past horizontal: ccw / cw | analytic |",
+        "| beta0 (deg) | fall past 60 deg: ccw / cw | analytic | "
+        "past horizontal: ccw / cw | analytic |",
         "|---|---|---|---|---|",
     ]
     for a, b in zip(r60, r90):
@@ -242,53 +245,73 @@ def summary_text(c5, c6, conv, fric) -> str:
         f"{c5['maxwell_klein_ccw']:.0f} / {c5['maxwell_klein_cw']:.0f} rad/s.",
         "",
         "**Physical, but not at 100 and not a fixed number.** A spin threshold is gyroscopic",
-        "stabilisation itself (the lower turning point of the tilt moves past the fall angle below it).",
+        "stabilisation itself (the lower turning point of the tilt moves past the fall angle "
+        "below it).",
         f"For the study's beta0 = 4 deg the toy stays above 60 deg only for |delta_dot| >= "
-        f"{at4['least_ccw_spin']:.0f} (ccw) / {abs(at4['least_cw_spin']):.0f} (cw) rad/s, and keeps its "
-        f"axis above the horizontal for >= {at4h['least_ccw_spin']:.0f} / {abs(at4h['least_cw_spin']):.0f}"
+        f"{at4['least_ccw_spin']:.0f} (ccw) / {abs(at4['least_cw_spin']):.0f} (cw) rad/s, "
+        f"and keeps its axis above the horizontal for >= {at4h['least_ccw_spin']:.0f} / "
+        f"{abs(at4h['least_cw_spin']):.0f}"
         " rad/s. The study's 100 is near, but below, the second: 'the top does not fall over'",
         "from a nearly upright start. The heavy top explains both numbers: as beta0 -> 0 it stays",
         "above a fall angle iff L3^2 > 2 I1 m g L (1 + cos fall), i.e. (frame not spinning)",
         "delta_dot > sqrt(2 I1 m g L (1 + cos fall)) / I_rotor_zz: sqrt(3)/2 of the Maxwell–Klein",
-        "bound for 60 deg, 1/sqrt(2) of it for the horizontal. The threshold rises with the initial",
+        "bound for 60 deg, 1/sqrt(2) of it for the horizontal. The threshold rises with the "
+        "initial",
         "tilt (table), so '> 100 suffices' is wrong even for the horizontal criterion: between 100",
-        "and ~110 rad/s the toy falls over. The two signs differ by ~12 rad/s because the frame's own",
+        "and ~110 rad/s the toy falls over. The two signs differ by ~12 rad/s because the "
+        "frame's own",
         "spin gamma_dot = +4 adds (I_frame_zz + I_rotor_zz) gamma_dot to the axial momentum L3.",
         "",
-        "**Sign convention.** Constraint (5) as printed ('CW: delta_dot > 100') contradicts the study's",
-        "own Table 2.1 (CCW rows +400/+500, CW -400) and the right-hand rule: with z0 up, a positive",
+        "**Sign convention.** Constraint (5) as printed ('CW: delta_dot > 100') contradicts "
+        "the study's",
+        "own Table 2.1 (CCW rows +400/+500, CW -400) and the right-hand rule: with z0 up, "
+        "a positive",
         "rate is counter-clockwise seen from above. In gyrofit's conventions the table's CCW rows",
         "precess counter-clockwise: "
         + ", ".join(
-            f"{k} delta_dot {v['delta_dot']:+.0f} -> alpha_dot {v['mean_precession_rate']:+.2f} rad/s"
+            f"{k} delta_dot {v['delta_dot']:+.0f} -> "
+            f"alpha_dot {v['mean_precession_rate']:+.2f} rad/s"
             for k, v in conv.items()
             if k in gyrofit.PRESET_NAMES
         )
         + ".",
-        "So the constraint list has CW and CCW swapped; the table (and gyrofit) have ccw = positive.",
+        "So the constraint list has CW and CCW swapped; the table (and gyrofit) have "
+        "ccw = positive.",
         "",
         "## Constraint (6): gamma_dot and delta_dot of the same sign",
         "",
-        f"Sweep delta_dot -600..600 x gamma_dot -30..30 at beta0 = 4 deg ({c6['points']} points): of "
-        f"the opposite-sign points with |delta_dot| >= 200, {c6['opposite_sign_fast_stayed_up']} of "
-        f"{c6['opposite_sign_fast_points']} stayed up (same sign: {c6['same_sign_fast_stayed_up']} of "
-        f"{c6['same_sign_fast_points']}). The fall boundary moves by {c6['boundary_slope_ccw']:+.2f} "
-        f"(ccw side) / {c6['boundary_slope_cw']:+.2f} (cw side) rad/s of delta_dot per rad/s of gamma_dot,"
-        f" as the axial momentum predicts (-(I_frame_zz + I_rotor_zz) / I_rotor_zz = "
-        f"{c6['predicted_slope']:+.2f}): gamma_dot only shifts the spin threshold a little. The Table 2.1 "
-        f"ccw_top state with gamma_dot reversed to -4 stays up (beta max "
+        f"Sweep delta_dot -600..600 x gamma_dot -30..30 at beta0 = 4 deg ({c6['points']} points): "
+        "of the opposite-sign points with |delta_dot| >= 200, "
+        f"{c6['opposite_sign_fast_stayed_up']} of {c6['opposite_sign_fast_points']} stayed up "
+        f"(same sign: {c6['same_sign_fast_stayed_up']} of {c6['same_sign_fast_points']}). "
+        f"The fall boundary moves by {c6['boundary_slope_ccw']:+.2f} "
+        f"(ccw side) / {c6['boundary_slope_cw']:+.2f} (cw side) rad/s of delta_dot per rad/s of "
+        "gamma_dot, as the axial momentum predicts (-(I_frame_zz + I_rotor_zz) / I_rotor_zz = "
+        f"{c6['predicted_slope']:+.2f}): gamma_dot only shifts the spin threshold a little. "
+        "The Table 2.1 ccw_top state with gamma_dot reversed to -4 stays up (beta max "
         f"{conv['ccw_top_gamma_dot_reversed']['beta_max_deg']:.1f} deg) and still precesses "
-        f"{'counter-clockwise' if conv['ccw_top_gamma_dot_reversed']['mean_precession_rate'] > 0 else 'clockwise'}.",
-        f"The precession sense follows the rotor's at {100 * c6['precession_follows_rotor_sign']:.1f}% of "
-        f"the points that stayed up (the axial momentum's at {100 * c6['precession_follows_L3_sign']:.1f}%).",
+        + (
+            "counter-clockwise"
+            if conv["ccw_top_gamma_dot_reversed"]["mean_precession_rate"] > 0
+            else "clockwise"
+        )
+        + ".",
+        "The precession sense follows the rotor's at "
+        f"{100 * c6['precession_follows_rotor_sign']:.1f}% of "
+        "the points that stayed up (the axial momentum's at "
+        f"{100 * c6['precession_follows_L3_sign']:.1f}%).",
         "",
         "**Not physical as a requirement: it came from tuning.** In the frictionless model any",
-        "gamma_dot works with a fast enough rotor. What the videos show is friction, absent from the",
+        "gamma_dot works with a fast enough rotor. What the videos show is friction, absent from "
+        "the",
         "study's model: with an assumed (not measured) bearing friction of "
-        f"{fric['bearing_damping_Nms']:g} N m s (rotor spin-down ~{fric['rotor_spin_down_time_s']:.0f} s), "
-        "a frame started at gamma_dot = -4 against a +400 rad/s rotor is dragged round and turns with "
+        f"{fric['bearing_damping_Nms']:g} N m s "
+        f"(rotor spin-down ~{fric['rotor_spin_down_time_s']:.0f} s), "
+        "a frame started at gamma_dot = -4 against a +400 rad/s rotor is dragged round and turns "
+        "with "
         f"the rotor after {fric['gamma_dot_turns_positive_at_s']} s. A real toy's frame therefore",
-        "plausibly turns in the rotor's sense, and matching that by hand would make (6) look necessary.",
+        "plausibly turns in the rotor's sense, and matching that by hand would make (6) look "
+        "necessary.",
     ]
     return "\n".join(lines) + "\n"
 

@@ -1,9 +1,10 @@
 """The study's four Newton–Euler equations (1)–(4), solved for the accelerations.
 
 Unknowns, twelve in all: the frame's angular acceleration in {3} (three), the rotor's relative
-acceleration delta_ddot (one), the force of the frame on the rotor at G in {4} (three), the moment of
-the frame on the rotor about G in {4}, x and y (two; its z part is the bearing torque, zero without
-friction), and the force of the ground on the frame at O in {3} (three). Equations, twelve in all:
+acceleration delta_ddot (one), the force of the frame on the rotor at G in {4} (three), the moment
+of the frame on the rotor about G in {4}, x and y (two; its z part is the bearing torque, zero
+without friction), and the force of the ground on the frame at O in {3} (three). Equations, twelve
+in all:
 
 1. rotor, linear:   F_rotor + 4_0R W_rotor = m_rotor a_G
 2. rotor, angular:  M_rotor = I_rotor dw4/dt + w4 x I_rotor w4           (z part: the first EOM)
@@ -11,10 +12,11 @@ friction), and the force of the ground on the frame at O in {3} (three). Equatio
 4. frame, angular:  0 = M_O = dh_G/dt + 3_4R M_rotor + r_OG x F_frame      (three more EOMs)
 
 Equations (1), (3) and the x, y parts of (2) give the constraint forces directly once the
-accelerations are known, so substituting them leaves four equations (4 and the z part of 2) affine in
-the four accelerations; forward-mode autodiff reads off their matrix (the JAX analogue of the study's
-``equationsToMatrix``) and one 4 x 4 solve gives the accelerations, then the forces. Written with the frame's body rates as generalised speeds, the system is regular at
-every attitude; :func:`euler_rhs` maps it to the study's Euler-angle state (singular at beta = 0, pi).
+accelerations are known, so substituting them leaves four equations (4 and the z part of 2) affine
+in the four accelerations; forward-mode autodiff reads off their matrix (the JAX analogue of the
+study's ``equationsToMatrix``) and one 4 x 4 solve gives the accelerations, then the forces.
+Written with the frame's body rates as generalised speeds, the system is regular at every
+attitude; :func:`euler_rhs` maps it to the study's Euler-angle state (singular at beta = 0, pi).
 """
 
 from __future__ import annotations
@@ -137,7 +139,8 @@ def euler_rhs(params: GyroParams, state: Float[Array, 8]) -> Float[Array, 8]:
     omega, omega_dot_from_angles = jax.jvp(omega_of, (angles,), (rates,))
     up = frame_matrix(angles[0], angles[1], angles[2])[2]
     sol = newton_euler(params, up, omega, state[3], state[7])
-    # omega_dot = E(beta, gamma) q_ddot + (dE/dt) q_dot, and E is the Jacobian of omega in the rates.
+    # omega_dot = E(beta, gamma) q_ddot + (dE/dt) q_dot, and E is the Jacobian of omega in the
+    # rates.
     E = jax.jacfwd(lambda r: body_rates(angles[1], angles[2], r[0], r[1], r[2]))(rates)
     q_ddot = jnp.linalg.solve(E, sol.omega_dot - omega_dot_from_angles)
     return jnp.concatenate([rates, state[7:8], q_ddot, sol.delta_ddot[None]])

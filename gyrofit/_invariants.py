@@ -1,8 +1,9 @@
-"""Conserved quantities of the frictionless gyroscope: energy, vertical angular momentum, rotor spin.
+"""Conserved quantities of the frictionless gyroscope: energy, vertical angular momentum, rotor
+spin.
 
-With no friction the total energy and the angular momentum about the vertical through O are conserved
-(gravity's moment about O is horizontal), and so is the rotor's axial spin when the rotor is
-axisymmetric (no moment about its axis). With friction they decay; that is how the fit sees it.
+With no friction the total energy and the angular momentum about the vertical through O are
+conserved (gravity's moment about O is horizontal), and so is the rotor's axial spin when the rotor
+is axisymmetric (no moment about its axis). With friction they decay; that is how the fit sees it.
 """
 
 from __future__ import annotations

@@ -211,7 +211,8 @@ def check_inertia(moments, where: str) -> None:
 
 
 def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroParams:
-    """Build parameters from a parsed TOML document (tables ``measured``, ``derived``, ``dissipation``).
+    """Build parameters from a parsed TOML document (tables ``measured``, ``derived``,
+    ``dissipation``).
 
     Arguments:
         doc: the parsed file.
@@ -221,7 +222,8 @@ def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroPar
         A :class:`GyroParams` in SI units.
 
     Raises:
-        ParamsError: a missing, unknown, non-numeric or non-physical value (the message names the key).
+        ParamsError: a missing, unknown, non-numeric or non-physical value (the message names the
+            key).
     """
     tables = {"measured", "derived", "dissipation", "name", "description"}
     for key in doc:

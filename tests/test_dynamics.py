@@ -89,7 +89,8 @@ def test_bearing_friction_slows_the_rotor(params):
     p = params.replace(bearing_damping=1e-6)
     x = jnp.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 400.0])
     sol = gyrofit.newton_euler(p, jnp.array([0.0, 0.0, 1.0]), jnp.zeros(3), 0.0, 400.0)
-    # The frame and rotor exchange the bearing torque: total axial momentum stays (no pivot friction).
+    # The frame and rotor exchange the bearing torque: total axial momentum stays (no pivot
+    # friction).
     I_fz, I_rz = float(p.I_frame[2]), float(p.I_rotor[2])
     omega_z_dot = float(sol.omega_dot[2])
     rotor_accel = omega_z_dot + float(sol.delta_ddot)

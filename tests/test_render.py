@@ -1,4 +1,5 @@
-"""gyrofit.render: cameras, meshes, marker ground truth, video files, the recording preset, the CLI."""
+"""gyrofit.render: cameras, meshes, marker ground truth, video files, the recording preset, the
+CLI."""
 
 import json
 import math
@@ -598,7 +599,8 @@ def test_cli_render_unwritable(tmp_path, capsys, target, message):
 
 
 def test_shipped_recordings(params):
-    """data/videos: the study's four rows in their views, 7 s at 30 fps, recording preset, <= 2 MB."""
+    """data/videos: the study's four rows in their views, 7 s at 30 fps, recording preset,
+    <= 2 MB."""
     from gyrofit._data import data_path
 
     ts = np.arange(210) / 30.0

@@ -24,7 +24,8 @@ class ArgumentParser(argparse.ArgumentParser):
 
 
 def enable_compilation_cache() -> None:
-    """Persistent XLA cache so that a second CLI run skips compilation (GYROFIT_CACHE_DIR='' disables)."""
+    """Persistent XLA cache so that a second CLI run skips compilation
+    (GYROFIT_CACHE_DIR='' disables)."""
     folder = os.environ.get("GYROFIT_CACHE_DIR", str(pathlib.Path.home() / ".cache" / "gyrofit"))
     if not folder:
         return
@@ -38,7 +39,8 @@ def enable_compilation_cache() -> None:
 
 
 def _number(text: str, cast, noun: str, accept, requirement: str):
-    """``cast(text)``, or an argparse error naming the text: not a ``noun``, or not ``requirement``."""
+    """``cast(text)``, or an argparse error naming the text: not a ``noun``, or not
+    ``requirement``."""
     try:
         value = cast(text)
     except ValueError:

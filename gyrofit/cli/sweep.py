@@ -1,4 +1,5 @@
-"""``gyrofit sweep``: map which spins and tilts keep the gyroscope up (batched, sharded simulation)."""
+"""``gyrofit sweep``: map which spins and tilts keep the gyroscope up (batched, sharded
+simulation)."""
 
 from __future__ import annotations
 
@@ -46,8 +47,8 @@ def add_parser(subparsers) -> None:
             "reaches --fall-deg) or --t-end, batched with jax.vmap and sharded over all devices. "
             "Writes sweep.csv (one row per point: the swept variables, fell, t_fall, max_beta_deg, "
             "min_beta_deg, nutation_amplitude_deg, mean_precession_rate, ...), sweep.npz (axes and "
-            "metric grids), sweep.json (settings) and heatmap.png (with the heavy-top turning-point "
-            "boundary and the Maxwell-Klein sleeping-top bound) into --out.",
+            "metric grids), sweep.json (settings) and heatmap.png (with the heavy-top "
+            "turning-point boundary and the Maxwell-Klein sleeping-top bound) into --out.",
             width=92,
         ),
         epilog=EPILOG,

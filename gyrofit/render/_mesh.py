@@ -184,7 +184,8 @@ def cylinder_profile(
     breaks: Sequence[float] = (),
     fine: float = 0.0,
 ) -> np.ndarray:
-    """A closed cylinder's profile from z0 to z1 in ``n_along`` bands (for depth sorting), cut at ``breaks``.
+    """A closed cylinder's profile from z0 to z1 in ``n_along`` bands (for depth sorting), cut at
+    ``breaks``.
 
     With ``fine > 0`` the ends and the planes in ``breaks`` (where the cylinder meets another
     surface) are also cut ``fine`` either side, so that the bands next to a junction are thin and

@@ -269,7 +269,8 @@ class Rasterizer(eqx.Module):
         z = verts[:, 2]
         if z.min() <= NEAR_PLANE_M:
             raise InputError(
-                "the camera is too close: part of the gyroscope is behind it (increase the distance)"
+                "the camera is too close: part of the gyroscope is behind it "
+                "(increase the distance)"
             )
         fx, fy, cx, cy = cam.K[0, 0], cam.K[1, 1], cam.K[0, 2], cam.K[1, 2]
         uv = np.empty((verts.shape[0], 2))

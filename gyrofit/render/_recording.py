@@ -84,7 +84,8 @@ class RecordingSettings(eqx.Module):
                 raise InputError(f"recording setting {name} must be >= 0, got {value!r}")
         if self.exposure > 1:
             raise InputError(
-                f"recording setting exposure is a fraction of the frame interval (0..1), got {self.exposure!r}"
+                "recording setting exposure is a fraction of the frame interval (0..1), "
+                f"got {self.exposure!r}"
             )
         if self.blur_step_rad == 0:
             raise InputError("recording setting blur_step_rad must be positive")

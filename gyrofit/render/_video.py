@@ -36,8 +36,8 @@ def output_kind(path: str | os.PathLike) -> str:
         return "folder"
     if suffix not in OUTPUT_SUFFIXES:
         raise InputError(
-            f"cannot write {str(path)!r}: unknown output type {suffix!r} (use .mp4, .gif, .png for a "
-            "strip, or a folder name without a suffix for PNG frames)"
+            f"cannot write {str(path)!r}: unknown output type {suffix!r} "
+            "(use .mp4, .gif, .png for a strip, or a folder name without a suffix for PNG frames)"
         )
     return {".mp4": "mp4", ".gif": "gif", ".png": "strip"}[suffix]
 
@@ -215,7 +215,8 @@ def write_clip(
             for frame in frames:
                 if frame.shape != (height, width, 3) or frame.dtype != np.uint8:
                     raise InputError(
-                        f"frame {count} is {frame.shape} {frame.dtype}, expected ({height}, {width}, 3) uint8"
+                        f"frame {count} is {frame.shape} {frame.dtype}, "
+                        f"expected ({height}, {width}, 3) uint8"
                     )
                 sink.write(count, frame)
                 count += 1

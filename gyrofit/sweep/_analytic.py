@@ -102,8 +102,9 @@ def sleeping_top_margin(x0, params: GyroParams) -> np.ndarray:
 def maxwell_klein_rotor_spin(params: GyroParams, frame_axial_rate=0.0) -> np.ndarray:
     """The least rotor spin ``delta_dot`` (rad/s, > 0) that keeps a sleeping top up.
 
-    ``L3^2 > 4 I1 m g L`` with ``L3 = (I_frame_zz + I_rotor_zz) w3 + I_rotor_zz delta_dot``; with the
-    frame not turning about its axis (``w3 = 0``) this is ``delta_dot^2 > 4 I1 m g L / I_rotor_zz^2``.
+    ``L3^2 > 4 I1 m g L`` with ``L3 = (I_frame_zz + I_rotor_zz) w3 + I_rotor_zz delta_dot``; with
+    the frame not turning about its axis (``w3 = 0``) this is
+    ``delta_dot^2 > 4 I1 m g L / I_rotor_zz^2``.
 
     Arguments:
         params: the gyroscope.
@@ -167,7 +168,8 @@ def _cubic_roots(c3, c2, c1, c0) -> np.ndarray:
 
 
 def heavy_top(x0, params: GyroParams, fall_angle: float, t_end: float = np.inf) -> HeavyTop:
-    """Turning points and fall time of the tilt, from the initial state (xx and yy moments averaged).
+    """Turning points and fall time of the tilt, from the initial state (xx and yy moments
+    averaged).
 
     Exact for an axisymmetric, frictionless toy (see :func:`axisymmetry_defect`); for others it is
     the symmetric top with the mean transverse moment.

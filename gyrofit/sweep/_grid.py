@@ -36,7 +36,8 @@ from .._params import GyroParams, check_inertia
 from .._simulate import STATE_NAMES
 
 ANGLE_NAMES = STATE_NAMES[:4]
-# Parameter axes: name -> (GyroParams field, index into a 3-vector or None, lower bound, bound is open)
+# Parameter axes: name -> (GyroParams field, index into a 3-vector or None, lower bound, bound is
+# open)
 PARAM_AXES = {
     "L_m": ("L", None, 0.0, True),
     "m_frame_kg": ("m_frame", None, 0.0, True),
@@ -124,7 +125,8 @@ def make_axis(name: str, start: float, stop: float, n: int) -> SweepAxis:
         if np.any(bad):
             relation = ">" if strict else ">="
             raise ParamsError(
-                f"sweep over {name}: value {values[bad][0]:g} is not physical (must be {relation} {bound:g})"
+                f"sweep over {name}: value {values[bad][0]:g} is not physical "
+                f"(must be {relation} {bound:g})"
             )
     return SweepAxis(name=name, values=values, spec_values=spec_values, unit=_UNITS[name])
 
@@ -138,7 +140,8 @@ def parse_axis(spec: str) -> SweepAxis:
     parts = [p.strip() for p in str(spec).split(":")]
     if len(parts) != 4 or not parts[0]:
         raise InputError(
-            f"axis spec {spec!r} must be NAME:START:STOP:N (e.g. delta_dot:100:600:64 or beta:0:30:32)"
+            f"axis spec {spec!r} must be NAME:START:STOP:N "
+            "(e.g. delta_dot:100:600:64 or beta:0:30:32)"
         )
     name, start_text, stop_text, n_text = parts
     if name not in AXIS_NAMES:
@@ -160,7 +163,8 @@ def parse_axis(spec: str) -> SweepAxis:
 
 @dataclasses.dataclass(frozen=True)
 class SweepGrid:
-    """A 1-D or 2-D grid of points (``y`` outer, ``x`` inner: point ``k`` is ``(x[k % nx], y[k // nx])``).
+    """A 1-D or 2-D grid of points (``y`` outer, ``x`` inner: point ``k`` is
+    ``(x[k % nx], y[k // nx])``).
 
     Attributes:
         x: the first (horizontal) axis.

@@ -1,4 +1,5 @@
-"""Stability maps as PNG: the sweep's metrics with the heavy-top boundary and Maxwell–Klein drawn in.
+"""Stability maps as PNG: the sweep's metrics with the heavy-top boundary and Maxwell–Klein drawn
+in.
 
 A 2-D sweep gives four heatmaps (time to fall, max tilt, nutation amplitude, mean precession rate);
 a 1-D sweep gives line plots of the same. The analytic curves are evaluated on a finer grid over the
@@ -35,7 +36,8 @@ def _fine_axis(axis: SweepAxis) -> SweepAxis:
 
 
 def analytic_curves(result: SweepResult):
-    """Heavy-top fields on a fine grid over the sweep's axes, or ``None`` if the model does not apply.
+    """Heavy-top fields on a fine grid over the sweep's axes, or ``None`` if the model does not
+    apply.
 
     Returns:
         ``(fine_grid, {"falls_margin", "within_margin", "sleeping_margin"}, note)``: each margin is

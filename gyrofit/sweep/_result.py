@@ -8,8 +8,9 @@ axes, then ``fell`` (true/false), ``t_fall`` (s; empty when it did not fall), ``
 ``analytic_max_beta_deg`` when the analytic model applies.
 
 ``sweep.npz``: ``x`` and ``x_name`` (and ``y``, ``y_name``) in the spec's units (degrees for
-angles), ``x_si``/``y_si``, every metric as a grid of shape ``(nx,)`` or ``(ny, nx)`` (``grid[i, j]``
-at ``y[i], x[j]``) in the CSV's units, and ``metadata`` (the JSON document as a string).
+angles), ``x_si``/``y_si``, every metric as a grid of shape ``(nx,)`` or ``(ny, nx)``
+(``grid[i, j]`` at ``y[i], x[j]``) in the CSV's units, and ``metadata`` (the JSON document as a
+string).
 """
 
 from __future__ import annotations

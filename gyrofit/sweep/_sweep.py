@@ -75,16 +75,18 @@ def plan_chunk(
     host_have = host_memory_bytes()
     if host_need > host_have // 2:
         raise InputError(
-            f"a grid of {n_points} points needs about {host_need / 2**30:.1f} GiB on the host for its "
-            f"results, more than half the {host_have / 2**30:.1f} GiB available; use fewer points"
+            f"a grid of {n_points} points needs about {host_need / 2**30:.1f} GiB on the host "
+            f"for its results, more than half the {host_have / 2**30:.1f} GiB available; "
+            "use fewer points"
         )
     if not (math.isfinite(memory_limit_mb) and memory_limit_mb > 0):
         raise InputError(f"memory limit {memory_limit_mb!r} MiB must be a positive number")
     fits = int(memory_limit_mb * 2**20 // DEVICE_BYTES_PER_POINT)
     if fits < n_devices:
         raise InputError(
-            f"the memory limit of {memory_limit_mb:g} MiB holds {fits} point(s), fewer than one per "
-            f"device ({n_devices} devices at about {DEVICE_BYTES_PER_POINT // 1024} KiB a point); "
+            f"the memory limit of {memory_limit_mb:g} MiB holds {fits} point(s), "
+            f"fewer than one per device ({n_devices} devices at about "
+            f"{DEVICE_BYTES_PER_POINT // 1024} KiB a point); "
             "raise it"
         )
     if chunk_size is not None:
