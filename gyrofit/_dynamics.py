@@ -46,17 +46,17 @@ class NewtonEuler(NamedTuple):
         pivot_force: force of the ground on the frame at O, in {3}, N.
     """
 
-    omega_dot: Float[Array, 3]
+    omega_dot: Float[Array, "3"]
     delta_ddot: Float[Array, ""]
-    rotor_force: Float[Array, 3]
-    rotor_moment: Float[Array, 3]
-    pivot_force: Float[Array, 3]
+    rotor_force: Float[Array, "3"]
+    rotor_moment: Float[Array, "3"]
+    pivot_force: Float[Array, "3"]
 
 
 def newton_euler(
     params: GyroParams,
-    up_in_body: Float[Array, 3],
-    omega: Float[Array, 3],
+    up_in_body: Float[Array, "3"],
+    omega: Float[Array, "3"],
     delta: Float[Array, ""],
     delta_dot: Float[Array, ""],
 ) -> NewtonEuler:
@@ -118,7 +118,7 @@ def newton_euler(
     )
 
 
-def euler_rhs(params: GyroParams, state: Float[Array, 8]) -> Float[Array, 8]:
+def euler_rhs(params: GyroParams, state: Float[Array, "8"]) -> Float[Array, "8"]:
     """The study's ODE: d/dt X for X = (alpha, beta, gamma, delta, and their rates).
 
     Singular at beta = 0 and beta = pi (the Euler-angle chart, not the physics); :func:`simulate`

@@ -32,7 +32,7 @@ class Invariants(NamedTuple):
 def invariants_body(
     params: GyroParams,
     orientation: Float[Array, "3 3"],
-    omega: Float[Array, 3],
+    omega: Float[Array, "3"],
     delta: Float[Array, ""],
     delta_dot: Float[Array, ""],
 ) -> Invariants:
@@ -58,7 +58,7 @@ def invariants_body(
     )
 
 
-def invariants(params: GyroParams, state: Float[Array, 8]) -> Invariants:
+def invariants(params: GyroParams, state: Float[Array, "8"]) -> Invariants:
     """Invariants of one study state X = (alpha, beta, gamma, delta, rates); regular at beta = 0."""
     alpha, beta, gamma, delta = state[0], state[1], state[2], state[3]
     omega = body_rates(beta, gamma, state[4], state[5], state[6])

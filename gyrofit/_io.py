@@ -81,6 +81,20 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format:
                 writer.writerow([fmt(v) for v in row])
 
 
+def plain(obj: Any) -> Any:
+    """``obj`` with NumPy arrays and scalars (nested in dicts, lists, tuples) turned into Python
+    lists and numbers: JSON-ready, and safe in an equinox module's static fields."""
+    if isinstance(obj, dict):
+        return {k: plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
 def write_json(path: str | os.PathLike, document: Any) -> None:
     """Write a JSON document atomically (NumPy arrays and scalars become lists and numbers)."""
 
@@ -97,6 +111,35 @@ def write_json(path: str | os.PathLike, document: Any) -> None:
         with open(tmp, "w", encoding="utf-8") as fh:
             json.dump(document, fh, indent=2, default=default)
             fh.write("\n")
+
+
+def read_json(path: str | os.PathLike, what: str) -> dict:
+    """Read a JSON object from a file.
+
+    Arguments:
+        path: the file.
+        what: what the file is (``camera file``, ``sidecar``), for error messages.
+
+    Raises:
+        InputError: a missing or unreadable file, invalid JSON, or not a JSON object.
+    """
+    path = pathlib.Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"cannot read {what} {str(path)!r}: no such file") from None
+    except (OSError, UnicodeDecodeError) as err:
+        why = getattr(err, "strerror", None) or err
+        raise InputError(f"cannot read {what} {str(path)!r}: {why}") from None
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise InputError(
+            f"{what} {str(path)!r} is not valid JSON ({err.msg} at line {err.lineno})"
+        ) from None
+    if not isinstance(doc, dict):
+        raise InputError(f"{what} {str(path)!r} must hold a JSON object")
+    return doc
 
 
 def read_csv(path: str | os.PathLike, required: tuple[str, ...] = ()) -> dict[str, np.ndarray]:

@@ -74,8 +74,8 @@ class GyroParams(eqx.Module):
 
     m_frame: Float[Array, ""]
     m_rotor: Float[Array, ""]
-    I_frame: Float[Array, 3]
-    I_rotor: Float[Array, 3]
+    I_frame: Float[Array, "3"]
+    I_rotor: Float[Array, "3"]
     L: Float[Array, ""]
     g: Float[Array, ""]
     bearing_damping: Float[Array, ""]

@@ -22,7 +22,7 @@ def _table() -> dict:
 PRESET_NAMES = ("ccw_top", "cw_top", "ccw_front", "ccw_iso")
 
 
-def preset(name: str) -> Float[Array, 8]:
+def preset(name: str) -> Float[Array, "8"]:
     """The study's initial state for one of its videos, in SI (radians, rad/s).
 
     Arguments:

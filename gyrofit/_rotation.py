@@ -1,103 +1,165 @@
-"""Rotation matrices, quaternions and the study's Euler angles (z-x-z: alpha, beta, gamma).
+"""Rotations for the whole package: matrices, quaternions and the study's z-x-z Euler angles.
+
+Every function here works on NumPy arrays (host code: rendering, extraction, reports) and on JAX
+arrays or tracers (the dynamics, simulation and fits) alike: NumPy in gives NumPy out, JAX in
+gives JAX out. All of them broadcast over leading axes; matrices are ``(..., 3, 3)``, vectors
+``(..., 3)`` and quaternions ``(..., 4)``.
 
 The study writes *passive* matrices, e.g. ``1_0R = [[ca, sa, 0], [-sa, ca, 0], [0, 0, 1]]`` maps
 components in {0} to components in {1}. Here ``frame_matrix(alpha, beta, gamma)`` is the *active*
-orientation of the frame, ``0_3R = Rz(alpha) Rx(beta) Rz(gamma)``: it maps components in {3} to {0},
-and equals the transpose of the study's ``3_2R 2_1R 1_0R``. Its third column is the axis (tip
-direction) ``(sin a sin b, -cos a sin b, cos b)``; its third row is ``(sin b sin g, sin b cos g, cos b)``.
+orientation of the frame, ``0_3R = Rz(alpha) Rx(beta) Rz(gamma)``: it maps components in {3} to
+{0}, and equals the transpose of the study's ``3_2R 2_1R 1_0R``. Its third column is the axis (tip
+direction) ``(sin a sin b, -cos a sin b, cos b)``; its third row is
+``(sin b sin g, sin b cos g, cos b)``, the vertical in {3}.
 
 Quaternions are ``(w, x, y, z)``, unit, and rotate {3} components into {0}.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
 
-def rot_x(angle) -> Float[Array, "3 3"]:
+def array_namespace(*values):
+    """``jax.numpy`` if any value is a JAX array (or tracer), else ``numpy``."""
+    return jnp if any(isinstance(v, jax.Array) for v in values) else np
+
+
+def _matrix(xp, rows):
+    """Stack nine same-shaped entries, row by row, into ``(..., 3, 3)``."""
+    return xp.stack([xp.stack(row, axis=-1) for row in rows], axis=-2)
+
+
+def rot_x(angle) -> Float[Array, "*batch 3 3"]:
     """Active rotation by ``angle`` about x."""
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    zero, one = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.array([[one, zero, zero], [zero, c, -s], [zero, s, c]])
+    xp = array_namespace(angle)
+    c, s = xp.cos(angle), xp.sin(angle)
+    zero, one = xp.zeros_like(c), xp.ones_like(c)
+    return _matrix(xp, [[one, zero, zero], [zero, c, -s], [zero, s, c]])
 
 
-def rot_z(angle) -> Float[Array, "3 3"]:
+def rot_y(angle) -> Float[Array, "*batch 3 3"]:
+    """Active rotation by ``angle`` about y."""
+    xp = array_namespace(angle)
+    c, s = xp.cos(angle), xp.sin(angle)
+    zero, one = xp.zeros_like(c), xp.ones_like(c)
+    return _matrix(xp, [[c, zero, s], [zero, one, zero], [-s, zero, c]])
+
+
+def rot_z(angle) -> Float[Array, "*batch 3 3"]:
     """Active rotation by ``angle`` about z (the study's passive ``1_0R`` is its transpose)."""
-    c, s = jnp.cos(angle), jnp.sin(angle)
-    zero, one = jnp.zeros_like(c), jnp.ones_like(c)
-    return jnp.array([[c, -s, zero], [s, c, zero], [zero, zero, one]])
+    xp = array_namespace(angle)
+    c, s = xp.cos(angle), xp.sin(angle)
+    zero, one = xp.zeros_like(c), xp.ones_like(c)
+    return _matrix(xp, [[c, -s, zero], [s, c, zero], [zero, zero, one]])
 
 
-def frame_matrix(alpha, beta, gamma) -> Float[Array, "3 3"]:
+def frame_matrix(alpha, beta, gamma) -> Float[Array, "*batch 3 3"]:
     """Orientation of the frame body {3} in {0}: ``Rz(alpha) Rx(beta) Rz(gamma)``."""
     return rot_z(alpha) @ rot_x(beta) @ rot_z(gamma)
 
 
-def axis_direction(alpha, beta) -> Float[Array, 3]:
+def axis_direction(alpha, beta) -> Float[Array, "*batch 3"]:
     """Unit vector along the gyroscope's axis (O towards the tip) in {0}."""
-    return jnp.stack(
-        [jnp.sin(alpha) * jnp.sin(beta), -jnp.cos(alpha) * jnp.sin(beta), jnp.cos(beta)]
-    )
+    xp = array_namespace(alpha, beta)
+    sb = xp.sin(beta)
+    return xp.stack([xp.sin(alpha) * sb, -xp.cos(alpha) * sb, xp.cos(beta)], axis=-1)
 
 
-def body_rates(beta, gamma, alpha_dot, beta_dot, gamma_dot) -> Float[Array, 3]:
+def axis_angles(direction: Float[Array, "*batch 3"]):
+    """``(alpha, beta)`` of axis directions (any length; the inverse of :func:`axis_direction`)."""
+    xp = array_namespace(direction)
+    n = direction / xp.linalg.norm(direction, axis=-1, keepdims=True)
+    alpha = xp.arctan2(n[..., 0], -n[..., 1])
+    beta = xp.arccos(xp.clip(n[..., 2], -1.0, 1.0))
+    return alpha, beta
+
+
+def body_rates(beta, gamma, alpha_dot, beta_dot, gamma_dot) -> Float[Array, "*batch 3"]:
     """The frame's angular velocity in {3} from Euler rates (the study's ``3_omega_3``)."""
-    sb, cb = jnp.sin(beta), jnp.cos(beta)
-    sg, cg = jnp.sin(gamma), jnp.cos(gamma)
-    return jnp.stack(
+    xp = array_namespace(beta, gamma, alpha_dot, beta_dot, gamma_dot)
+    sb, cb = xp.sin(beta), xp.cos(beta)
+    sg, cg = xp.sin(gamma), xp.cos(gamma)
+    return xp.stack(
         [
             alpha_dot * sb * sg + beta_dot * cg,
             alpha_dot * sb * cg - beta_dot * sg,
             alpha_dot * cb + gamma_dot,
-        ]
+        ],
+        axis=-1,
     )
 
 
-def quat_multiply(p: Float[Array, 4], q: Float[Array, 4]) -> Float[Array, 4]:
+def quat_multiply(
+    p: Float[Array, "*batch 4"], q: Float[Array, "*batch 4"]
+) -> Float[Array, "*batch 4"]:
     """Hamilton product ``p q``."""
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return jnp.stack(
+    xp = array_namespace(p, q)
+    pw, px, py, pz = (p[..., i] for i in range(4))
+    qw, qx, qy, qz = (q[..., i] for i in range(4))
+    return xp.stack(
         [
             pw * qw - px * qx - py * qy - pz * qz,
             pw * qx + px * qw + py * qz - pz * qy,
             pw * qy - px * qz + py * qw + pz * qx,
             pw * qz + px * qy - py * qx + pz * qw,
-        ]
+        ],
+        axis=-1,
     )
 
 
-def quat_from_euler(alpha, beta, gamma) -> Float[Array, 4]:
+def quat_from_euler(alpha, beta, gamma) -> Float[Array, "*batch 4"]:
     """Unit quaternion of ``frame_matrix(alpha, beta, gamma)``."""
-    zero = jnp.zeros_like(alpha)
-    qa = jnp.stack([jnp.cos(alpha / 2), zero, zero, jnp.sin(alpha / 2)])
-    qb = jnp.stack([jnp.cos(beta / 2), jnp.sin(beta / 2), zero, zero])
-    qg = jnp.stack([jnp.cos(gamma / 2), zero, zero, jnp.sin(gamma / 2)])
-    return quat_multiply(quat_multiply(qa, qb), qg)
+    xp = array_namespace(alpha, beta, gamma)
+    alpha, beta, gamma = xp.broadcast_arrays(alpha, beta, gamma)
+    zero = xp.zeros_like(alpha)
+
+    def turn(angle, axis):
+        parts = [zero, zero, zero]
+        parts[axis] = xp.sin(angle / 2)
+        return xp.stack([xp.cos(angle / 2), *parts], axis=-1)
+
+    return quat_multiply(quat_multiply(turn(alpha, 2), turn(beta, 0)), turn(gamma, 2))
 
 
-def quat_to_matrix(q: Float[Array, 4]) -> Float[Array, "3 3"]:
+def quat_to_matrix(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
     """Rotation matrix of a quaternion; normalises first, so a slightly drifted norm is harmless."""
-    w, x, y, z = q / jnp.sqrt(jnp.sum(q * q))
-    return jnp.array(
+    xp = array_namespace(q)
+    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
+    w, x, y, z = (q[..., i] for i in range(4))
+    return _matrix(
+        xp,
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
             [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
             [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
+        ],
     )
+
+
+def quat_vertical(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
+    """The vertical z0 in {3} components: the third row of :func:`quat_to_matrix` (only it)."""
+    xp = array_namespace(q)
+    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
+    w, x, y, z = (q[..., i] for i in range(4))
+    return xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+
+
+def quat_axis(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
+    """The axis z3 in {0}: the third column of :func:`quat_to_matrix` (only it)."""
+    xp = array_namespace(q)
+    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
+    w, x, y, z = (q[..., i] for i in range(4))
+    return xp.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
 
 
 def wrap_angle(angle):
     """Map an angle to (-pi, pi]."""
-    return jnp.pi - jnp.mod(jnp.pi - angle, 2 * jnp.pi)
-
-
-def wrap_angle_np(angle) -> np.ndarray:
-    """:func:`wrap_angle` in NumPy, for host-side code (extraction, reports)."""
-    return np.pi - np.mod(np.pi - np.asarray(angle, float), 2 * np.pi)
+    xp = array_namespace(angle)
+    return xp.pi - xp.mod(xp.pi - angle, 2 * xp.pi)
 
 
 def unwrap_by_steps(values, predicted_steps) -> np.ndarray:
@@ -106,5 +168,5 @@ def unwrap_by_steps(values, predicted_steps) -> np.ndarray:
     prediction instead of the smallest step. The first value is kept as it is."""
     values = np.asarray(values, float)
     predicted = np.asarray(predicted_steps, float)
-    steps = predicted + wrap_angle_np(np.diff(values) - predicted)
+    steps = predicted + wrap_angle(np.diff(values) - predicted)
     return values[0] + np.concatenate([[0.0], np.cumsum(steps)])

@@ -23,7 +23,14 @@ from ._dynamics import newton_euler
 from ._errors import InputError, SimulationError
 from ._invariants import invariants_body
 from ._params import GyroParams, load_params
-from ._rotation import body_rates, quat_from_euler, quat_multiply, quat_to_matrix, wrap_angle
+from ._rotation import (
+    body_rates,
+    quat_from_euler,
+    quat_multiply,
+    quat_to_matrix,
+    quat_vertical,
+    wrap_angle,
+)
 
 STATE_NAMES = (
     "alpha",
@@ -75,7 +82,7 @@ class Trajectory(eqx.Module):
         raise AttributeError(name)
 
 
-def body_state(x0: Float[Array, 8]) -> Float[Array, 10]:
+def body_state(x0: Float[Array, "8"]) -> Float[Array, "10"]:
     """Solver state ``(q, omega, delta, delta_dot, alpha + gamma)`` from a study state."""
     alpha, beta, gamma, delta = x0[0], x0[1], x0[2], x0[3]
     q = quat_from_euler(alpha, beta, gamma)
@@ -89,10 +96,10 @@ def _sum_rate(omega, up):
     return omega[2] + (omega[0] * up[0] + omega[1] * up[1]) / (1.0 + up[2])
 
 
-def body_vector_field(t, y: Float[Array, 10], params: GyroParams) -> Float[Array, 10]:
+def body_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:
     """d/dt of the solver state (diffrax signature ``f(t, y, args)``)."""
     q, omega, delta, delta_dot = y[0:4], y[4:7], y[7], y[8]
-    up = quat_to_matrix(q)[2]
+    up = quat_vertical(q)
     sol = newton_euler(params, up, omega, delta, delta_dot)
     q_dot = 0.5 * quat_multiply(q, jnp.concatenate([jnp.zeros(1, y.dtype), omega]))
     return jnp.concatenate(

@@ -95,5 +95,11 @@ def test_bearing_friction_slows_the_rotor(params):
     omega_z_dot = float(sol.omega_dot[2])
     rotor_accel = omega_z_dot + float(sol.delta_ddot)
     assert I_fz * omega_z_dot + I_rz * rotor_accel == pytest.approx(0.0, abs=1e-15)
-    assert float(sol.delta_ddot) < 0
-    assert np.isfinite(np.asarray(gyrofit.euler_rhs(p, x.at[1].set(0.2)))).all()
+    # The torque -c delta_dot turns the rotor back and the frame forward: exactly
+    # delta_ddot = -c delta_dot (1/I_rz + 1/I_fz) for a frame at rest with its axis vertical.
+    c = float(p.bearing_damping)
+    assert omega_z_dot == pytest.approx(c * 400.0 / I_fz, rel=1e-10)
+    assert float(sol.delta_ddot) == pytest.approx(-c * 400.0 * (1 / I_rz + 1 / I_fz), rel=1e-10)
+    # The Euler-angle form of the same state (tilted off the vertical) agrees on delta_ddot.
+    tilted = gyrofit.euler_rhs(p, x.at[1].set(0.2))
+    assert float(tilted[7]) == pytest.approx(-c * 400.0 * (1 / I_rz + 1 / I_fz), rel=1e-9)

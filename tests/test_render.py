@@ -11,7 +11,10 @@ import pytest
 
 import gyrofit
 import gyrofit.render as gr
+from gyrofit._rotation import rot_z
+from gyrofit.camera import project_points, to_camera
 from gyrofit.cli import main
+from gyrofit.markers import MARKER_COLORS, Marker, default_markers
 
 SIZE = (320, 240)  # small frames keep the suite quick; the geometry scales with the width
 T_END = 1.0
@@ -45,7 +48,7 @@ def blob(image, bgr):
 def expected_area(shot, name, k):
     """Pixel area of a marker ball's image when nothing hides it."""
     marker = shot.markers[name]
-    z = gr.to_camera(shot.camera, shot.marker_world(name)[k])[2]
+    z = to_camera(shot.camera, shot.marker_world(name)[k])[2]
     return np.pi * (shot.camera.K[0, 0] * marker.radius_m / z) ** 2
 
 
@@ -75,24 +78,24 @@ def test_projection_equals_opencv(view):
     points = rng.uniform(-0.08, 0.12, size=(200, 3))
     rvec, _ = cv2.Rodrigues(camera.R)
     expected, _ = cv2.projectPoints(points, rvec, camera.t, camera.K, camera.dist)
-    np.testing.assert_allclose(gr.project_points(camera, points), expected[:, 0, :], atol=1e-9)
+    np.testing.assert_allclose(project_points(camera, points), expected[:, 0, :], atol=1e-9)
     np.testing.assert_allclose(camera.R @ camera.R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(camera.R) == pytest.approx(1.0)
     # Cameras aim at the z0 axis and keep image right horizontal: the axis is the centre column.
-    axis = gr.project_points(camera, np.array([[0, 0, 0.0], [0, 0, 0.05], [0, 0, 0.09]]))
+    axis = project_points(camera, np.array([[0, 0, 0.0], [0, 0, 0.05], [0, 0, 0.09]]))
     np.testing.assert_allclose(axis[:, 0], camera.K[0, 2], atol=1e-9 if view != "top" else 1e-6)
 
 
 def test_view_orientations():
     top = gr.view_camera("top", 640, 480, 0.088)
-    o, x, y, z = gr.project_points(
+    o, x, y, z = project_points(
         top, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]])
     )
     assert x[0] > o[0] and abs(x[1] - o[1]) < 1e-9  # x0 points right
     assert y[1] < o[1] and abs(y[0] - o[0]) < 1e-9  # y0 points up
     assert top.center[2] > 0.1 and np.allclose(top.center[:2], 0)
     front = gr.view_camera("front", 640, 480, 0.088)
-    o, x, y, z = gr.project_points(
+    o, x, y, z = project_points(
         front, np.array([[0, 0, 0.0], [0.01, 0, 0], [0, 0.01, 0], [0, 0, 0.01]])
     )
     assert x[0] > o[0] and z[1] < o[1]  # x0 right, z0 up
@@ -170,20 +173,20 @@ def test_mesh_follows_geometry(params):
 
 
 def test_default_markers(params):
-    markers = gr.default_markers(params)
+    markers = default_markers(params)
     assert set(markers) == {"tip", "ring", "rim"}
     assert markers["tip"].body == "frame" and markers["rim"].body == "rotor"
     np.testing.assert_allclose(markers["tip"].position_m, [0, 0, float(params.geometry.h_rod)])
     colors = {tuple(m.bgr) for m in markers.values()}
     assert len(colors) == 3
-    recoloured = gr.default_markers(params, colors={"tip": (0, 0, 255)}, names=("tip",))
+    recoloured = default_markers(params, colors={"tip": (0, 0, 255)}, names=("tip",))
     assert list(recoloured) == ["tip"] and recoloured["tip"].bgr == (0, 0, 255)
     with pytest.raises(gyrofit.InputError, match="unknown marker 'nose'"):
-        gr.default_markers(params, names=("nose",))
+        default_markers(params, names=("nose",))
     with pytest.raises(gyrofit.InputError, match="body must be 'frame' or 'rotor'"):
-        gr.Marker(name="x", body="floor", position_m=np.zeros(3), radius_m=0.002, bgr=(0, 0, 255))
+        Marker(name="x", body="floor", position_m=np.zeros(3), radius_m=0.002, bgr=(0, 0, 255))
     with pytest.raises(gyrofit.InputError, match="colour must be three integers"):
-        gr.Marker(name="x", body="frame", position_m=np.zeros(3), radius_m=0.002, bgr=(0, 0, 256))
+        Marker(name="x", body="frame", position_m=np.zeros(3), radius_m=0.002, bgr=(0, 0, 256))
 
 
 @pytest.mark.parametrize("view", ["top", "front", "iso"])
@@ -194,7 +197,7 @@ def test_marker_colours_stand_apart_from_the_body(params, view):
     )
     for k in (0, 15):
         image, _ = bare.plain_frame(k)
-        for bgr in gr.MARKER_COLORS.values():
+        for bgr in MARKER_COLORS.values():
             assert hsv_mask(image, bgr).sum() == 0
 
 
@@ -210,7 +213,7 @@ def test_marker_pixels_at_projected_sidecar_position(shots, view):
     for k in range(0, shot.n_frames, 2):
         image, _ = shot.plain_frame(k)
         frame = gyrofit.frame_matrix(*doc["truth"][k][:3])
-        rotor = np.asarray(frame) @ np.asarray(gr._motion.rot_z(np.asarray(doc["truth"][k][3])))
+        rotor = np.asarray(frame) @ rot_z(np.asarray(doc["truth"][k][3]))
         for name, entry in doc["markers"].items():
             body = np.asarray(frame) if entry["body"] == "frame" else rotor
             world = body @ np.asarray(entry["position_m"])  # from the sidecar alone
@@ -252,14 +255,14 @@ def test_rotor_hides_a_marker_behind_it(params):
     """A marker under the rotor's rim is hidden from the top, and seen from below."""
     g = params.geometry
     L, R, r = float(params.L), float(g.R_maj_rotor), float(g.R_min_rotor)
-    under = gr.Marker(
+    under = Marker(
         name="under",
         body="rotor",
         position_m=np.array([R, 0, L - r - 0.001]),
         radius_m=0.002,
         bgr=(0, 0, 255),
     )
-    over = gr.Marker(
+    over = Marker(
         name="over",
         body="rotor",
         position_m=np.array([-R, 0, L + r + 0.001]),
@@ -324,7 +327,7 @@ def test_mp4_frame_count_fps_and_truth_agree(shots, tmp_path, params):
         "params",
         "truth",
     }
-    assert set(doc["camera"]) == {"K", "R", "t", "dist"}
+    assert set(doc["camera"]) == {"K", "R", "t", "dist", "width", "height", "view"}
     assert {"tip", "ring"} <= set(doc["markers"])
     assert doc["params"] == params.as_dict()
     # truth row k is the study's X at t = k / fps, as gyrofit.simulate gives it

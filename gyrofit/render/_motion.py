@@ -27,6 +27,7 @@ from .._dynamics import euler_rhs
 from .._errors import InputError
 from .._io import read_csv
 from .._params import GyroParams
+from .._rotation import frame_matrix, quat_to_matrix, rot_z
 from .._simulate import STATE_NAMES, simulate
 
 _MIN_SIN_BETA = 1e-3
@@ -55,37 +56,6 @@ class Motion(eqx.Module):
         return out
 
 
-def rot_z(angle: Float[np.ndarray, " n"]) -> Float[np.ndarray, "n 3 3"]:
-    """Active rotations about z (NumPy, batched)."""
-    c, s = np.cos(angle), np.sin(angle)
-    out = np.zeros(np.shape(angle) + (3, 3))
-    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
-    out[..., 2, 2] = 1.0
-    return out
-
-
-def euler_matrices(alpha, beta, gamma) -> Float[np.ndarray, "n 3 3"]:
-    """``Rz(alpha) Rx(beta) Rz(gamma)`` batched in NumPy (as ``gyrofit.frame_matrix``)."""
-    cb, sb = np.cos(beta), np.sin(beta)
-    rx = np.zeros(np.shape(beta) + (3, 3))
-    rx[..., 0, 0], rx[..., 1, 1], rx[..., 1, 2], rx[..., 2, 1], rx[..., 2, 2] = 1.0, cb, -sb, sb, cb
-    return rot_z(alpha) @ rx @ rot_z(gamma)
-
-
-def quaternion_matrices(q: Float[np.ndarray, "n 4"]) -> Float[np.ndarray, "n 3 3"]:
-    """Rotation matrices of unit quaternions ``(w, x, y, z)`` (as ``gyrofit.quat_to_matrix``)."""
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def _forward(x0, times, params):
     """Simulate from t = 0 and keep the requested increasing times (all >= 0)."""
     first = 0 if times[0] == 0.0 else 1
@@ -94,7 +64,7 @@ def _forward(x0, times, params):
         grid = np.array([0.0, 1e-6])
     traj = simulate(x0, grid, params)
     keep = slice(first, first + times.size)
-    return np.asarray(traj.ys)[keep], quaternion_matrices(np.asarray(traj.quaternion)[keep])
+    return np.asarray(traj.ys)[keep], quat_to_matrix(np.asarray(traj.quaternion)[keep])
 
 
 def simulated_motion(x0, times: Float[np.ndarray, " n"], params: GyroParams) -> Motion:
@@ -223,7 +193,7 @@ def interpolated_motion(
             c0, c1, c2, c3 = cubic
             dy = acc[:, k - 4]
             states[:, k] = c0 * y[i] + c1 * h * dy[i] + c2 * y[i + 1] + c3 * h * dy[i + 1]
-    rotations = euler_matrices(states[:, 0], states[:, 1], states[:, 2])
+    rotations = frame_matrix(states[:, 0], states[:, 1], states[:, 2])
     return Motion(ts=times, states=states, frame_rotations=rotations)
 
 

@@ -19,22 +19,17 @@ import numpy as np
 from jaxtyping import Float, Int, UInt8
 
 from .._errors import InputError
-from ._camera import Camera, to_camera
+from ..camera import Camera, to_camera
+from ._lighting import LIGHTINGS, Lighting
 from ._mesh import BODY_NAMES, Part
+
+STUDIO = LIGHTINGS["studio"]
 
 SUBPIXEL_BITS = 4
 _SUBPIXEL = float(1 << SUBPIXEL_BITS)
-# Lights in the world frame {0}: a key light above, in front and to the left (the front view's
-# camera is on the -y0 side), and a weaker fill light from the opposite side.
-KEY_LIGHT = np.array([-0.45, -0.75, 1.4])
-FILL_LIGHT = np.array([0.7, 0.6, 0.5])
-FILL_STRENGTH = 0.35
 NEAR_PLANE_M = 1e-3
-
-FLOOR_BGR = ((150, 154, 158), (141, 145, 149))  # two neutral tones of floor tiles
 FLOOR_TILE_M = 0.05
 FLOOR_HALF_SIZE_M = 1.5
-BACKDROP_BGR = ((205, 203, 200), (175, 172, 170))  # top and bottom of a soft vertical gradient
 
 
 class Scene(eqx.Module):
@@ -167,7 +162,7 @@ def _fill_world_polygon(img, camera: Camera, poly_world, bgr) -> None:
 
 
 def render_background(
-    camera: Camera, floor_z: float, shadow_radius_m: float = 0.0
+    camera: Camera, floor_z: float, shadow_radius_m: float = 0.0, lighting: Lighting = STUDIO
 ) -> UInt8[np.ndarray, "h w 3"]:
     """The static backdrop and tiled floor seen by ``camera`` (plus a soft contact shadow).
 
@@ -175,12 +170,13 @@ def render_background(
         camera: the camera.
         floor_z: the floor's height, metres.
         shadow_radius_m: radius of a soft shadow around the origin's foot on the floor (0: none).
+        lighting: the floor's and backdrop's tones (the colour cast is applied by the caller).
 
     Returns:
         A ``height x width`` BGR image.
     """
     h, w = camera.height, camera.width
-    top, bottom = (np.asarray(c, float) for c in BACKDROP_BGR)
+    top, bottom = (np.asarray(c, float) for c in lighting.backdrop_bgr)
     ramp = np.linspace(0.0, 1.0, h)[:, None, None]
     img = np.ascontiguousarray(
         np.broadcast_to((1 - ramp) * top + ramp * bottom, (h, w, 3)).astype(np.uint8)
@@ -193,7 +189,7 @@ def render_background(
             tile = np.array(
                 [[x0, y0, floor_z], [x1, y0, floor_z], [x1, y1, floor_z], [x0, y1, floor_z]]
             )
-            _fill_world_polygon(img, camera, tile, FLOOR_BGR[(i + j) % 2])
+            _fill_world_polygon(img, camera, tile, lighting.floor_bgr[(i + j) % 2])
     if shadow_radius_m > 0:
         shade = np.zeros((h, w), np.float32)
         angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
@@ -215,6 +211,14 @@ def render_background(
     return img
 
 
+def _cast(image, gain) -> np.ndarray:
+    """The picture under a colour cast (per-channel gain)."""
+    if tuple(gain) == (1.0, 1.0, 1.0):
+        return image
+    cast = image.astype(np.float32) * np.asarray(gain, np.float32)
+    return np.clip(np.rint(cast), 0, 255).astype(np.uint8)
+
+
 class Rasterizer(eqx.Module):
     """Draws a :class:`Scene` through one camera, pose by pose.
 
@@ -222,27 +226,40 @@ class Rasterizer(eqx.Module):
         scene: the meshes.
         camera: the output camera.
         supersample: render on a finer grid and average down (1 = off).
+        lighting: lights, colour cast, floor and backdrop.
         background: the static floor and backdrop at the render resolution.
     """
 
     scene: Scene
     camera: Camera
     supersample: int = eqx.field(static=True)
+    lighting: Lighting
     background: UInt8[np.ndarray, "h w 3"]
     _render_camera: Camera
     _light_cam: Float[np.ndarray, "2 3"]
 
     def __init__(
-        self, scene: Scene, camera: Camera, supersample: int = 1, shadow_radius_m: float = 0.0
+        self,
+        scene: Scene,
+        camera: Camera,
+        supersample: int = 1,
+        shadow_radius_m: float = 0.0,
+        lighting: Lighting = STUDIO,
     ):
         if supersample not in (1, 2, 3, 4):
             raise InputError(f"supersample must be 1, 2, 3 or 4, got {supersample!r}")
         self.scene = scene
         self.camera = camera
         self.supersample = int(supersample)
+        self.lighting = lighting
         self._render_camera = scaled_camera(camera, self.supersample)
-        self.background = render_background(self._render_camera, scene.floor_z, shadow_radius_m)
-        self._light_cam = np.stack([camera.R @ _unit(KEY_LIGHT), camera.R @ _unit(FILL_LIGHT)])
+        background = render_background(
+            self._render_camera, scene.floor_z, shadow_radius_m, lighting
+        )
+        self.background = _cast(background, lighting.gain)
+        self._light_cam = np.stack(
+            [camera.R @ _unit(lighting.key), camera.R @ _unit(lighting.fill)]
+        )
 
     def render(
         self, body_rotations: Float[np.ndarray, "3 3 3"], labels: bool = False
@@ -288,7 +305,8 @@ class Rasterizer(eqx.Module):
         n = normals[order]
         view = -centres / np.linalg.norm(centres, axis=1, keepdims=True)
         key, fill = self._light_cam
-        lambert = np.maximum(n @ key, 0.0) + FILL_STRENGTH * np.maximum(n @ fill, 0.0)
+        fill_strength = self.lighting.fill_strength
+        lambert = np.maximum(n @ key, 0.0) + fill_strength * np.maximum(n @ fill, 0.0)
         half = key + view
         half /= np.linalg.norm(half, axis=1, keepdims=True)
         spec = np.maximum(np.sum(n * half, axis=1), 0.0) ** scene.shininess[order]
@@ -296,6 +314,7 @@ class Rasterizer(eqx.Module):
             scene.base_bgr[order] * (scene.ambient[order] + scene.diffuse[order] * lambert)[:, None]
         )
         color += (255.0 * scene.specular[order] * spec)[:, None]
+        color *= np.asarray(self.lighting.gain, float)
         color = np.clip(np.rint(color), 0, 255).astype(np.int32).tolist()
 
         img = self.background.copy()

@@ -19,8 +19,12 @@ from tqdm.auto import tqdm
 from .._errors import InputError
 from .._params import GyroParams, load_params
 from .._simulate import STATE_NAMES
-from ._camera import Camera, project_points, to_camera, view_camera
-from ._markers import Marker, default_markers, marker_part
+from ..camera import Camera, project_points, to_camera
+from ..markers import Marker, default_markers
+from ..recording import sidecar_document
+from ._camera import preset_camera, view_camera
+from ._lighting import Lighting, lighting_preset
+from ._markers import marker_part
 from ._mesh import gyroscope_parts, support_height
 from ._motion import frame_count, interpolated_motion, read_trajectory, simulated_motion
 from ._raster import NEAR_PLANE_M, Rasterizer, build_scene
@@ -139,21 +143,19 @@ class Shot(eqx.Module):
                 "subframes": self.n_subframes,
                 "shake": np.round(self.effects().jitter, 6).tolist(),
             }
-        return {
-            "fps": float(self.fps),
-            "n_frames": self.n_frames,
-            "width": self.camera.width,
-            "height": self.camera.height,
-            "view": self.camera.view,
-            "camera": self.camera.as_dict(),
-            "markers": {name: m.as_dict() for name, m in self.markers.items()},
-            "params": self.params.as_dict(),
-            "state_names": list(STATE_NAMES),
-            "t": self.frame_times.tolist(),
-            "truth": self.truth.tolist(),
-            "source": self.source,
-            "recording": recording,
-        }
+        document = sidecar_document(
+            fps=self.fps,
+            camera=self.camera,
+            markers=self.markers,
+            params=self.params.as_dict(),
+            frame_times=self.frame_times,
+            truth=self.truth,
+            source=self.source,
+            recording=recording,
+            state_names=STATE_NAMES,
+        )
+        document["lighting"] = self.rasterizer.lighting.as_dict()
+        return document
 
     def write(self, path: str | os.PathLike, progress: bool = False):
         """Write the clip (``.mp4``, ``.gif``, ``.png`` strip or a folder) and its sidecar
@@ -204,6 +206,12 @@ def make_shot(
     elevation_deg: float | None = None,
     distance_m: float | None = None,
     focal_px: float | None = None,
+    roll_deg: float = 0.0,
+    camera_pos_m=None,
+    look_at_m=None,
+    camera_preset: str | None = None,
+    lighting: str | Lighting = "studio",
+    glossy_markers: bool = False,
     supersample: int = DEFAULT_SUPERSAMPLE,
     source: dict | None = None,
 ) -> Shot:
@@ -223,6 +231,13 @@ def make_shot(
         markers: markers by name; default :func:`default_markers` (tip, ring, rim).
         camera: use this camera instead of a view.
         azimuth_deg, elevation_deg, distance_m, focal_px: override the view's camera.
+        roll_deg: turn the camera about its optical axis (the picture turns clockwise).
+        camera_pos_m, look_at_m: put the camera anywhere (world metres), aimed at a point.
+        camera_preset: a camera placed as people film (see
+            :data:`gyrofit.render.CAMERA_PRESET_NAMES`), instead of the view's.
+        lighting: a lighting preset's name (``studio``, ``window``, ``warm``, ``dim``) or a
+            :class:`Lighting`.
+        glossy_markers: stickers with a specular highlight instead of matte ones.
         supersample: anti-aliasing factor (1..4).
         source: a description of the motion's origin for the sidecar.
 
@@ -248,6 +263,11 @@ def make_shot(
         raise InputError(f"size must be (width, height), got {size!r}")
     width, height = size
     h_rod = float(params.geometry.h_rod)
+    lighting = lighting_preset(lighting) if isinstance(lighting, str) else lighting
+    if not isinstance(lighting, Lighting):
+        raise InputError(f"lighting must be a preset's name or a Lighting, got {lighting!r}")
+    if camera is None and camera_preset is not None:
+        camera = preset_camera(camera_preset, width, height, h_rod)
     if camera is None:
         camera = view_camera(
             view,
@@ -258,6 +278,9 @@ def make_shot(
             elevation_deg=elevation_deg,
             distance_m=distance_m,
             focal_px=focal_px,
+            roll_deg=roll_deg,
+            camera_pos_m=camera_pos_m,
+            look_at_m=look_at_m,
         )
     markers = default_markers(params) if markers is None else dict(markers)
     for name, marker in markers.items():
@@ -269,7 +292,9 @@ def make_shot(
         for m in markers.values()
         if m.body == "frame" and math.hypot(m.position_m[0], m.position_m[1]) < 1e-9
     ]
-    parts = gyroscope_parts(params, balls=on_axis) + [marker_part(m) for m in markers.values()]
+    parts = gyroscope_parts(params, balls=on_axis) + [
+        marker_part(m, glossy=glossy_markers) for m in markers.values()
+    ]
     scene = build_scene(parts, -support_height(params))
     _check_camera_clearance(camera, scene, params)
 
@@ -311,7 +336,9 @@ def make_shot(
     )
     rotations = motion.body_rotations()
     poses = rotations[n:].reshape(n, n_sub, 3, 3, 3)
-    rasterizer = Rasterizer(scene, camera, supersample, shadow_radius_m=0.4 * h_rod)
+    rasterizer = Rasterizer(
+        scene, camera, supersample, shadow_radius_m=0.4 * h_rod, lighting=lighting
+    )
     return Shot(
         rasterizer=rasterizer,
         markers=markers,

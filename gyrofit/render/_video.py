@@ -20,6 +20,7 @@ import numpy as np
 
 from .._errors import InputError
 from .._io import atomic_path, check_writable, write_json
+from ..recording import sidecar_path
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")
 STRIP_FRAMES = 8
@@ -40,12 +41,6 @@ def output_kind(path: str | os.PathLike) -> str:
             "(use .mp4, .gif, .png for a strip, or a folder name without a suffix for PNG frames)"
         )
     return {".mp4": "mp4", ".gif": "gif", ".png": "strip"}[suffix]
-
-
-def sidecar_path(path: str | os.PathLike) -> pathlib.Path:
-    """``NAME.json`` beside the video ``NAME.mp4`` (or beside the folder ``NAME``)."""
-    path = pathlib.Path(path)
-    return path.with_suffix(".json") if path.suffix else path.parent / (path.name + ".json")
 
 
 def check_output(path: str | os.PathLike) -> str:

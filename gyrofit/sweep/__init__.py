@@ -12,12 +12,15 @@ from ._analytic import (
 )
 from ._field import sweep_vector_field
 from ._grid import AXIS_NAMES, SweepAxis, SweepGrid, batch_inputs, make_axis, parse_axis
+from ._plot import plot_sweep, sweep_figure
 from ._result import SweepResult, write_result_files
 from ._shard import batch_mesh, initialize_distributed, sharded_solver
 from ._solve import PointSummary, SolveSettings, make_settings, solve_point, solve_points
 from ._sweep import analytic_on_grid, plan_chunk, run_sweep
 
 __all__ = [
+    "plot_sweep",
+    "sweep_figure",
     "analytic_on_grid",
     "axial_momentum",
     "AXIS_NAMES",

@@ -22,21 +22,10 @@ from jaxtyping import Array, Float
 
 from .._params import GyroParams
 from .._rotation import quat_multiply
+from .._rotation import quat_vertical as up_in_body
 
 
-def up_in_body(q: Float[Array, 4]) -> Float[Array, 3]:
-    """The vertical z0 in {3} components: the third row of the rotation matrix of ``q``."""
-    w, x, y, z = q / jnp.sqrt(jnp.sum(q * q))
-    return jnp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
-
-
-def axis_in_world(q: Float[Array, 4]) -> Float[Array, 3]:
-    """The gyroscope's axis z3 in {0}: the third column of the rotation matrix of ``q``."""
-    w, x, y, z = q / jnp.sqrt(jnp.sum(q * q))
-    return jnp.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)])
-
-
-def sweep_vector_field(t, y: Float[Array, 10], params: GyroParams) -> Float[Array, 10]:
+def sweep_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:
     """d/dt of the core's solver state ``(q, omega, delta, delta_dot, alpha + gamma)``.
 
     Equal to :func:`gyrofit.body_vector_field` (diffrax signature ``f(t, y, args)``).

@@ -230,7 +230,7 @@ def check_grid_params(grid: SweepGrid, params: GyroParams) -> None:
 def batch_inputs(
     axes: tuple[SweepAxis, ...],
     values: Float[np.ndarray, "n k"],
-    x0: Float[Array, 8],
+    x0: Float[Array, "8"],
     params: GyroParams,
 ) -> tuple[Float[np.ndarray, "n 8"], GyroParams]:
     """Initial states and parameters for a batch of points: the base values with the swept ones set.

@@ -110,21 +110,20 @@ def plot_sweep(result: SweepResult, path) -> pathlib.Path:
     Returns:
         The path written.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fine, fields, note = analytic_curves(result)
-    if result.grid.y is None:
-        fig = _plot_1d(plt, result, fine, fields, note)
-    else:
-        fig = _plot_2d(plt, result, fine, fields, note)
+    fig = sweep_figure(result)
     path = pathlib.Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
     return path
+
+
+def sweep_figure(result: SweepResult):
+    """The sweep's figure with the analytic curves, as a matplotlib ``Figure`` (no backend is
+    switched: in a notebook it shows as any other figure)."""
+    fine, fields, note = analytic_curves(result)
+    if result.grid.y is None:
+        return _plot_1d(result, fine, fields, note)
+    return _plot_2d(result, fine, fields, note)
 
 
 def _title(result: SweepResult, note: str) -> str:
@@ -138,20 +137,23 @@ def _title(result: SweepResult, note: str) -> str:
     return title
 
 
-def _plot_2d(plt, result: SweepResult, fine, fields, note):
+def _plot_2d(result: SweepResult, fine, fields, note):
+    import matplotlib
     from matplotlib.colors import LogNorm, TwoSlopeNorm
+    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     grid = result.grid
     xe, ye = _edges(grid.x.spec_values), _edges(grid.y.spec_values)
     fell = result["fell"]
-    fig, axes = plt.subplots(2, 2, figsize=(13, 9.5), constrained_layout=True)
+    fig = Figure(figsize=(13, 9.5), layout="constrained")
+    axes = fig.subplots(2, 2)
     legend: dict = {}
 
     def panel(ax, values, title, cmap, norm=None, mask=None, bad=FELL_COLOR, unit=""):
         data = np.ma.masked_invalid(np.where(mask, np.nan, values) if mask is not None else values)
-        cmap = plt.get_cmap(cmap).with_extremes(bad=bad)
+        cmap = matplotlib.colormaps[cmap].with_extremes(bad=bad)
         mesh = ax.pcolormesh(xe, ye, data, cmap=cmap, norm=norm, shading="flat")
         fig.colorbar(mesh, ax=ax, label=unit)
         ax.set_title(title)
@@ -212,13 +214,14 @@ def _plot_2d(plt, result: SweepResult, fine, fields, note):
     return fig
 
 
-def _plot_1d(plt, result: SweepResult, fine, fields, note):
+def _plot_1d(result: SweepResult, fine, fields, note):
+    from matplotlib.figure import Figure
+
     grid = result.grid
     x = grid.x.spec_values
     fell = result["fell"]
-    fig, (ax_beta, ax_time) = plt.subplots(
-        2, 1, figsize=(10, 8), sharex=True, constrained_layout=True
-    )
+    fig = Figure(figsize=(10, 8), layout="constrained")
+    ax_beta, ax_time = fig.subplots(2, 1, sharex=True)
     fall_deg = math.degrees(result.fall_angle)
     ax_beta.plot(x, np.degrees(result["max_beta"]), "o-", ms=3, label="max beta (sweep)")
     ax_beta.plot(x, np.degrees(result["min_beta"]), "s-", ms=3, label="min beta (sweep)")

@@ -29,9 +29,11 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .._params import GyroParams
+from .._rotation import quat_axis as axis_in_world
+from .._rotation import quat_vertical as up_in_body
 from .._rotation import wrap_angle
 from .._simulate import body_state
-from ._field import axis_in_world, sweep_vector_field, up_in_body
+from ._field import sweep_vector_field
 
 DEFAULT_RTOL = 1e-7
 DEFAULT_ATOL = 1e-7
@@ -144,7 +146,7 @@ def _cos_beta_extremes(times, cosb, dcos):
     return jnp.min(candidates), jnp.max(candidates)
 
 
-def initial_summary(y0: Float[Array, 10]) -> Float[Array, 5]:
+def initial_summary(y0: Float[Array, "10"]) -> Float[Array, "5"]:
     """Running summaries before the first step."""
     cos0, _ = _cos_beta_and_rate(y0)
     alpha0, usable0 = _alpha_of(y0)
@@ -214,7 +216,7 @@ class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolve
         return y1, y_error, dense_info, (inner_state, summary), result
 
 
-def solve_point(x0: Float[Array, 8], params: GyroParams, settings: SolveSettings) -> PointSummary:
+def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettings) -> PointSummary:
     """Integrate one point until the fall or t_end and reduce it to a :class:`PointSummary`."""
     cos_beta0 = jnp.cos(x0[1])
     fell_at_start = cos_beta0 <= settings.cos_fall

@@ -1,0 +1,400 @@
+"""Pinhole cameras in OpenCV's convention: projection, viewing rays, poses, the camera file.
+
+A camera maps world points (frame {0}, metres, origin at the pivot O, z up) to pixels:
+``x_cam = R x_world + t`` (camera x right, y down, z forward), then OpenCV's lens model with
+coefficients ``dist = (k1, k2, p1, p2, k3)`` on the normalised coordinates ``(x/z, y/z)``, then
+``u = fx x' + cx``, ``v = fy y' + cy``. Pixel centres sit at integer coordinates, so the principal
+point of a ``W x H`` image is ``((W - 1)/2, (H - 1)/2)``. :func:`project_points` equals
+``cv2.projectPoints``; like the rotations it works on NumPy and on JAX arrays (the pixel-space
+fit differentiates through it).
+
+Poses follow MATLAB's ``view(az, el)``, which the study's animation used: the azimuth turns the
+viewpoint counter-clockwise about z0 from the -y0 side, the elevation lifts it above the floor;
+image right stays horizontal, and ``roll`` then turns the camera about its optical axis.
+:func:`look_at` places a camera anywhere, aimed at any point.
+
+The camera file (``--camera FILE``, written by ``gyrofit extract`` as ``NAME.camera.json`` and
+held in a rendered recording's sidecar under ``camera``) is JSON with ``K`` (3x3), ``R`` (3x3),
+``t`` (3) and optionally ``dist`` (4, 5, 8, 12 or 14 OpenCV coefficients; only the first five,
+the radial and tangential terms, are modelled), ``width``, ``height`` and ``view``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import equinox as eqx
+import numpy as np
+from jaxtyping import Array, Float
+
+from ._errors import InputError
+from ._io import read_json
+from ._rotation import array_namespace, rot_z
+
+VIEW_NAMES = ("top", "front", "iso", "custom")
+MAX_IMAGE_SIDE = 8192
+ROTATION_TOLERANCE = 1e-4
+
+
+class Camera(eqx.Module):
+    """A pinhole camera: intrinsics ``K``, pose ``R``, ``t`` (``x_cam = R x_world + t``), lens.
+
+    Attributes:
+        K: 3x3 intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
+        R: 3x3 rotation from world {0} to camera coordinates.
+        t: translation, metres (the world origin O in camera coordinates).
+        dist: OpenCV distortion coefficients ``(k1, k2, p1, p2, k3)``.
+        width, height: image size, pixels.
+        view: a name for the view (``top``, ``front``, ``iso`` or ``custom``).
+    """
+
+    K: Float[np.ndarray, "3 3"]
+    R: Float[np.ndarray, "3 3"]
+    t: Float[np.ndarray, "3"]
+    dist: Float[np.ndarray, "5"]
+    width: int = eqx.field(static=True)
+    height: int = eqx.field(static=True)
+    view: str = eqx.field(static=True, default="custom")
+
+    @property
+    def center(self) -> Float[np.ndarray, "3"]:
+        """The camera's optical centre in world coordinates, ``-R^T t``."""
+        return -np.asarray(self.R).T @ np.asarray(self.t)
+
+    @property
+    def focal_px(self) -> float:
+        """The focal length, pixels (the mean of fx and fy)."""
+        return 0.5 * float(self.K[0, 0] + self.K[1, 1])
+
+    @property
+    def optical_axis(self) -> Float[np.ndarray, "3"]:
+        """The direction the camera looks along, in world coordinates."""
+        return np.asarray(self.R)[2]
+
+    @property
+    def tilt_from_vertical_deg(self) -> float:
+        """The angle between the optical axis and straight down, degrees."""
+        return math.degrees(math.acos(float(np.clip(-self.optical_axis[2], -1.0, 1.0))))
+
+    @property
+    def pivot_px(self) -> Float[np.ndarray, "2"]:
+        """The pivot O's pixel."""
+        return np.asarray(project_points(self, np.zeros(3)))
+
+    def replace(self, **changes) -> Camera:
+        import dataclasses
+
+        return dataclasses.replace(self, **changes)
+
+    def as_dict(self) -> dict:
+        """The camera file's keys: K, R, t, dist, width, height and view."""
+        return {
+            "K": np.asarray(self.K).tolist(),
+            "R": np.asarray(self.R).tolist(),
+            "t": np.asarray(self.t).tolist(),
+            "dist": np.asarray(self.dist).tolist(),
+            "width": int(self.width),
+            "height": int(self.height),
+            "view": self.view,
+        }
+
+
+def _matrix(doc: dict, key: str, shape, where: str) -> np.ndarray:
+    if key not in doc:
+        raise InputError(f"{where}: missing camera key {key!r} (needs K, R, t; dist optional)")
+    try:
+        arr = np.asarray(doc[key], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{where}: camera {key} is not numeric") from None
+    if arr.shape != shape or not np.all(np.isfinite(arr)):
+        raise InputError(
+            f"{where}: camera {key} must be {'x'.join(map(str, shape))} finite numbers, "
+            f"got shape {arr.shape}"
+        )
+    return arr
+
+
+def camera_from_dict(
+    doc: dict,
+    width: int | None = None,
+    height: int | None = None,
+    view: str | None = None,
+    where: str = "camera",
+) -> Camera:
+    """A :class:`Camera` from the camera file's keys, validated.
+
+    Arguments:
+        doc: the keys ``K``, ``R``, ``t`` and optionally ``dist``, ``width``, ``height``, ``view``.
+        width, height: the image size of the video it is used with; must agree with the
+            document's own when it has one.
+        view: the view's name (default the document's, else ``custom``).
+        where: what the document is, for error messages.
+
+    Raises:
+        InputError: a missing key, a wrong shape, a non-rotation ``R``, a bad ``K``, a size that
+            does not match.
+    """
+    if not isinstance(doc, dict):
+        raise InputError(f"{where}: the camera must be a JSON object with K, R, t")
+    K = _matrix(doc, "K", (3, 3), where)
+    R = _matrix(doc, "R", (3, 3), where)
+    t = _matrix(doc, "t", (3,), where)
+    dist = np.zeros(5)
+    if doc.get("dist") is not None:
+        d = np.asarray(doc["dist"], dtype=float).ravel()
+        if d.size not in (4, 5, 8, 12, 14) or not np.all(np.isfinite(d)):
+            raise InputError(f"{where}: camera dist must be 4, 5, 8, 12 or 14 OpenCV coefficients")
+        if np.any(d[5:] != 0):
+            raise InputError(
+                f"{where}: camera dist has rational or thin-prism terms; only (k1, k2, p1, p2, k3) "
+                "are modelled"
+            )
+        dist[: min(5, d.size)] = d[:5]
+    if K[0, 0] <= 0 or K[1, 1] <= 0 or np.any(K[2] != (0, 0, 1)) or K[1, 0] != 0:
+        raise InputError(
+            f"{where}: camera K must be [[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"
+        )
+    if np.max(np.abs(R @ R.T - np.eye(3))) > ROTATION_TOLERANCE or np.linalg.det(R) < 0:
+        raise InputError(f"{where}: camera R is not a rotation matrix")
+    sizes = {}
+    for key, given in (("width", width), ("height", height)):
+        own = doc.get(key)
+        if own is not None and (isinstance(own, bool) or not float(own).is_integer() or own <= 0):
+            raise InputError(f"{where}: camera {key} must be a positive integer, got {own!r}")
+        if own is not None and given is not None and int(own) != int(given):
+            raise InputError(
+                f"{where}: the camera is for a {doc.get('width')}x{doc.get('height')} image, "
+                f"the video is {width}x{height}"
+            )
+        value = given if given is not None else own
+        if value is None:
+            raise InputError(f"{where}: the camera's image {key} is unknown")
+        sizes[key] = int(value)
+    name = view or doc.get("view") or "custom"
+    if name not in VIEW_NAMES:
+        name = "custom"
+    return Camera(K=K, R=R, t=t, dist=dist, view=name, **sizes)
+
+
+def read_camera(
+    path: str | os.PathLike, width: int | None = None, height: int | None = None, view=None
+) -> Camera:
+    """A camera from a JSON file: the camera's keys at top level, or a sidecar with ``camera``."""
+    doc = read_json(path, "camera file")
+    camera = doc if "K" in doc else doc.get("camera", doc)
+    if isinstance(camera, dict) and "K" not in doc:
+        camera = {**{k: doc[k] for k in ("width", "height", "view") if k in doc}, **camera}
+    return camera_from_dict(camera, width, height, view, where=f"camera file {str(path)!r}")
+
+
+def intrinsics(focal_px: float, width: int, height: int) -> Float[np.ndarray, "3 3"]:
+    """Square-pixel intrinsics with the principal point at the image centre."""
+    return np.array(
+        [[focal_px, 0.0, (width - 1) / 2.0], [0.0, focal_px, (height - 1) / 2.0], [0.0, 0.0, 1.0]]
+    )
+
+
+def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*n 3"]:
+    """World points in camera coordinates, ``R x + t``."""
+    xp = array_namespace(points, camera.R, camera.t)
+    return xp.asarray(points) @ xp.asarray(camera.R).T + xp.asarray(camera.t)
+
+
+def distort(dist, xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
+    """OpenCV's lens model ``(k1, k2, p1, p2, k3)`` on normalised image coordinates."""
+    xp = array_namespace(dist, xy)
+    k1, k2, p1, p2, k3 = (dist[i] for i in range(5))
+    x, y = xy[..., 0], xy[..., 1]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return xp.stack([xd, yd], axis=-1)
+
+
+def project_points(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*n 2"]:
+    """Pixel coordinates ``(u, v)`` of world points (as ``cv2.projectPoints``).
+
+    Arguments:
+        camera: the camera (its arrays may be JAX arrays: the projection is differentiable).
+        points: world points, metres, in front of the camera.
+
+    Returns:
+        ``(u, v)`` per point, pixels (integer values at pixel centres); NaN for a point behind
+        the camera.
+    """
+    xp = array_namespace(points, camera.K, camera.R, camera.t, camera.dist)
+    cam = to_camera(camera, points)
+    z = cam[..., 2:3]
+    xy = cam[..., :2] / xp.where(z > 0, z, xp.nan)  # behind the camera: no pixel (NaN)
+    dist = xp.asarray(camera.dist)
+    if xp is not np or np.any(dist != 0):  # JAX: always, so that the lens can be fitted
+        xy = distort(dist, xy)
+    K = xp.asarray(camera.K)
+    u = K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2]
+    v = K[1, 1] * xy[..., 1] + K[1, 2]
+    return xp.stack([u, v], axis=-1)
+
+
+def normalized_coordinates(
+    camera: Camera, uv: Float[np.ndarray, "n 2"]
+) -> Float[np.ndarray, "n 2"]:
+    """Normalised image coordinates ``(x/z, y/z)`` of pixels, the lens distortion undone
+    (OpenCV's fixed-point iteration, which converges for the mild distortion of real lenses)."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    K = np.asarray(camera.K, float)
+    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
+    x = (uv[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    distorted = np.stack([x, y], axis=1)
+    dist = np.asarray(camera.dist, float)
+    if not np.any(dist != 0):
+        return distorted
+    k1, k2, p1, p2, k3 = dist
+    xy = distorted.copy()
+    for _ in range(20):
+        x, y = xy[:, 0], xy[:, 1]
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dx = 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        dy = p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        xy = np.stack([(distorted[:, 0] - dx) / radial, (distorted[:, 1] - dy) / radial], axis=1)
+    return xy
+
+
+def pixel_rays(camera: Camera, uv: Float[np.ndarray, "n 2"]):
+    """Viewing rays of pixels in world coordinates.
+
+    Returns:
+        ``(origin, directions)``: the camera centre (3,) and unit directions (n, 3).
+    """
+    xy = normalized_coordinates(camera, uv)
+    d_cam = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
+    R = np.asarray(camera.R, float)
+    d = d_cam @ R  # R^T d_cam for each row
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return camera.center, d
+
+
+def view_rotation(azimuth_deg: float, elevation_deg: float, roll_deg: float = 0.0):
+    """World-to-camera rotation for MATLAB's ``view(az, el)``, turned by ``roll`` about the
+    optical axis.
+
+    The viewpoint lies in the direction ``(sin az cos el, -cos az cos el, sin el)`` from the aim
+    point; the camera looks back along it, with image right ``(cos az, sin az, 0)`` before the
+    roll. A positive roll turns the picture clockwise on screen (the camera counter-clockwise, as
+    seen by the person holding it). The elevation may pass 90 degrees (looking down past the
+    vertical).
+    """
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    towards_viewer = np.array(
+        [math.sin(az) * math.cos(el), -math.cos(az) * math.cos(el), math.sin(el)]
+    )
+    forward = -towards_viewer
+    right = np.array([math.cos(az), math.sin(az), 0.0])
+    down = np.cross(forward, right)
+    return np.asarray(rot_z(math.radians(roll_deg))) @ np.stack([right, down, forward])
+
+
+def check_image_size(width, height) -> None:
+    """Image sides must be positive even integers (video codecs need even sizes)."""
+    for name, value in (("width", width), ("height", height)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise InputError(f"image {name} must be an integer, got {value!r}")
+        if value <= 0:
+            raise InputError(f"image {name} must be positive, got {value}")
+        if value % 2:
+            raise InputError(
+                f"image {name} must be even (video codecs need even sizes), got {value}"
+            )
+        if value > MAX_IMAGE_SIDE:
+            raise InputError(f"image {name} {value} exceeds the maximum {MAX_IMAGE_SIDE}")
+
+
+def _finite(name: str, value, positive: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise InputError(f"camera {name} must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value) or (positive and value <= 0):
+        kind = "a positive number" if positive else "a finite number"
+        raise InputError(f"camera {name} must be {kind}, got {value!r}")
+    return value
+
+
+def orbit_camera(
+    azimuth_deg: float,
+    elevation_deg: float,
+    distance_m: float,
+    focal_px: float,
+    width: int,
+    height: int,
+    target: Float[np.ndarray, "3"] = (0.0, 0.0, 0.0),
+    roll_deg: float = 0.0,
+    view: str = "custom",
+) -> Camera:
+    """A camera ``distance_m`` from ``target``, seen from MATLAB's ``view(az, el)`` direction.
+
+    Arguments:
+        azimuth_deg: rotation of the viewpoint about z0, counter-clockwise from the -y0 side.
+        elevation_deg: angle of the viewpoint above the x0-y0 plane, -90..90.
+        distance_m: distance from the camera centre to ``target``, metres (> 0).
+        focal_px: focal length, pixels (> 0).
+        width, height: image size, pixels (even, positive).
+        target: the world point at the image centre, metres.
+        roll_deg: turn about the optical axis (see :func:`view_rotation`).
+        view: the name recorded in the camera.
+
+    Returns:
+        A :class:`Camera`.
+    """
+    check_image_size(width, height)
+    distance_m = _finite("distance", distance_m, positive=True)
+    focal_px = _finite("focal length", focal_px, positive=True)
+    for name, value in (("azimuth", azimuth_deg), ("elevation", elevation_deg), ("roll", roll_deg)):
+        _finite(name, value)
+    if abs(elevation_deg) > 90:
+        raise InputError(f"camera elevation must lie in -90..90 degrees, got {elevation_deg!r}")
+    R = view_rotation(azimuth_deg, elevation_deg, roll_deg)
+    target = np.asarray(target, dtype=float)
+    center = target - distance_m * R[2]
+    return Camera(
+        K=intrinsics(focal_px, width, height),
+        R=R,
+        t=-R @ center,
+        dist=np.zeros(5),
+        width=int(width),
+        height=int(height),
+        view=view,
+    )
+
+
+def look_at(
+    position_m: Float[np.ndarray, "3"],
+    target_m: Float[np.ndarray, "3"],
+    focal_px: float,
+    width: int,
+    height: int,
+    roll_deg: float = 0.0,
+    view: str = "custom",
+) -> Camera:
+    """A camera at ``position_m`` aimed at ``target_m`` (world metres), image right horizontal
+    before the ``roll``; looking straight down, image right is x0 and image up y0.
+
+    Raises:
+        InputError: non-finite values, the two points equal, a bad focal length or image size.
+    """
+    position = np.asarray(position_m, float)
+    target = np.asarray(target_m, float)
+    for name, point in (("position", position), ("look-at point", target)):
+        if point.shape != (3,) or not np.all(np.isfinite(point)):
+            raise InputError(f"camera {name} must be three finite numbers (metres), got {point!r}")
+    offset = position - target
+    distance = float(np.linalg.norm(offset))
+    if distance < 1e-6:
+        raise InputError("the camera position and its look-at point must differ")
+    horizontal = math.hypot(offset[0], offset[1])
+    elevation = math.degrees(math.atan2(offset[2], horizontal))
+    azimuth = math.degrees(math.atan2(offset[0], -offset[1])) if horizontal > 1e-12 else 0.0
+    return orbit_camera(
+        azimuth, elevation, distance, focal_px, width, height, target, roll_deg, view
+    )

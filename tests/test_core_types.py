@@ -1,0 +1,151 @@
+"""The core types both render and vision use: rotations, cameras, markers, the sidecar."""
+
+import dataclasses
+import json
+import math
+
+import cv2
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import gyrofit
+from gyrofit import _rotation as rot
+from gyrofit.camera import (
+    Camera,
+    camera_from_dict,
+    distort,
+    intrinsics,
+    look_at,
+    normalized_coordinates,
+    orbit_camera,
+    pixel_rays,
+    project_points,
+    read_camera,
+)
+from gyrofit.markers import default_markers, marker_position, tip_length
+from gyrofit.recording import read_sidecar, sidecar_from_dict, sidecar_path
+
+
+def test_rotations_agree_in_numpy_and_jax():
+    rng = np.random.default_rng(0)
+    a, b, g = rng.uniform(-3, 3, (3, 7))
+    np_matrix = rot.frame_matrix(a, b, g)
+    jax_matrix = rot.frame_matrix(jnp.asarray(a), jnp.asarray(b), jnp.asarray(g))
+    assert isinstance(np_matrix, np.ndarray) and isinstance(jax_matrix, jax.Array)
+    assert np_matrix.shape == (7, 3, 3)
+    np.testing.assert_allclose(np_matrix, np.asarray(jax_matrix), atol=1e-14)
+    # The quaternion of the same Euler angles gives the same matrix; its rows and columns too.
+    q = rot.quat_from_euler(a, b, g)
+    np.testing.assert_allclose(rot.quat_to_matrix(q), np_matrix, atol=1e-13)
+    np.testing.assert_allclose(rot.quat_vertical(q), np_matrix[:, 2, :], atol=1e-13)
+    np.testing.assert_allclose(rot.quat_axis(q), np_matrix[:, :, 2], atol=1e-13)
+    # The axis and its angles are inverses (beta in (0, pi)).
+    alpha, beta = rot.axis_angles(rot.axis_direction(a, np.abs(b)))
+    np.testing.assert_allclose(rot.wrap_angle(alpha - a), 0.0, atol=1e-12)
+    np.testing.assert_allclose(beta, np.abs(b), atol=1e-12)
+    # Rotations are orthonormal and proper.
+    for m in (rot.rot_x(0.3), rot.rot_y(-1.1), rot.rot_z(2.0)):
+        np.testing.assert_allclose(m @ m.T, np.eye(3), atol=1e-15)
+        assert np.linalg.det(m) == pytest.approx(1.0)
+
+
+def test_projection_equals_opencv_with_a_lens():
+    camera = orbit_camera(-30.0, 35.0, 0.4, 900.0, 640, 480, target=(0.0, 0.0, 0.03))
+    camera = camera.replace(dist=np.array([-0.12, 0.03, 1e-3, -5e-4, 0.01]))
+    points = np.random.default_rng(1).uniform(-0.05, 0.05, (50, 3)) + [0, 0, 0.04]
+    rvec, _ = cv2.Rodrigues(camera.R)
+    expected, _ = cv2.projectPoints(points, rvec, camera.t, camera.K, camera.dist)
+    np.testing.assert_allclose(project_points(camera, points), expected[:, 0], atol=1e-9)
+    # The same through JAX (the pixel-space fit differentiates it).
+    jax_camera = jax.tree_util.tree_map(jnp.asarray, camera)
+    np.testing.assert_allclose(
+        np.asarray(project_points(jax_camera, jnp.asarray(points))), expected[:, 0], atol=1e-9
+    )
+    # Rays back through those pixels pass through the points (the lens undone).
+    origin, directions = pixel_rays(camera, expected[:, 0])
+    to_points = points - origin
+    along = np.sum(to_points * directions, axis=1, keepdims=True)
+    np.testing.assert_allclose(to_points - along * directions, 0.0, atol=1e-9)
+    xy = np.random.default_rng(2).uniform(-0.3, 0.3, (20, 2))
+    uv = distort(camera.dist, xy) * camera.focal_px + camera.K[:2, 2]
+    np.testing.assert_allclose(normalized_coordinates(camera, uv), xy, atol=1e-10)
+
+
+def test_look_at_puts_the_target_at_the_centre():
+    camera = look_at((0.05, -0.1, 0.25), (0.01, 0.02, 0.0), 800.0, 640, 480)
+    np.testing.assert_allclose(project_points(camera, np.array([0.01, 0.02, 0.0])), [319.5, 239.5])
+    # Image right is horizontal; the optical axis points at the target.
+    assert abs(camera.R[0] @ np.array([0.0, 0.0, 1.0])) < 1e-12
+    direction = np.array([0.01, 0.02, 0.0]) - camera.center
+    np.testing.assert_allclose(camera.optical_axis, direction / np.linalg.norm(direction))
+    tilt = math.degrees(math.atan2(math.hypot(0.04, 0.12), 0.25))
+    assert camera.tilt_from_vertical_deg == pytest.approx(tilt)
+    # A roll turns the picture about the centre, clockwise on screen.
+    rolled = look_at((0.05, -0.1, 0.25), (0.01, 0.02, 0.0), 800.0, 640, 480, roll_deg=30.0)
+    point = np.array([0.03, 0.02, 0.0])
+    a = project_points(camera, point) - [319.5, 239.5]
+    b = project_points(rolled, point) - [319.5, 239.5]
+    assert np.linalg.norm(a) == pytest.approx(np.linalg.norm(b), rel=1e-9)
+    turn = math.degrees(math.atan2(b[1], b[0]) - math.atan2(a[1], a[0]))
+    assert turn == pytest.approx(30.0)  # image y points down: positive is clockwise
+    with pytest.raises(gyrofit.InputError, match="must differ"):
+        look_at((0, 0, 0.1), (0, 0, 0.1), 800.0, 640, 480)
+
+
+def test_camera_file_is_checked(tmp_path):
+    good = Camera(
+        K=intrinsics(700.0, 640, 480),
+        R=np.eye(3),
+        t=np.array([0, 0, 0.3]),
+        dist=np.zeros(5),
+        width=640,
+        height=480,
+        view="custom",
+    )
+    path = tmp_path / "camera.json"
+    path.write_text(json.dumps(good.as_dict()))
+    back = read_camera(path)
+    assert back.width == 640 and back.focal_px == 700.0
+    with pytest.raises(gyrofit.InputError, match="640x480 image, the video is 1280x720"):
+        read_camera(path, 1280, 720)
+    bad = {**good.as_dict(), "R": (2 * np.eye(3)).tolist()}
+    with pytest.raises(gyrofit.InputError, match="not a rotation"):
+        camera_from_dict(bad)
+    with pytest.raises(gyrofit.InputError, match="missing camera key 't'"):
+        camera_from_dict({"K": good.as_dict()["K"], "R": np.eye(3).tolist()}, 640, 480)
+
+
+def test_markers_and_their_positions(params):
+    markers = default_markers(params)
+    assert tip_length(markers) == pytest.approx(float(params.geometry.h_rod))
+    alpha, beta, gamma, delta = 0.4, 0.1, -1.2, 2.0
+    frame = rot.frame_matrix(alpha, beta, gamma)
+    np.testing.assert_allclose(
+        marker_position(markers["ring"], alpha, beta, gamma), frame @ markers["ring"].position_m
+    )
+    rotor = frame @ rot.rot_z(delta)
+    np.testing.assert_allclose(
+        marker_position(markers["rim"], alpha, beta, gamma, delta),
+        rotor @ markers["rim"].position_m,
+    )
+    tilted = dataclasses.replace(markers["tip"], position_m=np.array([0.01, 0.0, 0.08]))
+    with pytest.raises(gyrofit.InputError, match="axis"):
+        tip_length({"tip": tilted})
+
+
+def test_sidecar_is_read_and_checked(tmp_path):
+    from gyrofit._data import data_path
+
+    side = read_sidecar(sidecar_path(data_path("videos/ccw_top.mp4")))
+    assert side.view == "top" and side.camera.width == 640 and set(side.markers) >= {"tip", "ring"}
+    assert side.exposure_s == pytest.approx(0.5 / 30.0)
+    assert side.truth.shape == (side.n_frames, 8) and side.shake.shape == (side.n_frames, 3)
+    doc = dict(side.document)
+    del doc["camera"]
+    with pytest.raises(gyrofit.InputError, match="no 'camera'"):
+        sidecar_from_dict(doc, "sidecar x")
+    doc = {**side.document, "fps": -1}
+    with pytest.raises(gyrofit.InputError, match="fps must be a positive number"):
+        sidecar_from_dict(doc, "sidecar x")
