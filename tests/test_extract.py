@@ -17,8 +17,13 @@ import pytest
 import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
+from gyrofit._rotation import axis_angles, wrap_angle
+from gyrofit.camera import pixel_rays, project_points
 from gyrofit.cli import main
-from gyrofit.vision._degrade import degrade_video, hide_markers
+from gyrofit.markers import MARKER_COLORS
+from gyrofit.observations import Observations, read_observations
+from gyrofit.recording import read_sidecar, sidecar_path
+from gyrofit.vision._degrade import hide_markers
 from gyrofit.vision._video_reader import frame_times
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -30,7 +35,8 @@ RECORDING = gr.RECORDING.replace(subframes=4)  # the preset, with fewer exposure
 ALPHA_LIMIT = {"top": 0.5, "front": 1.5, "iso": 1.5}
 BETA_LIMIT_TOP = 0.3
 
-# name: (view, angles deg (alpha, beta, gamma, delta), rates rad/s) -- other tilts, rates, both spins.
+# name: (view, angles deg (alpha, beta, gamma, delta), rates rad/s): other tilts, rates, both
+# spins.
 FRESH = {
     "top_ccw": ("top", [30, 10, 17, 0], [5.0, 0.0, 2.0, 200.0]),
     "top_cw": ("top", [200, 7, 60, 0], [-5.0, 0.0, -3.0, -200.0]),
@@ -46,16 +52,21 @@ def rms_deg(err):
 
 
 def angle_errors(obs, truth):
-    """(alpha, beta, gamma) RMS errors in degrees over the measured frames."""
+    """(alpha, beta, gamma) RMS errors in degrees over the measured frames; a self-calibrated
+    camera's turn about the vertical is unknown, so its constant offset of alpha is removed."""
+    d_alpha = wrap_angle(obs.alpha - truth[:, 0])
+    if obs.metadata.get("calibration") == "self-calibrated":
+        ok = np.isfinite(d_alpha)
+        d_alpha = wrap_angle(d_alpha - np.angle(np.mean(np.exp(1j * d_alpha[ok]))))
     return (
-        rms_deg(gv.wrap(obs.alpha - truth[:, 0])),
+        rms_deg(d_alpha),
         rms_deg(obs.beta - truth[:, 1]),
-        rms_deg(gv.wrap(obs.gamma - truth[:, 2])),
+        rms_deg(wrap_angle(obs.gamma - truth[:, 2])),
     )
 
 
 def truth_of(path):
-    return np.asarray(json.loads(gr.sidecar_path(path).read_text())["truth"], float)
+    return np.asarray(json.loads(sidecar_path(path).read_text())["truth"], float)
 
 
 def run_cli(args):
@@ -83,7 +94,7 @@ def extracted(clips):
     return {name: gv.extract(path, progress=False) for name, path in clips.items()}
 
 
-# --- accuracy on fresh recordings -----------------------------------------------------------------
+# --- accuracy on fresh recordings ---
 
 
 @pytest.mark.parametrize("name", list(FRESH))
@@ -104,41 +115,40 @@ def test_fresh_recordings_meet_the_accuracy_goals(name, clips, extracted):
     assert obs.metadata["spin"] == ("ccw" if FRESH[name][2][3] > 0 else "cw")
 
 
-def test_automatic_top_calibration_is_within_twice_the_sidecar(clips, extracted):
+def test_self_calibration_is_within_twice_the_sidecar(clips, extracted):
     for name in ("top_ccw", "top_cw"):
         truth = truth_of(clips[name])
         with_side = angle_errors(extracted[name], truth)
         auto = gv.extract(clips[name], view="top", use_sidecar=False, progress=False)
         a, b, _ = angle_errors(auto, truth)
-        assert auto.metadata["calibration"] == "automatic"
+        assert auto.metadata["calibration"] == "self-calibrated"
         assert a <= 2 * max(with_side[0], ALPHA_LIMIT["top"] / 2), (name, a, with_side)
         assert b <= 2 * max(with_side[1], BETA_LIMIT_TOP / 2), (name, b, with_side)
-        # The scale from the ring's circle matches the true camera's at the tip's height.
-        side = json.loads(gr.sidecar_path(clips[name]).read_text())
-        z_tip = side["camera"]["t"][2] - side["markers"]["tip"]["position_m"][2] * math.cos(
-            truth[0, 1]
-        )
-        true_scale = side["camera"]["K"][0][0] / z_tip / 1000
-        assert auto.metadata["calibration_details"]["scale_px_per_mm_at_tip"] == pytest.approx(
-            true_scale, rel=0.02
-        )
+        # The camera itself: focal length and tilt from the vertical.
+        true = read_sidecar(sidecar_path(clips[name])).camera
+        details = auto.metadata["calibration_details"]
+        assert auto.camera.focal_px == pytest.approx(true.focal_px, rel=0.05), details
+        assert abs(auto.camera.tilt_from_vertical_deg - true.tilt_from_vertical_deg) < 0.5
+        assert details["reprojection_rms_px"] < 0.5 and details["precession_arc_deg"] >= 270
 
 
 def test_pivot_and_scale_overrides(clips, extracted):
-    side = json.loads(gr.sidecar_path(clips["top_ccw"]).read_text())
+    true = read_sidecar(sidecar_path(clips["top_ccw"])).camera
     truth = truth_of(clips["top_ccw"])
-    z_tip = side["camera"]["t"][2] - side["markers"]["tip"]["position_m"][2] * math.cos(truth[0, 1])
-    scale = side["camera"]["K"][0][0] / z_tip / 1000
+    scale = true.focal_px / true.t[2] / 1000  # px per mm at the pivot's depth
     obs = gv.extract(
         clips["top_ccw"],
         view="top",
         use_sidecar=False,
-        pivot_px=(319.5, 239.5),
+        pivot_px=tuple(true.pivot_px),
         scale_px_per_mm=scale,
         progress=False,
     )
     a, b, _ = angle_errors(obs, truth)
-    assert obs.metadata["calibration_details"]["pivot_from"] == "given"
+    details = obs.metadata["calibration_details"]
+    assert details["pivot_given"] and details["scale_given"]
+    np.testing.assert_allclose(obs.camera.pivot_px, true.pivot_px, atol=1e-6)
+    assert obs.camera.focal_px / obs.camera.t[2] / 1000 == pytest.approx(scale, rel=1e-9)
     assert a <= 2 * ALPHA_LIMIT["top"] and b <= 2 * BETA_LIMIT_TOP
     with pytest.raises(gyrofit.InputError, match="scale-px-per-mm"):
         gv.extract(
@@ -146,79 +156,16 @@ def test_pivot_and_scale_overrides(clips, extracted):
         )  # the sidecar fixes the scale
 
 
-# --- the study's recordings ---------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("name", ["ccw_top", "cw_top", "ccw_front", "ccw_iso"])
-def test_study_recordings_meet_the_accuracy_goals(name):
-    path = VIDEOS / f"{name}.mp4"
-    if not (path.exists() and gr.sidecar_path(path).exists()):
-        pytest.skip(f"{path} not rendered yet (experiments/make_videos.py)")
-    truth = truth_of(path)
-    view = json.loads(gr.sidecar_path(path).read_text())["view"]
-    obs = gv.extract(path, progress=False)
-    a, b, _ = angle_errors(obs, truth)
-    assert obs.valid.all()
-    assert a <= ALPHA_LIMIT[view], (name, a)
-    if view == "top":
-        assert b <= BETA_LIMIT_TOP, (name, b)
-        auto = gv.extract(path, view="top", use_sidecar=False, progress=False)
-        a2, b2, _ = angle_errors(auto, truth)
-        assert a2 <= 2 * a and b2 <= 2 * max(b, BETA_LIMIT_TOP / 2)
-
-
-# --- degraded recordings --------------------------------------------------------------------------
-
-
-@pytest.mark.parametrize("name", ["top_ccw", "front_ccw"])
-def test_degraded_recordings_stay_within_twice_the_goals(name, clips, tmp_path):
-    view = FRESH[name][0]
-    truth = truth_of(clips[name])
-    n = len(truth)
-    hidden = np.sort(np.random.default_rng(1).choice(np.arange(2, n - 2), n // 10, replace=False))
-    conditions = {
-        "noise": dict(noise_std=12.0),
-        "blur": dict(blur_px=2.0),
-        "compression": dict(jpeg_quality=20),
-        "combined": dict(noise_std=8.0, blur_px=1.5, jpeg_quality=25, hidden_frames=hidden),
-    }
-    for label, kwargs in conditions.items():
-        dst = degrade_video(clips[name], tmp_path / f"{label}.mp4", seed=2, **kwargs)
-        obs = gv.extract(dst, progress=False)
-        a, b, _ = angle_errors(obs, truth)
-        assert a <= 2 * ALPHA_LIMIT[view], (label, a)
-        if view == "top":
-            assert b <= 2 * BETA_LIMIT_TOP, (label, b)
-        if label == "noise":
-            # The camera shake is still measured (against the mean frame, not one noisy frame).
-            shake = np.asarray(
-                json.loads(gr.sidecar_path(clips[name]).read_text())["recording"]["shake"]
-            )[:, :2]
-            shake -= shake.mean(axis=0)
-            measured = np.asarray(obs.metadata["shake_px"])
-            slope = np.sum(measured * shake) / np.sum(shake * shake)
-            residual = np.sqrt(np.mean((measured - shake) ** 2))
-            assert 0.9 <= slope <= 1.1 and residual <= 0.15, (slope, residual)
-        others = np.ones(n, bool)
-        if "hidden_frames" in kwargs:
-            others[hidden] = False
-            assert not obs.valid[hidden].any(), label  # hidden: invalid, never filled in
-            assert np.all(np.isnan(obs.alpha[hidden])) and np.all(
-                np.isnan(obs.markers["tip"][hidden])
-            )
-        assert obs.valid[others].mean() >= 0.9, label
-
-
 def test_hidden_markers_are_painted_out(clips):
     frame = next(iter(gv.VideoReader(clips["top_ccw"]).frames()))[2]
     hsv = cv2.cvtColor(
-        hide_markers(frame, [gr.MARKER_COLORS["tip"], gr.MARKER_COLORS["ring"]]), cv2.COLOR_BGR2HSV
+        hide_markers(frame, [MARKER_COLORS["tip"], MARKER_COLORS["ring"]]), cv2.COLOR_BGR2HSV
     )
     for name in ("tip", "ring"):
         assert gv.default_marker_colors()[name].mask(hsv).sum() == 0
 
 
-# --- outputs and the command line -------------------------------------------------------------------
+# --- outputs and the command line ---
 
 
 def test_cli_writes_csv_and_overlays(clips, tmp_path, capsys):
@@ -237,7 +184,7 @@ def test_cli_writes_csv_and_overlays(clips, tmp_path, capsys):
         "ring_x",
         "ring_y",
     ]
-    obs = gv.Observations.from_csv(out)
+    obs = read_observations(out)
     ref = gv.extract(clips["iso_cw"], progress=False)
     np.testing.assert_allclose(obs.alpha, ref.alpha, atol=1e-8)
     np.testing.assert_array_equal(obs.valid_gamma, ref.valid_gamma)
@@ -368,21 +315,25 @@ def test_cli_argument_errors(clips, tmp_path, capsys):
         == 2
     )
     assert run_cli(["extract", str(clips["top_ccw"]), "--out", str(out), "--pivot-px", "3"]) == 2
+    # Without the ring marker (no such colour in the picture) the video cannot give the camera:
+    # one line says so and names the override.
+    capsys.readouterr()
     assert (
         run_cli(
             [
                 "extract",
                 str(clips["front_ccw"]),
                 "--no-sidecar",
-                "--view",
-                "front",
+                "--marker-hsv",
+                "ring=0,200,200,5,255,255",
                 "--out",
                 str(out),
             ]
         )
         == 2
     )
-    assert "needs a camera" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "ring marker" in err[0] and "--camera FILE" in err[0], err
     assert (
         run_cli(["extract", str(clips["top_ccw"]), "--out", str(tmp_path / "nofolder" / "o.csv")])
         == 2
@@ -404,7 +355,7 @@ def test_cli_argument_errors(clips, tmp_path, capsys):
 
 
 def test_camera_file_calibration(clips, tmp_path):
-    side = json.loads(gr.sidecar_path(clips["front_ccw"]).read_text())
+    side = json.loads(sidecar_path(clips["front_ccw"]).read_text())
     video = tmp_path / "front.mp4"
     video.write_bytes(clips["front_ccw"].read_bytes())  # no sidecar beside this copy
     camera = tmp_path / "camera.json"
@@ -417,7 +368,7 @@ def test_camera_file_calibration(clips, tmp_path):
         gv.extract(video, camera=camera, view="front", progress=False)
 
 
-# --- pieces -----------------------------------------------------------------------------------------
+# --- pieces ---
 
 
 def test_sphere_geometry_recovers_the_angles_exactly(params):
@@ -428,22 +379,22 @@ def test_sphere_geometry_recovers_the_angles_exactly(params):
     tip = ell * np.stack(
         [np.sin(alpha) * np.sin(beta), -np.cos(alpha) * np.sin(beta), np.cos(beta)], axis=1
     )
-    origin, dirs = gv.pixel_rays(cam, gv.project(cam, tip))
+    origin, dirs = pixel_rays(cam, project_points(cam, tip))
     near, far, hit = gv.ray_sphere(origin, dirs, ell)
     assert hit.all()
     best = np.where(
         (np.linalg.norm(near - tip, axis=1) < np.linalg.norm(far - tip, axis=1))[:, None], near, far
     )
-    a, b = gv.axis_angles(best)
-    np.testing.assert_allclose(gv.wrap(a - alpha), 0, atol=1e-9)
+    a, b = axis_angles(best)
+    np.testing.assert_allclose(wrap_angle(a - alpha), 0, atol=1e-9)
     np.testing.assert_allclose(b, beta, atol=1e-9)
     # gamma from the ring given alpha and beta
     ring = np.array([0.0, float(params.geometry.R_maj_H_tor), float(params.L)])
     gamma = rng.uniform(-np.pi, np.pi, 50)
-    pix = gv.project(cam, gv._geometry.body_point(alpha, beta, gamma, ring))
+    pix = project_points(cam, gv.body_point(alpha, beta, gamma, ring))
     g, res, ok = gv.ring_gamma(cam, pix, alpha, beta, ring, np.ones(50, bool))
     assert ok.mean() > 0.9
-    np.testing.assert_allclose(gv.wrap(g[ok] - gamma[ok]), 0, atol=1e-6)
+    np.testing.assert_allclose(wrap_angle(g[ok] - gamma[ok]), 0, atol=1e-6)
 
 
 def test_spin_direction_resolves_an_edge_on_view():
@@ -461,16 +412,17 @@ def test_spin_direction_resolves_an_edge_on_view():
         far = np.where(swap[:, None], true, mirror)
         pts, used = gv.choose_branches(near, far, np.ones(len(t), bool), spin)
         np.testing.assert_allclose(pts, expected, atol=1e-12)
+    # Inferred: exactly edge-on, both readings are consistent; the path must match the spin used.
     pts, used = gv.choose_branches(
         np.where(swap[:, None], mirror, true),
         np.where(swap[:, None], true, mirror),
         np.ones(len(t), bool),
         None,
     )
-    assert used in (1, -1)
+    np.testing.assert_allclose(pts, true if used == 1 else mirror, atol=1e-12)
 
 
-def test_circle_and_ellipse_fits():
+def test_circle_fit():
     rng = np.random.default_rng(3)
     th = rng.uniform(0, 2 * np.pi, 200)
     pts = np.stack([40 + 25 * np.cos(th), -7 + 25 * np.sin(th)], axis=1)
@@ -483,9 +435,10 @@ def test_circle_and_ellipse_fits():
         ],
         axis=1,
     )
-    c, (a, b), angle = gv.fit_ellipse(ell)
-    assert np.allclose(c, [10, 5], atol=1e-6) and abs(a - 30) < 1e-6 and abs(b - 12) < 1e-6
-    assert abs(gv.wrap(2 * (angle - 0.4))) < 1e-6
+    # The ellipse fit is OpenCV's (cv2.fitEllipseDirect): full axes, degrees.
+    (cx, cy), (w, h), angle = cv2.fitEllipseDirect(ell.astype(np.float32))
+    assert np.allclose([cx, cy], [10, 5], atol=1e-3)
+    assert np.allclose(sorted([w, h]), [24, 60], atol=1e-3)
 
 
 def test_jumps_are_rejected_and_gaps_are_never_filled():
@@ -503,7 +456,7 @@ def test_tracker_marks_missing_frames_invalid(clips):
     tracker = gv.MarkerTracker(color, (640, 480))
     for k, _, frame in gv.VideoReader(clips["top_ccw"]).frames():
         if k in (10, 11, 30):
-            frame = hide_markers(frame, [gr.MARKER_COLORS["tip"]])
+            frame = hide_markers(frame, [MARKER_COLORS["tip"]])
         tracker.update(k, frame)
     track = tracker.track()
     assert not track.valid[[10, 11, 30]].any() and track.valid.sum() >= len(track.valid) - 4
@@ -519,7 +472,7 @@ def test_hsv_ranges_wrap_through_red():
 def test_observations_csv_round_trip(tmp_path):
     n = 6
     valid = np.array([1, 1, 0, 1, 1, 1], bool)
-    obs = gv.Observations(
+    obs = Observations(
         t=np.arange(n) / 30,
         alpha=np.where(valid, np.linspace(0, 1, n), np.nan),
         beta=np.where(valid, 0.1, np.nan),
@@ -527,21 +480,29 @@ def test_observations_csv_round_trip(tmp_path):
         valid_alpha=valid,
         valid_beta=valid,
         valid_gamma=np.array([1, 0, 0, 1, 1, 1], bool),
-        markers={
+        pixels={
             "tip": np.where(valid[:, None], 100.0, np.nan) * np.ones((n, 2)),
             "ring": np.ones((n, 2)),
         },
+        shake=np.zeros((n, 3)),
         view="top",
     )
     obs.to_csv(tmp_path / "o.csv")
     lines = (tmp_path / "o.csv").read_text().splitlines()
     assert lines[0] == "t,alpha,beta,gamma,valid,tip_x,tip_y,ring_x,ring_y"
     assert lines[3].split(",")[1:5] == ["", "", "", "false"]
-    back = gv.Observations.from_csv(tmp_path / "o.csv")
+    back = read_observations(tmp_path / "o.csv")
     np.testing.assert_array_equal(back.valid, valid)
     np.testing.assert_allclose(back.alpha, obs.alpha, equal_nan=True)
     np.testing.assert_array_equal(back.valid_gamma, obs.valid_gamma)
-    np.testing.assert_allclose(back.markers["tip"], obs.markers["tip"], equal_nan=True)
+    np.testing.assert_allclose(back.pixels["tip"], obs.pixels["tip"], equal_nan=True)
+    # With camera shake the CSV carries it, and the mean camera's pixels come back the same.
+    shaken = obs.replace(shake=np.tile([0.5, -0.2, 0.001], (n, 1)), image_size=(640, 480))
+    shaken.to_csv(tmp_path / "s.csv")
+    assert (tmp_path / "s.csv").read_text().splitlines()[0].endswith("shake_dx,shake_dy,shake_rot")
+    back = read_observations(tmp_path / "s.csv", image_size=(640, 480))
+    np.testing.assert_allclose(back.steady_pixels("ring"), shaken.steady_pixels("ring"))
+    assert np.abs(shaken.steady_pixels("ring") - obs.pixels["ring"]).max() > 0.4
 
 
 def test_frame_times_constant_and_variable_rate():

@@ -9,45 +9,34 @@ Quick use::
 
 Angles are the study's (z-x-z Euler angles of the frame, the axis (sin a sin b, -cos a sin b,
 cos b) in {0}), in radians, unwrapped in time; a frame where a marker is not found or not trusted
-is invalid (NaN), never filled in.
+is invalid (NaN), never filled in. The result is a :class:`gyrofit.observations.Observations`.
+Nothing here needs the renderer: cameras, markers and sidecars are the core's
+(:mod:`gyrofit.camera`, :mod:`gyrofit.markers`, :mod:`gyrofit.recording`).
 """
 
-from ._calibration import (
-    Calibration,
-    MarkerLayout,
-    automatic_top_calibration,
-    camera_from_dict,
-    fit_circle,
-    fit_ellipse,
-    read_camera_file,
-    top_camera,
+from ..observations import Observations
+from ._calibration import Calibration, file_calibration, sidecar_calibration, video_calibration
+from ._colors import (
+    MarkerColor,
+    auto_marker_colors,
+    default_marker_colors,
+    marker_color_from_bgr,
+    parse_marker_hsv,
 )
+from ._degrade import degrade_video, hide_markers
 from ._extract import extract
 from ._geometry import (
-    axis_angles,
+    body_point,
     choose_branches,
-    pixel_rays,
-    project,
+    fit_circle,
     ray_sphere,
     ring_gamma,
     unwrap_valid,
-    wrap,
 )
-from ._markers import (
-    Blob,
-    MarkerColor,
-    MarkerTrack,
-    MarkerTracker,
-    auto_marker_colors,
-    default_marker_colors,
-    find_blobs,
-    marker_color_from_bgr,
-    parse_marker_hsv,
-    reject_jumps,
-)
-from ._observations import Observations
 from ._overlay import check_overlay_path, write_overlay
+from ._self_calibration import self_calibrate
 from ._stabilize import BackgroundRegistration, Stabilization
+from ._tracking import Blob, MarkerTrack, MarkerTracker, find_blobs, reject_jumps
 from ._video_reader import VideoInfo, VideoReader, probe_video
 
 __all__ = [
@@ -55,7 +44,6 @@ __all__ = [
     "Blob",
     "Calibration",
     "MarkerColor",
-    "MarkerLayout",
     "MarkerTrack",
     "MarkerTracker",
     "Observations",
@@ -63,27 +51,25 @@ __all__ = [
     "VideoInfo",
     "VideoReader",
     "auto_marker_colors",
-    "automatic_top_calibration",
+    "body_point",
     "check_overlay_path",
-    "axis_angles",
-    "camera_from_dict",
     "choose_branches",
     "default_marker_colors",
+    "degrade_video",
     "extract",
+    "file_calibration",
     "find_blobs",
     "fit_circle",
-    "fit_ellipse",
+    "hide_markers",
     "marker_color_from_bgr",
     "parse_marker_hsv",
-    "pixel_rays",
     "probe_video",
-    "project",
     "ray_sphere",
-    "read_camera_file",
     "reject_jumps",
     "ring_gamma",
-    "top_camera",
+    "sidecar_calibration",
+    "self_calibrate",
     "unwrap_valid",
-    "wrap",
+    "video_calibration",
     "write_overlay",
 ]

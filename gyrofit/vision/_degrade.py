@@ -7,7 +7,6 @@ beside it (noting what was done under ``degraded``), so that the ground truth st
 
 from __future__ import annotations
 
-import json
 import os
 import pathlib
 from collections.abc import Iterable, Sequence
@@ -16,9 +15,10 @@ import cv2
 import numpy as np
 
 from .._errors import InputError
-from .._io import atomic_path, write_json
-from ..render import MARKER_COLORS, sidecar_path
-from ._markers import marker_color_from_bgr
+from .._io import atomic_path, read_json, write_json
+from ..markers import MARKER_COLORS
+from ..recording import sidecar_path
+from ._colors import marker_color_from_bgr
 from ._video_reader import VideoReader
 
 
@@ -105,7 +105,7 @@ def degrade_video(
             writer.release()
     side = sidecar_path(src)
     if side.is_file():
-        doc = json.loads(side.read_text(encoding="utf-8"))
+        doc = read_json(side, "sidecar")
         doc["degraded"] = {
             "noise_std": noise_std,
             "blur_px": blur_px,

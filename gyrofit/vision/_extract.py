@@ -24,32 +24,25 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .._errors import InputError
+from .._io import plain
 from .._params import GyroParams, load_params
-from ..render import Camera
+from .._rotation import axis_angles
+from ..camera import Camera, camera_from_dict
+from ..markers import tip_length
+from ..observations import Observations
+from ..recording import Sidecar, find_sidecar
 from ._calibration import (
     VIEWS,
     Calibration,
-    automatic_top_calibration,
-    camera_from_dict,
     centring_offset,
     file_calibration,
-    find_sidecar,
     layout_from_params,
-    read_json,
     sidecar_calibration,
-    tip_length,
     tip_points,
+    video_calibration,
 )
-from ._geometry import axis_angles, ring_gamma, unwrap_valid
-from ._markers import (
-    MarkerColor,
-    MarkerTrack,
-    MarkerTracker,
-    auto_marker_colors,
-    marker_color_from_bgr,
-    parse_marker_hsv,
-)
-from ._observations import Observations
+from ._colors import MarkerColor, auto_marker_colors, marker_color_from_bgr, parse_marker_hsv
+from ._geometry import ring_gamma, unwrap_valid
 from ._stabilize import (
     BackgroundRegistration,
     MeanFrame,
@@ -57,6 +50,7 @@ from ._stabilize import (
     no_stabilization,
     relative_to_mean,
 )
+from ._tracking import MarkerTrack, MarkerTracker
 from ._video_reader import VideoReader, probe_video
 
 AUTO_SAMPLE_FRAMES = 8
@@ -100,21 +94,23 @@ def _marker_colors(marker_hsv, layout) -> tuple[dict[str, MarkerColor], bool]:
     return colors, False
 
 
-def _name_auto_tracks(tracks: dict[str, MarkerTrack]) -> dict[str, MarkerTrack]:
+def _name_auto_tracks(tracks: dict[str, MarkerTrack]):
     """Name automatically found colours: the least-moving track is the tip (it circles nearest
-    the axis), the next the ring; others ``marker3``..."""
+    the axis), the next the ring; others ``marker3``... Returns the renamed tracks and which
+    colour each new name had."""
     spread = {}
     for key, tr in tracks.items():
         pts = tr.xy[tr.valid]
         spread[key] = float(np.sqrt(np.sum(np.var(pts, axis=0)))) if len(pts) >= 3 else math.inf
     order = sorted((k for k in tracks if np.isfinite(spread[k])), key=lambda k: spread[k])
     names = ["tip", "ring"] + [f"marker{i}" for i in range(3, 3 + len(order))]
-    return {
+    renamed = {
         names[i]: MarkerTrack(
             name=names[i], xy=tracks[k].xy, area=tracks[k].area, valid=tracks[k].valid
         )
         for i, k in enumerate(order)
     }
+    return renamed, {names[i]: k for i, k in enumerate(order)}
 
 
 def _static_mask(
@@ -218,92 +214,22 @@ def extract(
     spin_sign = _resolve_spin(spin)
     if not path.exists():
         raise InputError(f"cannot read video {str(path)!r}: no such file")
-    side_path = find_sidecar(path) if use_sidecar else None
-    sidecar = read_json(side_path, "sidecar") if side_path else None
-    where = f"sidecar {str(side_path)!r}" if side_path else ""
+    sidecar = find_sidecar(path) if use_sidecar else None
     if fps is None and sidecar is not None and path.is_dir():
-        fps = float(sidecar.get("fps", 0)) or None
+        fps = sidecar.fps
     info = probe_video(path, fps)
     width, height = info.width, info.height
-
-    if sidecar is not None:
-        side_view = sidecar.get("view")
-        if view is not None and side_view in VIEWS and side_view != view and camera is None:
-            raise InputError(
-                f"--view {view} contradicts the {where}, which says view {side_view} "
-                "(use --no-sidecar to ignore it)"
-            )
     params = params if params is not None else load_params()
-
     # Calibration sources other than the automatic one are known before the markers.
-    calibration: Calibration | None = None
-    if camera is not None:
-        if isinstance(camera, Camera):
-            cam = camera
-        elif isinstance(camera, Mapping):
-            cam = camera_from_dict(
-                dict(camera.get("camera", camera)), width, height, view=view or "custom"
-            )
-        else:
-            calibration = file_calibration(camera, width, height, params, view)
-            cam = None
-        if cam is not None:
-            markers = (
-                sidecar_calibration(sidecar, where, width, height).markers
-                if sidecar is not None
-                else layout_from_params(params)
-            )
-            calibration = Calibration(
-                camera=cam,
-                markers=markers,
-                ell_tip=tip_length(markers),
-                view=view or cam.view,
-                source="camera",
-                details={},
-            )
-        elif sidecar is not None:
-            calibration = Calibration(
-                camera=calibration.camera,
-                markers=sidecar_calibration(sidecar, where, width, height).markers,
-                ell_tip=calibration.ell_tip,
-                view=calibration.view,
-                source=calibration.source,
-                details=calibration.details,
-            )
-    elif sidecar is not None:
-        calibration = sidecar_calibration(sidecar, where, width, height)
-        if view is not None:
-            calibration = Calibration(
-                camera=calibration.camera,
-                markers=calibration.markers,
-                ell_tip=calibration.ell_tip,
-                view=view,
-                source=calibration.source,
-                details=calibration.details,
-            )
-    else:
-        if view is None:
-            raise InputError(
-                f"{str(path)!r} has no sidecar JSON: give --view top (automatic calibration) "
-                "or --camera FILE"
-            )
-        if view != "top":
-            raise InputError(
-                f"the {view} view needs a camera: give --camera FILE (the sidecar's camera "
-                "format); only the top view calibrates itself"
-            )
+    calibration = _given_calibration(sidecar, camera, view, params, width, height)
     if calibration is not None and scale_px_per_mm is not None:
         raise InputError(
-            "--scale-px-per-mm applies to the automatic top-view calibration only "
-            "(the camera already fixes the scale)"
+            "--scale-px-per-mm applies to self-calibration only (the camera already fixes the "
+            "scale)"
         )
     if calibration is not None and pivot_px is not None:
-        calibration = Calibration(
+        calibration = calibration.replace(
             camera=_apply_pivot(calibration.camera, pivot_px),
-            markers=calibration.markers,
-            ell_tip=calibration.ell_tip,
-            view=calibration.view,
-            source=calibration.source,
             details={**calibration.details, "pivot_given": True},
         )
     layout = calibration.markers if calibration is not None else layout_from_params(params)
@@ -321,12 +247,14 @@ def extract(
         leave=False,
     )
     try:
-        tracks, motion, mean_frame = _track_markers(
+        outlined = _outline_pivot(calibration) is not None
+        tracks, tracked_colors, motion, mean_frame = _track_markers(
             reader, colors, automatic, bar, _outline_pivot(calibration)
         )
         n = len(reader.times)
         if automatic:
-            tracks = _name_auto_tracks(tracks)
+            tracks, names = _name_auto_tracks(tracks)
+            tracked_colors = {new: tracked_colors[old] for new, old in names.items()}
         tip = tracks.get("tip")
         if tip is None or not tip.valid.any():
             spec = colors["tip"].spec() if "tip" in colors else "automatic colours"
@@ -339,23 +267,36 @@ def extract(
             stab = _stabilization(
                 reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar
             )
+        steady = {name: stab.steady(tr.xy) for name, tr in tracks.items()}
+        if calibration is None:
+
+            def calibrate():
+                return video_calibration(
+                    reader.times,
+                    steady["tip"],
+                    steady.get("ring"),
+                    layout,
+                    width,
+                    height,
+                    view=view,
+                    pivot_px=pivot_px,
+                    scale_px_per_mm=scale_px_per_mm,
+                    spin=spin_sign,
+                )
+
+            calibration = calibrate()
+            # Seen from the side, the tip is found by its outline (see _outline_pivot): with the
+            # view now known, track it again that way and calibrate on the better positions.
+            side_pivot = _outline_pivot(calibration)
+            if side_pivot is not None and not outlined:
+                bar.total = (bar.total or 0) + n
+                tracks["tip"] = _track_tip_outline(reader, tracked_colors["tip"], side_pivot, bar)
+                steady["tip"] = stab.steady(tracks["tip"].xy)
+                spin_sign = 1 if calibration.details["spin"] == "ccw" else -1
+                calibration = calibrate()
     finally:
         bar.close()
-
-    steady = {name: stab.steady(tr.xy) for name, tr in tracks.items()}
-    if calibration is None:
-        tip_radius = math.sqrt(np.nanmedian(tracks["tip"].area) / math.pi)
-        calibration = automatic_top_calibration(
-            steady["tip"],
-            steady.get("ring"),
-            layout,
-            width,
-            height,
-            pivot_px=pivot_px,
-            scale_px_per_mm=scale_px_per_mm,
-            tip_radius_px=tip_radius,
-        )
-    exposure_s = _sidecar_exposure(sidecar, info.fps)
+    exposure_s = None if sidecar is None else sidecar.exposure_s
     return _angles(
         reader.times,
         tracks,
@@ -370,13 +311,37 @@ def extract(
     )
 
 
-def _sidecar_exposure(sidecar: dict | None, fps: float) -> float | None:
-    """The shutter time a rendered recording's sidecar states (seconds), else None (unknown)."""
-    settings = ((sidecar or {}).get("recording") or {}).get("settings") or {}
-    fraction = settings.get("exposure")
-    if not isinstance(fraction, (int, float)) or not 0 <= fraction <= 1 or not fps > 0:
-        return None
-    return float(fraction) / float(fps)
+def _given_calibration(
+    sidecar: Sidecar | None, camera, view: str | None, params, width: int, height: int
+) -> Calibration | None:
+    """The calibration from a camera (file, dict or object) or the sidecar; None if neither."""
+    if sidecar is not None and view is not None and camera is None:
+        if sidecar.view in VIEWS and sidecar.view != view:
+            raise InputError(
+                f"--view {view} contradicts the recording's sidecar, which says view "
+                f"{sidecar.view} (use --no-sidecar to ignore it)"
+            )
+    markers = sidecar.markers if sidecar is not None else layout_from_params(params)
+    if camera is None:
+        if sidecar is None:
+            return None
+        calibration = sidecar_calibration(sidecar)
+        return calibration if view is None else calibration.replace(view=view)
+    if isinstance(camera, Camera):
+        cam, source = camera, "camera"
+    elif isinstance(camera, Mapping):
+        doc = dict(camera.get("camera", camera))
+        cam, source = camera_from_dict(doc, width, height, view=view), "camera"
+    else:
+        return file_calibration(camera, width, height, markers, view)
+    return Calibration(
+        camera=cam,
+        markers=markers,
+        ell_tip=tip_length(markers),
+        view=view or cam.view,
+        source=source,
+        details={},
+    )
 
 
 def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pivot=None):
@@ -420,7 +385,19 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
         trackers = _auto_trackers(buffer, size, outline_pivot)
         for kb, fb in buffer:
             feed(kb, fb, None)
-    return {name: tr.track() for name, tr in trackers.items()}, motion, mean_frame.image
+    tracks = {name: tr.track() for name, tr in trackers.items()}
+    colors = {name: tr.color for name, tr in trackers.items()}
+    return tracks, colors, motion, mean_frame.image
+
+
+def _track_tip_outline(reader: VideoReader, color: MarkerColor, pivot_px, bar) -> MarkerTrack:
+    """The tip marker tracked again, located by its outline away from the pivot (side views)."""
+    size = (reader.info.width, reader.info.height)
+    tracker = MarkerTracker(color, size, outline_away_from=pivot_px)
+    for k, _, frame in reader.frames():
+        tracker.update(k, frame)
+        bar.update()
+    return tracker.track()
 
 
 def _auto_trackers(buffer, size, outline_pivot):
@@ -471,7 +448,9 @@ def _angles(
     tip_ok = tracks["tip"].valid.copy()
     tip_uv = steady["tip"]
     centring = {"centred": False, "why": "the pivot pixel was given"}
-    if not calibration.details.get("pivot_given"):
+    if calibration.source == "self-calibrated":
+        centring = {"centred": False, "why": "self-calibrated: the tip's cone is centred"}
+    elif not calibration.details.get("pivot_given"):
         offset, centring = centring_offset(cam, calibration.ell_tip, tip_uv, tip_ok, spin_sign)
         tip_uv = tip_uv - offset
     points, hit, spin_used = tip_points(cam, calibration.ell_tip, tip_uv, tip_ok, spin_sign)
@@ -499,27 +478,20 @@ def _angles(
     metadata = {
         "video": info.path,
         "fps": info.fps,
-        "size": [info.width, info.height],
         "calibration": calibration.source,
         "calibration_details": calibration.details,
-        "camera": cam.as_dict(),
         "ell_tip_m": calibration.ell_tip,
         "pivot_px": calibration.pivot_px.tolist(),
         "spin": "ccw" if spin_used > 0 else "cw",
         "centring": centring,
-        "marker_colors": {name: c.spec() for name, c in colors.items()}
-        if not automatic
-        else "auto",
+        "marker_colors": "auto" if automatic else {n: c.spec() for n, c in colors.items()},
         "stabilized": bool(stab.enabled),
         "stabilization_precision_px": stab.precision_px,
-        "shake_px": stab.shake[:, :2].tolist() if stab.enabled else None,
         "frames_tip": int(tracks["tip"].valid.sum()),
         "frames_ring": int(ring.valid.sum()) if ring is not None else 0,
         "ring_residual_px_median": float(np.nanmedian(ring_resid))
         if np.any(np.isfinite(ring_resid))
         else None,
-        # Each frame's markers are averaged over the shutter time: the fit models that when known.
-        "exposure_s": exposure_s,
     }
     return Observations(
         t=np.asarray(times, float),
@@ -529,7 +501,14 @@ def _angles(
         valid_alpha=hit.copy(),
         valid_beta=hit.copy(),
         valid_gamma=gamma_ok,
-        markers={name: tr.xy for name, tr in tracks.items()},
+        pixels={name: tr.xy for name, tr in tracks.items()},
+        shake=stab.shake.copy(),
+        image_size=(info.width, info.height),
+        camera=cam,
+        markers=dict(calibration.markers),
         view=calibration.view,
-        metadata=metadata,
+        # Each frame's markers are averaged over the shutter time: the fit models that when known.
+        exposure_s=exposure_s,
+        source=str(info.path),
+        metadata=plain(metadata),
     )

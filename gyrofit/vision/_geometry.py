@@ -22,19 +22,24 @@ the spin matters where a camera looks across the tip's circle edge-on.
 
 **Gamma.** The ring marker at ``r`` in {3} moves, for given alpha and beta, on the circle
 ``Rz(a) Rx(b) Rz(g) r`` (centre ``r_z n``, radius ``hypot(r_x, r_y)``); gamma is the point of that
-circle whose projection is nearest the ring's pixel (a grid search refined by Gauss-Newton; where
+circle whose projection is nearest the ring's pixel (a grid search refined by least squares; where
 the view leaves two minima, the one whose frame spin keeps a steady rate, chosen for the whole
 recording; the same rate unwraps gamma across frames where the ring was not seen).
 """
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from jaxtyping import Bool, Float
 
-from .._rotation import unwrap_by_steps
-from .._rotation import wrap_angle_np as wrap  # angles to (-pi, pi]
+from .._errors import InputError
+from .._least_squares import least_squares
+from .._rotation import axis_angles, frame_matrix, unwrap_by_steps
+from .._rotation import wrap_angle as wrap  # angles to (-pi, pi]
+from ..camera import project_points
 
 # A ray missing the sphere by less than this fraction of its radius is taken at its closest point.
 LIMB_TOLERANCE = 0.02
@@ -42,58 +47,24 @@ GAMMA_GRID = 96
 RING_MAX_RESIDUAL_PX = 3.0
 
 
-def undistorted(camera, uv: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"]:
-    """Normalised image coordinates ``(x/z, y/z)`` of pixels (lens distortion removed)."""
-    uv = np.asarray(uv, float).reshape(-1, 2)
-    dist = np.asarray(camera.dist, float)
-    if np.any(dist != 0):
-        pts = cv2.undistortPoints(uv.reshape(-1, 1, 2), np.asarray(camera.K, float), dist).reshape(
-            -1, 2
-        )
-        return pts
-    K = np.asarray(camera.K, float)
-    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
-    x = (uv[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
-    return np.stack([x, y], axis=1)
-
-
-def pixel_rays(camera, uv: Float[np.ndarray, "n 2"]):
-    """Viewing rays of pixels in world coordinates.
-
-    Returns:
-        ``(origin, directions)``: the camera centre (3,) and unit directions (n, 3).
-    """
-    xy = undistorted(camera, uv)
-    d_cam = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
-    R = np.asarray(camera.R, float)
-    d = d_cam @ R  # R^T d_cam for each row
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    origin = -R.T @ np.asarray(camera.t, float)
-    return origin, d
-
-
-def project(camera, points: Float[np.ndarray, "*n 3"]) -> Float[np.ndarray, "*n 2"]:
-    """Pixels of world points (with the camera's lens distortion)."""
-    points = np.asarray(points, float)
-    shape = points.shape[:-1]
-    pts = points.reshape(-1, 3)
-    R, t, K = np.asarray(camera.R, float), np.asarray(camera.t, float), np.asarray(camera.K, float)
-    dist = np.asarray(camera.dist, float)
-    if np.any(dist != 0):
-        rvec, _ = cv2.Rodrigues(R)
-        uv, _ = cv2.projectPoints(pts, rvec, t, K, dist)
-        return uv.reshape(*shape, 2)
-    cam = pts @ R.T + t
-    uv = (cam / cam[:, 2:3]) @ K.T
-    return uv[:, :2].reshape(*shape, 2)
-
-
-def ray_sphere(origin, directions: Float[np.ndarray, "n 3"], radius: float):
+def ray_sphere(
+    origin,
+    directions: Float[np.ndarray, "n 3"],
+    radius: float,
+    limb_tolerance: float = LIMB_TOLERANCE,
+):
     """Where rays from ``origin`` meet the sphere of ``radius`` about the world origin.
+
+    Arguments:
+        origin: the rays' common origin (the camera centre).
+        directions: unit directions.
+        radius: the sphere's radius.
+        limb_tolerance: a ray missing the sphere by less than this fraction of the radius takes
+            the closest point (``inf``: every ray in front of the camera does).
 
     Returns:
         ``(near, far, hit)``: the two points (n, 3) each (equal at the limb) and whether the ray
-        meets the sphere (or misses it by less than ``LIMB_TOLERANCE`` of the radius).
+        meets the sphere (or misses it within the tolerance).
     """
     o = np.asarray(origin, float)
     b = directions @ o
@@ -101,7 +72,7 @@ def ray_sphere(origin, directions: Float[np.ndarray, "n 3"], radius: float):
     disc = b * b - c
     closest = -b  # the ray's closest approach to O
     miss = np.sqrt(np.maximum(0.0, -disc))
-    hit = (disc >= 0) | (miss <= LIMB_TOLERANCE * radius)
+    hit = (disc >= 0) | (miss <= limb_tolerance * radius)
     root = np.sqrt(np.maximum(disc, 0.0))
     s_near, s_far = closest - root, closest + root
     near = o + s_near[:, None] * directions
@@ -112,15 +83,6 @@ def ray_sphere(origin, directions: Float[np.ndarray, "n 3"], radius: float):
         pts *= radius
     hit &= np.minimum(s_near, s_far) > 0
     return near, far, hit
-
-
-def axis_angles(n: Float[np.ndarray, "n 3"]):
-    """``(alpha, beta)`` of axis directions ``(sin a sin b, -cos a sin b, cos b)``."""
-    n = np.asarray(n, float)
-    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
-    alpha = np.arctan2(n[..., 0], -n[..., 1])
-    beta = np.arccos(np.clip(n[..., 2], -1.0, 1.0))
-    return alpha, beta
 
 
 def _branch_path(cands, valid, spin: int, spin_weight: float = 1.0, upright_deg: float = 10.0):
@@ -212,10 +174,49 @@ def choose_branches(near, far, hit: Bool[np.ndarray, " n"], spin: int | None = N
     return out, int(spin)
 
 
+def body_point(alpha, beta, gamma, r_body: Float[np.ndarray, "3"]) -> Float[np.ndarray, "*n 3"]:
+    """World position of a frame-fixed point ``r_body`` ({3}) at Euler angles (a, b, g)."""
+    return frame_matrix(alpha, beta, gamma) @ np.asarray(r_body, float)
+
+
+def fit_circle(points: Float[np.ndarray, "n 2"]):
+    """Least-squares circle through points: the algebraic (Kasa) fit, refined geometrically.
+
+    Returns:
+        ``(centre, radius, rms_residual, arc)``: ``arc`` is the angle the points span about the
+        centre (2 pi for a full turn), rad.
+
+    Raises:
+        InputError: fewer than three finite points.
+    """
+    p = np.asarray(points, float)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if len(p) < 3:
+        raise InputError("too few tip positions to fit the circle it traces (need 3 or more)")
+    A = np.column_stack([2 * p, np.ones(len(p))])
+    sol, *_ = np.linalg.lstsq(A, np.sum(p * p, axis=1), rcond=None)
+    start = np.array([sol[0], sol[1], math.sqrt(max(sol[2] + sol[:2] @ sol[:2], 1e-12))])
+
+    def residuals(x):
+        return np.linalg.norm(p - x[:2], axis=1) - x[2]
+
+    def jacobian(x):
+        d = p - x[:2]
+        dist = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
+        return np.column_stack([-d / dist[:, None], -np.ones(len(p))])
+
+    fitted = least_squares(residuals, start, jacobian_fn=jacobian, max_iterations=20)
+    c, r = fitted.x[:2], float(fitted.x[2])
+    ang = np.sort(np.arctan2(p[:, 1] - c[1], p[:, 0] - c[0]))
+    gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
+    arc = 2 * np.pi - float(np.max(gaps))
+    return c, abs(r), float(np.sqrt(np.mean(fitted.residuals**2))), arc
+
+
 def unwrap_valid(
     angle: Float[np.ndarray, " n"], valid: Bool[np.ndarray, " n"]
 ) -> Float[np.ndarray, " n"]:
-    """Unwrap an angle in time over the valid frames (NaN elsewhere); the first lies in (-pi, pi]."""
+    """Unwrap an angle in time over the valid frames (NaN elsewhere); the first in (-pi, pi]."""
     out = np.full(len(angle), np.nan)
     idx = np.flatnonzero(valid)
     if idx.size:
@@ -223,29 +224,12 @@ def unwrap_valid(
     return out
 
 
-def frame_axes(alpha, beta):
-    """Columns of ``Rz(a) Rx(b)``: the images e1, e2, n of {3}'s axes before the gamma turn."""
-    ca, sa, cb, sb = np.cos(alpha), np.sin(alpha), np.cos(beta), np.sin(beta)
-    e1 = np.stack([ca, sa, np.zeros_like(ca)], axis=-1)
-    e2 = np.stack([-sa * cb, ca * cb, sb], axis=-1)
-    n = np.stack([sa * sb, -ca * sb, cb], axis=-1)
-    return e1, e2, n
-
-
-def body_point(alpha, beta, gamma, r_body: Float[np.ndarray, 3]) -> Float[np.ndarray, "n 3"]:
-    """World position of a frame-fixed point ``r_body`` ({3}) at Euler angles (a, b, g)."""
-    e1, e2, n = frame_axes(alpha, beta)
-    rho, phi0, z = np.hypot(r_body[0], r_body[1]), np.arctan2(r_body[1], r_body[0]), r_body[2]
-    phase = np.asarray(gamma, float)[..., None] + phi0
-    return z * n + rho * (np.cos(phase) * e1 + np.sin(phase) * e2)
-
-
 def ring_gamma(
     camera,
     uv: Float[np.ndarray, "n 2"],
     alpha,
     beta,
-    r_body: Float[np.ndarray, 3],
+    r_body: Float[np.ndarray, "3"],
     valid: Bool[np.ndarray, " n"],
     max_residual_px: float = RING_MAX_RESIDUAL_PX,
 ):
@@ -274,7 +258,7 @@ def ring_gamma(
     grid = np.linspace(-np.pi, np.pi, GAMMA_GRID, endpoint=False)
     a, b = np.asarray(alpha)[idx], np.asarray(beta)[idx]
     pts = body_point(a[:, None], b[:, None], grid[None, :], r_body)  # (m, G, 3)
-    err = np.sum((project(camera, pts) - uv[idx][:, None, :]) ** 2, axis=2)  # (m, G)
+    err = np.sum((project_points(camera, pts) - uv[idx][:, None, :]) ** 2, axis=2)  # (m, G)
     # The two deepest local minima on the circular grid.
     is_min = (err <= np.roll(err, 1, axis=1)) & (err <= np.roll(err, -1, axis=1))
     ranked = np.argsort(np.where(is_min, err, np.inf), axis=1)[:, :2]
@@ -381,18 +365,14 @@ def _constant_rate_path(cands, resid_px, t, resid_unit_px: float = 0.7):
     return choice, rate
 
 
-def _refine_gamma(camera, uv, a, b, cands, r_body, iterations: int = 4, h: float = 1e-4):
-    """Gauss-Newton on gamma for each candidate; returns (gammas, pixel residuals)."""
-    g = cands.copy()
-    aa, bb = a[:, None], b[:, None]
-    for _ in range(iterations):
-        p0 = project(camera, body_point(aa, bb, g, r_body))
-        p1 = project(camera, body_point(aa, bb, g + h, r_body))
-        jac = (p1 - p0) / h  # (m, 2, 2)
-        r = uv[:, None, :] - p0
-        denom = np.sum(jac * jac, axis=2)
-        step = np.where(denom > 0, np.sum(jac * r, axis=2) / np.maximum(denom, 1e-30), 0.0)
-        g = g + np.clip(step, -0.3, 0.3)
-    p = project(camera, body_point(aa, bb, g, r_body))
-    res = np.linalg.norm(uv[:, None, :] - p, axis=2)
-    return g, res
+def _refine_gamma(camera, uv, a, b, cands, r_body):
+    """Each candidate gamma refined on the ring's reprojection: ``(gammas, pixel residuals)``."""
+    m = len(uv)
+    aa, bb = np.repeat(a, 2), np.repeat(b, 2)
+    target = np.repeat(uv, 2, axis=0)
+
+    def residuals(g):
+        return project_points(camera, body_point(aa, bb, g[:, 0], r_body)) - target
+
+    fitted = least_squares(residuals, cands.reshape(-1, 1), max_iterations=6, max_step=0.3)
+    return fitted.x.reshape(m, 2), np.linalg.norm(fitted.residuals, axis=1).reshape(m, 2)

@@ -1,12 +1,17 @@
 """Diagnostic overlays: what the extractor saw, for a person to check.
 
-``NAME.png``: one figure -- a frame of the recording with every detected tip and ring position
-(the traced paths), the fitted pivot and the last detections, beside alpha(t), beta(t) and gamma(t)
+Both draw **the model reprojected through the camera** on the recording: the axis from the pivot
+to the tip, the horizontal and vertical rings, the rotor's rim and where the markers should be
+(small white circles), posed at each frame's measured angles and moved by that frame's camera
+shake. Where it lies on the toy, the calibration fits; where it drifts off, it does not.
+
+``NAME.png``: one figure -- a frame of the recording with the model drawn on it, every detected
+tip and ring position (the traced paths) and the pivot, beside alpha(t), beta(t) and gamma(t)
 with the frames where a marker was not found marked.
 
-``NAME.mp4`` (or ``.avi``): the recording itself, each frame annotated with the detected markers
-(circles; a red cross where the tip was not found), the pivot, the tip's recent trail, the angles'
-values and a strip chart of alpha(t) with the current time.
+``NAME.mp4`` (or ``.avi``): the recording itself, each frame annotated with the model, the
+detected markers (circles; a red cross where the tip was not found), the pivot, the tip's recent
+trail, the angles' values and a strip chart of alpha(t) with the current time.
 
 Both are written atomically.
 """
@@ -22,12 +27,77 @@ from tqdm.auto import tqdm
 
 from .._errors import InputError
 from .._io import atomic_path, check_writable
-from ._observations import Observations
+from .._params import GyroParams, load_params
+from .._rotation import frame_matrix
+from ..camera import project_points
+from ..markers import marker_position
+from ..observations import Observations, shake_warp
 from ._video_reader import VideoReader
 
 OVERLAY_SUFFIXES = (".png", ".mp4", ".avi")
 TIP_BGR, RING_BGR, PIVOT_BGR, MISS_BGR = (255, 0, 255), (0, 200, 0), (255, 255, 255), (0, 0, 255)
 TRAIL_FRAMES = 30
+MODEL_BGR, MODEL_MARKER_BGR = (0, 215, 255), (255, 255, 255)
+CIRCLE_POINTS = 48
+
+
+def model_outline(params: GyroParams) -> dict[str, np.ndarray]:
+    """The toy's outline in the frame's body {3}: polylines ``(k, 3)`` by name."""
+    g = params.geometry
+    L, h = float(params.L), float(g.h_rod)
+    phi = np.linspace(0.0, 2.0 * np.pi, CIRCLE_POINTS + 1)
+    c, s = np.cos(phi), np.sin(phi)
+    flat = np.zeros_like(phi)
+    R_h, R_v, R_r = float(g.R_maj_H_tor), float(g.R_maj_v_tor), float(g.R_maj_rotor)
+    return {
+        "axis": np.array([[0.0, 0.0, 0.0], [0.0, 0.0, h]]),
+        "horizontal_ring": np.stack([R_h * c, R_h * s, flat + L], 1),
+        "rotor": np.stack([R_r * c, R_r * s, flat + L], 1),
+        "vertical_ring": np.stack([R_v * c, flat, L + R_v * s], 1),
+    }
+
+
+def draw_model(img, obs: Observations, k: int, outline: dict, thickness: int = 1) -> None:
+    """Draw the model at frame ``k``'s measured angles through the observations' camera."""
+    if obs.camera is None or not obs.valid[k]:
+        return
+    has_gamma = bool(obs.valid_gamma[k])
+    rotation = frame_matrix(obs.alpha[k], obs.beta[k], obs.gamma[k] if has_gamma else 0.0)
+    center = (np.array([obs.camera.width, obs.camera.height], float) - 1.0) / 2.0
+
+    def pixels(points_world):
+        uv = project_points(obs.camera, points_world)
+        return shake_warp(uv, obs.shake[k], center)  # the mean camera's pixel, moved as filmed
+
+    for name, line in outline.items():
+        if name == "vertical_ring" and not has_gamma:
+            continue  # its turn about the axis is gamma
+        uv = pixels(line @ rotation.T)
+        if np.all(np.isfinite(uv)):
+            cv2.polylines(
+                img,
+                [np.round(uv * 4).astype(np.int32)],
+                False,
+                MODEL_BGR,
+                thickness,
+                cv2.LINE_AA,
+                shift=2,
+            )
+    for name, marker in (obs.markers or {}).items():
+        if marker.body != "frame" or (name != "tip" and not has_gamma):
+            continue
+        at = marker_position(marker, obs.alpha[k], obs.beta[k], obs.gamma[k] if has_gamma else 0.0)
+        uv = pixels(at[None, :])[0]
+        if np.all(np.isfinite(uv)):
+            cv2.circle(
+                img,
+                tuple(np.round(uv * 4).astype(int)),
+                4 * 3,
+                MODEL_MARKER_BGR,
+                1,
+                cv2.LINE_AA,
+                shift=2,
+            )
 
 
 def check_overlay_path(path: str | os.PathLike) -> pathlib.Path:
@@ -35,7 +105,8 @@ def check_overlay_path(path: str | os.PathLike) -> pathlib.Path:
     path = pathlib.Path(path)
     if path.suffix.lower() not in OVERLAY_SUFFIXES:
         raise InputError(
-            f"cannot write overlay {str(path)!r}: use .png (a summary figure) or .mp4/.avi (a video)"
+            f"cannot write overlay {str(path)!r}: use .png (a summary figure) or .mp4/.avi "
+            "(a video)"
         )
     return check_writable(path)
 
@@ -56,20 +127,24 @@ def _frame_at(video: str | os.PathLike, index: int, fps: float | None) -> np.nda
 
 
 def summary_figure(
-    path: str | os.PathLike, video: str | os.PathLike, obs: Observations, fps: float | None = None
+    path: str | os.PathLike,
+    video: str | os.PathLike,
+    obs: Observations,
+    fps: float | None = None,
+    params: GyroParams | None = None,
 ) -> None:
     """Write the PNG summary (see the module docstring)."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    valid = np.flatnonzero(obs.valid)
+    valid = np.flatnonzero(obs.valid & obs.valid_gamma)  # the whole model can be drawn there
+    valid = valid if valid.size else np.flatnonzero(obs.valid)
     index = int(valid[len(valid) // 2]) if valid.size else 0
     frame = _frame_at(video, index, fps)
     img = frame.copy()
+    outline = model_outline(params if params is not None else load_params())
+    draw_model(img, obs, index, outline, thickness=2)
     for name, color in (("ring", RING_BGR), ("tip", TIP_BGR)):
-        xy = obs.markers.get(name)
+        xy = obs.pixels.get(name)
         if xy is None:
             continue
         pts = xy[np.all(np.isfinite(xy), axis=1)]
@@ -99,13 +174,13 @@ def summary_figure(
             cv2.LINE_AA,
         )
 
-    fig = plt.figure(figsize=(13, 6.2), dpi=100)
+    fig = Figure(figsize=(13, 6.2), dpi=100)
     grid = fig.add_gridspec(3, 2, width_ratios=[1.25, 1.0], hspace=0.35, wspace=0.22)
     ax_img = fig.add_subplot(grid[:, 0])
     ax_img.imshow(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
     ax_img.set_title(
-        f"{pathlib.Path(video).name}: frame {index} (t = {obs.t[index]:.2f} s), "
-        "traced tip (magenta) and ring (green), pivot +",
+        f"{pathlib.Path(video).name}: frame {index} (t = {obs.t[index]:.2f} s)\n"
+        "traced tip (magenta) and ring (green), pivot +, model reprojected (orange)",
         fontsize=9,
     )
     ax_img.axis("off")
@@ -137,7 +212,6 @@ def summary_figure(
     )
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)
 
 
 def _strip_chart(width: int, height: int, t, alpha):
@@ -188,15 +262,17 @@ def overlay_video(
     obs: Observations,
     fps: float | None = None,
     progress: bool = False,
+    params: GyroParams | None = None,
 ) -> None:
     """Write the annotated video (see the module docstring)."""
     path = pathlib.Path(path)
+    outline = model_outline(params if params is not None else load_params())
     reader = VideoReader(video, fps)
     width, height = reader.info.width, reader.info.height
     chart_h = max(40, height // 6)
     chart, x_of = _strip_chart(width, chart_h, obs.t, np.where(obs.valid_alpha, obs.alpha, np.nan))
     pivot = _pivot(obs)
-    tip, ring = obs.markers.get("tip"), obs.markers.get("ring")
+    tip, ring = obs.pixels.get("tip"), obs.pixels.get("ring")
     scale = max(0.35, width / 1100)
     fourcc = cv2.VideoWriter_fourcc(*("mp4v" if path.suffix.lower() == ".mp4" else "MJPG"))
     bar = tqdm(
@@ -216,9 +292,11 @@ def overlay_video(
             for k, _, frame in reader.frames():
                 if k >= obs.n_frames:
                     raise InputError(
-                        f"video {str(video)!r} has more frames than the observations ({obs.n_frames})"
+                        f"video {str(video)!r} has more frames than the observations "
+                        f"({obs.n_frames})"
                     )
                 img = frame.copy()
+                draw_model(img, obs, k, outline)
                 if tip is not None:
                     lo = max(0, k - TRAIL_FRAMES)
                     trail = tip[lo : k + 1]
@@ -255,7 +333,10 @@ def overlay_video(
                         cv2.LINE_AA,
                     )
                 if obs.valid[k]:
-                    text = f"t={obs.t[k]:.3f}s  alpha={np.degrees(obs.alpha[k]):.1f}  beta={np.degrees(obs.beta[k]):.2f}"
+                    text = (
+                        f"t={obs.t[k]:.3f}s  alpha={np.degrees(obs.alpha[k]):.1f}  "
+                        f"beta={np.degrees(obs.beta[k]):.2f}"
+                    )
                     if obs.valid_gamma[k]:
                         text += f"  gamma={np.degrees(obs.gamma[k]):.1f} deg"
                     color = (255, 255, 255)
@@ -292,6 +373,7 @@ def write_overlay(
     *,
     fps: float | None = None,
     progress: bool = False,
+    params: GyroParams | None = None,
 ) -> None:
     """Write a diagnostic overlay: ``.png`` summary figure or ``.mp4``/``.avi`` annotated video.
 
@@ -301,6 +383,7 @@ def write_overlay(
         obs: the observations.
         fps: the frame rate if the video has none (a frame folder).
         progress: show a progress bar (video overlays).
+        params: the toy whose outline is drawn; default the study's.
 
     Raises:
         InputError: unknown suffix, unwritable path, or a video that does not match ``obs``.
@@ -309,6 +392,6 @@ def write_overlay(
     if fps is None and pathlib.Path(video).is_dir():
         fps = obs.metadata.get("fps")
     if path.suffix.lower() == ".png":
-        summary_figure(path, video, obs, fps)
+        summary_figure(path, video, obs, fps, params)
     else:
-        overlay_video(path, video, obs, fps, progress)
+        overlay_video(path, video, obs, fps, progress, params)

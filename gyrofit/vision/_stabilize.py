@@ -26,6 +26,8 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Bool, Float
 
+from ..observations import shake_unwarp
+
 # Reference and frames are averaged over 3x3 pixels: less noise, smoother gradients.
 MAX_POINTS = 6000
 MIN_POINTS = 400
@@ -89,38 +91,6 @@ class MotionMask:
             small, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         )
         return cv2.resize(small, self.full, interpolation=cv2.INTER_NEAREST).astype(bool)
-
-
-def rigid_warp(
-    points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, 3], center
-) -> Float[np.ndarray, "n 2"]:
-    """``c + A(theta) (p - c) + d`` for ``shake = (dx, dy, theta)`` (theta in radians, image axes)."""
-    dx, dy, theta = shake
-    c, s = np.cos(theta), np.sin(theta)
-    rel = np.asarray(points, float) - center
-    return np.stack(
-        [
-            c * rel[..., 0] - s * rel[..., 1] + center[0] + dx,
-            s * rel[..., 0] + c * rel[..., 1] + center[1] + dy,
-        ],
-        axis=-1,
-    )
-
-
-def rigid_unwarp(
-    points: Float[np.ndarray, "n 2"], shake: Float[np.ndarray, 3], center
-) -> Float[np.ndarray, "n 2"]:
-    """The inverse of :func:`rigid_warp`."""
-    dx, dy, theta = shake
-    c, s = np.cos(theta), np.sin(theta)
-    rel = np.asarray(points, float) - center - np.array([dx, dy])
-    return np.stack(
-        [
-            c * rel[..., 0] + s * rel[..., 1] + center[0],
-            -s * rel[..., 0] + c * rel[..., 1] + center[1],
-        ],
-        axis=-1,
-    )
 
 
 def prepare_gray(frame: np.ndarray) -> np.ndarray:
@@ -206,7 +176,7 @@ class BackgroundRegistration:
         self._mapx = np.empty((1, len(xs)), np.float32)
         self._mapy = np.empty((1, len(xs)), np.float32)
 
-    def register(self, frame: np.ndarray, initial: Float[np.ndarray, 3] | None = None):
+    def register(self, frame: np.ndarray, initial: Float[np.ndarray, "3"] | None = None):
         """Estimate the frame's motion against the reference.
 
         Returns:
@@ -252,7 +222,7 @@ class Stabilization(eqx.Module):
     """
 
     shake: Float[np.ndarray, "n 3"]
-    center: Float[np.ndarray, 2]
+    center: Float[np.ndarray, "2"]
     registered: Bool[np.ndarray, " n"]
     enabled: bool = eqx.field(static=True)
     precision_px: float = eqx.field(static=True)
@@ -261,10 +231,7 @@ class Stabilization(eqx.Module):
         """Marker pixels moved from each frame to the mean camera (NaN stays NaN)."""
         if not self.enabled:
             return np.asarray(xy, float)
-        out = np.empty_like(np.asarray(xy, float))
-        for k in range(len(xy)):
-            out[k] = rigid_unwarp(xy[k], self.shake[k], self.center)
-        return out
+        return shake_unwarp(np.asarray(xy, float), self.shake, self.center)
 
 
 def no_stabilization(n: int, width: int, height: int) -> Stabilization:
@@ -282,7 +249,7 @@ def relative_to_mean(
     ok: Bool[np.ndarray, " n"],
     center,
     residual_std: float,
-    unit_std: Float[np.ndarray, 3],
+    unit_std: Float[np.ndarray, "3"],
 ) -> Stabilization:
     """Re-express per-frame motions (against a reference frame) against the mean camera."""
     mean = np.mean(raw[ok], axis=0)

@@ -159,7 +159,8 @@ def probe_video(path: str | os.PathLike, fps: float | None = None) -> VideoInfo:
     if fps is None:
         if not _valid_fps(container_fps):
             raise InputError(
-                f"video {str(path)!r} has no frame rate (the container reports {container_fps:g} fps); "
+                f"video {str(path)!r} has no frame rate (the container reports "
+                f"{container_fps:g} fps); "
                 "give the frame rate (--fps)"
             )
         fps = container_fps
@@ -225,7 +226,8 @@ class VideoReader:
     def _check_frame(self, k: int, frame: np.ndarray) -> None:
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
             raise InputError(
-                f"video {self.path!r}: frame {k} is {frame.shape} {frame.dtype}, expected colour uint8"
+                f"video {self.path!r}: frame {k} is {frame.shape} {frame.dtype}, expected "
+                "colour uint8"
             )
         if frame.shape[:2] != (self.info.height, self.info.width):
             raise InputError(
@@ -236,7 +238,8 @@ class VideoReader:
     def _finish(self, count: int, stamps: Float[np.ndarray, " n"]) -> None:
         if count == 0:
             raise InputError(
-                f"cannot read video {self.path!r}: no frame decodes (zero frames, or a corrupt file)"
+                f"cannot read video {self.path!r}: no frame decodes (zero frames, or a corrupt "
+                "file)"
             )
         promised = self.info.n_frames
         if promised > 0 and count < promised - FRAME_COUNT_SLACK:
@@ -259,7 +262,8 @@ class VideoReader:
             frame = cv2.imread(str(name), cv2.IMREAD_COLOR)
             if frame is None:
                 raise InputError(
-                    f"video {self.path!r}: {name.name!r} is not an image OpenCV reads (corrupt frame)"
+                    f"video {self.path!r}: {name.name!r} is not an image OpenCV reads "
+                    "(corrupt frame)"
                 )
             self._check_frame(k, frame)
             yield k, k / self.info.fps, frame

@@ -1,0 +1,110 @@
+"""Self-calibration: the camera from the video alone, on pictures gyrofit did not draw and on
+gyrofit's own renders from cameras that are not aimed at the pivot; the pixel-space fit."""
+
+import json
+import math
+import pathlib
+
+import numpy as np
+import pytest
+
+import gyrofit
+import gyrofit.render as gr
+import gyrofit.vision as gv
+from gyrofit import fit as gf
+from gyrofit._rotation import wrap_angle
+from gyrofit.camera import camera_from_dict
+from gyrofit.cli import main
+
+DATA = pathlib.Path(__file__).resolve().parent / "data"
+# An independent recording: MuJoCo's physics and OpenGL renderer (experiments/
+# mujoco_recordings.py), a brass and chrome toy on a wooden table, shadows, 1/60 s shutter, noise,
+# mp4. The camera is 6 deg off vertical, turned 30 deg, the pivot 60 px from the image centre.
+MUJOCO_CLIP = DATA / "mujoco_top_tilted.mp4"
+
+
+def errors(obs, truth):
+    """alpha RMS after the constant offset (the camera's unknown turn), beta RMS; degrees."""
+    d = wrap_angle(obs.alpha - truth[:, 0])
+    ok = np.isfinite(d)
+    offset = np.angle(np.mean(np.exp(1j * d[ok])))
+    alpha = math.degrees(np.sqrt(np.mean(wrap_angle(d[ok] - offset) ** 2)))
+    beta = math.degrees(np.sqrt(np.nanmean((obs.beta - truth[:, 1]) ** 2)))
+    return alpha, beta, math.degrees(offset)
+
+
+@pytest.fixture(scope="module")
+def mujoco():
+    doc = json.loads(MUJOCO_CLIP.with_suffix("").with_suffix(".truth.json").read_text())
+    camera = camera_from_dict(doc["camera"], doc["width"], doc["height"])
+    return doc, camera, np.asarray(doc["truth"], float)
+
+
+def test_independent_recording_calibrates_itself(mujoco, tmp_path):
+    doc, true, truth = mujoco
+    out = tmp_path / "obs.csv"
+    assert main(["extract", str(MUJOCO_CLIP), "--out", str(out)]) == 0
+    obs = gv.extract(MUJOCO_CLIP, progress=False)
+    assert obs.metadata["calibration"] == "self-calibrated"
+    alpha, beta, offset = errors(obs, truth)
+    assert alpha <= 0.5 and beta <= 0.3, (alpha, beta)
+    assert offset == pytest.approx(-doc["camera_pose"]["turn_deg"], abs=2.0)
+    camera = obs.camera
+    assert camera.focal_px == pytest.approx(true.focal_px, rel=0.03)
+    assert abs(camera.tilt_from_vertical_deg - true.tilt_from_vertical_deg) <= 0.5
+    np.testing.assert_allclose(camera.pivot_px, true.pivot_px, atol=2.0)
+    # The camera file written beside the CSV is reusable as --camera: the same angles back.
+    camera_file = tmp_path / "obs.camera.json"
+    assert json.loads(camera_file.read_text())["source"] == "self-calibrated"
+    again = gv.extract(MUJOCO_CLIP, camera=camera_file, progress=False)
+    np.testing.assert_allclose(again.alpha, obs.alpha, atol=0.01)
+
+
+@pytest.fixture(scope="module")
+def oblique(tmp_path_factory):
+    # gyrofit's renderer, but from a camera a person would hold: oblique, rolled, off-centre,
+    # a dim room, glossy stickers; both spins' kinds of motion are covered elsewhere.
+    truth = np.array([0.6, math.radians(7.0), 0.2, 0.0, 0.0, 0.0, -3.0, 380.0])
+    path = tmp_path_factory.mktemp("oblique") / "clip.mp4"
+    shot = gr.make_shot(
+        truth,
+        camera_preset="handheld-oblique",
+        lighting="dim",
+        glossy_markers=True,
+        t_end=3.0,
+        recording=gr.RECORDING.replace(max_subframes=8),
+        seed=5,
+    )
+    shot.write(path)
+    (path.with_suffix(".json")).unlink()  # no sidecar: the camera must come from the video
+    return path, shot
+
+
+def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params):
+    path, shot = oblique
+    obs = gv.extract(path, progress=False)
+    alpha, beta, _ = errors(obs, shot.truth)
+    assert alpha <= 1.5 and beta <= 1.0, (alpha, beta)
+    assert obs.camera.focal_px == pytest.approx(shot.camera.focal_px, rel=0.05)
+    # The pixel-space fit refines the camera with the motion; the dynamics fix the vertical.
+    result = gf.fit(obs, params, progress=False)
+    assert result.residual_kind == "pixels" and result.converged, result.reason
+    x0 = shot.truth[0]
+    assert result.fitted["delta_dot"] == pytest.approx(x0[7], rel=0.01)
+    assert abs(math.degrees(result.fitted["beta"] - x0[1])) <= 0.3
+    assert result.fitted["gamma_dot"] == pytest.approx(x0[6], rel=0.10)
+    assert "camera_tilt_x" in result.nuisance
+    tilt = result.camera.tilt_from_vertical_deg
+    assert abs(tilt - shot.camera.tilt_from_vertical_deg) <= 0.5, tilt
+
+
+def test_too_short_an_arc_says_so(tmp_path, capsys):
+    # 1.4 s: the tip turns about 210 degrees, too little to find the vertical.
+    shot = gr.make_shot(gyrofit.preset("ccw_top"), view="top", t_end=1.4)
+    shot.write(tmp_path / "short.mp4")
+    (tmp_path / "short.json").unlink()
+    code = main(["extract", str(tmp_path / "short.mp4"), "--out", str(tmp_path / "o.csv")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert "too little to find the vertical" in err[0] and "--camera FILE" in err[0]
+    assert not (tmp_path / "o.csv").exists()
