@@ -29,7 +29,7 @@ def write_obs(path, data):
             "alpha": data.alpha,
             "beta": data.beta,
             "gamma": data.gamma,
-            "valid": data.mask_alpha,
+            "valid": data.valid_alpha,
         },
     )
 

@@ -13,6 +13,7 @@ import pytest
 
 import gyrofit
 from gyrofit import fit as gf
+from gyrofit.observations import observations_from_arrays, read_observations
 
 N_FRAMES = 90
 
@@ -25,7 +26,7 @@ def observe(x0, params, fps=30.0, seed=0, noise_deg=(0.3, 0.2, 1.0), ring=True, 
     valid = np.ones(N_FRAMES, bool)
     valid[list(hidden)] = False
     gamma = ys[:, 2] + noise[2] if ring else None
-    return gf.fit_data(
+    return observations_from_arrays(
         ts,
         ys[:, 0] + noise[0],
         ys[:, 1] + noise[1],
@@ -88,9 +89,9 @@ def test_hidden_frames_and_no_ring(params):
 
 def test_not_converged_is_reported(params):
     data = observe(CASES["slow_ccw"], params)
-    result = gf.fit(data, params, max_iterations=1, progress=False)
+    result = gf.fit(data, params, solver=gf.LevenbergMarquardt(max_iterations=1), progress=False)
     assert not result.converged
-    assert "iteration budget (1) ran out" in result.reason
+    assert "iteration budget ran out" in result.reason
     summary = result.summary()
     assert summary["converged"] is False and summary["reason"] == result.reason
 
@@ -99,7 +100,7 @@ def test_wrong_model_is_not_confident(params):
     # Observations of a gyroscope precessing the other way than the fit may start: the data-driven
     # start follows the data; corrupt alpha with a sawtooth the model cannot follow.
     data = observe(CASES["slow_ccw"], params)
-    bad = gf.fit_data(
+    bad = observations_from_arrays(
         data.t,
         data.alpha + np.where(np.arange(N_FRAMES) % 10 < 5, 0.3, -0.3),
         data.beta,
@@ -116,7 +117,7 @@ def test_unfittable_ring_is_not_confident(params):
     # it, and a fit that leaves gamma 100 deg off is not reported as converged.
     data = observe(CASES["slow_ccw"], params)
     scrambled = np.random.default_rng(4).uniform(-np.pi, np.pi, N_FRAMES)
-    bad = gf.fit_data(data.t, data.alpha, data.beta, scrambled, view="top")
+    bad = observations_from_arrays(data.t, data.alpha, data.beta, scrambled, view="top")
     result = gf.fit(bad, params, progress=False)
     assert result.rmse_deg["alpha"] < 3.0 and result.rmse_deg["gamma"] > 12.0
     assert not result.converged
@@ -135,7 +136,7 @@ def test_exposure_is_modelled(params):
     )  # held still before release
     ys = np.asarray(gyrofit.simulate(jnp.asarray(truth), jnp.asarray(instants), params).ys)[index]
     blurred = ys[:, :3].reshape(N_FRAMES, 33, 3).mean(axis=1)
-    data = gf.fit_data(ts, *blurred.T, view="top", exposure_s=exposure)
+    data = observations_from_arrays(ts, *blurred.T, view="top", exposure_s=exposure)
     modelled = gf.fit(data, params, progress=False)
     instant = gf.fit(data, params, exposure_s=0.0, progress=False)
     assert modelled.converged and modelled.exposure_s == exposure and instant.exposure_s == 0.0
@@ -143,25 +144,29 @@ def test_exposure_is_modelled(params):
     assert modelled.fitted["delta_dot"] == pytest.approx(truth[7], rel=1e-4)
     assert modelled.fitted["gamma_dot"] == pytest.approx(truth[6], rel=0.01)
     with pytest.raises(gyrofit.InputError, match="exposure"):
-        gf.fit_data(ts, *blurred.T, exposure_s=0.05)  # longer than the frame interval
+        observations_from_arrays(ts, *blurred.T, exposure_s=0.05)  # longer than a frame
+    with pytest.raises(gyrofit.InputError, match="exposure"):
+        gf.fit(data, params, exposure_s=-0.001, progress=False)
 
 
-def test_bad_observations():
+def test_bad_observations(params):
     t = np.arange(N_FRAMES) / 30.0
+    none_valid = observations_from_arrays(t, np.zeros(N_FRAMES), valid=np.zeros(N_FRAMES, bool))
     with pytest.raises(gyrofit.InputError, match="every frame is invalid"):
-        gf.fit_data(t, np.zeros(N_FRAMES), valid=np.zeros(N_FRAMES, bool))
+        gf.fit(none_valid, params, progress=False)
+    five = observations_from_arrays(t, np.r_[np.zeros(5), np.full(N_FRAMES - 5, np.nan)])
     with pytest.raises(gyrofit.InputError, match="only 5 valid frames"):
-        gf.fit_data(t, np.r_[np.zeros(5), np.full(N_FRAMES - 5, np.nan)])
+        gf.fit(five, params, progress=False)
     with pytest.raises(gyrofit.InputError, match="increasing"):
-        gf.fit_data(t[::-1], np.zeros(N_FRAMES))
+        observations_from_arrays(t[::-1], np.zeros(N_FRAMES))
 
 
 def test_bad_options(params):
     data = observe(CASES["slow_ccw"], params)
     with pytest.raises(gyrofit.InputError, match="cannot fit 'spin'"):
         gf.fit(data, params, fit_names="beta,spin")
-    with pytest.raises(gyrofit.InputError, match="unknown fit method"):
-        gf.fit(data, params, method="newton")
+    with pytest.raises(gyrofit.InputError, match="solver must be"):
+        gf.fit(data, params, solver="newton")
     with pytest.raises(gyrofit.InputError, match="both fitted and fixed"):
         gf.fit(data, params, fixed={"beta": 0.1})
 
@@ -170,7 +175,7 @@ def test_csv_with_missing_columns(tmp_path):
     path = tmp_path / "obs.csv"
     path.write_text("t,alpha\n0,0\n")
     with pytest.raises(gyrofit.InputError, match="lacks column"):
-        gf.read_observations(path)
+        read_observations(path)
 
 
 @pytest.mark.slow
@@ -187,7 +192,7 @@ def test_friction_from_a_long_record(params):
         ys[:, i] + rng.normal(0, math.radians(s), ts.size)
         for i, s in ((0, 0.3), (1, 0.2), (2, 1.0))
     ]
-    data = gf.fit_data(ts, *noisy, view="top")
+    data = observations_from_arrays(ts, *noisy, view="top")
     result = gf.fit(
         data,
         params,
@@ -198,3 +203,38 @@ def test_friction_from_a_long_record(params):
     assert result.fitted["bearing_damping"] == pytest.approx(2.7e-7, rel=0.05)
     assert result.fitted["pivot_damping"] == pytest.approx(1e-5, rel=0.1)
     assert result.fitted["delta_dot"] == pytest.approx(400.0, rel=0.01)
+
+
+def test_lbfgs_agrees_with_levenberg_marquardt(params):
+    # optax's L-BFGS with reverse-mode gradients finds the same minimum from the same start.
+    truth = np.asarray(CASES["opposite_signs"])
+    data = observe(truth, params, seed=3)
+    lm = gf.fit(data, params, starts=1, refine=1, progress=False)
+    lbfgs = gf.fit(data, params, starts=1, refine=1, solver=gf.LBFGS(), progress=False)
+    assert lm.converged and lbfgs.converged, (lm.reason, lbfgs.reason)
+    assert lbfgs.method == "lbfgs" and lm.method == "lm"
+    for name in gf.DEFAULT_FIT:
+        assert lbfgs.fitted[name] == pytest.approx(lm.fitted[name], abs=0.05 * lm.stderr[name])
+
+
+def test_long_records_are_fitted_by_continuation(params):
+    # 9 s at 10 fps (the suite's 90-frame shape): longer than the continuation span, so the fit
+    # runs over windows of 1.1, 2.2, 4.5 and 8.9 s, each starting where the last ended.
+    assert gf.continuation_windows(8.9) == [1.1125, 2.225, 4.45, 8.9]
+    truth = np.asarray(CASES["slow_ccw"])
+    data = observe(truth, params, fps=10.0, seed=5)
+    result = gf.fit(data, params, progress=False)
+    assert result.converged, result.reason
+    assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.002)
+    assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.1
+
+
+def test_fit_report_leaves_matplotlib_alone(params, tmp_path):
+    import matplotlib
+
+    backend = matplotlib.get_backend()
+    data = observe(CASES["slow_ccw"], params)
+    result = gf.fit(data, params, starts=1, refine=1, progress=False)
+    paths = gf.write_fit_outputs(result, tmp_path)
+    assert paths["plot"].stat().st_size > 10_000 and paths["json"].is_file()
+    assert matplotlib.get_backend() == backend

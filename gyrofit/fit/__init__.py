@@ -1,13 +1,33 @@
-"""Fit initial conditions (and optionally physical parameters) to angles extracted from video."""
+"""Fit initial conditions (and optionally physical parameters) to angles extracted from video.
 
-from ._data import FitData, fit_data, from_observations, read_observations
-from ._fit import METHODS, FitResult, fit, start_points
+Quick use::
+
+    import gyrofit.fit as gf
+    from gyrofit.observations import read_observations
+    result = gf.fit(read_observations("obs.csv"))            # beta0, gamma_dot0, delta_dot0
+    result.fitted, result.stderr, result.converged
+    gf.fit(obs, fit_names=("beta", "delta_dot"), solver=gf.LBFGS())
+"""
+
+from ..observations import Observations, read_observations
+from ._fit import (
+    FitRequest,
+    FitResult,
+    choose_starts,
+    continuation_windows,
+    fit,
+    refine_starts,
+    screen_costs,
+    start_points,
+    validate_request,
+    verdict,
+)
 from ._initial import initial_guess
-from ._lbfgs import lbfgs_minimize
-from ._levenberg_marquardt import levenberg_marquardt
-from ._parameters import DEFAULT_FIT, FITTABLE, parse_fit_names
-from ._report import plot_fit, write_fit_outputs
-from ._residuals import DEFAULT_SIGMA_DEG, predict, residuals
+from ._problem import DEFAULT_SIGMA_DEG, FitProblem, make_problem
+from ._quantities import DEFAULT_FIT, FITTABLE, UNITS, parse_fit_names, parse_fixed
+from ._report import fit_figure, plot_fit, write_fit_outputs
+from ._residuals import predict, residuals
+from ._solvers import LBFGS, SOLVERS, LevenbergMarquardt
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
 from ._video import fit_video
 
@@ -15,23 +35,33 @@ __all__ = [
     "DEFAULT_FIT",
     "DEFAULT_SIGMA_DEG",
     "FITTABLE",
-    "FitData",
+    "FitProblem",
+    "FitRequest",
     "FitResult",
-    "METHODS",
+    "LBFGS",
+    "LevenbergMarquardt",
+    "Observations",
+    "SOLVERS",
+    "UNITS",
+    "choose_starts",
+    "continuation_windows",
     "fit",
-    "fit_data",
+    "fit_figure",
     "fit_video",
-    "from_observations",
     "gauss_newton_covariance",
     "identifiability_warnings",
     "initial_guess",
-    "lbfgs_minimize",
-    "levenberg_marquardt",
+    "make_problem",
     "parse_fit_names",
+    "parse_fixed",
+    "plot_fit",
     "predict",
     "read_observations",
+    "refine_starts",
     "residuals",
-    "plot_fit",
+    "screen_costs",
     "start_points",
+    "validate_request",
+    "verdict",
     "write_fit_outputs",
 ]

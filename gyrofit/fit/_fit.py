@@ -1,15 +1,17 @@
 """``fit``: initial conditions (and optionally physical parameters) from observed angles.
 
-Pipeline: a start from the data (:mod:`._initial`) -> several starts around it, solved together
-under ``jax.vmap`` (periodic signals have local minima) -> the best one -> Gauss–Newton standard
-errors (:mod:`._uncertainty`). The default solver is Levenberg–Marquardt with forward-mode
-Jacobians; ``method="lbfgs"`` uses optax's L-BFGS with reverse-mode gradients instead.
+A short pipeline of stages, each a function of its own:
+
+    validate the request -> a start from the data (:mod:`._initial`) -> the problem
+    (:mod:`._problem`) -> several starts, screened together under ``jax.vmap`` (periodic signals
+    have local minima) -> the best few refined together by the solver (:mod:`._solvers`), over
+    growing windows for long records -> the best answer's standard errors (:mod:`._uncertainty`)
+    -> the verdict (did it converge, do the residuals look like noise) -> the result.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from typing import Any
 
@@ -23,21 +25,27 @@ from tqdm.auto import tqdm
 from .._errors import InputError
 from .._params import GyroParams, load_params
 from .._simulate import STATE_NAMES
-from ._data import ANGLE_NAMES, FitData, check_exposure
+from ..camera import Camera
+from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import initial_guess
-from ._lbfgs import lbfgs_minimize
-from ._levenberg_marquardt import levenberg_marquardt
-from ._parameters import DEFAULT_FIT, FitSpace, assemble, parse_fit_names
-from ._residuals import DEFAULT_SIGMA_DEG, angle_difference, predict, residuals
+from ._problem import (
+    DEFAULT_SIGMA_DEG,
+    PIXEL_MARKERS,
+    RESIDUAL_KINDS,
+    FitProblem,
+    make_problem,
+)
+from ._quantities import CAMERA_NAMES, DEFAULT_FIT, assemble, check_quantity, parse_fit_names
+from ._residuals import fitted_camera, predict, residuals
+from ._solvers import LBFGS, LevenbergMarquardt, result_message
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
 
-METHODS = ("lm", "lbfgs")
 FIT_RTOL = 1e-8  # solver tolerances inside the fit: far below the video's angle noise
 FIT_MAX_STEPS = 20_000
 SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
-EXPOSURE_SAMPLES = 5  # instants averaged over an open shutter
 CONTINUATION_SPAN = 8.0  # s: longer records are fitted over windows doubling up to the whole
 FIRST_WINDOW = 2.0  # s: the first window of a continuation
+MIN_VALID_FRAMES = 10
 
 
 @dataclasses.dataclass
@@ -45,15 +53,31 @@ class FitResult:
     """Outcome of :func:`fit`. Values are SI, angles in radians, named as in the CSVs.
 
     Attributes:
+        names: the fitted quantities, in order.
         fitted, stderr: value and standard error of each fitted quantity.
         correlation: correlation matrix of the fitted quantities (order of ``names``).
         converged: whether the optimiser met its stopping test *and* the fit is plausible;
             ``reason`` says why not.
+        reason: why it did or did not converge.
         loss: 1/2 sum of squared weighted residuals at the optimum.
         rmse_deg: residual RMS per observed angle, degrees.
-        x0: the full initial state used (fitted and fixed entries), at the release time.
+        iterations: the solver's iterations for the best start (the last stage).
+        seconds: wall time of the fit.
         warnings: identifiability and quality warnings.
+        nuisance: unknowns fitted but not asked for (alpha0, gamma0): value and standard error.
+        initial: the start of every unknown, from the data.
+        x0: the full initial state used (fitted and fixed entries), at the release time.
+        t_offset: the release time before the first frame, s.
+        params: the gyroscope with any fitted parameters.
+        observations: the data fitted.
+        predicted: the fitted model's alpha, beta, gamma at the frames.
+        method: the solver's name.
+        starts: each start's screened cost and, if refined, its outcome.
+        sigma_deg: the angles' expected noise (residual weights), degrees.
         exposure_s: the shutter time the simulation was averaged over, s.
+        residual_kind: what was compared: ``pixels`` or ``angles``.
+        rmse_px: residual RMS per marker, px (a pixel-space fit).
+        camera: the camera as fitted (a pixel-space fit), else None.
     """
 
     names: tuple[str, ...]
@@ -72,15 +96,19 @@ class FitResult:
     x0: np.ndarray
     t_offset: float
     params: GyroParams
-    data: FitData
+    observations: Observations
     predicted: dict[str, np.ndarray]
     method: str
     starts: list[dict[str, Any]]
     sigma_deg: dict[str, float]
     exposure_s: float = 0.0
+    residual_kind: str = "angles"
+    rmse_px: dict[str, float] = dataclasses.field(default_factory=dict)
+    camera: Camera | None = None
 
     def summary(self) -> dict[str, Any]:
         """The JSON document ``fit.json`` holds."""
+        obs = self.observations
         return {
             "fitted": self.fitted,
             "stderr": self.stderr,
@@ -103,96 +131,100 @@ class FitResult:
             "starts": self.starts,
             "sigma_deg": self.sigma_deg,
             "exposure_s": self.exposure_s,
-            "n_frames": self.data.n_frames,
-            "n_valid": {n: int(self.data.mask(n).sum()) for n in ANGLE_NAMES},
-            "view": self.data.view,
-            "source": self.data.source,
+            "residuals": self.residual_kind,
+            "rmse_px": self.rmse_px,
+            "camera": None if self.camera is None else self.camera.as_dict(),
+            "n_frames": obs.n_frames,
+            "n_valid": {n: int(obs.mask(n).sum()) for n in ANGLE_NAMES},
+            "view": obs.view,
+            "source": obs.source,
         }
 
 
-def _problem(data: FitData, params, guess, sigma_deg, rtol, atol, exposure_s: float):
-    x0 = jnp.asarray([guess[n] for n in STATE_NAMES], dtype=jnp.float64)
-    # Where the shutter stays open a while, each frame is the mean over EXPOSURE_SAMPLES instants
-    # across it (motion blur damps the fast nutation the fit reads alpha_dot0 from).
-    fractions = (
-        (np.arange(EXPOSURE_SAMPLES) + 0.5) / EXPOSURE_SAMPLES - 0.5
-        if exposure_s > 0
-        else np.zeros(1)
+class FitRequest(eqx.Module):
+    """A validated request: the unknowns (asked for, then nuisance), the fixed values, weights,
+    and what is compared (``pixels`` or ``angles``)."""
+
+    requested: tuple[str, ...] = eqx.field(static=True)
+    nuisance: tuple[str, ...] = eqx.field(static=True)
+    fixed: dict = eqx.field(static=True)
+    sigma_deg: dict = eqx.field(static=True)
+    kind: str = eqx.field(static=True, default="angles")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.requested + self.nuisance
+
+
+def residual_kind(observations: Observations, kind: str | None) -> str:
+    """``pixels`` where the observations carry the camera and the tip's pixels, else ``angles``
+    (or what is asked, checked)."""
+    if kind is None:
+        usable = observations.camera is not None and "tip" in observations.pixels
+        return "pixels" if usable else "angles"
+    if kind not in RESIDUAL_KINDS:
+        raise InputError(f"residuals must be one of {', '.join(RESIDUAL_KINDS)}, got {kind!r}")
+    return kind
+
+
+def validate_request(
+    observations: Observations,
+    fit_names,
+    fixed,
+    sigma_deg,
+    refine_start: bool,
+    kind: str = "angles",
+    fit_camera: bool | None = None,
+) -> FitRequest:
+    """Check what is asked against the data (stage 1).
+
+    Raises:
+        InputError: an unknown or doubly given quantity, a bad weight, too little data.
+    """
+    requested = parse_fit_names(fit_names)
+    fixed = dict(fixed or {})
+    for name in fixed:
+        check_quantity(name, "fix")
+        if name in requested:
+            raise InputError(f"{name} is both fitted and fixed")
+    nuisance = ()
+    if refine_start:
+        # alpha0 and gamma0 come from the first frames; refined with the fit, one noisy first
+        # frame neither biases it nor makes its standard errors look better than they are.
+        nuisance = tuple(
+            n
+            for n in ("alpha", "gamma")
+            if n not in requested and n not in fixed and (n == "alpha" or observations.observed(n))
+        )
+    if kind == "pixels":
+        if fit_camera is None:  # the camera of a self-calibration is refined with the motion
+            fit_camera = observations.metadata.get("calibration") == "self-calibrated"
+        if fit_camera:
+            nuisance += CAMERA_NAMES
+    elif fit_camera:
+        raise InputError("the camera can only be fitted in pixel space (residuals='pixels')")
+    sigma = {**DEFAULT_SIGMA_DEG, **(sigma_deg or {})}
+    for name, value in sigma.items():
+        if name not in ANGLE_NAMES or not value > 0:
+            raise InputError(f"sigma for {name!r} must be a positive number of degrees")
+    where = observations.source or "observations"
+    n_alpha = int(observations.mask("alpha").sum())
+    if n_alpha == 0:
+        raise InputError(f"{where}: every frame is invalid (no alpha measured)")
+    if n_alpha < MIN_VALID_FRAMES:
+        raise InputError(
+            f"{where}: only {n_alpha} valid frames with alpha; a fit needs at least "
+            f"{MIN_VALID_FRAMES}"
+        )
+    n_measured = sum(int(observations.mask(n).sum()) for n in ANGLE_NAMES)
+    n_unknowns = len(requested) + len(nuisance)
+    if n_measured <= 2 * n_unknowns:
+        raise InputError(
+            f"{where}: {n_measured} measured angles are too few to fit {n_unknowns} unknowns"
+        )
+    return FitRequest(
+        requested=requested, nuisance=nuisance, fixed=fixed, sigma_deg=sigma, kind=kind
     )
-    problem = {
-        "x0": x0,
-        "params": params,
-        "t_offset": jnp.asarray(guess["t_offset"], dtype=jnp.float64),
-        "t_rel": jnp.asarray(data.t - data.t[0]),
-        "exposure_offsets": jnp.asarray(exposure_s * fractions),
-        "rtol": jnp.asarray(rtol, dtype=jnp.float64),
-        "atol": jnp.asarray(atol, dtype=jnp.float64),
-        "max_steps": FIT_MAX_STEPS,
-    }
-    for name in ANGLE_NAMES:
-        problem[name] = jnp.asarray(np.nan_to_num(getattr(data, name)))
-        problem[f"mask_{name}"] = jnp.asarray(data.mask(name))
-        problem[f"sigma_{name}"] = jnp.asarray(math.radians(sigma_deg[name]))
-    return problem
-
-
-def _split(problem):
-    # Arrays are traced (no recompilation per video of the same length); max_steps is static.
-    dynamic = {k: v for k, v in problem.items() if k != "max_steps"}
-    return dynamic, problem["max_steps"]
-
-
-@eqx.filter_jit
-def _screen(starts, space, dynamic, max_steps):
-    """The cost at every start, from one batched forward solve (no derivatives)."""
-    problem = {**dynamic, "max_steps": max_steps}
-
-    def cost(theta):
-        r = residuals(theta, space, problem)
-        return 0.5 * r @ r
-
-    return jax.vmap(cost)(starts)
-
-
-@eqx.filter_jit
-def _solve_lm(starts, space, dynamic, max_steps, max_iterations):
-    """All starts under vmap, then the predicted angles of each: one compiled program."""
-    problem = {**dynamic, "max_steps": max_steps}
-    forward = diffrax.ForwardMode()
-
-    def one(theta0):
-        result = levenberg_marquardt(
-            lambda th: residuals(th, space, problem, forward), theta0, max_iterations=max_iterations
-        )
-        # LM's last accepted Jacobian and residuals are those at its answer.
-        return (
-            result,
-            result.cost,
-            result.jacobian,
-            result.residuals,
-            predict(result.theta, space, problem),
-        )
-
-    return jax.vmap(one)(starts)
-
-
-@eqx.filter_jit
-def _solve_lbfgs(starts, space, dynamic, max_steps, max_iterations):
-    """All starts under vmap with optax L-BFGS; Jacobian and predictions at each answer."""
-    problem = {**dynamic, "max_steps": max_steps}
-    forward = diffrax.ForwardMode()
-
-    def loss(th):
-        r = residuals(th, space, problem)
-        return 0.5 * r @ r
-
-    def one(theta0):
-        result = lbfgs_minimize(loss, theta0, max_iterations=max_iterations)
-        f = lambda th: residuals(th, space, problem, forward)  # noqa: E731
-        jacobian, r = jax.jacfwd(lambda th: (f(th),) * 2, has_aux=True)(result.theta)
-        return result, 0.5 * r @ r, jacobian, r, predict(result.theta, space, problem)
-
-    return jax.vmap(one)(starts)
 
 
 def start_points(n_starts: int, k: int, spread: float = 1.5) -> np.ndarray:
@@ -214,54 +246,183 @@ def start_points(n_starts: int, k: int, spread: float = 1.5) -> np.ndarray:
     return np.asarray(points)
 
 
+def continuation_windows(span_s: float) -> list[float]:
+    """The windows a record is fitted over: the whole, or for long records 2 s doubling up to it.
+
+    The wrapped residuals of a many-turn record are full of local minima, so long records are
+    fitted over the first part, then twice as much, and so on, each stage starting where the
+    last ended.
+    """
+    windows = [span_s]
+    if span_s > CONTINUATION_SPAN:
+        while windows[0] > FIRST_WINDOW:
+            windows.insert(0, windows[0] / 2)
+    return windows
+
+
+@eqx.filter_jit
+def screen_costs(thetas, problem: FitProblem):
+    """The cost at every start, from one batched forward solve (no derivatives)."""
+
+    def cost(theta):
+        r = residuals(theta, problem)
+        return 0.5 * r @ r
+
+    return jax.vmap(cost)(thetas)
+
+
+def choose_starts(screened: np.ndarray, refine: int) -> np.ndarray:
+    """The indices of the starts to refine: the ``refine`` best, where those far worse than the
+    best (another basin; refining them only makes the batch wait) repeat the best."""
+    if refine < 1:
+        raise InputError(f"refine must be >= 1, got {refine}")
+    order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))[:refine]
+    far = screened[order] > SCREEN_MARGIN * screened[order[0]]
+    return np.where(far, order[0], order)
+
+
+class Refined(eqx.Module):
+    """Each refined start's answer, result, cost, Jacobian, residuals and predicted angles."""
+
+    theta: jax.Array
+    iterations: jax.Array
+    succeeded: jax.Array
+    out_of_budget: jax.Array
+    cost: jax.Array
+    jacobian: jax.Array
+    residuals: jax.Array
+    predicted: jax.Array
+
+
+@eqx.filter_jit
+def refine_starts(thetas, problem: FitProblem, solver) -> Refined:
+    """Every start refined by ``solver`` under vmap, with what the answer needs: one program."""
+
+    def one(theta0):
+        outcome = solver.minimise(lambda th: residuals(th, problem, solver.adjoint), theta0)
+        f = lambda th: residuals(th, problem, diffrax.ForwardMode())  # noqa: E731
+        jacobian, r = jax.jacfwd(lambda th: (f(th),) * 2, has_aux=True)(outcome.theta)
+        return Refined(
+            theta=outcome.theta,
+            iterations=outcome.iterations,
+            succeeded=outcome.succeeded,
+            out_of_budget=outcome.out_of_budget,
+            cost=0.5 * r @ r,
+            jacobian=jacobian,
+            residuals=r,
+            predicted=predict(outcome.theta, problem),
+        )
+
+    return jax.vmap(one)(thetas)
+
+
+def refine_over_windows(thetas, problem: FitProblem, windows, solver) -> Refined:
+    """The continuation (stage 4): each window starts every start where the last window's best
+    answer ended; the last window is the whole record."""
+    for stage, limit in enumerate(windows):
+        refined = refine_starts(thetas, problem.windowed(limit), solver)
+        if stage + 1 < len(windows):
+            costs = np.asarray(refined.cost)
+            best = int(np.argmin(np.where(np.isfinite(costs), costs, np.inf)))
+            thetas = jnp.broadcast_to(refined.theta[best], thetas.shape)
+    return refined
+
+
+def residual_rms_deg(observations: Observations, predicted: dict) -> dict[str, float]:
+    """The RMS of each observed angle's residual, degrees."""
+    rmse = {}
+    for name in ANGLE_NAMES:
+        mask = observations.mask(name)
+        if mask.any():
+            diff = angle_difference(name, predicted[name][mask], getattr(observations, name)[mask])
+            rmse[name] = float(np.degrees(np.sqrt(np.mean(diff**2))))
+    return rmse
+
+
+def residual_rms_px(problem: FitProblem, refined_residuals) -> dict[str, float]:
+    """The RMS of each marker's pixel residual (a pixel-space fit), px."""
+    data = problem.pixels
+    r = np.asarray(refined_residuals).reshape(len(PIXEL_MARKERS), -1, 2)
+    sigma, mask = np.asarray(data.sigma), np.asarray(data.mask)
+    return {
+        name: float(np.sqrt(np.mean(np.sum(r[i][mask[i]] ** 2, axis=1))) * sigma[i])
+        for i, name in enumerate(PIXEL_MARKERS)
+        if mask[i].any()
+    }
+
+
+def verdict(succeeded: bool, out_of_budget: bool, cost: float, checks: dict):
+    """``(converged, reason)``: the solver's test passed, the cost is finite, and every residual
+    RMS is within its limit (``checks``: name -> (value, limit, unit))."""
+    if not np.isfinite(cost):
+        return False, "every start failed: the simulation did not finish for any of them"
+    reason = result_message(succeeded, out_of_budget)
+    if not succeeded:
+        return False, reason
+    for name, (value, limit, unit) in checks.items():
+        if value > limit:
+            return False, (
+                f"{name} residual RMS {value:.2f} {unit} exceeds {limit:.3g} {unit}: a wrong "
+                "basin or a model/data mismatch"
+            )
+    return True, reason
+
+
 def fit(
-    data: FitData,
+    observations: Observations,
     params: GyroParams | None = None,
     *,
     fit_names=DEFAULT_FIT,
     fixed: dict[str, float] | None = None,
     starts: int = 8,
     refine: int = 2,
-    method: str = "lm",
+    solver=None,
     sigma_deg: dict[str, float] | None = None,
-    max_iterations: int = 40,
     max_rmse_deg: float = 3.0,
     refine_start: bool = True,
     exposure_s: float | None = None,
     rtol: float = FIT_RTOL,
     atol: float = FIT_RTOL,
+    residuals: str | None = None,
+    fit_camera: bool | None = None,
+    sigma_px: dict[str, float] | None = None,
     progress: bool = True,
 ) -> FitResult:
-    """Fit initial conditions to observed angles.
+    """Fit initial conditions to a recording's angles or its markers' pixels.
 
     By default beta0, gamma_dot0 and delta_dot0 are fitted (the study's tuned quantities); alpha0
     comes from the first valid observations, gamma0 from the first ring observations (0 if none),
     and alpha_dot0 = beta_dot0 = 0 (the study's constraints: released without precession or
-    wobble). With ``refine_start`` (default) alpha0 and gamma0 are then refined with the fit as
-    nuisance unknowns, so that one noisy first frame neither biases the fit nor makes its
-    standard errors look better than they are; they are reported under ``nuisance``. Any state entry, ``t_offset`` (release before the first frame), ``L``,
-    ``bearing_damping`` and ``pivot_damping`` can be fitted too.
+    wobble). With ``refine_start`` (default) alpha0 and gamma0 are refined with the fit as
+    nuisance unknowns, reported under ``nuisance``. Any state entry, ``t_offset`` (release
+    before the first frame), ``L``, ``bearing_damping`` and ``pivot_damping`` can be fitted too.
 
     Arguments:
-        data: observations (:func:`read_observations`, :func:`from_observations`).
+        observations: the measured angles (:func:`gyrofit.vision.extract`,
+            :func:`gyrofit.observations.read_observations`).
         params: the gyroscope; default :func:`gyrofit.load_params` ().
         fit_names: the quantities to fit (names as in the CSVs).
         fixed: values for unfitted quantities that override the defaults above.
         starts: number of starts; their costs are screened together under ``jax.vmap`` and the
             best ``refine`` of them are optimised together under ``jax.vmap``.
         refine: how many screened starts to optimise.
-        method: ``"lm"`` (Levenberg–Marquardt, forward mode) or ``"lbfgs"`` (optax, reverse mode).
+        solver: :class:`LevenbergMarquardt` (default) or :class:`LBFGS`.
         sigma_deg: expected measurement noise per angle (weights), degrees.
-        max_iterations: per start.
         max_rmse_deg: a fit whose alpha residual RMS exceeds this is reported as not converged;
             so is one whose beta or gamma RMS exceeds it scaled by ``sigma_deg[name] /
             sigma_deg["alpha"]`` (with the defaults 1.8 deg and 12 deg).
         refine_start: also fit alpha0 (and gamma0, if the ring is observed) as nuisance unknowns
             unless they are fitted or fixed already.
-        exposure_s: the camera's shutter time, s (default ``data.exposure_s``, which a rendered
-            recording's sidecar gives): each frame is compared with the simulation averaged over
-            it. 0 compares instants.
+        exposure_s: the camera's shutter time, s (default ``observations.exposure_s``, which a
+            rendered recording's sidecar gives, else 0): each frame is compared with the
+            simulation averaged over it. 0 compares instants.
         rtol, atol: ODE tolerances inside the fit.
+        residuals: ``pixels`` (compare the markers' projected positions with their pixels;
+            needs the observations' camera) or ``angles``; default pixels where the observations
+            carry the camera (as :func:`gyrofit.vision.extract` gives them), else angles.
+        fit_camera: fit the camera's unknowns with the motion (pixels only); default where the
+            camera was estimated from the video itself.
+        sigma_px: the markers' expected pixel noise, ``{"tip": .., "ring": ..}`` (weights).
         progress: show a progress bar.
 
     Returns:
@@ -269,171 +430,139 @@ def fit(
     """
     t_start = time.perf_counter()
     params = load_params() if params is None else params
-    names = parse_fit_names(fit_names)
-    if method not in METHODS:
-        raise InputError(f"unknown fit method {method!r} (choose from {', '.join(METHODS)})")
-    fixed = dict(fixed or {})
-    for name in fixed:
-        if name not in STATE_NAMES + ("t_offset", "L", "bearing_damping", "pivot_damping"):
-            raise InputError(f"cannot fix unknown quantity {name!r}")
-        if name in names:
-            raise InputError(f"{name} is both fitted and fixed")
-    nuisance_names = ()
-    if refine_start:
-        nuisance_names = tuple(
-            n
-            for n in ("alpha", "gamma")
-            if n not in names and n not in fixed and (n == "alpha" or data.observed("gamma"))
-        )
-    requested, names = names, names + nuisance_names
-    sigma = {**DEFAULT_SIGMA_DEG, **(sigma_deg or {})}
-    for name, value in sigma.items():
-        if name not in ANGLE_NAMES or not value > 0:
-            raise InputError(f"sigma for {name!r} must be a positive number of degrees")
-    n_unknowns = len(names)
-    n_measured = sum(int(data.mask(n).sum()) for n in ANGLE_NAMES)
-    if n_measured <= 2 * n_unknowns:
+    solver = LevenbergMarquardt() if solver is None else solver
+    if not isinstance(solver, (LevenbergMarquardt, LBFGS)):
         raise InputError(
-            f"{data.source or 'observations'}: {n_measured} measured angles are too few to fit "
-            f"{n_unknowns} unknowns"
+            f"solver must be gyrofit.fit.LevenbergMarquardt() or LBFGS(), got {solver!r}"
         )
-
-    bar = tqdm(total=3, desc="fit", unit="stage", disable=not progress, leave=False)
-    guess = initial_guess(data, params, fixed)
-    space = FitSpace.around(names, guess)
-    exposure = (
-        data.exposure_s if exposure_s is None else check_exposure(exposure_s, data.t, data.source)
+    kind = residual_kind(observations, residuals)
+    request = validate_request(
+        observations, fit_names, fixed, sigma_deg, refine_start, kind, fit_camera
     )
-    problem = _problem(data, params, guess, sigma, rtol, atol, exposure)
-    dynamic, max_steps = _split(problem)
-    if refine < 1:
-        raise InputError(f"refine must be >= 1, got {refine}")
-    # Continuation for long records: the wrapped residuals of a many-turn record are full of
-    # local minima, so fit the first part, then twice as much, and so on, each stage starting
-    # where the last ended. Windows are masks, so one compiled solver serves every stage.
-    span = float(data.t[-1] - data.t[0])
-    windows = [span]
-    if span > CONTINUATION_SPAN:
-        while windows[0] > FIRST_WINDOW:
-            windows.insert(0, windows[0] / 2)
-    full_masks = {n: dynamic[f"mask_{n}"] for n in ANGLE_NAMES}
+    if exposure_s is not None:
+        observations = observations.replace(exposure_s=float(exposure_s))  # checked there
+    exposure = observations.exposure_s or 0.0
+    bar = tqdm(total=3, desc="fit", unit="stage", disable=not progress, leave=False)
 
-    def windowed(limit):
-        inside = jnp.asarray(data.t - data.t[0] <= limit + 1e-9)
-        return {**dynamic, **{f"mask_{n}": full_masks[n] & inside for n in ANGLE_NAMES}}
-
-    candidates = jnp.asarray(start_points(starts, n_unknowns))
-    screened = np.asarray(_screen(candidates, space, windowed(windows[0]), max_steps))
-    order = np.argsort(np.where(np.isfinite(screened), screened, np.inf))[: min(refine, starts)]
-    # A start far worse than the best is in another basin; refining it only makes the batch wait
-    # for its slow descent. Its slot repeats the best start (the batch keeps one compiled size).
-    far = screened[order] > SCREEN_MARGIN * screened[order[0]]
-    order = np.where(far, order[0], order)
-    thetas = candidates[jnp.asarray(order)]
-    bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {method}")
+    guess = initial_guess(observations, params, request.fixed)
+    guess.update({n: 0.0 for n in CAMERA_NAMES})  # the camera's unknowns move from its start
+    names = request.names
+    problem = make_problem(
+        observations,
+        params,
+        names,
+        guess,
+        request.sigma_deg,
+        exposure,
+        rtol,
+        atol,
+        FIT_MAX_STEPS,
+        kind,
+        sigma_px,
+    )
+    windows = continuation_windows(float(observations.t[-1] - observations.t[0]))
+    candidates = jnp.asarray(start_points(starts, len(names)))
+    screened = np.asarray(screen_costs(candidates, problem.windowed(windows[0])))
+    order = choose_starts(screened, min(refine, starts))
+    bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)
-    solve = _solve_lm if method == "lm" else _solve_lbfgs
-    for stage, limit in enumerate(windows):
-        out, costs, jacobians, residual_vectors, predictions = solve(
-            thetas, space, windowed(limit), max_steps, jnp.asarray(max_iterations, jnp.int32)
-        )
-        if stage + 1 < len(windows):
-            finite = np.where(np.isfinite(np.asarray(costs)), np.asarray(costs), np.inf)
-            thetas = jnp.broadcast_to(out.theta[int(np.argmin(finite))], thetas.shape)
-    costs = np.asarray(costs)
-    start_converged = np.asarray(out.converged)
+    refined = refine_over_windows(candidates[jnp.asarray(order)], problem, windows, solver)
+    bar.update(1)
+
+    costs = np.asarray(refined.cost)
     costs = np.where(np.isfinite(costs), costs, np.inf)
     best = int(np.argmin(costs))
-    bar.update(1)
-    theta = out.theta[best]
-    jacobian, r = np.asarray(jacobians[best]), np.asarray(residual_vectors[best])
-    values = np.asarray(space.values(theta))
-    _, stderr, corr, _ = gauss_newton_covariance(jacobian, r, n_measured, np.asarray(space.scale))
-    alpha, beta, gamma = (np.asarray(a[best]) for a in predictions)
+    theta = refined.theta[best]
+    values = np.asarray(problem.values(theta))
+    jacobian = np.asarray(refined.jacobian[best])
+    _, stderr, corr, _ = gauss_newton_covariance(
+        jacobian, np.asarray(refined.residuals[best]), problem.n_measured, np.asarray(problem.scale)
+    )
+    predicted = dict(zip(ANGLE_NAMES, np.asarray(refined.predicted[best])))
+    rmse = residual_rms_deg(observations, predicted)
+    sigma = request.sigma_deg
+    # Each residual against its own noise: alpha's limit, scaled by the noise.
+    per_noise = max_rmse_deg / sigma["alpha"]
+    rmse_px, camera = {}, None
+    if kind == "pixels":
+        rmse_px = residual_rms_px(problem, refined.residuals[best])
+        sigma_of = dict(zip(PIXEL_MARKERS, np.asarray(problem.pixels.sigma).tolist()))
+        checks = {f"{m} pixel": (v, per_noise * sigma_of[m], "px") for m, v in rmse_px.items()}
+        camera = numpy_camera(fitted_camera(theta, problem))
+    else:
+        checks = {n: (v, per_noise * sigma[n], "deg") for n, v in rmse.items()}
+    succeeded = np.asarray(refined.succeeded)
+    converged, reason = verdict(
+        bool(succeeded[best]), bool(np.asarray(refined.out_of_budget)[best]), costs[best], checks
+    )
+    observed = [n for n in ANGLE_NAMES if observations.observed(n)]
+    warnings = identifiability_warnings(names, values, stderr, corr, jacobian, observed)
+    x0, fitted_params, t_offset = assemble(
+        names, jnp.asarray(values), problem.x0, params, problem.t_offset
+    )
     bar.update(1)
     bar.close()
 
-    predicted = {"alpha": alpha, "beta": beta, "gamma": gamma}
-    rmse = {}
-    for name in ANGLE_NAMES:
-        mask = data.mask(name)
-        if mask.any():
-            diff = angle_difference(name, predicted[name][mask], getattr(data, name)[mask])
-            rmse[name] = float(np.degrees(np.sqrt(np.mean(diff**2))))
-    observed = [n for n in ANGLE_NAMES if data.observed(n)]
-    warnings = identifiability_warnings(names, values, stderr, corr, jacobian, observed)
-    keep = [names.index(n) for n in requested]
-
-    iterations = int(np.asarray(out.iterations)[best])
-    converged = bool(start_converged[best]) and np.isfinite(costs[best])
-    if not np.isfinite(costs[best]):
-        reason = "every start failed: the simulation did not finish for any of them"
-    elif not converged:
-        stalled = bool(np.asarray(getattr(out, "stalled", np.zeros(len(order), bool)))[best])
-        reason = (
-            "no step reduced the cost any further before the stopping test passed"
-            if stalled
-            else f"the iteration budget ({max_iterations}) ran out before the stopping test passed"
-        )
-    else:
-        reason = "stopping test passed"
-    for name, value in rmse.items():
-        # Each angle against its own noise: alpha's limit, scaled by the angle's sigma.
-        limit = max_rmse_deg * sigma[name] / sigma["alpha"]
-        if converged and value > limit:
-            converged = False
-            reason = (
-                f"{name} residual RMS {value:.2f} deg exceeds {limit:.3g} deg: a wrong basin "
-                "or a model/data mismatch"
-            )
-    x0, _, t_offset = assemble(
-        names, jnp.asarray(values), problem["x0"], params, problem["t_offset"]
-    )
-    fitted_params = assemble(
-        names, jnp.asarray(values), problem["x0"], params, problem["t_offset"]
-    )[1]
+    index = {n: i for i, n in enumerate(names)}
+    keep = [index[n] for n in request.requested]
+    iterations = np.asarray(refined.iterations)
+    refined_at = {int(i): j for j, i in enumerate(order)}
     return FitResult(
-        names=requested,
-        fitted={n: float(values[names.index(n)]) for n in requested},
-        stderr={n: float(stderr[names.index(n)]) for n in requested},
+        names=request.requested,
+        fitted={n: float(values[index[n]]) for n in request.requested},
+        stderr={n: float(stderr[index[n]]) for n in request.requested},
         correlation=corr[np.ix_(keep, keep)],
         nuisance={
-            n: {"value": float(values[names.index(n)]), "stderr": float(stderr[names.index(n)])}
-            for n in nuisance_names
+            n: {"value": float(values[index[n]]), "stderr": float(stderr[index[n]])}
+            for n in request.nuisance
         },
         converged=bool(converged),
         reason=reason,
         loss=float(costs[best]),
         rmse_deg=rmse,
-        iterations=iterations,
+        iterations=int(iterations[best]),
         seconds=time.perf_counter() - t_start,
         warnings=warnings,
         initial={n: float(guess[n]) for n in names},
         x0=np.asarray(x0),
         t_offset=float(t_offset),
         params=fitted_params,
-        data=data,
+        observations=observations,
         predicted=predicted,
-        method=method,
+        method=solver.name,
         starts=[
             {
-                "start": int(i),
+                "start": i,
                 "screened_cost": float(screened[i]),
-                "refined": j is not None,
+                "refined": i in refined_at,
                 **(
                     {
-                        "cost": float(costs[j]),
-                        "converged": bool(start_converged[j]),
-                        "iterations": int(np.asarray(out.iterations)[j]),
+                        "cost": float(costs[refined_at[i]]),
+                        "converged": bool(succeeded[refined_at[i]]),
+                        "iterations": int(iterations[refined_at[i]]),
                     }
-                    if j is not None
+                    if i in refined_at
                     else {}
                 ),
             }
-            for i, j in (
-                (i, (list(order).index(i) if i in set(order) else None)) for i in range(starts)
-            )
+            for i in range(starts)
         ],
-        sigma_deg=sigma,
+        sigma_deg=request.sigma_deg,
         exposure_s=exposure,
+        residual_kind=kind,
+        rmse_px=rmse_px,
+        camera=camera,
+    )
+
+
+def numpy_camera(camera: Camera) -> Camera:
+    """A camera of JAX arrays as one of NumPy arrays (for files and reports)."""
+    return Camera(
+        K=np.asarray(camera.K, float),
+        R=np.asarray(camera.R, float),
+        t=np.asarray(camera.t, float),
+        dist=np.asarray(camera.dist, float),
+        width=camera.width,
+        height=camera.height,
+        view=camera.view,
     )

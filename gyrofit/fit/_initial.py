@@ -11,8 +11,8 @@ import numpy as np
 
 from .._errors import InputError
 from .._params import GyroParams
-from .._rotation import unwrap_by_steps, wrap_angle_np
-from ._data import FitData
+from .._rotation import unwrap_by_steps, wrap_angle
+from ..observations import Observations
 
 
 def _slope(t, values):
@@ -36,7 +36,7 @@ def _rate_at_start(t, values, window_s: float = 1.0) -> float:
     dt, step = np.diff(t), np.diff(values)
     consecutive = dt <= 1.5 * np.median(dt)
     rate = (
-        wrap_angle_np(step[consecutive]).sum() / dt[consecutive].sum()
+        wrap_angle(step[consecutive]).sum() / dt[consecutive].sum()
         if consecutive.any()
         else step.sum() / dt.sum()
     )
@@ -53,7 +53,9 @@ def _first_value(t, values, window: int = 8) -> float:
     return float(b)
 
 
-def initial_guess(data: FitData, params: GyroParams, fixed: dict[str, float] | None = None) -> dict:
+def initial_guess(
+    data: Observations, params: GyroParams, fixed: dict[str, float] | None = None
+) -> dict:
     """Start values for every state entry (and t_offset, physical parameters) from the data.
 
     Arguments:
@@ -66,7 +68,7 @@ def initial_guess(data: FitData, params: GyroParams, fixed: dict[str, float] | N
     """
     fixed = dict(fixed or {})
     t = data.t
-    ma, mb, mg = data.mask_alpha, data.mask_beta, data.mask_gamma
+    ma, mb, mg = data.valid_alpha, data.valid_beta, data.valid_gamma
     precession = _rate_at_start(t[ma] - t[0], data.alpha[ma])
     if abs(precession) < 1e-3:
         raise InputError(
@@ -77,8 +79,8 @@ def initial_guess(data: FitData, params: GyroParams, fixed: dict[str, float] | N
     if beta0 is None:
         if "beta" not in fixed:
             raise InputError(
-                f"{data.source or 'observations'}: beta is not observed; give it (--beta) or use a "
-                "view that measures the tilt"
+                f"{data.source or 'observations'}: beta is not observed; hold it fixed at a known "
+                "value (fix beta) or use a view that measures the tilt"
             )
         beta0 = fixed["beta"]
     beta0 = fixed.get("beta", beta0)
@@ -126,7 +128,7 @@ def _friction_guess(data, params, precession, H_axial, omega_z, delta_dot):
     own values are kept when the record is too short to tell).
     """
     t = data.t - data.t[0]
-    ma, mg = data.mask_alpha, data.mask_gamma
+    ma, mg = data.valid_alpha, data.valid_gamma
     if t[ma][-1] - t[ma][0] <= 3.0:
         return float(params.bearing_damping), float(params.pivot_damping)
     c2, c1, _ = np.polyfit(t[ma], data.alpha[ma], 2)

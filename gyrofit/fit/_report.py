@@ -4,47 +4,48 @@ from __future__ import annotations
 
 import os
 import pathlib
+import textwrap
 
 import numpy as np
 
 from .._io import atomic_path, write_json
-from ._data import ANGLE_NAMES
+from ..observations import ANGLE_NAMES, angle_difference
 from ._fit import FitResult
-from ._residuals import angle_difference
 
 _LABELS = {"alpha": "precession α", "beta": "tilt β", "gamma": "frame spin γ"}
 
 
-def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
-    """Observed (dots) vs fitted (line) angles, one row per observed angle, residuals beside."""
-    import matplotlib
+def fit_figure(result: FitResult, figure=None):
+    """Observed (dots) vs fitted angles, one row per observed angle, residuals beside.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    Arguments:
+        result: the fit.
+        figure: a matplotlib ``Figure`` to draw into (cleared first); default a new one. No
+            backend is switched: in a notebook the figure shows as any other.
 
-    data = result.data
-    t = data.t
-    rows = [n for n in ANGLE_NAMES if data.observed(n)]
-    fig, axes = plt.subplots(
-        len(rows),
-        2,
-        figsize=(11, 2.6 * len(rows)),
-        squeeze=False,
-        gridspec_kw={"width_ratios": [2.2, 1]},
-    )
+    Returns:
+        The figure.
+    """
+    from matplotlib.figure import Figure
+
+    obs = result.observations
+    t = obs.t
+    rows = [n for n in ANGLE_NAMES if obs.observed(n)]
+    fig = Figure(figsize=(11, 2.6 * len(rows) + 0.6)) if figure is None else figure
+    fig.clear()
+    axes = fig.subplots(len(rows), 2, squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
     for row, name in enumerate(rows):
-        mask = data.mask(name)
-        observed = getattr(data, name)
+        mask = obs.mask(name)
+        observed = getattr(obs, name)
         predicted = result.predicted[name]
         ax, ax_res = axes[row]
         ax.plot(t[mask], np.degrees(observed[mask]), ".", ms=3, color="tab:blue", label="observed")
         # The model at the frames, as the fit compares it. A line through those points would draw
         # the tilt's 11 Hz nutation aliased at 30 fps: for beta the points alone.
-        style = (
-            dict(ls="none", marker="o", mfc="none", ms=3.5, mew=0.8)
-            if name == "beta"
-            else dict(ls="-", lw=1.2)
-        )
+        if name == "beta":
+            style = dict(ls="none", marker="o", mfc="none", ms=3.5, mew=0.8)
+        else:
+            style = dict(ls="-", lw=1.2)
         ax.plot(t, np.degrees(predicted), color="tab:red", label="fitted (at the frames)", **style)
         ax.set_ylabel(f"{_LABELS[name]} (deg)")
         ax.grid(alpha=0.3)
@@ -59,18 +60,27 @@ def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     status = "converged" if result.converged else f"NOT converged: {result.reason}"
-    fitted = ", ".join(
-        f"{n} = {result.fitted[n]:.5g} ± {result.stderr[n]:.2g}" for n in result.names
-    )
-    fig.suptitle(f"{data.source or 'fit'} ({data.view} view): {status}\n{fitted}", fontsize=9)
+    fitted = [f"{n} = {result.fitted[n]:.5g} ± {result.stderr[n]:.2g}" for n in result.names]
+    title = f"{pathlib.Path(obs.source).name or 'fit'} ({obs.view} view): {status}"
+    lines = textwrap.wrap(title, 110) + textwrap.wrap(", ".join(fitted), 110)
+    fig.suptitle("\n".join(lines), fontsize=9)
     fig.tight_layout()
+    return fig
+
+
+def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
+    """Write :func:`fit_figure` as a PNG, atomically."""
+    fig = fit_figure(result)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
 
 
 def write_fit_outputs(result: FitResult, out_dir: str | os.PathLike) -> dict[str, pathlib.Path]:
-    """Write ``fit.json`` and ``fit.png`` into ``out_dir`` (created if missing); returns the paths."""
+    """Write ``fit.json`` and ``fit.png`` into ``out_dir`` (created if missing).
+
+    Returns:
+        The paths written, by kind (``plot``, ``json``).
+    """
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"plot": out_dir / "fit.png", "json": out_dir / "fit.json"}

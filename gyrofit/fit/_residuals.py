@@ -1,68 +1,123 @@
-"""Residuals: wrapped differences between simulated and observed angles, masked and weighted."""
+"""Residuals: the model against the recording, in angles or in the markers' pixels.
+
+* **angles** -- wrapped differences between simulated and observed alpha, beta, gamma, masked
+  and weighted by each angle's expected noise;
+* **pixels** -- the markers' positions on the simulated toy, projected through the camera, against
+  the pixels where they were seen (camera shake removed), weighted by each marker's expected pixel
+  noise. A pixel has no front/back branches (unlike the angles a side view gives) and a frame
+  where a marker was not found costs only itself. The camera's unknowns (``camera_*``) move the
+  camera from its start: the dynamics, which know where down is, fix its tilt.
+
+Either way each frame is the mean over its exposure (``exposure_offsets``): of the angles, or of
+the projected pixels (a blurred marker's centre is the mean of where it was).
+"""
 
 from __future__ import annotations
 
 import diffrax
 import jax.numpy as jnp
-import numpy as np
+from jaxtyping import Array, Float
 
-from .._rotation import wrap_angle, wrap_angle_np
+from .._rotation import quat_to_matrix, rot_x, rot_y
 from .._simulate import simulate
-from ._parameters import assemble
+from ..camera import Camera, project_points
+from ..observations import ANGLE_NAMES, angle_difference
+from ._problem import FitProblem
+from ._quantities import assemble, camera_offsets
 
-DEFAULT_SIGMA_DEG = {"alpha": 0.5, "beta": 0.3, "gamma": 2.0}  # typical extraction noise
 
-
-def predict(theta, space, problem, adjoint=None):
-    """Simulated (alpha, beta, gamma) at the observation times for scaled parameters ``theta``.
-
-    ``problem`` holds the arrays of the fit (built by ``_fit._problem``); the state x0 holds at
-    the release time ``t_first - t_offset`` (t_offset >= 0: release before the first frame).
-    Each frame's angles are the mean over its ``exposure_offsets`` (one zero: the instant).
-    """
+def _trajectory(theta, problem: FitProblem, adjoint):
+    """The simulation at every frame's exposure instants, ``(n * s)`` of them."""
     x0, params, t_offset = assemble(
-        space.names, space.values(theta), problem["x0"], problem["params"], problem["t_offset"]
+        problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
     )
     t_offset = jnp.maximum(t_offset, 0.0)  # a release after the first frame is not physical
-    offsets = problem["exposure_offsets"]  # instants across each frame's exposure
+    offsets = problem.exposure_offsets
     # Before the release the toy is held still at x0: the first exposure may start earlier.
-    ts = jnp.maximum((problem["t_rel"][:, None] + offsets[None, :]).reshape(-1) + t_offset, 0.0)
-    traj = simulate(
+    ts = jnp.maximum((problem.t_rel[:, None] + offsets[None, :]).reshape(-1) + t_offset, 0.0)
+    return simulate(
         x0,
         ts,
         params,
         t0=jnp.zeros((), ts.dtype),
-        rtol=problem["rtol"],
-        atol=problem["atol"],
-        max_steps=problem["max_steps"],
+        rtol=problem.rtol,
+        atol=problem.atol,
+        max_steps=problem.max_steps,
         adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
-    angles = (
-        traj.ys[:, :3].reshape(-1, offsets.shape[0], 3).mean(axis=1)
-    )  # unwrapped: means are safe
-    return angles[:, 0], angles[:, 1], angles[:, 2]
 
 
-def residuals(theta, space, problem, adjoint=None):
-    """Weighted residual vector (alpha, beta, gamma blocks); zero where not observed."""
-    alpha, beta, gamma = predict(theta, space, problem, adjoint)
-    blocks = []
-    for name, simulated, wrap in (
-        ("alpha", alpha, True),
-        ("beta", beta, False),
-        ("gamma", gamma, True),
-    ):
-        observed = problem[name]
-        mask = problem[f"mask_{name}"]
-        diff = simulated - jnp.where(mask, observed, 0.0)
-        diff = wrap_angle(diff) if wrap else diff
-        blocks.append(jnp.where(mask, diff / problem[f"sigma_{name}"], 0.0))
-    r = jnp.concatenate(blocks)
+def predict(theta, problem: FitProblem, adjoint=None) -> Float[Array, "3 n"]:
+    """Simulated (alpha, beta, gamma) at the observation times for scaled unknowns ``theta``.
+
+    The state ``x0`` holds at the release time ``t_first - t_offset`` (``t_offset >= 0``: released
+    before the first frame). Each frame's angles are the mean over its ``exposure_offsets``.
+
+    Arguments:
+        theta: scaled unknowns.
+        problem: the fit's data and fixed inputs.
+        adjoint: diffrax adjoint (``ForwardMode`` for forward-mode Jacobians); default
+            ``RecursiveCheckpointAdjoint`` (reverse mode).
+
+    Returns:
+        ``(3, n)``: alpha, beta, gamma per frame, radians, unwrapped.
+    """
+    traj = _trajectory(theta, problem, adjoint)
+    samples = problem.exposure_offsets.shape[0]
+    # Unwrapped angles: their means over the exposure are safe.
+    return traj.ys[:, :3].reshape(-1, samples, 3).mean(axis=1).T
+
+
+def fitted_camera(theta, problem: FitProblem) -> Camera:
+    """The camera at scaled unknowns ``theta`` (its start moved by the ``camera_*`` unknowns)."""
+    base = problem.pixels.camera
+    log_f, tilt_x, tilt_y, dx, dy, dz = camera_offsets(problem.names, problem.values(theta))
+    zoom = jnp.exp(log_f)
+    return Camera(
+        K=base.K.at[0, 0].multiply(zoom).at[1, 1].multiply(zoom),
+        R=base.R @ rot_x(tilt_x) @ rot_y(tilt_y),
+        t=base.t + jnp.stack([dx, dy, dz]),
+        dist=base.dist,
+        width=base.width,
+        height=base.height,
+        view=base.view,
+    )
+
+
+def predict_pixels(theta, problem: FitProblem, adjoint=None) -> Float[Array, "2 n 2"]:
+    """The tip's and the ring marker's pixels on the simulated toy, mean over each exposure."""
+    traj = _trajectory(theta, problem, adjoint)
+    rotations = quat_to_matrix(traj.quaternion)  # the frame {3} in {0}, regular at beta = 0
+    world = jnp.einsum("nij,mj->mni", rotations, problem.pixels.body)  # (2, n s, 3)
+    uv = project_points(fitted_camera(theta, problem), world)
+    samples = problem.exposure_offsets.shape[0]
+    return uv.reshape(2, -1, samples, 2).mean(axis=2)
+
+
+def angle_residuals(theta, problem: FitProblem, adjoint=None) -> Float[Array, " 3n"]:
+    """Weighted angle residuals (alpha, beta, gamma blocks); zero where not observed."""
+    predicted = predict(theta, problem, adjoint)
+    blocks = [
+        jnp.where(
+            problem.mask[i],
+            angle_difference(name, predicted[i], problem.observed[i]) / problem.sigma[i],
+            0.0,
+        )
+        for i, name in enumerate(ANGLE_NAMES)
+    ]
+    return jnp.concatenate(blocks)
+
+
+def pixel_residuals(theta, problem: FitProblem, adjoint=None) -> Float[Array, " 4n"]:
+    """Weighted pixel residuals (tip, then ring; u and v per frame); zero where not found."""
+    data = problem.pixels
+    diff = (predict_pixels(theta, problem, adjoint) - data.observed) / data.sigma[:, None, None]
+    return jnp.where(data.mask[..., None], diff, 0.0).reshape(-1)
+
+
+def residuals(theta, problem: FitProblem, adjoint=None):
+    """The fit's weighted residual vector (``problem.kind``: pixels or angles)."""
+    fn = pixel_residuals if problem.kind == "pixels" else angle_residuals
+    r = fn(theta, problem, adjoint)
     # A failed simulation (NaN) must read as a terrible fit, not poison the step logic.
     return jnp.where(jnp.isfinite(r), r, 1e6)
-
-
-def angle_difference(name: str, predicted, observed) -> np.ndarray:
-    """``predicted - observed`` in radians (NumPy), wrapped to (-pi, pi] for alpha and gamma."""
-    diff = np.asarray(predicted, float) - np.asarray(observed, float)
-    return diff if name == "beta" else wrap_angle_np(diff)

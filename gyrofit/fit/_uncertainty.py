@@ -56,7 +56,8 @@ def identifiability_warnings(names, values, stderr, corr, jacobian, observed_ang
             warnings.append(f"{name} is not identifiable from these data (no sensitivity)")
         elif abs(stderr[i]) > 0.5 * max(abs(values[i]), 1e-12):
             warnings.append(
-                f"{name} is poorly identified: standard error {stderr[i]:.3g} vs value {values[i]:.3g}"
+                f"{name} is poorly identified: standard error {stderr[i]:.3g} vs value "
+                f"{values[i]:.3g}"
             )
     if "gamma_dot" in names and "gamma" not in observed_angles:
         warnings.append(

@@ -5,9 +5,9 @@ from __future__ import annotations
 import os
 
 from .._params import GyroParams, load_params
-from ._data import from_observations
+from ..observations import Observations
 from ._fit import FitResult, fit
-from ._parameters import DEFAULT_FIT
+from ._quantities import DEFAULT_FIT
 
 
 def fit_video(
@@ -17,16 +17,16 @@ def fit_video(
     fit_names=DEFAULT_FIT,
     fixed: dict[str, float] | None = None,
     starts: int = 8,
-    method: str = "lm",
+    solver=None,
     progress: bool = True,
     **extract_options,
-):
+) -> tuple[FitResult, Observations]:
     """Extract the angles from ``video`` with :func:`gyrofit.vision.extract` and fit them.
 
     Arguments:
         video: any video OpenCV reads (its sidecar JSON, if any, gives the camera).
         params: the gyroscope; default the study's toy.
-        fit_names, fixed, starts, method: as for :func:`fit`.
+        fit_names, fixed, starts, solver: as for :func:`fit`.
         progress: progress bars for both stages.
         **extract_options: passed to :func:`gyrofit.vision.extract` (``view``, ``camera``,
             ``marker_hsv``, ``pivot_px``, ``scale_px_per_mm``, ...).
@@ -38,14 +38,13 @@ def fit_video(
 
     params = load_params() if params is None else params
     observations = extract(video, params=params, progress=progress, **extract_options)
-    data = from_observations(observations, source=os.fspath(video))
-    result: FitResult = fit(
-        data,
+    result = fit(
+        observations,
         params,
         fit_names=fit_names,
         fixed=fixed,
         starts=starts,
-        method=method,
+        solver=solver,
         progress=progress,
     )
     return result, observations

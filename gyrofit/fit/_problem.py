@@ -1,0 +1,226 @@
+"""What a fit solves: the observations as arrays, the unknowns' scaling, the fixed inputs.
+
+A :class:`FitProblem` is a pytree of arrays (its names and step budget are static), so one
+compiled solver serves every recording of the same length and every continuation window: windows
+are masks, not slices.
+"""
+
+from __future__ import annotations
+
+import math
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float
+
+from .._errors import InputError
+from .._params import GyroParams
+from .._simulate import STATE_NAMES
+from ..camera import Camera
+from ..markers import default_markers
+from ..observations import ANGLE_NAMES, Observations
+from ._quantities import scale_of
+
+EXPOSURE_SAMPLES = 5  # instants averaged over an open shutter
+DEFAULT_SIGMA_DEG = {"alpha": 0.5, "beta": 0.3, "gamma": 2.0}  # typical extraction noise
+# Typical pixel noise of the markers' centres: the ring marker is often partly hidden by the ring
+# it sits on, which moves its visible centre by up to a pixel.
+DEFAULT_SIGMA_PX = {"tip": 0.5, "ring": 1.0}
+PIXEL_MARKERS = ("tip", "ring")
+RESIDUAL_KINDS = ("pixels", "angles")
+
+
+class PixelData(eqx.Module):
+    """The markers' pixels a pixel-space fit compares with the model's.
+
+    Attributes:
+        observed: ``(2, n, 2)`` the tip's and the ring marker's pixels as the mean camera saw
+            them (camera shake removed; 0 where not found).
+        mask: ``(2, n)`` where each was found.
+        sigma: ``(2,)`` their expected noise, px (residual weights).
+        body: ``(2, 3)`` their positions on the frame, {3}, m.
+        camera: the camera the unknowns ``camera_*`` move from.
+    """
+
+    observed: Float[Array, "2 n 2"]
+    mask: Bool[Array, "2 n"]
+    sigma: Float[Array, "2"]
+    body: Float[Array, "2 3"]
+    camera: Camera
+
+
+class FitProblem(eqx.Module):
+    """The unknowns, the data and everything held fixed.
+
+    The optimiser works on scaled unknowns ``theta``: ``value = start + scale * theta`` for each
+    name, so that every unknown is O(1) near the answer.
+
+    Attributes:
+        names: the unknowns, in order (fitted and nuisance).
+        start: their physical start values.
+        scale: their typical sizes.
+        x0: the initial state the unknowns are put into (at the release time).
+        params: the gyroscope the unknowns are put into.
+        t_offset: the release time before the first frame, s (>= 0).
+        t_rel: frame times since the first frame, s.
+        exposure_offsets: instants across each frame's exposure, s (one zero: instants).
+        observed: ``(3, n)`` observed alpha, beta, gamma (0 where not measured).
+        mask: ``(3, n)`` where each angle was measured (and lies inside the window).
+        sigma: ``(3,)`` the angles' expected noise, rad (residual weights).
+        rtol, atol: ODE tolerances inside the fit.
+        max_steps: the ODE's step budget.
+        pixels: the markers' pixels (None: an angle-space fit).
+        kind: ``pixels`` (the markers' pixels are compared) or ``angles``.
+    """
+
+    names: tuple[str, ...] = eqx.field(static=True)
+    start: Float[Array, " k"]
+    scale: Float[Array, " k"]
+    x0: Float[Array, "8"]
+    params: GyroParams
+    t_offset: Float[Array, ""]
+    t_rel: Float[Array, " n"]
+    exposure_offsets: Float[Array, " s"]
+    observed: Float[Array, "3 n"]
+    mask: Bool[Array, "3 n"]
+    sigma: Float[Array, "3"]
+    rtol: Float[Array, ""]
+    atol: Float[Array, ""]
+    max_steps: int = eqx.field(static=True)
+    pixels: PixelData | None = None
+    kind: str = eqx.field(static=True, default="angles")
+
+    @property
+    def n_unknowns(self) -> int:
+        return len(self.names)
+
+    def values(self, theta):
+        """Physical values of scaled unknowns."""
+        return self.start + self.scale * theta
+
+    def theta(self, values):
+        """Scaled unknowns of physical values."""
+        return (jnp.asarray(values) - self.start) / self.scale
+
+    def windowed(self, limit_s) -> FitProblem:
+        """The same problem seeing only the frames up to ``limit_s`` after the first."""
+        inside = self.t_rel <= limit_s + 1e-9
+        out = eqx.tree_at(lambda p: p.mask, self, self.mask & inside[None, :])
+        if self.pixels is not None:
+            out = eqx.tree_at(lambda p: p.pixels.mask, out, self.pixels.mask & inside[None, :])
+        return out
+
+    @property
+    def n_measured(self) -> int:
+        """The number of residuals that are measurements."""
+        if self.kind == "pixels":
+            return 2 * int(np.asarray(self.pixels.mask).sum())
+        return int(np.asarray(self.mask).sum())
+
+
+def make_problem(
+    observations: Observations,
+    params: GyroParams,
+    names: tuple[str, ...],
+    guess: dict[str, float],
+    sigma_deg: dict[str, float],
+    exposure_s: float,
+    rtol: float,
+    atol: float,
+    max_steps: int,
+    kind: str = "angles",
+    sigma_px: dict[str, float] | None = None,
+) -> FitProblem:
+    """A :class:`FitProblem` from observations and a start.
+
+    Arguments:
+        observations: the measured angles.
+        params: the gyroscope.
+        names: the unknowns.
+        guess: start values of every state entry, ``t_offset`` and the unknowns.
+        sigma_deg: each angle's expected noise, degrees.
+        exposure_s: the shutter time each frame is averaged over, s (0: instants).
+        rtol, atol, max_steps: the ODE solver's settings.
+        kind: ``angles`` or ``pixels`` (needs the observations' camera).
+        sigma_px: the markers' expected pixel noise (default ``DEFAULT_SIGMA_PX``).
+    """
+    t = np.asarray(observations.t, float)
+    # Where the shutter stays open a while, each frame is the mean over EXPOSURE_SAMPLES instants
+    # across it (motion blur damps the fast nutation the fit reads alpha_dot0 from).
+    if exposure_s > 0:
+        fractions = (np.arange(EXPOSURE_SAMPLES) + 0.5) / EXPOSURE_SAMPLES - 0.5
+    else:
+        fractions = np.zeros(1)
+    masks = np.stack([observations.mask(n) for n in ANGLE_NAMES])
+    observed = np.stack(
+        [np.where(observations.mask(n), getattr(observations, n), 0.0) for n in ANGLE_NAMES]
+    )
+    return FitProblem(
+        names=tuple(names),
+        start=jnp.asarray([guess[n] for n in names], dtype=jnp.float64),
+        scale=jnp.asarray([scale_of(n, guess[n]) for n in names], dtype=jnp.float64),
+        x0=jnp.asarray([guess[n] for n in STATE_NAMES], dtype=jnp.float64),
+        params=params,
+        t_offset=jnp.asarray(guess["t_offset"], dtype=jnp.float64),
+        t_rel=jnp.asarray(t - t[0]),
+        exposure_offsets=jnp.asarray(exposure_s * fractions),
+        observed=jnp.asarray(observed),
+        mask=jnp.asarray(masks),
+        sigma=jnp.asarray([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),
+        rtol=jnp.asarray(rtol, dtype=jnp.float64),
+        atol=jnp.asarray(atol, dtype=jnp.float64),
+        max_steps=int(max_steps),
+        pixels=pixel_data(observations, params, sigma_px) if kind == "pixels" else None,
+        kind=kind,
+    )
+
+
+def pixel_data(
+    observations: Observations, params: GyroParams, sigma_px: dict[str, float] | None = None
+) -> PixelData:
+    """The markers' pixels of ``observations`` as a pixel-space fit needs them.
+
+    Raises:
+        InputError: no camera, or no tip pixels.
+    """
+    where = observations.source or "observations"
+    if observations.camera is None:
+        raise InputError(
+            f"{where}: a pixel-space fit needs the camera the pixels were measured with; give it "
+            "(camera file) or fit the angles instead (residuals='angles')"
+        )
+    markers = observations.markers or default_markers(params)
+    sigma = {**DEFAULT_SIGMA_PX, **(sigma_px or {})}
+    observed, masks, bodies = [], [], []
+    for name in PIXEL_MARKERS:
+        if name in observations.pixels and name in markers:
+            xy = observations.steady_pixels(name)
+            ok = np.all(np.isfinite(xy), axis=1)
+            if name == "tip":
+                ok &= observations.valid  # the frames extraction trusted
+        else:
+            xy, ok = np.zeros((observations.n_frames, 2)), np.zeros(observations.n_frames, bool)
+        observed.append(np.where(ok[:, None], xy, 0.0))
+        masks.append(ok)
+        bodies.append(
+            np.asarray(markers[name].position_m, float) if name in markers else np.zeros(3)
+        )
+    if not masks[0].any():
+        raise InputError(f"{where}: no tip pixels to fit")
+    camera = observations.camera
+    return PixelData(
+        observed=jnp.asarray(np.stack(observed)),
+        mask=jnp.asarray(np.stack(masks)),
+        sigma=jnp.asarray([float(sigma[n]) for n in PIXEL_MARKERS]),
+        body=jnp.asarray(np.stack(bodies)),
+        camera=Camera(
+            K=jnp.asarray(camera.K, dtype=jnp.float64),
+            R=jnp.asarray(camera.R, dtype=jnp.float64),
+            t=jnp.asarray(camera.t, dtype=jnp.float64),
+            dist=jnp.asarray(camera.dist, dtype=jnp.float64),
+            width=camera.width,
+            height=camera.height,
+            view=camera.view,
+        ),
+    )

@@ -1,0 +1,147 @@
+"""The quantities a fit can adjust or hold: their names, units, O(1) scales, and where each goes
+in a simulation's inputs (the initial state, the parameters, or the release time)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from .._errors import InputError
+from .._params import GyroParams
+from .._simulate import STATE_NAMES
+
+DEFAULT_FIT = ("beta", "gamma_dot", "delta_dot")  # the study's hand-tuned quantities
+PARAMETER_NAMES = ("L", "bearing_damping", "pivot_damping")  # GyroParams fields of those names
+FITTABLE = STATE_NAMES + ("t_offset",) + PARAMETER_NAMES
+# The camera's unknowns in a pixel-space fit, about its start: the focal length's logarithm, the
+# world's tilt about x0 and y0 (its turn about z0 only offsets alpha), O's offset in camera
+# coordinates. Fitted with the motion when the camera was estimated from the video itself.
+CAMERA_NAMES = (
+    "camera_log_focal",
+    "camera_tilt_x",
+    "camera_tilt_y",
+    "camera_x",
+    "camera_y",
+    "camera_z",
+)
+UNITS = {
+    "alpha": "rad",
+    "beta": "rad",
+    "gamma": "rad",
+    "delta": "rad",
+    "alpha_dot": "rad/s",
+    "beta_dot": "rad/s",
+    "gamma_dot": "rad/s",
+    "delta_dot": "rad/s",
+    "t_offset": "s",
+    "L": "m",
+    "bearing_damping": "N m s",
+    "pivot_damping": "N m s",
+    "camera_log_focal": "",
+    "camera_tilt_x": "rad",
+    "camera_tilt_y": "rad",
+    "camera_x": "m",
+    "camera_y": "m",
+    "camera_z": "m",
+}
+ANGLE_QUANTITIES = ("alpha", "beta", "gamma", "delta")
+# Typical sizes: the optimiser sees (value - start) / scale, so every unknown is O(1). Without
+# this, delta_dot ~ 400 rad/s and beta ~ 0.07 rad differ by 4 orders and adam/L-BFGS wander.
+FLOOR_SCALE = {
+    "alpha": 0.1,
+    "beta": 0.02,
+    "gamma": 0.5,
+    "delta": 1.0,
+    "alpha_dot": 0.5,
+    "beta_dot": 0.5,
+    "gamma_dot": 1.0,
+    "delta_dot": 20.0,
+    "t_offset": 0.05,
+    "L": 0.005,
+    "bearing_damping": 1e-7,
+    "pivot_damping": 1e-6,
+    "camera_log_focal": 0.02,
+    "camera_tilt_x": 0.005,
+    "camera_tilt_y": 0.005,
+    "camera_x": 0.001,
+    "camera_y": 0.001,
+    "camera_z": 0.005,
+}
+
+
+def check_quantity(name: str, what: str = "fit") -> str:
+    """``name`` if it is a fittable quantity, else an InputError listing them."""
+    if name not in FITTABLE:
+        raise InputError(f"cannot {what} {name!r}: choose from {', '.join(FITTABLE)}")
+    return name
+
+
+def parse_fit_names(names) -> tuple[str, ...]:
+    """Validate the quantities to fit (a sequence, or a string like ``"beta,gamma_dot"``)."""
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    names = tuple(names)
+    if not names:
+        raise InputError("--fit needs at least one name")
+    for name in names:
+        check_quantity(name)
+    if len(set(names)) != len(names):
+        raise InputError(f"--fit names a quantity twice: {','.join(names)}")
+    return names
+
+
+def parse_fixed(items) -> dict[str, float]:
+    """``NAME=VALUE`` strings (SI; angles in radians) as a dict, validated."""
+    fixed = {}
+    for item in items:
+        name, sep, value = str(item).partition("=")
+        name = name.strip()
+        if not sep or name not in FITTABLE:
+            raise InputError(
+                f"--fix {item!r}: expected NAME=VALUE with NAME one of {', '.join(FITTABLE)}"
+            )
+        try:
+            number = float(value)
+        except ValueError:
+            raise InputError(f"--fix {item!r}: {value!r} is not a number") from None
+        if not math.isfinite(number):
+            raise InputError(f"--fix {item!r}: value is not finite")
+        fixed[name] = number
+    return fixed
+
+
+def describe(name: str, value: float, stderr: float | None = None) -> str:
+    """``value ± stderr unit`` for a person, with angles also in degrees."""
+    unit = UNITS[name]
+    text = f"{value:+.6g}" + ("" if stderr is None else f" ± {stderr:.2g}") + f" {unit}"
+    if name in ANGLE_QUANTITIES:
+        text += f" ({math.degrees(value):.4f} deg)"
+    return text
+
+
+def scale_of(name: str, start: float) -> float:
+    """The O(1) scale of an unknown around its start value."""
+    return max(FLOOR_SCALE[name], 0.05 * abs(start))
+
+
+def assemble(names, values, base_state, base_params: GyroParams, base_offset):
+    """Put fitted values into ``(x0, params, t_offset)``; the others keep their base values
+    (the camera's unknowns go to :func:`camera_offsets`)."""
+    x0, params, t_offset = base_state, base_params, base_offset
+    for i, name in enumerate(names):
+        if name in STATE_NAMES:
+            x0 = x0.at[STATE_NAMES.index(name)].set(values[i])
+        elif name == "t_offset":
+            t_offset = values[i]
+        elif name in PARAMETER_NAMES:
+            params = dataclasses.replace(params, **{name: values[i]})
+    return x0, params, t_offset
+
+
+def camera_offsets(names, values):
+    """The camera's unknowns in ``CAMERA_NAMES`` order (zero where not fitted)."""
+    import jax.numpy as jnp
+
+    return jnp.stack(
+        [values[names.index(n)] if n in names else jnp.zeros(()) for n in CAMERA_NAMES]
+    )

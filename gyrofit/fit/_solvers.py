@@ -1,0 +1,141 @@
+"""The fit's optimisers, chosen by object: each turns a residual function into a minimum.
+
+* :class:`LevenbergMarquardt` -- ``optimistix.LevenbergMarquardt`` with forward-mode Jacobians
+  through the ODE solve (``diffrax.ForwardMode``): with a handful of unknowns far cheaper than
+  reverse mode, and Gauss–Newton steps converge in a few iterations near the optimum.
+* :class:`LBFGS` -- ``optax.lbfgs`` with its zoom line search on the cost, gradients by
+  reverse-mode autodiff through the ODE solve (diffrax's ``RecursiveCheckpointAdjoint``), as one
+  ``lax.while_loop`` of optax's pure ``init``/``update``.
+
+Both are jit-able and vmap-able (one compiled program solves every start together) and report an
+``optimistix.RESULTS`` code: ``successful``, or why not (``nonlinear_max_steps_reached``, ...).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import optax
+import optax.tree
+import optimistix as optx
+
+
+class Outcome(NamedTuple):
+    """Where a solver stopped: the scaled unknowns, its iterations and result code."""
+
+    theta: jax.Array
+    iterations: jax.Array
+    result: optx.RESULTS
+
+    @property
+    def succeeded(self) -> jax.Array:
+        """The stopping test passed."""
+        return self.result == optx.RESULTS.successful
+
+    @property
+    def out_of_budget(self) -> jax.Array:
+        """The iteration budget ran out first."""
+        return self.result == optx.RESULTS.nonlinear_max_steps_reached
+
+
+def result_message(succeeded: bool, out_of_budget: bool) -> str:
+    """A person's reading of a solver's result."""
+    if succeeded:
+        return "stopping test passed"
+    if out_of_budget:
+        return "the iteration budget ran out before the stopping test passed"
+    return "the optimiser stopped early: it diverged or met a non-finite cost"
+
+
+class LevenbergMarquardt(eqx.Module):
+    """Levenberg–Marquardt (optimistix) with forward-mode Jacobians.
+
+    Attributes:
+        max_iterations: steps allowed per start.
+        rtol, atol: optimistix's Cauchy test on the scaled unknowns and the cost.
+    """
+
+    max_iterations: int = eqx.field(static=True, default=40)
+    # On the scaled unknowns (O(1)) and the cost (chi^2, O(n)): far below one standard error.
+    rtol: float = eqx.field(static=True, default=1e-4)
+    atol: float = eqx.field(static=True, default=1e-4)
+
+    name = "lm"
+    adjoint = diffrax.ForwardMode()  # the ODE solve's derivatives, for jax.linearize
+
+    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
+        solver = optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
+        solution = optx.least_squares(
+            lambda theta, _: residual_fn(theta),
+            solver,
+            theta0,
+            options={"jac": "fwd"},
+            max_steps=self.max_iterations,
+            throw=False,
+        )
+        return Outcome(solution.value, solution.stats["num_steps"], solution.result)
+
+
+class LBFGS(eqx.Module):
+    """optax's L-BFGS on the cost, reverse-mode gradients.
+
+    Attributes:
+        max_iterations: iterations allowed per start.
+        gtol: stop when the gradient's norm falls below ``gtol * (1 + cost)``.
+        ftol: or when the cost changes by less than ``ftol`` of itself in one iteration.
+    """
+
+    max_iterations: int = eqx.field(static=True, default=60)
+    gtol: float = eqx.field(static=True, default=1e-6)
+    ftol: float = eqx.field(static=True, default=1e-12)
+
+    name = "lbfgs"
+    adjoint = diffrax.RecursiveCheckpointAdjoint()
+
+    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
+
+        def loss(theta):
+            r = residual_fn(theta)
+            return 0.5 * r @ r
+
+        optimizer = optax.lbfgs()
+        value_and_grad = optax.value_and_grad_from_state(loss)
+
+        class State(NamedTuple):
+            theta: jax.Array
+            opt_state: optax.OptState
+            iteration: jax.Array
+            converged: jax.Array
+
+        def cond(s):
+            return (~s.converged) & (s.iteration < self.max_iterations)
+
+        def body(s):
+            value, grad = value_and_grad(s.theta, state=s.opt_state)
+            updates, opt_state = optimizer.update(
+                grad, s.opt_state, s.theta, value=value, grad=grad, value_fn=loss
+            )
+            theta = optax.apply_updates(s.theta, updates)
+            new_loss = optax.tree.get(opt_state, "value")
+            grad_norm = optax.tree.norm(optax.tree.get(opt_state, "grad"))
+            small_gradient = grad_norm <= self.gtol * (1.0 + new_loss)
+            small_change = jnp.abs(value - new_loss) <= self.ftol * jnp.abs(value)
+            converged = small_gradient | (small_change & (s.iteration > 0))
+            return State(theta, opt_state, s.iteration + 1, converged)
+
+        start = State(theta0, optimizer.init(theta0), jnp.zeros((), jnp.int32), jnp.zeros((), bool))
+        final = jax.lax.while_loop(cond, body, start)
+        result = optx.RESULTS.where(
+            final.converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached
+        )
+        return Outcome(final.theta, final.iteration, result)
+
+
+SOLVERS = {"lm": LevenbergMarquardt, "lbfgs": LBFGS}
