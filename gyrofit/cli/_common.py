@@ -6,6 +6,7 @@ import argparse
 import math
 import os
 import pathlib
+import re
 
 import jax
 import jax.numpy as jnp
@@ -15,9 +16,21 @@ from .._params import GyroParams, load_params
 from .._presets import PRESET_NAMES, preset
 from .._simulate import STATE_NAMES
 
+# A value that starts with a minus sign and is a number or a comma-separated list of numbers
+# (``-30``, ``-1e-3``, ``-30,4,0``) is a value, not an option: argparse alone reads only plain
+# negative numbers that way, and ``--ic -30,4,...`` would fail.
+NEGATIVE_NUMBERS = re.compile(
+    r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,\s*[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)*$"
+)
+
 
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse with one-line errors: ``gyrofit simulate: error: ... (see --help)``."""
+    """argparse with one-line errors (``gyrofit simulate: error: ... (see --help)``) and
+    negative numbers read as written, lists included."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBERS
 
     def error(self, message: str):  # noqa: D401 - argparse's hook
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")

@@ -7,7 +7,6 @@ Each recording is extracted with OpenCV and fitted; the table sets the fitted in
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 import sys
@@ -19,6 +18,7 @@ from .._errors import InputError
 from .._params import load_params
 from .._presets import PRESET_NAMES, preset
 from ..fit import fit_video, write_fit_outputs
+from ..recording import read_sidecar, sidecar_path
 
 # The study tuned alpha_dot as well as beta, gamma_dot and delta_dot (its cw_top row starts at
 # alpha_dot = 2 rad/s), so the demo fits it too; see the README on why it trades off with gamma_dot.
@@ -63,12 +63,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name}: extracting and fitting {video.name} ...", file=sys.stderr)
         result, _ = fit_video(video, params, fit_names=DEMO_FIT, progress=False)
         write_fit_outputs(result, out / name)
-        truth = np.asarray(json.loads(video.with_suffix(".json").read_text())["truth"][0])
+        truth = read_sidecar(sidecar_path(video)).truth[0]
         rows.append((name, result, np.asarray(preset(name)), truth))
         if not result.converged:
             failed.append(f"{name}: {result.reason}")
 
-    header = f"{'recording':<10} {'quantity':<18} {'fitted ± stderr':>22} {'Table 2.1':>10} {'truth':>10}"
+    header = (
+        f"{'recording':<10} {'quantity':<18} {'fitted ± stderr':>22} {'Table 2.1':>10} "
+        f"{'truth':>10}"
+    )
     print(header)
     print("-" * len(header))
     for name, result, table, truth in rows:
@@ -79,14 +82,16 @@ def run(args: argparse.Namespace) -> int:
                 f"{name:<10} {label:<18} {value:>12.4f} ± {err:<7.2g} "
                 f"{to_unit(table[INDEX[key]]):>10.4f} {to_unit(truth[INDEX[key]]):>10.4f}"
             )
-        rmse = ", ".join(f"{k} {v:.2f}°" for k, v in result.rmse_deg.items())
-        print(
-            f"{'':<10} {'residual RMS':<18} {rmse}; {'converged' if result.converged else 'NOT converged'}"
-        )
+        if result.residual_kind == "pixels":
+            rmse = ", ".join(f"{k} {v:.2f} px" for k, v in result.rmse_px.items())
+        else:
+            rmse = ", ".join(f"{k} {v:.2f}°" for k, v in result.rmse_deg.items())
+        status = "converged" if result.converged else "NOT converged"
+        print(f"{'':<10} {'residual RMS':<18} {rmse}; {status}")
     print(f"plots and fit.json files in {out}/")
     print(
-        "note: alpha_dot and gamma_dot trade off (the data fix alpha_dot cos(beta) + gamma_dot, the "
-        "frame's axial spin, much better than each); see README"
+        "note: alpha_dot and gamma_dot trade off (the data fix alpha_dot cos(beta) + gamma_dot, "
+        "the frame's axial spin, much better than each); see README"
     )
     if failed:
         for line in failed:

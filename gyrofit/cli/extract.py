@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import pathlib
+
+import numpy as np
 
 from .._errors import InputError
-from .._io import atomic_path, check_writable
+from .._io import atomic_path, check_writable, write_json
 from ..vision import check_overlay_path, extract, parse_marker_hsv, write_overlay
 from ..vision._calibration import VIEWS
 from ._common import add_params_argument, params_from_args, positive_float
@@ -151,6 +154,30 @@ def extract_options(args: argparse.Namespace) -> dict:
     )
 
 
+def camera_path(observations_csv) -> pathlib.Path:
+    """``NAME.camera.json`` beside ``NAME.csv``."""
+    path = pathlib.Path(observations_csv)
+    return path.with_name(path.stem + ".camera.json")
+
+
+def write_observations(obs, path, also=None) -> pathlib.Path:
+    """The observations CSV and, beside it, the camera they were measured with (a camera file,
+    reusable as --camera, with how it was obtained); ``also()`` writes more before either is
+    renamed into place, so that a failure leaves none of them."""
+    side = camera_path(path)
+    document = {
+        **obs.camera.as_dict(),
+        "source": obs.metadata.get("calibration"),
+        "details": obs.metadata.get("calibration_details", {}),
+    }
+    with atomic_path(path) as tmp, atomic_path(side) as tmp_side:
+        obs.to_csv(tmp)
+        write_json(tmp_side, document)
+        if also is not None:
+            also()
+    return side
+
+
 def run(args: argparse.Namespace) -> int:
     check_writable(args.out)  # fail before the work: nothing is written unless all succeeds
     if args.overlay:
@@ -159,14 +186,23 @@ def run(args: argparse.Namespace) -> int:
             raise InputError("--overlay and --out name the same file")
     params = params_from_args(args) if args.params else None
     obs = extract(args.video, params=params, progress=True, **extract_options(args))
-    with atomic_path(args.out) as tmp:
-        obs.to_csv(tmp)
+    check_writable(camera_path(args.out))
+
+    def overlay():
         if args.overlay:
-            write_overlay(args.overlay, args.video, obs, progress=True)
+            write_overlay(args.overlay, args.video, obs, progress=True, params=params)
+
+    side = write_observations(obs, args.out, also=overlay)
     meta = obs.metadata
     print(
         f"{args.video}: {obs.summary()} ({obs.view} view, calibration: {meta['calibration']}, "
         f"camera shake {'removed' if meta['stabilized'] else 'not removed'})"
     )
-    print(f"wrote {args.out}" + (f" and {args.overlay}" if args.overlay else ""))
+    cam = obs.camera
+    print(
+        f"camera ({meta['calibration']}): focal {cam.focal_px:.1f} px, "
+        f"{cam.tilt_from_vertical_deg:.2f} deg from straight down, "
+        f"{1000 * float(np.linalg.norm(cam.center)):.0f} mm from the pivot"
+    )
+    print(f"wrote {args.out}, {side}" + (f" and {args.overlay}" if args.overlay else ""))
     return 0

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import math
 import pathlib
 import sys
 
+import numpy as np
+
 from .._errors import InputError
-from .._io import atomic_path
-from .._simulate import STATE_NAMES
-from ..fit import DEFAULT_FIT, FITTABLE, METHODS, fit, read_observations, write_fit_outputs
+from .._io import write_json
+from ..camera import read_camera
+from ..fit import DEFAULT_FIT, FITTABLE, SOLVERS, fit, parse_fixed, write_fit_outputs
+from ..fit._quantities import describe
+from ..markers import default_markers
+from ..observations import read_observations
 from ._common import add_params_argument, non_negative_float, params_from_args, positive_int
 
 EXIT_NOT_CONVERGED = 3
@@ -40,10 +44,18 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--method",
-        choices=METHODS,
+        choices=tuple(SOLVERS),
         default="lm",
         help="lm: Levenberg-Marquardt, forward-mode Jacobians (default); lbfgs: optax "
         "L-BFGS, reverse-mode gradients",
+    )
+    parser.add_argument(
+        "--residuals",
+        choices=("pixels", "angles"),
+        default=None,
+        help="compare the markers' pixels with the model's (needs the camera: from the video's "
+        "calibration, or --camera with a CSV) or the angles; default pixels where the camera is "
+        "known",
     )
     parser.add_argument(
         "--exposure-ms",
@@ -53,30 +65,6 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         "averaged over it (default: a rendered recording's sidecar; else 0, instants)",
     )
     add_params_argument(parser)
-
-
-def parse_fixed(items: list[str]) -> dict[str, float]:
-    fixed = {}
-    for item in items:
-        name, sep, value = item.partition("=")
-        name = name.strip()
-        if not sep or name not in STATE_NAMES + (
-            "t_offset",
-            "L",
-            "bearing_damping",
-            "pivot_damping",
-        ):
-            raise InputError(
-                f"--fix {item!r}: expected NAME=VALUE with NAME one of {', '.join(FITTABLE)}"
-            )
-        try:
-            number = float(value)
-        except ValueError:
-            raise InputError(f"--fix {item!r}: {value!r} is not a number") from None
-        if not math.isfinite(number):
-            raise InputError(f"--fix {item!r}: value is not finite")
-        fixed[name] = number
-    return fixed
 
 
 def add_parser(subparsers) -> None:
@@ -111,8 +99,9 @@ def animate(result, out_dir: pathlib.Path) -> pathlib.Path:
     """The fitted initial state, rendered in the data's view, for a side-by-side look."""
     import gyrofit.render as gr
 
-    view = result.data.view if result.data.view in ("top", "front", "iso") else "iso"
-    span = float(result.data.t[-1] - result.data.t[0]) + result.t_offset
+    obs = result.observations
+    view = obs.view if obs.view in ("top", "front", "iso") else "iso"
+    span = float(obs.t[-1] - obs.t[0]) + result.t_offset
     path = out_dir / "fit.gif"
     shot = gr.make_shot(
         result.x0,
@@ -129,20 +118,35 @@ def animate(result, out_dir: pathlib.Path) -> pathlib.Path:
 
 
 def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
-    """Observations from a CSV, or extracted from a video (saved as obs.csv beside the fit)."""
-    from ..fit import from_observations
-
+    """Observations from a CSV (with --camera, the camera they were measured with), or extracted
+    from a video (saved as obs.csv and obs.camera.json beside the fit)."""
     source = pathlib.Path(args.input)
     if source.suffix.lower() == ".csv":
-        return read_observations(source, view=args.view or "unknown")
+        camera = None if args.camera is None else read_camera(args.camera)
+        return read_observations(
+            source,
+            view=args.view or "unknown",
+            camera=camera,
+            markers=default_markers(params) if camera is not None else None,
+        )
     from ..vision import extract
-    from .extract import extract_options
+    from .extract import extract_options, write_observations
 
     observations = extract(source, params=params, progress=True, **extract_options(args))
     out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out_dir / "obs.csv") as tmp:
-        observations.to_csv(tmp)
-    return from_observations(observations, source=str(source))
+    write_observations(observations, out_dir / "obs.csv")
+    return observations
+
+
+def camera_document(result) -> dict:
+    """The fitted camera as a camera file, with the standard errors of its unknowns."""
+    stderr = {n: v["stderr"] for n, v in result.nuisance.items() if n.startswith("camera_")}
+    return {
+        **result.camera.as_dict(),
+        "source": f"pixel-space fit of {result.observations.source or 'the observations'}",
+        "unknowns_stderr": stderr,
+        "rmse_px": result.rmse_px,
+    }
 
 
 def run(args: argparse.Namespace) -> int:
@@ -151,27 +155,38 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--out {str(out_dir)!r} exists and is not a folder")
     params = params_from_args(args)
     fixed = parse_fixed(args.fix)
-    data = load_input(args, params, out_dir)
+    observations = load_input(args, params, out_dir)
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
     result = fit(
-        data,
+        observations,
         params,
         fit_names=args.fit,
         fixed=fixed,
         starts=args.starts,
-        method=args.method,
+        solver=SOLVERS[args.method](),
         exposure_s=exposure_s,
+        residuals=args.residuals,
         progress=True,
     )
     paths = write_fit_outputs(result, out_dir)
+    if result.camera is not None:
+        paths["camera"] = out_dir / "camera.json"
+        write_json(paths["camera"], camera_document(result))
     if args.animate:
         paths["animation"] = animate(result, out_dir)
     for name in result.names:
-        unit = "rad/s" if name.endswith("_dot") else ("rad" if name in STATE_NAMES else "")
-        extra = f" ({math.degrees(result.fitted[name]):.4f} deg)" if unit == "rad" else ""
-        print(f"{name:>16} = {result.fitted[name]:+.6g} ± {result.stderr[name]:.2g} {unit}{extra}")
+        print(f"{name:>16} = {describe(name, result.fitted[name], result.stderr[name])}")
     rmse = ", ".join(f"{k} {v:.3f}°" for k, v in result.rmse_deg.items())
+    if result.residual_kind == "pixels":
+        pixels = ", ".join(f"{k} {v:.2f} px" for k, v in result.rmse_px.items())
+        rmse = f"{pixels} (angles against the extracted: {rmse})"
     print(f"residual RMS: {rmse}; {result.iterations} iterations, {result.seconds:.1f} s")
+    if result.camera is not None:
+        cam = result.camera
+        print(
+            f"camera: focal {cam.focal_px:.1f} px, {cam.tilt_from_vertical_deg:.2f} deg from "
+            f"straight down, {1000 * float(np.linalg.norm(cam.center)):.0f} mm from the pivot"
+        )
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in paths.values()))

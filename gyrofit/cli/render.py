@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import pathlib
 
 from .._errors import InputError
 from .._presets import preset_view
-from ..render import RECORDING, VIEW_NAMES, default_markers, make_shot
-from ..render._markers import MARKER_COLORS, check_bgr
+from ..markers import MARKER_COLORS, check_bgr, default_markers
+from ..render import CAMERA_PRESET_NAMES, LIGHTING_NAMES, RECORDING, VIEW_NAMES, make_shot
 from ..render._video import check_output
 from ._common import (
     add_state_arguments,
@@ -73,6 +74,18 @@ def parse_marker_color(text: str) -> tuple[str, tuple[int, int, int]]:
     return name.strip(), bgr
 
 
+def parse_point(text: str) -> tuple[float, float, float]:
+    """``X,Y,Z`` in metres (negative values as written)."""
+    fields = text.split(",")
+    try:
+        point = tuple(float(f) for f in fields)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z (three numbers, metres)") from None
+    if len(point) != 3 or not all(math.isfinite(v) for v in point):
+        raise argparse.ArgumentTypeError(f"{text!r} is not X,Y,Z (three finite numbers, metres)")
+    return point
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "render",
@@ -117,6 +130,44 @@ def add_parser(subparsers) -> None:
         type=positive_float,
         metavar="PX",
         help="focal length, pixels (default 1.5 x image width)",
+    )
+    parser.add_argument(
+        "--roll",
+        type=finite_float,
+        default=0.0,
+        metavar="DEG",
+        help="turn the camera about its optical axis, degrees (the picture turns clockwise)",
+    )
+    parser.add_argument(
+        "--camera-pos",
+        type=parse_point,
+        metavar="X,Y,Z",
+        help="put the camera here (world metres, origin at the pivot, z up) instead of on the "
+        "view's orbit; it looks at --look-at",
+    )
+    parser.add_argument(
+        "--look-at",
+        type=parse_point,
+        metavar="X,Y,Z",
+        help="the point at the image centre (world metres; default the view's aim point on the "
+        "z0 axis)",
+    )
+    parser.add_argument(
+        "--camera-preset",
+        choices=CAMERA_PRESET_NAMES,
+        help="a camera placed as people film: tilted over the toy, rolled, off-centre, low or "
+        "close (instead of --view's)",
+    )
+    parser.add_argument(
+        "--lighting",
+        choices=LIGHTING_NAMES,
+        default="studio",
+        help="lights, colour cast and table: studio (default), window, warm, dim",
+    )
+    parser.add_argument(
+        "--glossy-markers",
+        action="store_true",
+        help="stickers with a specular highlight (default matte)",
     )
     parser.add_argument(
         "--fps", type=positive_float, default=30.0, help="frames per second (default 30)"
@@ -190,6 +241,10 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.traj and args.degrees:
         raise InputError("--degrees applies to --ic only, not to --traj")
+    if args.camera_preset and (args.camera_pos or args.look_at or args.view):
+        raise InputError(
+            "--camera-preset places the camera itself: drop --view, --camera-pos and --look-at"
+        )
     check_output(args.out)  # before the work, so a bad path fails fast and writes nothing
     params = params_from_args(args)
     view = args.view or (preset_view(args.preset) if args.preset else "iso")
@@ -227,6 +282,12 @@ def run(args: argparse.Namespace) -> int:
         elevation_deg=args.elevation,
         distance_m=args.distance,
         focal_px=args.focal,
+        roll_deg=args.roll,
+        camera_pos_m=args.camera_pos,
+        look_at_m=args.look_at,
+        camera_preset=args.camera_preset,
+        lighting=args.lighting,
+        glossy_markers=args.glossy_markers,
         supersample=args.supersample,
         source=source,
     )
