@@ -26,6 +26,8 @@ import cv2
 
 import gyrofit.render as gr
 import gyrofit.vision as gv
+from gyrofit.observations import Observations
+from gyrofit.recording import sidecar_path
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 VIDEOS = REPO / "data" / "videos"
@@ -61,14 +63,14 @@ def naive_fps(path) -> float:
     return n / (time.perf_counter() - start)
 
 
-def extract_fps(path, **kwargs) -> tuple[float, gv.Observations]:
+def extract_fps(path, **kwargs) -> tuple[float, Observations]:
     start = time.perf_counter()
     obs = gv.extract(path, progress=False, **kwargs)
     return obs.n_frames / (time.perf_counter() - start), obs
 
 
 def recordings() -> dict[str, pathlib.Path]:
-    found = {p.stem: p for p in sorted(VIDEOS.glob("*.mp4")) if gr.sidecar_path(p).exists()}
+    found = {p.stem: p for p in sorted(VIDEOS.glob("*.mp4")) if sidecar_path(p).exists()}
     if found:
         return found
     OUT.mkdir(parents=True, exist_ok=True)

@@ -29,6 +29,7 @@ from bench_simulate import numpy_rhs_factory  # noqa: E402
 import gyrofit  # noqa: E402
 from gyrofit import fit as gf  # noqa: E402
 from gyrofit._simulate import body_state  # noqa: E402
+from gyrofit.observations import observations_from_arrays  # noqa: E402
 
 TRUTH = np.array([0.7, math.radians(5.0), 0.4, 0.0, 0.0, 0.0, -5.0, 420.0])
 NAMES = ("beta", "gamma_dot", "delta_dot", "alpha", "gamma")
@@ -40,7 +41,7 @@ def synthetic(params, fps=30.0, seconds=7.0, seed=3):
     ys = np.asarray(gyrofit.simulate(jnp.asarray(TRUTH), jnp.asarray(ts), params).ys)
     rng = np.random.default_rng(seed)
     noise = [rng.normal(0, math.radians(s), ts.size) for s in (0.3, 0.2, 1.0)]
-    return gf.fit_data(
+    return observations_from_arrays(
         ts,
         ys[:, 0] + noise[0],
         ys[:, 1] + noise[1],

@@ -4,8 +4,8 @@ Over the study's four recordings in data/videos/ and fresh renders from other in
 (both spin directions, other tilts and rates; recording preset, 640x480, 30 fps), each:
 
 * as recorded, with the sidecar's camera;
-* top views also without the sidecar (automatic calibration: pivot from the tip's circle, scale
-  from the ring marker's circle);
+* also without the sidecar (self-calibration: the camera from the video alone; alpha compared
+  after its constant offset, the camera's unknown turn about the vertical);
 * degraded copies (gyrofit.vision._degrade): strong noise (sigma 12 grey levels), blur (sigma
   2 px), heavy compression (JPEG quality 20 per frame, then mp4 again), the tip and ring markers
   painted out in 10% of the frames, a moderate combination of all four (noise 8, blur 1.5,
@@ -14,7 +14,8 @@ Over the study's four recordings in data/videos/ and fresh renders from other in
 Errors are RMS over the frames where the angle was measured (alpha and gamma wrapped to
 +-180 deg first). The camera shake recorded in the sidecars is not used. Goals (issue 4): alpha
 <= 0.5 deg top, <= 1.5 deg front and iso; beta <= 0.3 deg top; degraded within 2x with hidden
-frames invalid and >= 90% of the others kept; automatic top calibration within 2x.
+frames invalid and >= 90% of the others kept; self-calibration (issue 10): alpha <= 0.5 deg
+top-like, <= 1.5 deg front and oblique; beta <= 0.3 deg top, <= 1 deg oblique.
 
     python experiments/extract_accuracy.py              # about 10 minutes on 2 cores (renders)
     python experiments/extract_accuracy.py --quick      # data/videos only, fewer degradations
@@ -34,6 +35,9 @@ import numpy as np
 import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
+from gyrofit._rotation import wrap_angle
+from gyrofit.observations import Observations
+from gyrofit.recording import sidecar_path
 from gyrofit.vision._degrade import degrade_video
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -61,10 +65,12 @@ def rms_deg(err) -> float:
     return float(np.degrees(np.sqrt(np.mean(err * err)))) if err.size else float("nan")
 
 
-def errors(obs: gv.Observations, truth: np.ndarray) -> dict:
-    ea = gv.wrap(obs.alpha - truth[:, 0])
+def errors(obs: Observations, truth: np.ndarray) -> dict:
+    ea = wrap_angle(obs.alpha - truth[:, 0])
+    if obs.metadata.get("calibration") == "self-calibrated":  # the turn about the vertical
+        ea = wrap_angle(ea - np.angle(np.nanmean(np.exp(1j * ea))))
     eb = obs.beta - truth[:, 1]
-    eg = gv.wrap(obs.gamma - truth[:, 2])
+    eg = wrap_angle(obs.gamma - truth[:, 2])
     return {
         "alpha_rms_deg": rms_deg(ea),
         "beta_rms_deg": rms_deg(eb),
@@ -76,7 +82,7 @@ def errors(obs: gv.Observations, truth: np.ndarray) -> dict:
 
 def render_fresh(name: str, params) -> pathlib.Path:
     path = OUT / f"{name}.mp4"
-    if path.exists() and gr.sidecar_path(path).exists():
+    if path.exists() and sidecar_path(path).exists():
         return path
     view, angles, rates = FRESH[name]
     x0 = np.array([a * DEG for a in angles] + rates)
@@ -112,7 +118,7 @@ def degradations(n: int, quick: bool):
 
 
 def evaluate(name: str, path: pathlib.Path, quick: bool, rows: list) -> None:
-    side = json.loads(gr.sidecar_path(path).read_text())
+    side = json.loads(sidecar_path(path).read_text())
     truth = np.asarray(side["truth"], float)
     view = side["view"]
     n = len(truth)
@@ -131,26 +137,26 @@ def evaluate(name: str, path: pathlib.Path, quick: bool, rows: list) -> None:
             row["hidden_flagged"] = float((~obs.valid[mask]).mean())
             row["others_kept"] = float(obs.valid[~mask].mean())
         rows.append(row)
-        print(
-            f"{name:18s} {view:5s} {condition:22s} alpha {row['alpha_rms_deg']:6.3f}  beta {row['beta_rms_deg']:6.3f}  "
-            f"gamma {row['gamma_rms_deg']:6.3f}  valid {row['alpha_valid']:.3f}"
-            + (
+        hidden_text = ""
+        if len(hidden):
+            hidden_text = (
                 f"  hidden flagged {row['hidden_flagged']:.2f} others kept {row['others_kept']:.3f}"
-                if len(hidden)
-                else ""
-            ),
+            )
+        print(
+            f"{name:18s} {view:5s} {condition:22s} alpha {row['alpha_rms_deg']:6.3f}  "
+            f"beta {row['beta_rms_deg']:6.3f}  gamma {row['gamma_rms_deg']:6.3f}  "
+            f"valid {row['alpha_valid']:.3f}{hidden_text}",
             flush=True,
         )
 
     start = time.perf_counter()
     record("sidecar", gv.extract(path, progress=False), time.perf_counter() - start)
-    if view == "top":
-        start = time.perf_counter()
-        record(
-            "automatic (no sidecar)",
-            gv.extract(path, view="top", use_sidecar=False, progress=False),
-            time.perf_counter() - start,
-        )
+    start = time.perf_counter()
+    record(
+        "self-calibrated",
+        gv.extract(path, use_sidecar=False, progress=False),
+        time.perf_counter() - start,
+    )
     table, _ = degradations(n, quick)
     for label, kwargs in table.items():
         dst = OUT / f"{name}__{label}.mp4"
@@ -158,11 +164,11 @@ def evaluate(name: str, path: pathlib.Path, quick: bool, rows: list) -> None:
         start = time.perf_counter()
         obs = gv.extract(dst, progress=False)
         record(label, obs, time.perf_counter() - start, kwargs.get("hidden_frames", ()))
-        if view == "top" and label == "all_moderate":
+        if label == "all_moderate":
             start = time.perf_counter()
-            obs = gv.extract(dst, view="top", use_sidecar=False, progress=False)
+            obs = gv.extract(dst, use_sidecar=False, progress=False)
             record(
-                label + " automatic",
+                label + " self-calibrated",
                 obs,
                 time.perf_counter() - start,
                 kwargs.get("hidden_frames", ()),
@@ -198,13 +204,15 @@ def main() -> None:
         writer.writerows(rows)
     print(f"\nwrote {table}")
     print(
-        "\n| video | view | condition | alpha RMS deg | beta RMS deg | gamma RMS deg | alpha valid | hidden flagged | others kept |"
+        "\n| video | view | condition | alpha RMS deg | beta RMS deg | gamma RMS deg | alpha valid "
+        "| hidden flagged | others kept |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['video']} | {r['view']} | {r['condition']} | {r['alpha_rms_deg']:.3f} | {r['beta_rms_deg']:.3f} | "
-            f"{r['gamma_rms_deg']:.3f} | {r['alpha_valid']:.3f} | {r.get('hidden_flagged', float('nan')):.2f} | "
+            f"| {r['video']} | {r['view']} | {r['condition']} | {r['alpha_rms_deg']:.3f} | "
+            f"{r['beta_rms_deg']:.3f} | {r['gamma_rms_deg']:.3f} | {r['alpha_valid']:.3f} | "
+            f"{r.get('hidden_flagged', float('nan')):.2f} | "
             f"{r.get('others_kept', float('nan')):.3f} |"
         )
     failures = []

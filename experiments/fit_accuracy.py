@@ -28,6 +28,7 @@ import numpy as np
 import gyrofit
 import gyrofit.render as gr
 from gyrofit import fit as gf
+from gyrofit.recording import sidecar_path
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 OUT = REPO / "experiments" / "out" / "fit_accuracy"
@@ -55,7 +56,7 @@ def truth_state(name: str) -> np.ndarray:
 
 def render(name: str, params) -> pathlib.Path:
     path = OUT / f"{name}.mp4"
-    if path.exists() and gr.sidecar_path(path).exists():
+    if path.exists() and sidecar_path(path).exists():
         return path
     # Fewer exposure sub-frames than the preset's 96 keep the renders quick; the markers on the
     # frame (not the rotor) are what the extractor sees, and they blur smoothly.
@@ -105,8 +106,10 @@ def evaluate(name: str, params) -> dict:
         misses.append("gamma_dot")
     row["misses"] = "; ".join(misses)
     print(
-        f"{name:18s} {view:5s} beta {row['beta_err_deg']:+.3f} deg  gamma_dot {100 * row['gamma_dot_rel_err']:+6.2f}%  "
-        f"delta_dot {100 * row['delta_dot_rel_err']:+.3f}%  alpha RMS {row['alpha_rmse_deg']:.2f} deg  "
+        f"{name:18s} {view:5s} beta {row['beta_err_deg']:+.3f} deg  "
+        f"gamma_dot {100 * row['gamma_dot_rel_err']:+6.2f}%  "
+        f"delta_dot {100 * row['delta_dot_rel_err']:+.3f}%  "
+        f"alpha RMS {row['alpha_rmse_deg']:.2f} deg  "
         f"{seconds:5.1f} s  {'ok' if not misses else 'MISS: ' + row['misses']}",
         flush=True,
     )
@@ -133,9 +136,10 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['case']} | {r['view']} | {r['beta_deg_true']:.1f}° | {r['beta_err_deg']:+.3f}° | "
-            f"{r['gamma_dot_true']:+.1f} | {100 * r['gamma_dot_rel_err']:+.1f}% | {r['delta_dot_true']:+.0f} | "
-            f"{100 * r['delta_dot_rel_err']:+.3f}% | {r['alpha_rmse_deg']:.2f}° |"
+            f"| {r['case']} | {r['view']} | {r['beta_deg_true']:.1f}° | {r['beta_err_deg']:+.3f}° "
+            f"| {r['gamma_dot_true']:+.1f} | {100 * r['gamma_dot_rel_err']:+.1f}% | "
+            f"{r['delta_dot_true']:+.0f} | {100 * r['delta_dot_rel_err']:+.3f}% | "
+            f"{r['alpha_rmse_deg']:.2f}° |"
         )
     misses = [f"{r['case']}: {r['misses']}" for r in rows if r["misses"]]
     print("\nall within the goals" if not misses else "\noutside the goals: " + "; ".join(misses))

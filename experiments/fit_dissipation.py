@@ -58,7 +58,7 @@ def main():
     ).write(video)
     print(f"rendered {video} in {time.perf_counter() - start:.0f} s")
     observations = extract(video, params=params)
-    data = gf.from_observations(observations, source=str(video))
+    data = observations
 
     frictionless = gyrofit.load_params()
     report = {
