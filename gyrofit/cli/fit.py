@@ -46,8 +46,8 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         "--method",
         choices=tuple(SOLVERS),
         default="lm",
-        help="lm: Levenberg-Marquardt, forward-mode Jacobians (default); lbfgs: optax "
-        "L-BFGS, reverse-mode gradients",
+        help="lm: gyrofit's Levenberg-Marquardt, forward-mode Jacobians (default); "
+        "optimistix-lm: optimistix's; lbfgs: optax L-BFGS, reverse-mode gradients",
     )
     parser.add_argument(
         "--residuals",

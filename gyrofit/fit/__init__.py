@@ -27,7 +27,7 @@ from ._problem import DEFAULT_SIGMA_DEG, FitProblem, make_problem
 from ._quantities import DEFAULT_FIT, FITTABLE, UNITS, parse_fit_names, parse_fixed
 from ._report import fit_figure, plot_fit, write_fit_outputs
 from ._residuals import predict, residuals
-from ._solvers import LBFGS, SOLVERS, LevenbergMarquardt
+from ._solvers import LBFGS, SOLVERS, LevenbergMarquardt, OptimistixLevenbergMarquardt
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
 from ._video import fit_video
 
@@ -41,6 +41,7 @@ __all__ = [
     "LBFGS",
     "LevenbergMarquardt",
     "Observations",
+    "OptimistixLevenbergMarquardt",
     "SOLVERS",
     "UNITS",
     "choose_starts",

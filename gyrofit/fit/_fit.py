@@ -37,7 +37,7 @@ from ._problem import (
 )
 from ._quantities import CAMERA_NAMES, DEFAULT_FIT, assemble, check_quantity, parse_fit_names
 from ._residuals import fitted_camera, predict, residuals
-from ._solvers import LBFGS, LevenbergMarquardt, result_message
+from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
 
 FIT_RTOL = 1e-8  # solver tolerances inside the fit: far below the video's angle noise
@@ -406,7 +406,8 @@ def fit(
         starts: number of starts; their costs are screened together under ``jax.vmap`` and the
             best ``refine`` of them are optimised together under ``jax.vmap``.
         refine: how many screened starts to optimise.
-        solver: :class:`LevenbergMarquardt` (default) or :class:`LBFGS`.
+        solver: :class:`LevenbergMarquardt` (default), :class:`OptimistixLevenbergMarquardt` or
+            :class:`LBFGS`.
         sigma_deg: expected measurement noise per angle (weights), degrees.
         max_rmse_deg: a fit whose alpha residual RMS exceeds this is reported as not converged;
             so is one whose beta or gamma RMS exceeds it scaled by ``sigma_deg[name] /
@@ -431,9 +432,10 @@ def fit(
     t_start = time.perf_counter()
     params = load_params() if params is None else params
     solver = LevenbergMarquardt() if solver is None else solver
-    if not isinstance(solver, (LevenbergMarquardt, LBFGS)):
+    if not isinstance(solver, tuple(SOLVERS.values())):
         raise InputError(
-            f"solver must be gyrofit.fit.LevenbergMarquardt() or LBFGS(), got {solver!r}"
+            "solver must be gyrofit.fit.LevenbergMarquardt(), OptimistixLevenbergMarquardt() or "
+            f"LBFGS(), got {solver!r}"
         )
     kind = residual_kind(observations, residuals)
     request = validate_request(

@@ -1,14 +1,18 @@
 """The fit's optimisers, chosen by object: each turns a residual function into a minimum.
 
-* :class:`LevenbergMarquardt` -- ``optimistix.LevenbergMarquardt`` with forward-mode Jacobians
-  through the ODE solve (``diffrax.ForwardMode``): with a handful of unknowns far cheaper than
-  reverse mode, and Gauss–Newton steps converge in a few iterations near the optimum.
+* :class:`LevenbergMarquardt` (the default) -- gyrofit's own Levenberg–Marquardt
+  (:mod:`._levenberg_marquardt`) with forward-mode Jacobians through the ODE solve
+  (``diffrax.ForwardMode``).
+* :class:`OptimistixLevenbergMarquardt` -- ``optimistix.LevenbergMarquardt``, forward mode too:
+  the same answers from the same starts, but slower to compile and to run on these problems (the
+  README gives the benchmark), which is why gyrofit keeps its own as the default.
 * :class:`LBFGS` -- ``optax.lbfgs`` with its zoom line search on the cost, gradients by
   reverse-mode autodiff through the ODE solve (diffrax's ``RecursiveCheckpointAdjoint``), as one
   ``lax.while_loop`` of optax's pure ``init``/``update``.
 
-Both are jit-able and vmap-able (one compiled program solves every start together) and report an
-``optimistix.RESULTS`` code: ``successful``, or why not (``nonlinear_max_steps_reached``, ...).
+All are jit-able and vmap-able (one compiled program solves every start together) and report an
+``optimistix.RESULTS`` code: ``successful``, or why not (``nonlinear_max_steps_reached``,
+``nonlinear_divergence`` where no step lowered the cost any more).
 """
 
 from __future__ import annotations
@@ -23,6 +27,8 @@ import jax.numpy as jnp
 import optax
 import optax.tree
 import optimistix as optx
+
+from ._levenberg_marquardt import levenberg_marquardt
 
 
 class Outcome(NamedTuple):
@@ -49,10 +55,48 @@ def result_message(succeeded: bool, out_of_budget: bool) -> str:
         return "stopping test passed"
     if out_of_budget:
         return "the iteration budget ran out before the stopping test passed"
-    return "the optimiser stopped early: it diverged or met a non-finite cost"
+    return "no step lowered the cost any further before the stopping test passed"
 
 
 class LevenbergMarquardt(eqx.Module):
+    """gyrofit's Levenberg–Marquardt (:func:`levenberg_marquardt`), forward-mode Jacobians.
+
+    Attributes:
+        max_iterations: Jacobian evaluations allowed per start.
+        ftol, xtol, gtol: the stopping tests on the cost, the step and the gradient.
+    """
+
+    max_iterations: int = eqx.field(static=True, default=40)
+    ftol: float = eqx.field(static=True, default=1e-8)
+    xtol: float = eqx.field(static=True, default=1e-8)
+    gtol: float = eqx.field(static=True, default=1e-8)
+
+    name = "lm"
+    adjoint = diffrax.ForwardMode()
+
+    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
+        out = levenberg_marquardt(
+            residual_fn,
+            theta0,
+            max_iterations=self.max_iterations,
+            ftol=self.ftol,
+            xtol=self.xtol,
+            gtol=self.gtol,
+        )
+        result = optx.RESULTS.where(
+            out.converged,
+            optx.RESULTS.successful,
+            optx.RESULTS.where(
+                out.stalled,
+                optx.RESULTS.nonlinear_divergence,
+                optx.RESULTS.nonlinear_max_steps_reached,
+            ),
+        )
+        return Outcome(out.theta, out.iterations, result)
+
+
+class OptimistixLevenbergMarquardt(eqx.Module):
     """Levenberg–Marquardt (optimistix) with forward-mode Jacobians.
 
     Attributes:
@@ -65,7 +109,7 @@ class LevenbergMarquardt(eqx.Module):
     rtol: float = eqx.field(static=True, default=1e-4)
     atol: float = eqx.field(static=True, default=1e-4)
 
-    name = "lm"
+    name = "optimistix-lm"
     adjoint = diffrax.ForwardMode()  # the ODE solve's derivatives, for jax.linearize
 
     def minimise(self, residual_fn: Callable, theta0) -> Outcome:
@@ -138,4 +182,4 @@ class LBFGS(eqx.Module):
         return Outcome(final.theta, final.iteration, result)
 
 
-SOLVERS = {"lm": LevenbergMarquardt, "lbfgs": LBFGS}
+SOLVERS = {"lm": LevenbergMarquardt, "optimistix-lm": OptimistixLevenbergMarquardt, "lbfgs": LBFGS}
