@@ -23,11 +23,14 @@ change them, or 'auto' to find the dominant saturated blobs). Camera shake is me
 static background and removed. Each tip position is turned into (alpha, beta) by intersecting its
 viewing ray with the sphere of radius ell_tip about the pivot; gamma comes from the ring marker.
 
-Calibration: the sidecar NAME.json beside NAME.mp4 when there is one (the camera and marker
-layout `gyrofit render` wrote); else --camera FILE (the sidecar's camera format: K, R, t, dist);
-else --view top calibrates itself: the pivot is the centre of the circle the tip traces (or
---pivot-px), the scale comes from the ring marker's circle (or --scale-px-per-mm). Image right
-and up are then x0 and y0.
+The camera: --camera FILE (K, R, t, dist: a sidecar, or the NAME.camera.json an earlier
+extraction wrote), else the sidecar NAME.json beside NAME.mp4 (what `gyrofit render` wrote), else
+the video itself, for any view and placement: focal length, position and tilt from the markers'
+tracks, the toy's geometry and the vertical the precession turns about (--pivot-px and
+--scale-px-per-mm hold those values; --lens-k1 also estimates radial distortion). It needs the
+ring marker and at least 270 degrees of precession. The turn about the vertical cannot be seen:
+x0 is taken as the horizontal of image right, which offsets alpha by a constant. The camera used
+is written beside the CSV as NAME.camera.json.
 
 A frame where a marker is not found is marked invalid, never filled in.
 """
@@ -59,13 +62,13 @@ def add_extract_options(parser: argparse.ArgumentParser, include_view: bool = Tr
             "--view",
             choices=VIEWS,
             default=None,
-            help="the camera's view (default the sidecar's); without a sidecar or --camera "
-            "only 'top' works (automatic calibration)",
+            help="a label for the camera's view (default the sidecar's or the camera file's); "
+            "any view calibrates itself",
         )
     parser.add_argument(
         "--camera",
         metavar="FILE",
-        help="camera JSON in the sidecar's format (K, R, t, dist; or a whole sidecar)",
+        help="camera JSON: K, R, t, dist (a sidecar, or the NAME.camera.json an extraction wrote)",
     )
     parser.add_argument(
         "--marker-hsv",
@@ -80,18 +83,24 @@ def add_extract_options(parser: argparse.ArgumentParser, include_view: bool = Tr
         "--pivot-px",
         type=parse_pivot,
         metavar="X,Y",
-        help="the pivot O's pixel (instead of the circle fit, or moving the camera)",
+        help="the pivot O's pixel: held in self-calibration, or moves a given camera sideways",
     )
     parser.add_argument(
         "--scale-px-per-mm",
         type=positive_float,
         metavar="S",
-        help="image scale at the tip marker's height, px/mm (automatic top view)",
+        help="image scale at the pivot's distance (focal length over its depth), px/mm: held "
+        "in self-calibration",
     )
     parser.add_argument(
         "--no-sidecar",
         action="store_true",
-        help="ignore the sidecar JSON (force the automatic top-view calibration)",
+        help="ignore the sidecar JSON (the camera from --camera or the video itself)",
+    )
+    parser.add_argument(
+        "--lens-k1",
+        action="store_true",
+        help="self-calibration also estimates the lens's radial distortion k1",
     )
     parser.add_argument(
         "--fps",
@@ -147,6 +156,7 @@ def extract_options(args: argparse.Namespace) -> dict:
         marker_hsv=marker_hsv,
         pivot_px=args.pivot_px,
         scale_px_per_mm=args.scale_px_per_mm,
+        lens_k1=args.lens_k1,
         use_sidecar=not args.no_sidecar,
         fps=args.fps,
         spin=args.spin,

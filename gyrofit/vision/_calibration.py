@@ -112,6 +112,7 @@ def video_calibration(
     pivot_px=None,
     scale_px_per_mm: float | None = None,
     spin=None,
+    with_k1: bool = False,
 ) -> Calibration:
     """The calibration from the video alone (:func:`._self_calibration.self_calibrate`).
 
@@ -124,6 +125,7 @@ def video_calibration(
         pivot_px: the pivot's pixel, if known: held fixed.
         scale_px_per_mm: the image scale at the pivot's distance, if known: held fixed.
         spin: the rotor's spin (+1 / -1 / None to infer).
+        with_k1: also estimate the lens's radial distortion k1.
     """
     camera, details = self_calibrate(
         times,
@@ -135,6 +137,7 @@ def video_calibration(
         pivot_px=pivot_px,
         scale_px_per_mm=scale_px_per_mm,
         spin=spin,
+        with_k1=with_k1,
     )
     return Calibration(
         camera=camera.replace(view=view or "custom"),

@@ -179,28 +179,36 @@ def extract(
     fps: float | None = None,
     spin: str | int | None = "auto",
     stabilize: bool = True,
+    lens_k1: bool = False,
 ) -> Observations:
     """Measure alpha, beta and gamma in every frame of a recording.
 
+    The camera comes from ``camera``, else the recording's sidecar, else the video itself
+    (:func:`gyrofit.vision.self_calibrate`, for any view).
+
     Arguments:
         video_path: any video OpenCV reads, or a folder of frames.
-        view: ``top``, ``front``, ``iso`` or ``custom``. Default: the sidecar's. Without a sidecar
-            or camera only ``top`` works (automatic calibration).
-        camera: a camera file (JSON with the sidecar's ``camera`` keys, or a sidecar), its dict,
-            or a :class:`gyrofit.render.Camera`; overrides the sidecar's camera.
+        view: ``top``, ``front``, ``iso`` or ``custom``: a label (default the sidecar's or the
+            camera file's); any view calibrates itself.
+        camera: a camera file (JSON with the camera's keys, a sidecar, or the ``NAME.camera.json``
+            an extraction wrote), its dict, or a :class:`gyrofit.camera.Camera`; overrides the
+            sidecar's camera.
         marker_hsv: marker colours as ``NAME=h1,s1,v1,h2,s2,v2`` (one or a list, or a dict
             name -> ``"h1,s1,v1,h2,s2,v2"``) overriding the defaults; ``"auto"`` finds the
             dominant saturated blobs instead (the least-moving becomes the tip, the next the ring).
-        pivot_px: the pivot O's pixel ``(x, y)``: overrides the circle fit (automatic top view)
-            or moves the camera so that O projects there.
-        scale_px_per_mm: image scale at the tip's height (automatic top view only).
+        pivot_px: the pivot O's pixel ``(x, y)``: held in self-calibration, or moves a given
+            camera sideways so that O projects there.
+        scale_px_per_mm: the image scale at the pivot's distance (focal length over the pivot's
+            depth), px/mm: held in self-calibration.
         params: the toy (marker layout when there is no sidecar); default the study's toy.
         progress: show a progress bar.
-        use_sidecar: False ignores a sidecar (automatic calibration of a top view).
+        use_sidecar: False ignores a sidecar (the camera then comes from ``camera`` or the
+            video).
         fps: frame rate to use instead of the container's (needed for a frame folder).
         spin: the rotor's spin seen from above: ``ccw`` (alpha increases), ``cw``, or ``auto``
             (inferred from the tip's motion; see :func:`gyrofit.vision.choose_branches`).
         stabilize: remove camera shake measured on the static background.
+        lens_k1: self-calibration also estimates the lens's radial distortion k1.
 
     Returns:
         :class:`Observations` (radians; NaN and ``valid`` False where not measured).
@@ -282,6 +290,7 @@ def extract(
                     pivot_px=pivot_px,
                     scale_px_per_mm=scale_px_per_mm,
                     spin=spin_sign,
+                    with_k1=lens_k1,
                 )
 
             calibration = calibrate()

@@ -10,10 +10,8 @@ brightness gain and offset for auto-exposure drift).
 The true (unshaken) camera is unknown to the extractor, so the shake is taken to average to zero
 over the recording: marker positions are moved from each frame to the *mean* camera position.
 The reference is the recording's mean frame (:class:`MeanFrame`), which sits at that mean camera
-and has the sensor noise averaged away. A single noisy frame as the reference biases every
-estimate towards zero motion (its noise is in the gradients and the values alike): with the
-first frame as reference a strongly degraded top view kept half its shake (slope 0.5, 0.4 px
-residual, alpha RMS 1.05 deg); with the mean frame, slope 0.96, 0.15 px and 0.65 deg.
+and has the sensor noise averaged away. A single noisy frame as the reference would bias every
+estimate towards zero motion (its noise is in the gradients and the values alike).
 
 The moving region is excluded: pixels that change between frames (the toy, found in the first
 pass over the video) and a disc about each marker track, both dilated.

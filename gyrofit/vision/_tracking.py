@@ -83,8 +83,7 @@ OUTLINE_RAY_STEP_DEG = 7.5
 OUTLINE_EXCLUDE_DEG = 50.0  # rays this close to the rod's direction are not used
 OUTLINE_MIN_CONTRAST = 15.0  # grey levels between a ball and its surroundings
 # Gaussian smoothing of the grey image before the edge search: noise moves each crossing, a
-# symmetric blur moves none of a round ball's (front-view alpha RMS: strongly degraded 2.9 -> 2.1
-# deg; clean recordings 0.65-0.96 -> 0.66-0.83 deg).
+# symmetric blur moves none of a round ball's.
 OUTLINE_SMOOTH_PX = 2.0
 
 
