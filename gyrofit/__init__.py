@@ -1,10 +1,18 @@
 """gyrofit: from a video of a spinning toy gyroscope to its physics.
 
 Data flows one way: parameters -> dynamics -> simulate -> (render | extract) -> fit / sweep.
+
+Importing ``gyrofit`` is cheap: its names load on first use (``gyrofit.simulate`` imports JAX,
+``gyrofit.vision`` OpenCV), so the command line answers ``--help`` at once. The first use of JAX
+through gyrofit turns on float64 for the whole process (``jax_enable_x64``).
 """
 
+import importlib as _importlib
 import os as _os
 import sys as _sys
+
+from ._constants import PRESET_NAMES, STATE_NAMES
+from ._errors import GyrofitError, InputError, ParamsError, SimulationError
 
 # The `gyrofit` command keeps a persistent compilation cache; equinox's runtime errors (host
 # callbacks) would keep programs out of it, so the command turns them into NaNs, which gyrofit
@@ -12,43 +20,62 @@ import sys as _sys
 if _os.path.basename(_sys.argv[0]) in ("gyrofit", "gyrofit.exe"):
     _os.environ.setdefault("EQX_ON_ERROR", "nan")
 
-import jax as _jax  # noqa: E402
-
-_jax.config.update("jax_enable_x64", True)
-
-from ._dynamics import NewtonEuler, euler_rhs, newton_euler  # noqa: E402
-from ._errors import GyrofitError, InputError, ParamsError, SimulationError  # noqa: E402
-from ._invariants import Invariants, invariants, invariants_body  # noqa: E402
-from ._params import Geometry, GyroParams, derive, load_params, params_from_dict  # noqa: E402
-from ._presets import PRESET_NAMES, preset, preset_view  # noqa: E402
-from ._rotation import axis_direction, body_rates, frame_matrix, quat_to_matrix  # noqa: E402
-from ._simulate import (  # noqa: E402
-    STATE_NAMES,
-    Trajectory,
-    body_vector_field,
-    simulate,
-    summarize,
-    trajectory_dict,
-)
-
 __version__ = "0.1.0"
 
-_SUBPACKAGES = ("render", "vision", "fit", "sweep")
+# Public name -> the module that defines it (loaded on first use).
+_LAZY = {
+    "NewtonEuler": "._dynamics",
+    "euler_rhs": "._dynamics",
+    "newton_euler": "._dynamics",
+    "Invariants": "._invariants",
+    "invariants": "._invariants",
+    "invariants_body": "._invariants",
+    "GyroParams": "._params",
+    "Geometry": "._params",
+    "derive": "._params",
+    "load_params": "._params",
+    "params_from_dict": "._params",
+    "preset": "._presets",
+    "preset_view": "._presets",
+    "axis_direction": "._rotation",
+    "body_rates": "._rotation",
+    "frame_matrix": "._rotation",
+    "quat_to_matrix": "._rotation",
+    "Trajectory": "._simulate",
+    "body_vector_field": "._simulate",
+    "simulate": "._simulate",
+    "summarize": "._simulate",
+    "trajectory_dict": "._simulate",
+}
+_SUBPACKAGES = (
+    "camera",
+    "markers",
+    "observations",
+    "recording",
+    "render",
+    "vision",
+    "fit",
+    "sweep",
+)
 
 
 def __getattr__(name):
-    # gyrofit.render, gyrofit.vision, gyrofit.fit, gyrofit.sweep on first use: `import gyrofit`
-    # stays light (no OpenCV, no matplotlib) for users who only simulate.
+    if name in _LAZY:
+        value = getattr(_importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
     if name in _SUBPACKAGES:
-        import importlib
-
-        return importlib.import_module(f".{name}", __name__)
+        return _importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'gyrofit' has no attribute {name!r}")
 
 
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY) | set(_SUBPACKAGES))
+
+
 __all__ = [
-    "GyroParams",
     "Geometry",
+    "GyroParams",
     "GyrofitError",
     "InputError",
     "Invariants",

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import body_rates, frame_matrix, rot_z
 

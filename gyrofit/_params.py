@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
 from ._data import data_path
 from ._errors import ParamsError
 

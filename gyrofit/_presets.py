@@ -9,6 +9,7 @@ import tomllib
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
 from ._data import data_path
 from ._errors import InputError
 
@@ -17,9 +18,6 @@ from ._errors import InputError
 def _table() -> dict:
     with open(data_path("presets.toml"), "rb") as fh:
         return tomllib.load(fh)
-
-
-PRESET_NAMES = ("ccw_top", "cw_top", "ccw_front", "ccw_iso")
 
 
 def preset(name: str) -> Float[Array, "8"]:

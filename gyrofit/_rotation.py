@@ -22,6 +22,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
+
 
 def array_namespace(*values):
     """``jax.numpy`` if any value is a JAX array (or tracer), else ``numpy``."""

@@ -19,6 +19,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from . import _jax  # noqa: F401  (float64 before any array)
+from ._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
 from ._dynamics import newton_euler
 from ._errors import InputError, SimulationError
 from ._invariants import invariants_body
@@ -32,18 +34,6 @@ from ._rotation import (
     wrap_angle,
 )
 
-STATE_NAMES = (
-    "alpha",
-    "beta",
-    "gamma",
-    "delta",
-    "alpha_dot",
-    "beta_dot",
-    "gamma_dot",
-    "delta_dot",
-)
-DEFAULT_RTOL = 1e-9
-DEFAULT_ATOL = 1e-9
 DEFAULT_MAX_STEPS = 100_000
 # Outputs are unwrapped against the previous output; keep them this close internally (s) so that
 # alpha never moves by more than pi between two of them, whatever spacing the caller asks for.

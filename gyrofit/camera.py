@@ -28,11 +28,12 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
+from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._io import read_json
 from ._rotation import array_namespace, rot_z
 
-VIEW_NAMES = ("top", "front", "iso", "custom")
 MAX_IMAGE_SIDE = 8192
 ROTATION_TOLERANCE = 1e-4
 

@@ -24,27 +24,15 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Array, Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
+from ._constants import MARKER_COLORS as MARKER_COLORS
+from ._constants import check_bgr as check_bgr
 from ._errors import InputError
 from ._params import GyroParams
 from ._rotation import array_namespace, frame_matrix, rot_z
 
-MARKER_COLORS = {"tip": (255, 0, 255), "ring": (0, 255, 0), "rim": (0, 255, 255)}
 MARKER_BODIES = ("frame", "rotor")
 AXIS_TOLERANCE = 1e-3  # the tip marker's distance from the axis, relative to its height
-
-
-def check_bgr(bgr, where: str) -> tuple[int, int, int]:
-    """Three integers 0..255 (B, G, R), or an InputError naming ``where``."""
-    try:
-        values = tuple(bgr)
-        ok = len(values) == 3 and all(
-            not isinstance(c, bool) and float(c).is_integer() and 0 <= c <= 255 for c in values
-        )
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise InputError(f"{where}: colour must be three integers 0..255 (B, G, R), got {bgr!r}")
-    return tuple(int(c) for c in values)
 
 
 class Marker(eqx.Module):

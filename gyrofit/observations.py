@@ -23,6 +23,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Bool, Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
 from ._errors import InputError
 from ._io import read_csv, write_csv
 from ._rotation import array_namespace, wrap_angle

@@ -32,9 +32,11 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float
 
+from . import _jax  # noqa: F401  (float64 before any array)
+from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._io import read_json, write_json
-from .camera import VIEW_NAMES, Camera, camera_from_dict
+from .camera import Camera, camera_from_dict
 from .markers import Marker, marker_from_dict
 
 SIDECAR_SUFFIX = ".json"

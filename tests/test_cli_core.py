@@ -137,3 +137,78 @@ def test_every_command_has_help(capsys):
     for name in COMMAND_MODULES:
         assert run_cli([name, "--help"]) == 0
         assert "usage: gyrofit" in capsys.readouterr().out
+
+
+LIGHT_CHECK = """
+import sys
+from gyrofit.cli import main
+for argv in {argvs!r}:
+    try:
+        main(argv)
+    except SystemExit:
+        pass
+heavy = sorted(m for m in ("jax", "cv2", "matplotlib", "diffrax", "equinox") if m in sys.modules)
+print(",".join(heavy) or "none")
+"""
+
+
+def test_help_and_argument_errors_load_nothing_heavy(tmp_path):
+    # --help, and an argument that is wrong, answer before JAX, OpenCV or matplotlib load.
+    argvs = [
+        ["--help"],
+        ["fit", "--help"],
+        ["extract", "--help"],
+        ["simulate", "--ic", "1,2", "--out", "x.csv"],
+        ["render", "--preset", "nope", "--out", "x.mp4"],
+        ["sweep", "--preset", "ccw_top", "--x", "spin:1:2:3", "--out", "m"],
+        ["fit", "obs.csv", "--out", "o", "--fix", "beta"],
+        ["extract", "v.mp4", "--out", "o.csv", "--marker-hsv", "tip=1,2"],
+        ["simulate", "--preset", "ccw_top", "--dt", "8", "--out", "x.csv"],
+    ]
+    result = subprocess.run(
+        [sys.executable, "-c", LIGHT_CHECK.format(argvs=argvs)],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip().splitlines()[-1] == "none", result.stdout
+
+
+def test_negative_numbers_parse_as_written(tmp_path):
+    out = tmp_path / "neg.csv"
+    ic = "-30,4,0,0,0,0,-4,-400"
+    assert run_cli(["simulate", "--ic", ic, "--degrees", "--t-end", "0.1", "--out", str(out)]) == 0
+    table = read_csv(out)
+    assert table["alpha"][0] == pytest.approx(np.radians(-30))
+    assert table["delta_dot"][0] == -400
+    # Lists and single values alike, wherever a number-list option takes them.
+    from gyrofit.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(
+        [
+            "render",
+            "--preset",
+            "ccw_top",
+            "--camera-pos",
+            "-0.05,-0.08,0.26",
+            "--look-at",
+            "-1e-2,0,0.02",
+            "--roll",
+            "-10",
+            "--out",
+            "x.mp4",
+        ]
+    )
+    assert args.camera_pos == (-0.05, -0.08, 0.26) and args.look_at == (-0.01, 0.0, 0.02)
+    assert args.roll == -10.0
+    args = parser.parse_args(["extract", "v.mp4", "--pivot-px", "-5,12.5", "--out", "o.csv"])
+    assert args.pivot_px == (-5.0, 12.5)
+    args = parser.parse_args(["fit", "o.csv", "--fix", "alpha_dot=-2", "--out", "f"])
+    assert args.fix == [("alpha_dot", -2.0)]
+    args = parser.parse_args(
+        ["sweep", "--preset", "ccw_top", "--x", "delta_dot:-600:-100:6", "--out", "m"]
+    )
+    assert args.x == "delta_dot:-600:-100:6"

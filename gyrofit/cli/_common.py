@@ -1,4 +1,8 @@
-"""Pieces shared by the CLI commands: argument types, the initial-state options, the JAX cache."""
+"""Pieces shared by the CLI commands: argument types, the initial-state options, the JAX cache.
+
+Building the parsers imports nothing heavy (no JAX, OpenCV or matplotlib): ``--help`` and argument
+errors answer at once, and a command imports what it uses when it runs.
+"""
 
 from __future__ import annotations
 
@@ -7,14 +11,10 @@ import math
 import os
 import pathlib
 import re
+import sys
 
-import jax
-import jax.numpy as jnp
-
+from .._constants import PRESET_NAMES, STATE_NAMES
 from .._errors import InputError
-from .._params import GyroParams, load_params
-from .._presets import PRESET_NAMES, preset
-from .._simulate import STATE_NAMES
 
 # A value that starts with a minus sign and is a number or a comma-separated list of numbers
 # (``-30``, ``-1e-3``, ``-30,4,0``) is a value, not an option: argparse alone reads only plain
@@ -46,9 +46,17 @@ def enable_compilation_cache() -> None:
         pathlib.Path(folder).mkdir(parents=True, exist_ok=True)
     except OSError:
         return  # a read-only home: run without the cache rather than fail
-    jax.config.update("jax_compilation_cache_dir", folder)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # Through JAX's own environment variables: JAX reads them when a command first imports it,
+    # so a command that fails on its arguments never loads JAX at all.
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", folder)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    if "jax" in sys.modules:  # already loaded (a command called from Python): set it directly
+        import jax
+
+        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 
 def _number(text: str, cast, noun: str, accept, requirement: str):
@@ -97,10 +105,12 @@ def add_state_arguments(parser: argparse.ArgumentParser, required: bool = True) 
     group.add_argument(
         "--preset",
         metavar="NAME",
+        type=preset_name,
         help=f"the study's Table 2.1 initial conditions: {', '.join(PRESET_NAMES)}",
     )
     group.add_argument(
         "--ic",
+        type=ic_values,
         metavar="A,B,G,D,AD,BD,GD,DD",
         help="initial state alpha,beta,gamma,delta,alpha_dot,beta_dot,gamma_dot,delta_dot "
         "(radians and rad/s; see --degrees)",
@@ -119,48 +129,83 @@ def add_params_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def parse_ic(text: str, degrees: bool) -> jnp.ndarray:
-    """Parse ``--ic``: eight comma-separated numbers; angles converted from degrees if asked."""
+def preset_name(text: str) -> str:
+    """``--preset``: one of the study's Table 2.1 rows (checked while parsing)."""
+    if text not in PRESET_NAMES:
+        raise argparse.ArgumentTypeError(
+            f"unknown preset {text!r} (choose from {', '.join(PRESET_NAMES)})"
+        )
+    return text
+
+
+def ic_values(text: str) -> tuple[float, ...]:
+    """``--ic``: eight comma-separated finite numbers (checked while parsing the command line)."""
     fields = [f.strip() for f in text.split(",")]
     if len(fields) != 8:
-        raise InputError(
-            f"--ic needs 8 comma-separated values ({','.join(STATE_NAMES)}), got {len(fields)}"
+        raise argparse.ArgumentTypeError(
+            f"needs 8 comma-separated values ({','.join(STATE_NAMES)}), got {len(fields)}"
         )
     values = []
     for name, field in zip(STATE_NAMES, fields):
         try:
             value = float(field)
         except ValueError:
-            raise InputError(f"--ic value for {name} is not a number: {field!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"the value for {name} is not a number: {field!r}"
+            ) from None
         if not math.isfinite(value):
-            raise InputError(f"--ic value for {name} is not finite: {field!r}")
+            raise argparse.ArgumentTypeError(f"the value for {name} is not finite: {field!r}")
         values.append(value)
+    return tuple(values)
+
+
+def parse_ic(values, degrees: bool):
+    """The initial state from ``--ic``'s numbers (or its text); angles from degrees if asked."""
+    values = list(ic_values(values) if isinstance(values, str) else values)
     if degrees:
         values[:4] = [math.radians(v) for v in values[:4]]
+    import jax.numpy as jnp
+
+    from .. import _jax  # noqa: F401  (float64 before any array)
+
     return jnp.asarray(values, dtype=jnp.float64)
 
 
-def initial_state(args: argparse.Namespace) -> tuple[jnp.ndarray, str]:
+def initial_state(args: argparse.Namespace):
     """The initial state from ``--preset`` or ``--ic`` and a label for it."""
     if getattr(args, "preset", None):
         if args.degrees:
             raise InputError("--degrees applies to --ic only, not to --preset")
+        from .._presets import preset
+
         return preset(args.preset), args.preset
     return parse_ic(args.ic, args.degrees), "ic"
 
 
-def params_from_args(args: argparse.Namespace) -> GyroParams:
+def params_from_args(args: argparse.Namespace):
+    """The gyroscope from ``--params`` (default the study's toy)."""
+    from .._params import load_params
+
     return load_params(getattr(args, "params", None))
 
 
-def output_times(t_end: float, dt: float) -> jnp.ndarray:
-    """0, dt, 2 dt, ..., t_end inclusive (the last step shorter if dt does not divide t_end)."""
+def check_output_times(t_end: float, dt: float) -> None:
+    """``--dt`` must not exceed ``--t-end``."""
     if dt > t_end:
         raise InputError(f"--dt {dt} is larger than --t-end {t_end}")
+
+
+def output_times(t_end: float, dt: float):
+    """0, dt, 2 dt, ..., t_end inclusive (the last step shorter if dt does not divide t_end)."""
+    check_output_times(t_end, dt)
     n = int(math.floor(t_end / dt + 1e-9))
     ts = [k * dt for k in range(n + 1)]
     if t_end - ts[-1] > 1e-9 * t_end:
         ts.append(t_end)
     else:
         ts[-1] = t_end
+    import jax.numpy as jnp
+
+    from .. import _jax  # noqa: F401  (float64 before any array)
+
     return jnp.asarray(ts, dtype=jnp.float64)

@@ -13,12 +13,9 @@ import sys
 
 import numpy as np
 
+from .._constants import PRESET_NAMES
 from .._data import data_path
 from .._errors import InputError
-from .._params import load_params
-from .._presets import PRESET_NAMES, preset
-from ..fit import fit_video, write_fit_outputs
-from ..recording import read_sidecar, sidecar_path
 
 # The study tuned alpha_dot as well as beta, gamma_dot and delta_dot (its cw_top row starts at
 # alpha_dot = 2 rad/s), so the demo fits it too; see the README on why it trades off with gamma_dot.
@@ -51,6 +48,11 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .._params import load_params
+    from .._presets import preset
+    from ..fit import fit_video, write_fit_outputs
+    from ..recording import read_sidecar, sidecar_path
+
     out = pathlib.Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {str(out)!r} exists and is not a folder")

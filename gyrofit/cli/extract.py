@@ -7,10 +7,9 @@ import pathlib
 
 import numpy as np
 
+from .._constants import VIEW_NAMES
 from .._errors import InputError
 from .._io import atomic_path, check_writable, write_json
-from ..vision import check_overlay_path, extract, parse_marker_hsv, write_overlay
-from ..vision._calibration import VIEWS
 from ._common import add_params_argument, params_from_args, positive_float
 
 DESCRIPTION = """\
@@ -49,6 +48,8 @@ def marker_hsv_arg(text: str) -> str:
     if text.strip().lower() == "auto":
         return "auto"
     try:
+        from ..vision._colors import parse_marker_hsv
+
         parse_marker_hsv(text)
     except InputError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
@@ -60,7 +61,7 @@ def add_extract_options(parser: argparse.ArgumentParser, include_view: bool = Tr
     if include_view:
         parser.add_argument(
             "--view",
-            choices=VIEWS,
+            choices=VIEW_NAMES,
             default=None,
             help="a label for the camera's view (default the sidecar's or the camera file's); "
             "any view calibrates itself",
@@ -189,6 +190,8 @@ def write_observations(obs, path, also=None) -> pathlib.Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..vision import check_overlay_path, extract, write_overlay
+
     check_writable(args.out)  # fail before the work: nothing is written unless all succeeds
     if args.overlay:
         check_overlay_path(args.overlay)

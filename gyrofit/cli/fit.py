@@ -8,16 +8,20 @@ import sys
 
 import numpy as np
 
+from .._constants import DEFAULT_FIT, FITTABLE, SOLVER_NAMES, parse_fixed_item
 from .._errors import InputError
 from .._io import write_json
-from ..camera import read_camera
-from ..fit import DEFAULT_FIT, FITTABLE, SOLVERS, fit, parse_fixed, write_fit_outputs
-from ..fit._quantities import describe
-from ..markers import default_markers
-from ..observations import read_observations
 from ._common import add_params_argument, non_negative_float, params_from_args, positive_int
 
 EXIT_NOT_CONVERGED = 3
+
+
+def fixed_value(text: str) -> tuple[str, float]:
+    """``--fix NAME=VALUE``, checked while parsing."""
+    try:
+        return parse_fixed_item(text)
+    except InputError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def add_fit_options(parser: argparse.ArgumentParser) -> None:
@@ -31,6 +35,7 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fix",
         action="append",
+        type=fixed_value,
         default=[],
         metavar="NAME=VALUE",
         help="hold an unfitted quantity at VALUE (SI; angles in radians), e.g. --fix alpha_dot=2; "
@@ -44,7 +49,7 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--method",
-        choices=tuple(SOLVERS),
+        choices=SOLVER_NAMES,
         default="lm",
         help="lm: gyrofit's Levenberg-Marquardt, forward-mode Jacobians (default); "
         "optimistix-lm: optimistix's; lbfgs: optax L-BFGS, reverse-mode gradients",
@@ -120,6 +125,10 @@ def animate(result, out_dir: pathlib.Path) -> pathlib.Path:
 def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
     """Observations from a CSV (with --camera, the camera they were measured with), or extracted
     from a video (saved as obs.csv and obs.camera.json beside the fit)."""
+    from ..camera import read_camera
+    from ..markers import default_markers
+    from ..observations import read_observations
+
     source = pathlib.Path(args.input)
     if source.suffix.lower() == ".csv":
         camera = None if args.camera is None else read_camera(args.camera)
@@ -150,11 +159,14 @@ def camera_document(result) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..fit import SOLVERS, fit, write_fit_outputs
+    from ..fit._quantities import describe
+
     out_dir = pathlib.Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out {str(out_dir)!r} exists and is not a folder")
     params = params_from_args(args)
-    fixed = parse_fixed(args.fix)
+    fixed = dict(args.fix)
     observations = load_input(args, params, out_dir)
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
     result = fit(
@@ -196,4 +208,4 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["add_parser", "add_fit_options", "parse_fixed"]
+__all__ = ["add_parser", "add_fit_options"]

@@ -6,11 +6,8 @@ import argparse
 import math
 import pathlib
 
+from .._constants import CAMERA_PRESET_NAMES, LIGHTING_NAMES, MARKER_COLORS, VIEW_NAMES, check_bgr
 from .._errors import InputError
-from .._presets import preset_view
-from ..markers import MARKER_COLORS, check_bgr, default_markers
-from ..render import CAMERA_PRESET_NAMES, LIGHTING_NAMES, RECORDING, VIEW_NAMES, make_shot
-from ..render._video import check_output
 from ._common import (
     add_state_arguments,
     finite_float,
@@ -245,6 +242,13 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             "--camera-preset places the camera itself: drop --view, --camera-pos and --look-at"
         )
+    if args.traj and not pathlib.Path(args.traj).is_file():
+        raise InputError(f"cannot read trajectory {args.traj!r}: no such file")
+    from .._presets import preset_view
+    from ..markers import default_markers
+    from ..render import RECORDING, make_shot
+    from ..render._video import check_output
+
     check_output(args.out)  # before the work, so a bad path fails fast and writes nothing
     params = params_from_args(args)
     view = args.view or (preset_view(args.preset) if args.preset else "iso")

@@ -6,10 +6,12 @@ import argparse
 
 import numpy as np
 
+from .._constants import DEFAULT_ATOL, DEFAULT_RTOL
+from .._errors import InputError
 from .._io import check_writable, write_csv
-from .._simulate import DEFAULT_ATOL, DEFAULT_RTOL, simulate, summarize, trajectory_dict
 from ._common import (
     add_state_arguments,
+    check_output_times,
     initial_state,
     output_times,
     params_from_args,
@@ -64,10 +66,16 @@ def format_summary(label: str, summary: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # The arguments are checked before JAX loads: a bad one answers at once.
+    if args.preset and args.degrees:
+        raise InputError("--degrees applies to --ic only, not to --preset")
+    check_output_times(args.t_end, args.dt)
+    check_writable(args.out)  # before the work, so a bad path fails fast and writes nothing
+    from .._simulate import simulate, summarize, trajectory_dict
+
     x0, label = initial_state(args)
     params = params_from_args(args)
     ts = output_times(args.t_end, args.dt)
-    check_writable(args.out)  # before the work, so a bad path fails fast and writes nothing
     traj = simulate(x0, ts, params, rtol=args.rtol, atol=args.atol)
     write_csv(args.out, trajectory_dict(traj))
     print(format_summary(label, summarize(traj)))

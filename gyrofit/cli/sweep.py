@@ -10,6 +10,7 @@ import pathlib
 import sys
 import textwrap
 
+from .._constants import split_axis_spec
 from .._errors import InputError
 from ._common import (
     add_state_arguments,
@@ -37,6 +38,15 @@ and JAX_PROCESS_ID set (or under SLURM / Open MPI); process 0 writes the files.
 """
 
 
+def axis_spec(text: str) -> str:
+    """An axis spec, checked while parsing (the sweep itself builds the axis)."""
+    try:
+        split_axis_spec(text)
+    except InputError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    return text
+
+
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "sweep",
@@ -58,10 +68,13 @@ def add_parser(subparsers) -> None:
     parser.add_argument(
         "--x",
         required=True,
+        type=axis_spec,
         metavar="NAME:START:STOP:N",
         help="first axis, e.g. delta_dot:50:600:128",
     )
-    parser.add_argument("--y", metavar="NAME:START:STOP:N", help="second axis, e.g. beta:0:45:64")
+    parser.add_argument(
+        "--y", type=axis_spec, metavar="NAME:START:STOP:N", help="second axis, e.g. beta:0:45:64"
+    )
     parser.add_argument(
         "--t-end",
         type=positive_float,

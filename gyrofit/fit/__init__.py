@@ -9,60 +9,43 @@ Quick use::
     gf.fit(obs, fit_names=("beta", "delta_dot"), solver=gf.LBFGS())
 """
 
-from ..observations import Observations, read_observations
-from ._fit import (
-    FitRequest,
-    FitResult,
-    choose_starts,
-    continuation_windows,
-    fit,
-    refine_starts,
-    screen_costs,
-    start_points,
-    validate_request,
-    verdict,
-)
-from ._initial import initial_guess
-from ._problem import DEFAULT_SIGMA_DEG, FitProblem, make_problem
-from ._quantities import DEFAULT_FIT, FITTABLE, UNITS, parse_fit_names, parse_fixed
-from ._report import fit_figure, plot_fit, write_fit_outputs
-from ._residuals import predict, residuals
-from ._solvers import LBFGS, SOLVERS, LevenbergMarquardt, OptimistixLevenbergMarquardt
-from ._uncertainty import gauss_newton_covariance, identifiability_warnings
-from ._video import fit_video
+from .._lazy import lazy_names
 
-__all__ = [
-    "DEFAULT_FIT",
-    "DEFAULT_SIGMA_DEG",
-    "FITTABLE",
-    "FitProblem",
-    "FitRequest",
-    "FitResult",
-    "LBFGS",
-    "LevenbergMarquardt",
-    "Observations",
-    "OptimistixLevenbergMarquardt",
-    "SOLVERS",
-    "UNITS",
-    "choose_starts",
-    "continuation_windows",
-    "fit",
-    "fit_figure",
-    "fit_video",
-    "gauss_newton_covariance",
-    "identifiability_warnings",
-    "initial_guess",
-    "make_problem",
-    "parse_fit_names",
-    "parse_fixed",
-    "plot_fit",
-    "predict",
-    "read_observations",
-    "refine_starts",
-    "residuals",
-    "screen_costs",
-    "start_points",
-    "validate_request",
-    "verdict",
-    "write_fit_outputs",
-]
+# Public name -> the module that defines it (loaded on first use).
+_NAMES = {
+    "choose_starts": "._fit",
+    "continuation_windows": "._fit",
+    "DEFAULT_FIT": ".._constants",
+    "DEFAULT_SIGMA_DEG": "._problem",
+    "fit": "._fit",
+    "fit_figure": "._report",
+    "fit_video": "._video",
+    "FitProblem": "._problem",
+    "FitRequest": "._fit",
+    "FitResult": "._fit",
+    "FITTABLE": ".._constants",
+    "gauss_newton_covariance": "._uncertainty",
+    "identifiability_warnings": "._uncertainty",
+    "initial_guess": "._initial",
+    "LBFGS": "._solvers",
+    "LevenbergMarquardt": "._solvers",
+    "make_problem": "._problem",
+    "Observations": "..observations",
+    "OptimistixLevenbergMarquardt": "._solvers",
+    "parse_fit_names": "._quantities",
+    "parse_fixed": "._quantities",
+    "plot_fit": "._report",
+    "predict": "._residuals",
+    "read_observations": "..observations",
+    "refine_starts": "._fit",
+    "residuals": "._residuals",
+    "screen_costs": "._fit",
+    "SOLVERS": "._solvers",
+    "start_points": "._fit",
+    "UNITS": "._quantities",
+    "validate_request": "._fit",
+    "verdict": "._fit",
+    "write_fit_outputs": "._report",
+}
+__getattr__, __dir__ = lazy_names(__name__, _NAMES)
+__all__ = sorted(_NAMES)

@@ -22,20 +22,15 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import DEFAULT_FIT, RESIDUAL_KINDS, STATE_NAMES
 from .._errors import InputError
 from .._params import GyroParams, load_params
-from .._simulate import STATE_NAMES
 from ..camera import Camera
 from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import initial_guess
-from ._problem import (
-    DEFAULT_SIGMA_DEG,
-    PIXEL_MARKERS,
-    RESIDUAL_KINDS,
-    FitProblem,
-    make_problem,
-)
-from ._quantities import CAMERA_NAMES, DEFAULT_FIT, assemble, check_quantity, parse_fit_names
+from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
+from ._quantities import CAMERA_NAMES, assemble, check_quantity, parse_fit_names
 from ._residuals import fitted_camera, predict, residuals
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
@@ -351,6 +346,36 @@ def residual_rms_px(problem: FitProblem, refined_residuals) -> dict[str, float]:
     }
 
 
+def canonical_tilt(names, values, corr, x0, guess):
+    """The same motion written with beta0 >= 0.
+
+    ``Rz(a) Rx(b) Rz(g)`` equals ``Rz(a + pi) Rx(-b) Rz(g + pi)``, so a fit may land on the
+    mirror form with beta0 < 0 (seen from a low side view); it is the same toy, and it is
+    reported as alpha0 + pi, -beta0, gamma0 + pi, -beta_dot0. The rates alpha_dot, gamma_dot
+    and delta_dot are unchanged; the correlations of beta0 and beta_dot0 change sign. Only done
+    where alpha0 and gamma0 are fitted too (otherwise a value the user held would move).
+
+    Returns:
+        ``(values, corr, x0)``, unchanged where beta0 >= 0.
+    """
+    index = {n: i for i, n in enumerate(names)}
+    if not {"alpha", "beta", "gamma"} <= index.keys() or values[index["beta"]] >= 0:
+        return values, corr, x0
+    values, corr, x0 = np.array(values), np.array(corr), np.array(x0)
+    for name in ("alpha", "gamma"):
+        turned = values[index[name]] + np.pi
+        # the turn that keeps the angle nearest its start (the first frames' value)
+        values[index[name]] = turned - 2 * np.pi * np.round((turned - guess[name]) / (2 * np.pi))
+        x0[STATE_NAMES.index(name)] = values[index[name]]
+    flip = np.ones(len(names))
+    for name in ("beta", "beta_dot"):
+        x0[STATE_NAMES.index(name)] *= -1
+        if name in index:
+            values[index[name]] *= -1
+            flip[index[name]] = -1
+    return values, corr * np.outer(flip, flip), x0
+
+
 def verdict(succeeded: bool, out_of_budget: bool, cost: float, checks: dict):
     """``(converged, reason)``: the solver's test passed, the cost is finite, and every residual
     RMS is within its limit (``checks``: name -> (value, limit, unit))."""
@@ -502,6 +527,7 @@ def fit(
     x0, fitted_params, t_offset = assemble(
         names, jnp.asarray(values), problem.x0, params, problem.t_offset
     )
+    values, corr, x0 = canonical_tilt(names, values, corr, x0, guess)
     bar.update(1)
     bar.close()
 

@@ -15,6 +15,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+
 
 class LMResult(NamedTuple):
     theta: jnp.ndarray

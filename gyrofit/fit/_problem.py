@@ -14,9 +14,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import STATE_NAMES
 from .._errors import InputError
 from .._params import GyroParams
-from .._simulate import STATE_NAMES
 from ..camera import Camera
 from ..markers import default_markers
 from ..observations import ANGLE_NAMES, Observations
@@ -28,7 +29,6 @@ DEFAULT_SIGMA_DEG = {"alpha": 0.5, "beta": 0.3, "gamma": 2.0}  # typical extract
 # it sits on, which moves its visible centre by up to a pixel.
 DEFAULT_SIGMA_PX = {"tip": 0.5, "ring": 1.0}
 PIXEL_MARKERS = ("tip", "ring")
-RESIDUAL_KINDS = ("pixels", "angles")
 
 
 class PixelData(eqx.Module):

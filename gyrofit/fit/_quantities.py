@@ -6,13 +6,10 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from .._constants import FITTABLE, PARAMETER_NAMES, STATE_NAMES, parse_fixed_item
 from .._errors import InputError
 from .._params import GyroParams
-from .._simulate import STATE_NAMES
 
-DEFAULT_FIT = ("beta", "gamma_dot", "delta_dot")  # the study's hand-tuned quantities
-PARAMETER_NAMES = ("L", "bearing_damping", "pivot_damping")  # GyroParams fields of those names
-FITTABLE = STATE_NAMES + ("t_offset",) + PARAMETER_NAMES
 # The camera's unknowns in a pixel-space fit, about its start: the focal length's logarithm, the
 # world's tilt about x0 and y0 (its turn about z0 only offsets alpha), O's offset in camera
 # coordinates. Fitted with the motion when the camera was estimated from the video itself.
@@ -92,22 +89,7 @@ def parse_fit_names(names) -> tuple[str, ...]:
 
 def parse_fixed(items) -> dict[str, float]:
     """``NAME=VALUE`` strings (SI; angles in radians) as a dict, validated."""
-    fixed = {}
-    for item in items:
-        name, sep, value = str(item).partition("=")
-        name = name.strip()
-        if not sep or name not in FITTABLE:
-            raise InputError(
-                f"--fix {item!r}: expected NAME=VALUE with NAME one of {', '.join(FITTABLE)}"
-            )
-        try:
-            number = float(value)
-        except ValueError:
-            raise InputError(f"--fix {item!r}: {value!r} is not a number") from None
-        if not math.isfinite(number):
-            raise InputError(f"--fix {item!r}: value is not finite")
-        fixed[name] = number
-    return fixed
+    return dict(parse_fixed_item(item) for item in items)
 
 
 def describe(name: str, value: float, stderr: float | None = None) -> str:

@@ -18,6 +18,7 @@ import diffrax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._rotation import quat_to_matrix, rot_x, rot_y
 from .._simulate import simulate
 from ..camera import Camera, project_points

@@ -28,6 +28,8 @@ import optax
 import optax.tree
 import optimistix as optx
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import SOLVER_NAMES
 from ._levenberg_marquardt import levenberg_marquardt
 
 
@@ -182,4 +184,4 @@ class LBFGS(eqx.Module):
         return Outcome(final.theta, final.iteration, result)
 
 
-SOLVERS = {"lm": LevenbergMarquardt, "optimistix-lm": OptimistixLevenbergMarquardt, "lbfgs": LBFGS}
+SOLVERS = dict(zip(SOLVER_NAMES, (LevenbergMarquardt, OptimistixLevenbergMarquardt, LBFGS)))

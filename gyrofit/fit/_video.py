@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import os
 
+from .._constants import DEFAULT_FIT
 from .._params import GyroParams, load_params
 from ..observations import Observations
 from ._fit import FitResult, fit
-from ._quantities import DEFAULT_FIT
 
 
 def fit_video(

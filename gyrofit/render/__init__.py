@@ -18,44 +18,39 @@ recording preset did (shutter, noise, shake). The markers are matte balls of the
 grey, the floor neutral.
 """
 
-from ._camera import CAMERA_PRESET_NAMES, VIEW_NAMES, preset_camera, view_camera
-from ._lighting import LIGHTING_NAMES, LIGHTINGS, Lighting, lighting_preset
-from ._markers import marker_part
-from ._mesh import Part, gyroscope_parts, support_height
-from ._motion import Motion, interpolated_motion, read_trajectory, simulated_motion
-from ._raster import Rasterizer, Scene, build_scene, render_background
-from ._recording import PLAIN, RECORDING, CameraEffects, RecordingSettings
-from ._shot import Shot, make_shot, render_video
-from ._video import output_kind, write_clip
+from .._lazy import lazy_names
 
-__all__ = [
-    "CAMERA_PRESET_NAMES",
-    "LIGHTINGS",
-    "LIGHTING_NAMES",
-    "Lighting",
-    "lighting_preset",
-    "preset_camera",
-    "CameraEffects",
-    "Motion",
-    "PLAIN",
-    "Part",
-    "RECORDING",
-    "Rasterizer",
-    "RecordingSettings",
-    "Scene",
-    "Shot",
-    "VIEW_NAMES",
-    "build_scene",
-    "gyroscope_parts",
-    "interpolated_motion",
-    "make_shot",
-    "marker_part",
-    "output_kind",
-    "read_trajectory",
-    "render_background",
-    "render_video",
-    "simulated_motion",
-    "support_height",
-    "view_camera",
-    "write_clip",
-]
+# Public name -> the module that defines it (loaded on first use).
+_NAMES = {
+    "build_scene": "._raster",
+    "CAMERA_PRESET_NAMES": "._camera",
+    "CameraEffects": "._recording",
+    "gyroscope_parts": "._mesh",
+    "interpolated_motion": "._motion",
+    "Lighting": "._lighting",
+    "LIGHTING_NAMES": "._lighting",
+    "lighting_preset": "._lighting",
+    "LIGHTINGS": "._lighting",
+    "make_shot": "._shot",
+    "marker_part": "._markers",
+    "Motion": "._motion",
+    "output_kind": "._video",
+    "Part": "._mesh",
+    "PLAIN": "._recording",
+    "preset_camera": "._camera",
+    "Rasterizer": "._raster",
+    "read_trajectory": "._motion",
+    "RECORDING": "._recording",
+    "RecordingSettings": "._recording",
+    "render_background": "._raster",
+    "render_video": "._shot",
+    "Scene": "._raster",
+    "Shot": "._shot",
+    "simulated_motion": "._motion",
+    "support_height": "._mesh",
+    "view_camera": "._camera",
+    "VIEW_NAMES": "._camera",
+    "write_clip": "._video",
+}
+__getattr__, __dir__ = lazy_names(__name__, _NAMES)
+__all__ = sorted(_NAMES)

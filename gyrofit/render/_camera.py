@@ -26,10 +26,9 @@ from __future__ import annotations
 import numpy as np
 from jaxtyping import Float
 
+from .._constants import CAMERA_PRESET_NAMES, VIEW_NAMES
 from .._errors import InputError
 from ..camera import Camera, check_image_size, look_at, orbit_camera
-
-VIEW_NAMES = ("top", "front", "iso", "custom")
 
 # Default framing per view, for the study's toy: (azimuth deg, elevation deg, distance in units of
 # the toy's height h_rod, height of the aim point in units of h_rod). The focal length defaults to
@@ -48,7 +47,7 @@ CAMERA_PRESETS = {
     "wide-close": ((-1.1, -1.4, 2.0), (-0.2, 0.2, 0.4), 8.0, 0.8),
 }
 ROLLED_ISO_DEG = 12.0
-CAMERA_PRESET_NAMES = ("tilted-top", "rolled-iso", "handheld-oblique", "low-front", "wide-close")
+assert set(CAMERA_PRESET_NAMES) == set(CAMERA_PRESETS) | {"rolled-iso"}
 
 
 def preset_camera(name: str, width: int, height: int, toy_height_m: float) -> Camera:

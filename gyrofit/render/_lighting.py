@@ -16,6 +16,8 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import LIGHTING_NAMES
 from .._errors import InputError
 
 
@@ -93,7 +95,7 @@ LIGHTINGS = {
         backdrop_bgr=((140, 140, 140), (100, 100, 100)),
     ),
 }
-LIGHTING_NAMES = tuple(LIGHTINGS)
+assert tuple(LIGHTINGS) == LIGHTING_NAMES
 
 
 def lighting_preset(name: str) -> Lighting:

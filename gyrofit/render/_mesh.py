@@ -20,6 +20,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float, Int
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
 from .._params import GyroParams
 

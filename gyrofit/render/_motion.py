@@ -23,12 +23,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import STATE_NAMES
 from .._dynamics import euler_rhs
 from .._errors import InputError
 from .._io import read_csv
 from .._params import GyroParams
 from .._rotation import frame_matrix, quat_to_matrix, rot_z
-from .._simulate import STATE_NAMES, simulate
+from .._simulate import simulate
 
 _MIN_SIN_BETA = 1e-3
 

@@ -18,6 +18,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float, Int, UInt8
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
 from ..camera import Camera, to_camera
 from ._lighting import LIGHTINGS, Lighting

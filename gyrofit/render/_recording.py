@@ -35,6 +35,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float, UInt8
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
 
 JITTER_TIME_CONSTANT_S = 0.4  # the shake wanders smoothly, like a hand-held camera

@@ -16,9 +16,10 @@ import numpy as np
 from jaxtyping import Float
 from tqdm.auto import tqdm
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import STATE_NAMES
 from .._errors import InputError
 from .._params import GyroParams, load_params
-from .._simulate import STATE_NAMES
 from ..camera import Camera, project_points, to_camera
 from ..markers import Marker, default_markers
 from ..recording import sidecar_document

@@ -1,52 +1,39 @@
 """Stability maps by batched simulation: which spins and tilts keep the gyroscope up."""
 
-from ._analytic import (
-    HeavyTop,
-    axial_momentum,
-    axisymmetry_defect,
-    elliptic_f,
-    heavy_top,
-    maxwell_klein_rotor_spin,
-    sleeping_top_margin,
-    transverse_inertia,
-)
-from ._field import sweep_vector_field
-from ._grid import AXIS_NAMES, SweepAxis, SweepGrid, batch_inputs, make_axis, parse_axis
-from ._plot import plot_sweep, sweep_figure
-from ._result import SweepResult, write_result_files
-from ._shard import batch_mesh, initialize_distributed, sharded_solver
-from ._solve import PointSummary, SolveSettings, make_settings, solve_point, solve_points
-from ._sweep import analytic_on_grid, plan_chunk, run_sweep
+from .._lazy import lazy_names
 
-__all__ = [
-    "plot_sweep",
-    "sweep_figure",
-    "analytic_on_grid",
-    "axial_momentum",
-    "AXIS_NAMES",
-    "axisymmetry_defect",
-    "batch_inputs",
-    "batch_mesh",
-    "elliptic_f",
-    "heavy_top",
-    "HeavyTop",
-    "initialize_distributed",
-    "make_axis",
-    "make_settings",
-    "maxwell_klein_rotor_spin",
-    "parse_axis",
-    "plan_chunk",
-    "PointSummary",
-    "run_sweep",
-    "sharded_solver",
-    "sleeping_top_margin",
-    "solve_point",
-    "solve_points",
-    "SolveSettings",
-    "sweep_vector_field",
-    "SweepAxis",
-    "SweepGrid",
-    "SweepResult",
-    "transverse_inertia",
-    "write_result_files",
-]
+# Public name -> the module that defines it (loaded on first use).
+_NAMES = {
+    "analytic_on_grid": "._sweep",
+    "axial_momentum": "._analytic",
+    "AXIS_NAMES": "._grid",
+    "axisymmetry_defect": "._analytic",
+    "batch_inputs": "._grid",
+    "batch_mesh": "._shard",
+    "elliptic_f": "._analytic",
+    "heavy_top": "._analytic",
+    "HeavyTop": "._analytic",
+    "initialize_distributed": "._shard",
+    "make_axis": "._grid",
+    "make_settings": "._solve",
+    "maxwell_klein_rotor_spin": "._analytic",
+    "parse_axis": "._grid",
+    "plan_chunk": "._sweep",
+    "plot_sweep": "._plot",
+    "PointSummary": "._solve",
+    "run_sweep": "._sweep",
+    "sharded_solver": "._shard",
+    "sleeping_top_margin": "._analytic",
+    "solve_point": "._solve",
+    "solve_points": "._solve",
+    "SolveSettings": "._solve",
+    "sweep_figure": "._plot",
+    "sweep_vector_field": "._field",
+    "SweepAxis": "._grid",
+    "SweepGrid": "._grid",
+    "SweepResult": "._result",
+    "transverse_inertia": "._analytic",
+    "write_result_files": "._result",
+}
+__getattr__, __dir__ = lazy_names(__name__, _NAMES)
+__all__ = sorted(_NAMES)

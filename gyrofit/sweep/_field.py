@@ -20,6 +20,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._params import GyroParams
 from .._rotation import quat_multiply
 from .._rotation import quat_vertical as up_in_body

@@ -31,28 +31,12 @@ import jax
 import numpy as np
 from jaxtyping import Array, Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import AXIS_NAMES, PARAM_AXES, STATE_NAMES, split_axis_spec
 from .._errors import InputError, ParamsError
 from .._params import GyroParams, check_inertia
-from .._simulate import STATE_NAMES
 
 ANGLE_NAMES = STATE_NAMES[:4]
-# Parameter axes: name -> (GyroParams field, index into a 3-vector or None, lower bound, bound is
-# open)
-PARAM_AXES = {
-    "L_m": ("L", None, 0.0, True),
-    "m_frame_kg": ("m_frame", None, 0.0, True),
-    "m_rotor_kg": ("m_rotor", None, 0.0, True),
-    "I_frame_xx_kgm2": ("I_frame", 0, 0.0, True),
-    "I_frame_yy_kgm2": ("I_frame", 1, 0.0, True),
-    "I_frame_zz_kgm2": ("I_frame", 2, 0.0, True),
-    "I_rotor_xx_kgm2": ("I_rotor", 0, 0.0, True),
-    "I_rotor_yy_kgm2": ("I_rotor", 1, 0.0, True),
-    "I_rotor_zz_kgm2": ("I_rotor", 2, 0.0, True),
-    "g_mps2": ("g", None, 0.0, False),
-    "bearing_damping_Nms": ("bearing_damping", None, 0.0, False),
-    "pivot_damping_Nms": ("pivot_damping", None, 0.0, False),
-}
-AXIS_NAMES = STATE_NAMES + tuple(PARAM_AXES)
 _UNITS = {
     **{n: "deg" for n in ANGLE_NAMES},
     **{n: "rad/s" for n in STATE_NAMES[4:]},
@@ -137,28 +121,8 @@ def parse_axis(spec: str) -> SweepAxis:
     Raises:
         InputError: a malformed spec, an unknown name, a bad number, ``N < 1``.
     """
-    parts = [p.strip() for p in str(spec).split(":")]
-    if len(parts) != 4 or not parts[0]:
-        raise InputError(
-            f"axis spec {spec!r} must be NAME:START:STOP:N "
-            "(e.g. delta_dot:100:600:64 or beta:0:30:32)"
-        )
-    name, start_text, stop_text, n_text = parts
-    if name not in AXIS_NAMES:
-        raise InputError(
-            f"unknown sweep variable {name!r} in {spec!r} (choose from: {', '.join(AXIS_NAMES)})"
-        )
-    bounds = []
-    for what, text in (("START", start_text), ("STOP", stop_text)):
-        try:
-            bounds.append(float(text))
-        except ValueError:
-            raise InputError(f"axis spec {spec!r}: {what} = {text!r} is not a number") from None
-    try:
-        n = int(n_text)
-    except ValueError:
-        raise InputError(f"axis spec {spec!r}: N = {n_text!r} is not an integer") from None
-    return make_axis(name, bounds[0], bounds[1], n)
+    name, start, stop, n = split_axis_spec(spec)
+    return make_axis(name, start, stop, n)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,6 +22,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import GyrofitError, InputError
 from ._solve import PointSummary, SolveSettings, solve_points
 

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._params import GyroParams
 from .._rotation import quat_axis as axis_in_world
 from .._rotation import quat_vertical as up_in_body

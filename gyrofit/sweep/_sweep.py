@@ -11,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
 from .._params import GyroParams, load_params
 from ._analytic import (

@@ -14,62 +14,42 @@ Nothing here needs the renderer: cameras, markers and sidecars are the core's
 (:mod:`gyrofit.camera`, :mod:`gyrofit.markers`, :mod:`gyrofit.recording`).
 """
 
-from ..observations import Observations
-from ._calibration import Calibration, file_calibration, sidecar_calibration, video_calibration
-from ._colors import (
-    MarkerColor,
-    auto_marker_colors,
-    default_marker_colors,
-    marker_color_from_bgr,
-    parse_marker_hsv,
-)
-from ._degrade import degrade_video, hide_markers
-from ._extract import extract
-from ._geometry import (
-    body_point,
-    choose_branches,
-    fit_circle,
-    ray_sphere,
-    ring_gamma,
-    unwrap_valid,
-)
-from ._overlay import check_overlay_path, write_overlay
-from ._self_calibration import self_calibrate
-from ._stabilize import BackgroundRegistration, Stabilization
-from ._tracking import Blob, MarkerTrack, MarkerTracker, find_blobs, reject_jumps
-from ._video_reader import VideoInfo, VideoReader, probe_video
+from .._lazy import lazy_names
 
-__all__ = [
-    "BackgroundRegistration",
-    "Blob",
-    "Calibration",
-    "MarkerColor",
-    "MarkerTrack",
-    "MarkerTracker",
-    "Observations",
-    "Stabilization",
-    "VideoInfo",
-    "VideoReader",
-    "auto_marker_colors",
-    "body_point",
-    "check_overlay_path",
-    "choose_branches",
-    "default_marker_colors",
-    "degrade_video",
-    "extract",
-    "file_calibration",
-    "find_blobs",
-    "fit_circle",
-    "hide_markers",
-    "marker_color_from_bgr",
-    "parse_marker_hsv",
-    "probe_video",
-    "ray_sphere",
-    "reject_jumps",
-    "ring_gamma",
-    "sidecar_calibration",
-    "self_calibrate",
-    "unwrap_valid",
-    "video_calibration",
-    "write_overlay",
-]
+# Public name -> the module that defines it (loaded on first use).
+_NAMES = {
+    "auto_marker_colors": "._colors",
+    "BackgroundRegistration": "._stabilize",
+    "Blob": "._tracking",
+    "body_point": "._geometry",
+    "Calibration": "._calibration",
+    "check_overlay_path": "._overlay",
+    "choose_branches": "._geometry",
+    "default_marker_colors": "._colors",
+    "degrade_video": "._degrade",
+    "extract": "._extract",
+    "file_calibration": "._calibration",
+    "find_blobs": "._tracking",
+    "fit_circle": "._geometry",
+    "hide_markers": "._degrade",
+    "marker_color_from_bgr": "._colors",
+    "MarkerColor": "._colors",
+    "MarkerTrack": "._tracking",
+    "MarkerTracker": "._tracking",
+    "Observations": "..observations",
+    "parse_marker_hsv": "._colors",
+    "probe_video": "._video_reader",
+    "ray_sphere": "._geometry",
+    "reject_jumps": "._tracking",
+    "ring_gamma": "._geometry",
+    "self_calibrate": "._self_calibration",
+    "sidecar_calibration": "._calibration",
+    "Stabilization": "._stabilize",
+    "unwrap_valid": "._geometry",
+    "video_calibration": "._calibration",
+    "VideoInfo": "._video_reader",
+    "VideoReader": "._video_reader",
+    "write_overlay": "._overlay",
+}
+__getattr__, __dir__ = lazy_names(__name__, _NAMES)
+__all__ = sorted(_NAMES)

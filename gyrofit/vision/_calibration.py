@@ -22,6 +22,8 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import VIEW_NAMES
 from .._io import plain
 from .._least_squares import least_squares
 from .._params import GyroParams, load_params
@@ -31,7 +33,7 @@ from ..recording import Sidecar
 from ._geometry import choose_branches, fit_circle, ray_sphere
 from ._self_calibration import self_calibrate
 
-VIEWS = ("top", "front", "iso", "custom")
+VIEWS = VIEW_NAMES
 
 
 class Calibration(eqx.Module):

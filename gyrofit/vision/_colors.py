@@ -12,11 +12,10 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping, Sequence
 
-import cv2
 import numpy as np
 
+from .._constants import MARKER_COLORS
 from .._errors import InputError
-from ..markers import MARKER_COLORS
 
 HUE_TOLERANCE = 12
 SATURATION_MIN = 100
@@ -73,6 +72,8 @@ class MarkerColor:
 
     def mask(self, hsv: np.ndarray) -> np.ndarray:
         """``uint8`` mask (255 inside the box) of an HSV image."""
+        import cv2  # only where the pixels are looked at
+
         (lo, hi), *rest = self._boxes
         out = cv2.inRange(hsv, lo, hi)
         for lo2, hi2 in rest:
@@ -115,6 +116,8 @@ def parse_marker_hsv(text: str) -> MarkerColor:
 
 def bgr_hue(bgr: Sequence[int]) -> int:
     """OpenCV hue (0..180) of a BGR colour."""
+    import cv2  # only where the pixels are looked at
+
     return int(cv2.cvtColor(np.uint8([[list(bgr)]]), cv2.COLOR_BGR2HSV)[0, 0, 0])
 
 
@@ -126,6 +129,8 @@ def marker_color_from_bgr(
     Raises:
         InputError: the colour is not saturated enough to be told from grey.
     """
+    import cv2  # only where the pixels are looked at
+
     hsv = cv2.cvtColor(np.uint8([[list(bgr)]]), cv2.COLOR_BGR2HSV)[0, 0]
     if hsv[1] < 1.5 * SATURATION_MIN:
         raise InputError(
@@ -171,6 +176,8 @@ def auto_marker_colors(
     Raises:
         InputError: no marker-like saturated blob in the frames.
     """
+    import cv2  # only where the pixels are looked at
+
     if not samples:
         raise InputError("no frames to look for markers in")
     hsvs = [cv2.cvtColor(f, cv2.COLOR_BGR2HSV) for f in samples]

@@ -24,6 +24,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Bool, Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from ..observations import shake_unwarp
 
 # Reference and frames are averaged over 3x3 pixels: less noise, smoother gradients.

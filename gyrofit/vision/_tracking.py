@@ -21,6 +21,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Bool, Float
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
 from ._colors import MIN_AREA_PX, MarkerColor
 from ._geometry import fit_circle

@@ -23,6 +23,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float, UInt8
 
+from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")

@@ -1,0 +1,125 @@
+"""Names and values the whole package shares, in plain Python: importing this module imports no
+JAX, OpenCV or matplotlib, so the command line can build its parser (and answer ``--help``) at
+once. The modules that use them import them from here."""
+
+from __future__ import annotations
+
+import math
+
+from ._errors import InputError
+
+# The study's state X: the Euler angles of the frame and the rotor's angle, then their rates.
+STATE_NAMES = (
+    "alpha",
+    "beta",
+    "gamma",
+    "delta",
+    "alpha_dot",
+    "beta_dot",
+    "gamma_dot",
+    "delta_dot",
+)
+DEFAULT_RTOL = 1e-9
+DEFAULT_ATOL = 1e-9
+
+# The study's Table 2.1 rows (data/presets.toml).
+PRESET_NAMES = ("ccw_top", "cw_top", "ccw_front", "ccw_iso")
+
+# Cameras: the study's views, the placements people use, the renderer's lightings.
+VIEW_NAMES = ("top", "front", "iso", "custom")
+CAMERA_PRESET_NAMES = ("tilted-top", "rolled-iso", "handheld-oblique", "low-front", "wide-close")
+LIGHTING_NAMES = ("studio", "window", "warm", "dim")
+
+# The default markers' colours (BGR): magenta tip, green ring, yellow rotor rim.
+MARKER_COLORS = {"tip": (255, 0, 255), "ring": (0, 255, 0), "rim": (0, 255, 255)}
+
+# The fit: what it adjusts by default, what it can adjust, how, and what it compares.
+DEFAULT_FIT = ("beta", "gamma_dot", "delta_dot")  # the study's hand-tuned quantities
+PARAMETER_NAMES = ("L", "bearing_damping", "pivot_damping")  # GyroParams fields of those names
+FITTABLE = STATE_NAMES + ("t_offset",) + PARAMETER_NAMES
+SOLVER_NAMES = ("lm", "optimistix-lm", "lbfgs")
+RESIDUAL_KINDS = ("pixels", "angles")
+
+# Sweeps: the state's entries and these parameters can be swept.
+# Parameter axes: name -> (GyroParams field, index into a 3-vector or None, lower bound, bound is
+# open)
+PARAM_AXES = {
+    "L_m": ("L", None, 0.0, True),
+    "m_frame_kg": ("m_frame", None, 0.0, True),
+    "m_rotor_kg": ("m_rotor", None, 0.0, True),
+    "I_frame_xx_kgm2": ("I_frame", 0, 0.0, True),
+    "I_frame_yy_kgm2": ("I_frame", 1, 0.0, True),
+    "I_frame_zz_kgm2": ("I_frame", 2, 0.0, True),
+    "I_rotor_xx_kgm2": ("I_rotor", 0, 0.0, True),
+    "I_rotor_yy_kgm2": ("I_rotor", 1, 0.0, True),
+    "I_rotor_zz_kgm2": ("I_rotor", 2, 0.0, True),
+    "g_mps2": ("g", None, 0.0, False),
+    "bearing_damping_Nms": ("bearing_damping", None, 0.0, False),
+    "pivot_damping_Nms": ("pivot_damping", None, 0.0, False),
+}
+AXIS_NAMES = STATE_NAMES + tuple(PARAM_AXES)
+
+
+def parse_fixed_item(item: str) -> tuple[str, float]:
+    """``NAME=VALUE`` (SI; angles in radians) with NAME a fittable quantity.
+
+    Raises:
+        InputError: not of that form, an unknown name, a value that is not a finite number.
+    """
+    name, sep, value = str(item).partition("=")
+    name = name.strip()
+    if not sep or name not in FITTABLE:
+        raise InputError(
+            f"--fix {item!r}: expected NAME=VALUE with NAME one of {', '.join(FITTABLE)}"
+        )
+    try:
+        number = float(value)
+    except ValueError:
+        raise InputError(f"--fix {item!r}: {value!r} is not a number") from None
+    if not math.isfinite(number):
+        raise InputError(f"--fix {item!r}: value is not finite")
+    return name, number
+
+
+def split_axis_spec(spec: str) -> tuple[str, float, float, int]:
+    """``NAME:START:STOP:N`` (e.g. ``delta_dot:100:600:64``) as ``(name, start, stop, n)``.
+
+    Raises:
+        InputError: a malformed spec, an unknown name, a bad number.
+    """
+    parts = [p.strip() for p in str(spec).split(":")]
+    if len(parts) != 4 or not parts[0]:
+        raise InputError(
+            f"axis spec {spec!r} must be NAME:START:STOP:N "
+            "(e.g. delta_dot:100:600:64 or beta:0:30:32)"
+        )
+    name, start_text, stop_text, n_text = parts
+    if name not in AXIS_NAMES:
+        raise InputError(
+            f"unknown sweep variable {name!r} in {spec!r} (choose from: {', '.join(AXIS_NAMES)})"
+        )
+    bounds = []
+    for what, text in (("START", start_text), ("STOP", stop_text)):
+        try:
+            bounds.append(float(text))
+        except ValueError:
+            raise InputError(f"axis spec {spec!r}: {what} = {text!r} is not a number") from None
+    try:
+        n = int(n_text)
+    except ValueError:
+        raise InputError(f"axis spec {spec!r}: N = {n_text!r} is not an integer") from None
+    return name, bounds[0], bounds[1], n
+
+
+def check_bgr(bgr, where: str) -> tuple[int, int, int]:
+    """Three integers 0..255 (B, G, R), or an InputError naming ``where``."""
+    try:
+        values = tuple(bgr)
+        ok = len(values) == 3 and all(
+            not isinstance(c, bool) and float(c).is_integer() and 0 <= c <= 255 for c in values
+        )
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise InputError(f"{where}: colour must be three integers 0..255 (B, G, R), got {bgr!r}")
+    return tuple(int(c) for c in values)
