@@ -238,3 +238,29 @@ def test_fit_report_leaves_matplotlib_alone(params, tmp_path):
     paths = gf.write_fit_outputs(result, tmp_path)
     assert paths["plot"].stat().st_size > 10_000 and paths["json"].is_file()
     assert matplotlib.get_backend() == backend
+
+
+def test_mirror_tilt_is_reported_as_the_same_motion():
+    """A fit landing on beta0 < 0 reports the identical motion with beta0 >= 0."""
+    from gyrofit._constants import STATE_NAMES
+    from gyrofit._rotation import body_rates, frame_matrix
+    from gyrofit.fit._fit import canonical_tilt
+
+    names = ("beta", "gamma_dot", "delta_dot", "alpha", "gamma", "beta_dot")
+    values = np.array([-0.1, 3.0, 400.0, 0.4, -2.9, 0.2])
+    corr = np.full((6, 6), 0.5) + 0.5 * np.eye(6)
+    x0 = np.array([0.4, -0.1, -2.9, 0.0, 0.0, 0.2, 3.0, 400.0])
+    guess = {"alpha": 0.4 + math.pi, "gamma": 0.0}
+    new, new_corr, new_x0 = canonical_tilt(names, values, corr, x0, guess)
+    a, b, g, _, ad, bd, gd, _ = (new_x0[STATE_NAMES.index(n)] for n in STATE_NAMES)
+    assert b == pytest.approx(0.1) and new[0] == pytest.approx(0.1)
+    np.testing.assert_allclose(new[[3, 4]], [a, g])
+    assert abs(a - guess["alpha"]) < math.pi and abs(g - guess["gamma"]) < math.pi
+    # the same attitude and the same body angular velocity: the same motion
+    np.testing.assert_allclose(frame_matrix(a, b, g), frame_matrix(0.4, -0.1, -2.9), atol=1e-12)
+    np.testing.assert_allclose(
+        body_rates(b, g, ad, bd, gd), body_rates(-0.1, -2.9, 0.0, 0.2, 3.0), atol=1e-12
+    )
+    assert new_corr[0, 1] == -0.5 and new_corr[0, 5] == 0.5 and new_corr[1, 2] == 0.5
+    unchanged = canonical_tilt(names, np.abs(values), corr, x0, guess)
+    assert unchanged[0] is not None and np.array_equal(unchanged[0], np.abs(values))
