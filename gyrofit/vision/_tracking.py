@@ -82,6 +82,7 @@ def find_blobs(
 
 OUTLINE_RAY_STEP_DEG = 7.5
 OUTLINE_EXCLUDE_DEG = 50.0  # rays this close to the rod's direction are not used
+OUTLINE_MIN_SHARE = 0.5  # of the frames the blob was found in; fewer: use centroids throughout
 OUTLINE_MIN_CONTRAST = 15.0  # grey levels between a ball and its surroundings
 # Gaussian smoothing of the grey image before the edge search: noise moves each crossing, a
 # symmetric blur moves none of a round ball's.
@@ -174,7 +175,10 @@ class MarkerTracker:
         min_area: smallest blob, pixels.
         outline_away_from: if given (the pivot's pixel), the reported position is the ball's
             outline centre (:func:`outline_centre`) ignoring the side facing this point; a frame
-            where the outline is unclear is invalid. Default: the blob's moment centroid.
+            where the outline is unclear is invalid. Where the outline is unclear in most frames
+            (a ball shaded from bright to dark across the background's brightness, as lamps
+            light a real one) the whole track uses the moment centroids instead: one estimator
+            per track, never a mix. Default: the blob's moment centroid.
 
     Call :meth:`update` with each frame in order.
     """
@@ -195,6 +199,7 @@ class MarkerTracker:
         self.xy: list = []
         self.areas: list = []
         self.valid: list = []
+        self.centroids: list = []  # (u, v, area) of the colour blob, where the outline is used
         self._last = None  # (frame index, position)
         self._velocity = None  # px per frame, once two sightings are close enough in time
         self._misses = 0
@@ -249,6 +254,9 @@ class MarkerTracker:
                 )
                 blobs = find_blobs(window, self.color, offset=(x0, y0), min_area=self.min_area)
         chosen = self._choose(blobs, predicted, gate)
+        if self.outline_away_from is not None:
+            seen = (np.nan,) * 3 if chosen is None else (*chosen.centroid, chosen.area)
+            self.centroids.append(seen)
         if chosen is None:
             self._record(None)
             self._misses += 1
@@ -297,6 +305,11 @@ class MarkerTracker:
         xy = np.asarray(self.xy, dtype=float).reshape(-1, 2)
         valid = np.asarray(self.valid, dtype=bool)
         area = np.asarray(self.areas, dtype=float)
+        if self.outline_away_from is not None:
+            seen = np.asarray(self.centroids, dtype=float).reshape(-1, 3)
+            found = np.isfinite(seen[:, 2])
+            if valid.sum() < OUTLINE_MIN_SHARE * found.sum():
+                xy, area, valid = seen[:, :2], seen[:, 2], found
         valid = reject_jumps(xy, valid, area)
         xy = np.where(valid[:, None], xy, np.nan)
         area = np.where(valid, area, np.nan)
