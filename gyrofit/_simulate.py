@@ -24,6 +24,7 @@ from ._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
 from ._dynamics import newton_euler
 from ._errors import InputError, SimulationError
 from ._invariants import invariants_body
+from ._kernels import Kernel
 from ._params import GyroParams, load_params
 from ._rotation import (
     body_rates,
@@ -132,8 +133,7 @@ def _refine(ts, substeps: int):
     return jnp.concatenate([inner.reshape(-1), ts[-1:]])
 
 
-@eqx.filter_jit
-def _solve(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint):
+def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint):
     # The initial time leads the grid (it may repeat ts[0]; diffrax allows equal save times), so
     # the unwrapping also covers the gap from t0 to the first output; its output is dropped.
     fine_ts = _refine(jnp.concatenate([t0[None], ts]), substeps)
@@ -158,7 +158,7 @@ def _solve(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint)
     inv = jax.vmap(lambda R, y: invariants_body(params, R, y[4:7], y[7], y[8]))(Rs, ys_body)
     q = ys_body[:, 0:4] / jnp.linalg.norm(ys_body[:, 0:4], axis=1, keepdims=True)
     success = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(xs))
-    return Trajectory(
+    traj = Trajectory(
         ts=ts,
         ys=xs,
         quaternion=q,
@@ -167,7 +167,12 @@ def _solve(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint)
         rotor_spin=inv.rotor_spin,
         success=success,
         num_steps=sol.stats["num_steps"],
-    ), sol.result == diffrax.RESULTS.max_steps_reached
+    )
+    return (*jax.tree.leaves(traj), sol.result == diffrax.RESULTS.max_steps_reached)
+
+
+# One program per output grid and settings, kept across processes by the gyrofit command.
+_solve = Kernel("simulate", _solve_impl, rebuild=lambda out: (Trajectory(*out[:-1]), out[-1]))
 
 
 def _is_concrete(*values) -> bool:

@@ -212,3 +212,30 @@ def test_negative_numbers_parse_as_written(tmp_path):
         ["sweep", "--preset", "ccw_top", "--x", "delta_dot:-600:-100:6", "--out", "m"]
     )
     assert args.x == "delta_dot:-600:-100:6"
+
+
+def test_second_run_reuses_the_exported_program(tmp_path):
+    """The command exports its traced programs beside the compilation cache; a second process
+    loads them instead of tracing, and gets the same numbers."""
+    import pathlib
+    import shutil
+
+    script = shutil.which("gyrofit", path=str(pathlib.Path(sys.executable).parent))
+    assert script, "the gyrofit command is not installed beside this Python"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_"))}
+    env["GYROFIT_CACHE_DIR"] = str(tmp_path / "cache")
+    tables = []
+    for run in range(2):
+        out = tmp_path / f"run{run}.csv"
+        done = subprocess.run(
+            [script, "simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(out)],
+            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        kernels = sorted((tmp_path / "cache" / "kernels").glob("simulate-*.jax"))
+        assert len(kernels) == 1, kernels  # exported by the first run, found by the second
+        tables.append(out.read_bytes())
+        if run == 0:
+            written = kernels[0].stat().st_mtime_ns
+    assert kernels[0].stat().st_mtime_ns == written  # loaded, not exported again
+    assert tables[0] == tables[1]

@@ -264,3 +264,32 @@ def test_mirror_tilt_is_reported_as_the_same_motion():
     assert new_corr[0, 1] == -0.5 and new_corr[0, 5] == 0.5 and new_corr[1, 2] == 0.5
     unchanged = canonical_tilt(names, np.abs(values), corr, x0, guess)
     assert unchanged[0] is not None and np.array_equal(unchanged[0], np.abs(values))
+
+
+def test_recordings_of_nearby_lengths_share_one_program(params):
+    """Frames are padded to a few bucket sizes (masked), so a shorter recording reuses the
+    compiled solver of the tests above, and the padding changes nothing."""
+    from gyrofit.fit._problem import frame_bucket
+
+    assert [frame_bucket(n) for n in (1, 90, 96, 97, 150, 211, 600)] == [
+        32, 96, 96, 112, 160, 224, 640
+    ]  # fmt: skip
+    truth = np.asarray(CASES["slow_ccw"])
+    full = observe(truth, params, seed=5)
+    keep = slice(0, 84)
+    short = observations_from_arrays(
+        full.t[keep], full.alpha[keep], full.beta[keep], full.gamma[keep], full.valid[keep],
+        view="top",
+    )  # fmt: skip
+    problem = gf.make_problem(
+        short, params, ("beta",), gf.initial_guess(short, params),
+        gf.DEFAULT_SIGMA_DEG, 0.0, 1e-8, 1e-8, 1000,
+    )  # fmt: skip
+    assert problem.t_rel.shape == (96,) and problem.mask.shape == (3, 96)
+    assert not np.asarray(problem.mask)[:, 84:].any()
+    assert float(problem.t_rel[-1]) == pytest.approx(float(full.t[83] - full.t[0]))
+    result = gf.fit(short, params, progress=False)
+    assert result.converged, result.reason
+    assert result.predicted["alpha"].shape == (84,)
+    assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
+    assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3

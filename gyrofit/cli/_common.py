@@ -12,9 +12,12 @@ import os
 import pathlib
 import re
 import sys
+import time
 
 from .._constants import PRESET_NAMES, STATE_NAMES
 from .._errors import InputError
+
+PROCESS_STARTED = time.perf_counter()  # as the command's modules load (for run timings)
 
 # A value that starts with a minus sign and is a number or a comma-separated list of numbers
 # (``-30``, ``-1e-3``, ``-30,4,0``) is a value, not an option: argparse alone reads only plain
@@ -37,8 +40,8 @@ class ArgumentParser(argparse.ArgumentParser):
 
 
 def enable_compilation_cache() -> None:
-    """Persistent XLA cache so that a second CLI run skips compilation
-    (GYROFIT_CACHE_DIR='' disables)."""
+    """Persistent XLA cache and exported kernels so that a second CLI run skips compilation and
+    tracing (GYROFIT_CACHE_DIR='' disables both)."""
     folder = os.environ.get("GYROFIT_CACHE_DIR", str(pathlib.Path.home() / ".cache" / "gyrofit"))
     if not folder:
         return
@@ -51,6 +54,8 @@ def enable_compilation_cache() -> None:
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", folder)
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    # and the traced programs themselves (gyrofit._kernels), so a second run skips tracing too
+    os.environ.setdefault("GYROFIT_KERNEL_DIR", str(pathlib.Path(folder) / "kernels"))
     if "jax" in sys.modules:  # already loaded (a command called from Python): set it directly
         import jax
 

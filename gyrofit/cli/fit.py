@@ -3,15 +3,23 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import pathlib
 import sys
+import time
 
 import numpy as np
 
 from .._constants import DEFAULT_FIT, FITTABLE, SOLVER_NAMES, parse_fixed_item
 from .._errors import InputError
 from .._io import write_json
-from ._common import add_params_argument, non_negative_float, params_from_args, positive_int
+from ._common import (
+    PROCESS_STARTED,
+    add_params_argument,
+    non_negative_float,
+    params_from_args,
+    positive_int,
+)
 
 EXIT_NOT_CONVERGED = 3
 
@@ -159,8 +167,11 @@ def camera_document(result) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    started = time.perf_counter()
     from ..fit import SOLVERS, fit, write_fit_outputs
     from ..fit._quantities import describe
+
+    imported = time.perf_counter()
 
     out_dir = pathlib.Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
@@ -168,6 +179,7 @@ def run(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     fixed = dict(args.fix)
     observations = load_input(args, params, out_dir)
+    extracted = time.perf_counter()
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
     result = fit(
         observations,
@@ -180,6 +192,15 @@ def run(args: argparse.Namespace) -> int:
         residuals=args.residuals,
         progress=True,
     )
+    # where a run's seconds went, for fit.json: before the command ran (Python, argument
+    # parsing), importing JAX and the rest, reading or extracting the data, then the fit's own
+    timings = {
+        "startup": started - PROCESS_STARTED,
+        "import": imported - started,
+        "extraction": extracted - imported,
+        **{f"fit_{k}": v for k, v in result.timings.items()},
+    }
+    result = dataclasses.replace(result, timings=timings)
     paths = write_fit_outputs(result, out_dir)
     if result.camera is not None:
         paths["camera"] = out_dir / "camera.json"

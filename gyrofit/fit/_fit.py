@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import DEFAULT_FIT, RESIDUAL_KINDS, STATE_NAMES
 from .._errors import InputError
+from .._kernels import Kernel, program_seconds
 from .._params import GyroParams, load_params
 from ..camera import Camera
 from ..observations import ANGLE_NAMES, Observations, angle_difference
@@ -35,7 +36,10 @@ from ._residuals import fitted_camera, predict, residuals
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import gauss_newton_covariance, identifiability_warnings
 
-FIT_RTOL = 1e-8  # solver tolerances inside the fit: far below the video's angle noise
+# The ODE tolerances inside the fit: what the data need, no more. At 1e-6 Dopri8 moves no fitted
+# value by more than 0.05 standard errors from a 1e-10 solve and computes in 0.63x the time of
+# 1e-8 (experiments/fit_ode_accuracy.py; Tsit5 is slower at every tolerance that keeps the values).
+FIT_RTOL = 1e-6
 FIT_MAX_STEPS = 20_000
 SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
 CONTINUATION_SPAN = 8.0  # s: longer records are fitted over windows doubling up to the whole
@@ -73,6 +77,8 @@ class FitResult:
         residual_kind: what was compared: ``pixels`` or ``angles``.
         rmse_px: residual RMS per marker, px (a pixel-space fit).
         camera: the camera as fitted (a pixel-space fit), else None.
+        timings: where the seconds went: ``tracing``, ``lowering``, ``compiling``,
+            ``cache_loading`` (making the programs) and ``computing`` (the rest), s.
     """
 
     names: tuple[str, ...]
@@ -100,6 +106,7 @@ class FitResult:
     residual_kind: str = "angles"
     rmse_px: dict[str, float] = dataclasses.field(default_factory=dict)
     camera: Camera | None = None
+    timings: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """The JSON document ``fit.json`` holds."""
@@ -117,6 +124,7 @@ class FitResult:
             "rmse_deg": self.rmse_deg,
             "iterations": self.iterations,
             "seconds": self.seconds,
+            "timings_s": self.timings,
             "warnings": self.warnings,
             "nuisance": self.nuisance,
             "initial": self.initial,
@@ -255,8 +263,7 @@ def continuation_windows(span_s: float) -> list[float]:
     return windows
 
 
-@eqx.filter_jit
-def screen_costs(thetas, problem: FitProblem):
+def _screen_costs(thetas, problem: FitProblem):
     """The cost at every start, from one batched forward solve (no derivatives)."""
 
     def cost(theta):
@@ -264,6 +271,9 @@ def screen_costs(thetas, problem: FitProblem):
         return 0.5 * r @ r
 
     return jax.vmap(cost)(thetas)
+
+
+screen_costs = Kernel("fit-screen", _screen_costs, rebuild=lambda out: out[0])
 
 
 def choose_starts(screened: np.ndarray, refine: int) -> np.ndarray:
@@ -289,9 +299,9 @@ class Refined(eqx.Module):
     predicted: jax.Array
 
 
-@eqx.filter_jit
-def refine_starts(thetas, problem: FitProblem, solver) -> Refined:
-    """Every start refined by ``solver`` under vmap, with what the answer needs: one program."""
+def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
+    """Every start refined by ``solver`` under vmap, with what the answer needs: one program
+    (the fields of :class:`Refined`, in order)."""
 
     def one(theta0):
         outcome = solver.minimise(lambda th: residuals(th, problem, solver.adjoint), theta0)
@@ -308,7 +318,10 @@ def refine_starts(thetas, problem: FitProblem, solver) -> Refined:
             predicted=predict(outcome.theta, problem),
         )
 
-    return jax.vmap(one)(thetas)
+    return tuple(jax.tree.leaves(jax.vmap(one)(thetas)))
+
+
+refine_starts = Kernel("fit-refine", _refine_starts, rebuild=lambda out: Refined(*out))
 
 
 def refine_over_windows(thetas, problem: FitProblem, windows, solver) -> Refined:
@@ -344,6 +357,12 @@ def residual_rms_px(problem: FitProblem, refined_residuals) -> dict[str, float]:
         for i, name in enumerate(PIXEL_MARKERS)
         if mask[i].any()
     }
+
+
+def stage_timings(total_s: float, programs_before: dict[str, float]) -> dict[str, float]:
+    """``total_s`` split into making programs (by kind, since ``programs_before``) and the rest."""
+    spent = {k: v - programs_before[k] for k, v in program_seconds().items()}
+    return {**spent, "computing": max(total_s - sum(spent.values()), 0.0), "total": total_s}
 
 
 def canonical_tilt(names, values, corr, x0, guess):
@@ -408,6 +427,7 @@ def fit(
     exposure_s: float | None = None,
     rtol: float = FIT_RTOL,
     atol: float = FIT_RTOL,
+    ode_solver=None,
     residuals: str | None = None,
     fit_camera: bool | None = None,
     sigma_px: dict[str, float] | None = None,
@@ -443,6 +463,7 @@ def fit(
             rendered recording's sidecar gives, else 0): each frame is compared with the
             simulation averaged over it. 0 compares instants.
         rtol, atol: ODE tolerances inside the fit.
+        ode_solver: the diffrax solver inside the fit (default ``diffrax.Dopri8()``).
         residuals: ``pixels`` (compare the markers' projected positions with their pixels;
             needs the observations' camera) or ``angles``; default pixels where the observations
             carry the camera (as :func:`gyrofit.vision.extract` gives them), else angles.
@@ -454,7 +475,7 @@ def fit(
     Returns:
         A :class:`FitResult`; check ``converged`` and ``warnings``.
     """
-    t_start = time.perf_counter()
+    t_start, programs_before = time.perf_counter(), program_seconds()
     params = load_params() if params is None else params
     solver = LevenbergMarquardt() if solver is None else solver
     if not isinstance(solver, tuple(SOLVERS.values())):
@@ -486,6 +507,7 @@ def fit(
         FIT_MAX_STEPS,
         kind,
         sigma_px,
+        ode_solver,
     )
     windows = continuation_windows(float(observations.t[-1] - observations.t[0]))
     candidates = jnp.asarray(start_points(starts, len(names)))
@@ -505,7 +527,8 @@ def fit(
     _, stderr, corr, _ = gauss_newton_covariance(
         jacobian, np.asarray(refined.residuals[best]), problem.n_measured, np.asarray(problem.scale)
     )
-    predicted = dict(zip(ANGLE_NAMES, np.asarray(refined.predicted[best])))
+    n = observations.n_frames  # the problem's frames are padded beyond this (masked)
+    predicted = dict(zip(ANGLE_NAMES, np.asarray(refined.predicted[best])[:, :n]))
     rmse = residual_rms_deg(observations, predicted)
     sigma = request.sigma_deg
     # Each residual against its own noise: alpha's limit, scaled by the noise.
@@ -515,7 +538,7 @@ def fit(
         rmse_px = residual_rms_px(problem, refined.residuals[best])
         sigma_of = dict(zip(PIXEL_MARKERS, np.asarray(problem.pixels.sigma).tolist()))
         checks = {f"{m} pixel": (v, per_noise * sigma_of[m], "px") for m, v in rmse_px.items()}
-        camera = numpy_camera(fitted_camera(theta, problem))
+        camera = numpy_camera(fitted_camera(theta, problem), like=observations.camera)
     else:
         checks = {n: (v, per_noise * sigma[n], "deg") for n, v in rmse.items()}
     succeeded = np.asarray(refined.succeeded)
@@ -550,6 +573,7 @@ def fit(
         rmse_deg=rmse,
         iterations=int(iterations[best]),
         seconds=time.perf_counter() - t_start,
+        timings=stage_timings(time.perf_counter() - t_start, programs_before),
         warnings=warnings,
         initial={n: float(guess[n]) for n in names},
         x0=np.asarray(x0),
@@ -583,14 +607,16 @@ def fit(
     )
 
 
-def numpy_camera(camera: Camera) -> Camera:
-    """A camera of JAX arrays as one of NumPy arrays (for files and reports)."""
+def numpy_camera(camera: Camera, like: Camera) -> Camera:
+    """A fitted camera of JAX arrays as one of NumPy arrays (for files and reports), with the
+    image size and view name of ``like`` (the problem's camera carries none: see
+    :func:`~gyrofit.fit._problem.pixel_data`)."""
     return Camera(
         K=np.asarray(camera.K, float),
         R=np.asarray(camera.R, float),
         t=np.asarray(camera.t, float),
         dist=np.asarray(camera.dist, float),
-        width=camera.width,
-        height=camera.height,
-        view=camera.view,
+        width=like.width,
+        height=like.height,
+        view=like.view,
     )

@@ -1,14 +1,16 @@
 """What a fit solves: the observations as arrays, the unknowns' scaling, the fixed inputs.
 
 A :class:`FitProblem` is a pytree of arrays (its names and step budget are static), so one
-compiled solver serves every recording of the same length and every continuation window: windows
-are masks, not slices.
+compiled solver serves every continuation window (windows are masks, not slices) and every
+recording whose length falls in the same bucket: the frames are padded to a few sizes
+(:func:`frame_bucket`), the padding masked out.
 """
 
 from __future__ import annotations
 
 import math
 
+import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -29,6 +31,27 @@ DEFAULT_SIGMA_DEG = {"alpha": 0.5, "beta": 0.3, "gamma": 2.0}  # typical extract
 # it sits on, which moves its visible centre by up to a pixel.
 DEFAULT_SIGMA_PX = {"tip": 0.5, "ring": 1.0}
 PIXEL_MARKERS = ("tip", "ring")
+MIN_BUCKET = 32
+
+
+def frame_bucket(n_frames: int) -> int:
+    """The padded length of a recording of ``n_frames``: the smallest ``2**k * {1, 1.25, 1.5,
+    1.75}`` (at least ``MIN_BUCKET``) that holds it, so at most a quarter is padding and
+    recordings of 150 to 600 frames share 7 compiled programs."""
+    n = max(int(n_frames), MIN_BUCKET)
+    power = 2 ** (n.bit_length() - 1)  # the largest power of two <= n
+    for factor in (1.0, 1.25, 1.5, 1.75, 2.0):
+        if power * factor >= n:
+            return int(power * factor)
+    raise AssertionError("unreachable")
+
+
+def _pad(values, length: int, fill, axis: int = -1) -> np.ndarray:
+    """``values`` padded along ``axis`` (the frames) to ``length`` with ``fill``."""
+    values = np.asarray(values)
+    widths = [(0, 0)] * values.ndim
+    widths[axis] = (0, length - values.shape[axis])
+    return np.pad(values, widths, constant_values=fill)
 
 
 class PixelData(eqx.Module):
@@ -70,6 +93,7 @@ class FitProblem(eqx.Module):
         sigma: ``(3,)`` the angles' expected noise, rad (residual weights).
         rtol, atol: ODE tolerances inside the fit.
         max_steps: the ODE's step budget.
+        ode_solver: the diffrax solver of the simulations inside the fit.
         pixels: the markers' pixels (None: an angle-space fit).
         kind: ``pixels`` (the markers' pixels are compared) or ``angles``.
     """
@@ -88,6 +112,7 @@ class FitProblem(eqx.Module):
     rtol: Float[Array, ""]
     atol: Float[Array, ""]
     max_steps: int = eqx.field(static=True)
+    ode_solver: diffrax.AbstractSolver = eqx.field(static=True, default=diffrax.Dopri8())
     pixels: PixelData | None = None
     kind: str = eqx.field(static=True, default="angles")
 
@@ -131,6 +156,7 @@ def make_problem(
     max_steps: int,
     kind: str = "angles",
     sigma_px: dict[str, float] | None = None,
+    ode_solver: diffrax.AbstractSolver | None = None,
 ) -> FitProblem:
     """A :class:`FitProblem` from observations and a start.
 
@@ -144,8 +170,10 @@ def make_problem(
         rtol, atol, max_steps: the ODE solver's settings.
         kind: ``angles`` or ``pixels`` (needs the observations' camera).
         sigma_px: the markers' expected pixel noise (default ``DEFAULT_SIGMA_PX``).
+        ode_solver: the diffrax solver inside the fit (default ``diffrax.Dopri8()``).
     """
     t = np.asarray(observations.t, float)
+    n_padded = frame_bucket(len(t))
     # Where the shutter stays open a while, each frame is the mean over EXPOSURE_SAMPLES instants
     # across it (motion blur damps the fast nutation the fit reads alpha_dot0 from).
     if exposure_s > 0:
@@ -163,23 +191,29 @@ def make_problem(
         x0=jnp.asarray([guess[n] for n in STATE_NAMES], dtype=jnp.float64),
         params=params,
         t_offset=jnp.asarray(guess["t_offset"], dtype=jnp.float64),
-        t_rel=jnp.asarray(t - t[0]),
+        # padding frames repeat the last time (no longer a simulation) and are masked out
+        t_rel=jnp.asarray(_pad(t - t[0], n_padded, t[-1] - t[0])),
         exposure_offsets=jnp.asarray(exposure_s * fractions),
-        observed=jnp.asarray(observed),
-        mask=jnp.asarray(masks),
+        observed=jnp.asarray(_pad(observed, n_padded, 0.0)),
+        mask=jnp.asarray(_pad(masks, n_padded, False)),
         sigma=jnp.asarray([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),
         rtol=jnp.asarray(rtol, dtype=jnp.float64),
         atol=jnp.asarray(atol, dtype=jnp.float64),
         max_steps=int(max_steps),
-        pixels=pixel_data(observations, params, sigma_px) if kind == "pixels" else None,
+        ode_solver=diffrax.Dopri8() if ode_solver is None else ode_solver,
+        pixels=pixel_data(observations, params, sigma_px, n_padded) if kind == "pixels" else None,
         kind=kind,
     )
 
 
 def pixel_data(
-    observations: Observations, params: GyroParams, sigma_px: dict[str, float] | None = None
+    observations: Observations,
+    params: GyroParams,
+    sigma_px: dict[str, float] | None = None,
+    n_padded: int | None = None,
 ) -> PixelData:
-    """The markers' pixels of ``observations`` as a pixel-space fit needs them.
+    """The markers' pixels of ``observations`` as a pixel-space fit needs them (frames padded
+    to ``n_padded``, masked out).
 
     Raises:
         InputError: no camera, or no tip pixels.
@@ -209,9 +243,10 @@ def pixel_data(
     if not masks[0].any():
         raise InputError(f"{where}: no tip pixels to fit")
     camera = observations.camera
+    n_padded = observations.n_frames if n_padded is None else n_padded
     return PixelData(
-        observed=jnp.asarray(np.stack(observed)),
-        mask=jnp.asarray(np.stack(masks)),
+        observed=jnp.asarray(_pad(np.stack(observed), n_padded, 0.0, axis=1)),
+        mask=jnp.asarray(_pad(np.stack(masks), n_padded, False)),
         sigma=jnp.asarray([float(sigma[n]) for n in PIXEL_MARKERS]),
         body=jnp.asarray(np.stack(bodies)),
         camera=Camera(
@@ -219,8 +254,10 @@ def pixel_data(
             R=jnp.asarray(camera.R, dtype=jnp.float64),
             t=jnp.asarray(camera.t, dtype=jnp.float64),
             dist=jnp.asarray(camera.dist, dtype=jnp.float64),
-            width=camera.width,
-            height=camera.height,
-            view=camera.view,
+            # Static fields are part of a compiled program's key, and the projection needs
+            # neither the image size nor the view's name: left out, every camera shares one.
+            width=0,
+            height=0,
+            view="fit",
         ),
     )

@@ -15,6 +15,7 @@ the projected pixels (a blurred marker's centre is the mean of where it was).
 from __future__ import annotations
 
 import diffrax
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
@@ -36,6 +37,9 @@ def _trajectory(theta, problem: FitProblem, adjoint):
     offsets = problem.exposure_offsets
     # Before the release the toy is held still at x0: the first exposure may start earlier.
     ts = jnp.maximum((problem.t_rel[:, None] + offsets[None, :]).reshape(-1) + t_offset, 0.0)
+    # Padding frames (masked) repeat the last frame's time; their exposure instants would step
+    # back in time, so every instant is held at the latest before it.
+    ts = jax.lax.cummax(ts)
     return simulate(
         x0,
         ts,
@@ -44,6 +48,7 @@ def _trajectory(theta, problem: FitProblem, adjoint):
         rtol=problem.rtol,
         atol=problem.atol,
         max_steps=problem.max_steps,
+        solver=problem.ode_solver,
         adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
 

@@ -1,0 +1,110 @@
+"""How long the command line takes, first run and second run, against the floor no work avoids.
+
+The floor is ``python -c "import jax, diffrax"``, timed in the same run (this machine's speed
+drifts by 3x from day to day, so only ratios to it mean anything). Each command runs in a fresh
+process with its own empty cache folder for the first run; the second run reuses it. ``gyrofit
+fit`` writes where its seconds went into ``fit.json`` (``timings_s``: start-up, imports,
+extraction, and the fit's tracing, lowering, compiling, cache loading and computing); the rest of
+the wall time is writing the plots and files.
+
+    python experiments/bench_cli.py [--video data/videos/cw_top.mp4] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+# the installed command itself (it sets up the caches the way a user gets them)
+GYROFIT = [shutil.which("gyrofit", path=str(pathlib.Path(sys.executable).parent)) or "gyrofit"]
+
+
+def timed(command: list[str], env: dict[str, str], cwd: str) -> float:
+    start = time.perf_counter()
+    done = subprocess.run(command, env=env, cwd=cwd, capture_output=True, text=True)
+    seconds = time.perf_counter() - start
+    if done.returncode not in (0, 3):
+        raise SystemExit(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr}")
+    return seconds
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--video", default=str(REPO / "data" / "videos" / "cw_top.mp4"))
+    parser.add_argument("--repeats", type=int, default=3, help="second runs (median reported)")
+    parser.add_argument("--out", default=str(REPO / "experiments" / "out" / "bench_cli.json"))
+    args = parser.parse_args()
+    work = tempfile.mkdtemp(prefix="gyrofit-bench-cli-")
+    base_env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_"))}
+    floor = statistics.median(
+        timed([sys.executable, "-c", "import jax, diffrax"], base_env, work) for _ in range(3)
+    )
+    help_s = statistics.median(timed([*GYROFIT, "--help"], base_env, work) for _ in range(3))
+    numpy_s = statistics.median(
+        timed([sys.executable, "-c", "import numpy"], base_env, work) for _ in range(3)
+    )
+    jobs = {
+        "fit": [*GYROFIT, "fit", args.video, "--out", "fit-out"],
+        "simulate": [*GYROFIT, "simulate", "--preset", "ccw_top", "--out", "traj.csv"],
+    }
+    rows, timings = {}, {}
+    for name, command in jobs.items():
+        for kernels in (True, False):
+            cache = pathlib.Path(work) / f"cache-{name}-{kernels}"
+            env = {**base_env, "GYROFIT_CACHE_DIR": str(cache)}
+            if not kernels:
+                env["GYROFIT_KERNEL_DIR"] = ""  # the compilation cache only
+            label = f"{name}" + ("" if kernels else " (compilation cache only)")
+            first = timed(command, env, work)
+            if name == "fit":
+                timings[f"{label} first"] = fit_timings(work)
+            seconds = []
+            for _ in range(args.repeats):
+                seconds.append(timed(command, env, work))
+            if name == "fit":
+                timings[f"{label} second"] = fit_timings(work)
+            rows[label] = {"first_s": first, "second_s": statistics.median(seconds)}
+            shutil.rmtree(cache, ignore_errors=True)
+            print(label, {k: round(v, 2) for k, v in rows[label].items()}, flush=True)
+    result = {
+        "floor_import_jax_diffrax_s": floor,
+        "import_numpy_s": numpy_s,
+        "help_s": help_s,
+        "rows": rows,
+        "fit_timings_s": timings,
+    }
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    print(f"\nfloor (python -c 'import jax, diffrax'): {floor:.2f} s; numpy: {numpy_s:.2f} s")
+    print(f"gyrofit --help: {help_s:.2f} s ({help_s / numpy_s:.1f}x numpy's import)\n")
+    print("| command | first run | second run |")
+    print("|---|---|---|")
+    for label, r in rows.items():
+        print(
+            f"| {label} | {r['first_s']:.1f} s ({r['first_s'] / floor:.1f}x floor) | "
+            f"{r['second_s']:.1f} s ({r['second_s'] / floor:.1f}x floor) |"
+        )
+    keys = list(next(iter(timings.values())))
+    print("\n| fit run | " + " | ".join(keys) + " |")
+    print("|---|" + "---|" * len(keys))
+    for label, t in timings.items():
+        print(f"| {label} | " + " | ".join(f"{t[k]:.2f}" for k in keys) + " |")
+    shutil.rmtree(work, ignore_errors=True)
+
+
+def fit_timings(work: str) -> dict[str, float]:
+    return json.loads((pathlib.Path(work) / "fit-out" / "fit.json").read_text())["timings_s"]
+
+
+if __name__ == "__main__":
+    main()
