@@ -59,17 +59,23 @@ CASES = {
     "top_10deg_offcentre": (
         (30, 4, 4, 400),
         {
-            "camera_pos_m": (0.05 + 2.9 * H * math.sin(math.radians(10)), 0.03, 2.9 * H),
-            "look_at_m": (0.05, 0.03, 0.0),
+            # 10 deg off vertical, the pivot 2.5 cm off the picture's centre, turned 120 deg
+            "camera_pos_m": (0.025 + 2.9 * H * math.sin(math.radians(10)), 0.015, 2.9 * H),
+            "look_at_m": (0.025, 0.015, 0.0),
             "roll_deg": 120.0,
-            "focal_px": 1.6 * 640,
+            "focal_px": 1.3 * 640,
         },
         "studio",
         False,
     ),
     "front_15cm_wide": (
         (45, 6, -2, -380),
-        {"camera_pos_m": (0.0, -0.15, 0.02), "look_at_m": (0.0, 0.0, 0.045), "focal_px": 0.8 * 640},
+        # 15 cm away, a wide lens, 11 deg above the horizontal ring (so its sticker shows)
+        {
+            "camera_pos_m": (0.0, -0.15, 0.075),
+            "look_at_m": (0.0, 0.0, 0.045),
+            "focal_px": 0.8 * 640,
+        },
         "window",
         False,
     ),
@@ -116,7 +122,7 @@ def render(name: str, out: pathlib.Path) -> tuple[pathlib.Path, dict]:
             x0,
             lighting=lighting,
             glossy_markers=glossy,
-            recording=gr.RECORDING,
+            recording=gr.RECORDING.replace(max_subframes=8),  # the markers blur smoothly
             seed=7,
             **camera,
         )
@@ -176,7 +182,7 @@ def measure(path: pathlib.Path, truth_doc: dict, params) -> dict:
             "fit_reason": result.reason,
             "delta_dot_err": result.fitted["delta_dot"] / x0[7] - 1,
             "beta0_err_deg": math.degrees(result.fitted["beta"] - x0[1]),
-            "gamma_dot_err": result.fitted["gamma_dot"] / x0[6] - 1,
+            "gamma_dot_err_radps": result.fitted["gamma_dot"] - x0[6],  # x0[6] may be 0
             "fit_focal_err": result.camera.focal_px / true.focal_px - 1,
             "fit_tilt_err_deg": result.camera.tilt_from_vertical_deg - true.tilt_from_vertical_deg,
             "rmse_px": result.rmse_px,
@@ -190,32 +196,44 @@ def main():
     parser.add_argument("--out", default=str(REPO / "experiments" / "out" / "selfcal"))
     parser.add_argument("--independent", default=str(REPO / "experiments" / "out" / "independent"))
     parser.add_argument("--quick", action="store_true", help="three renders, no degradations")
+    parser.add_argument(
+        "--only",
+        default="",
+        help="comma-separated parts of row names to (re)measure, e.g. 'front_15cm,mujoco'; the "
+        "other rows are kept from the last run's JSON",
+    )
     args = parser.parse_args()
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     params = gyrofit.load_params()
-    rows = {}
-    names = list(CASES)[:3] if args.quick else list(CASES)
-    for name in names:
+    saved = out / "self_calibration_accuracy.json"
+    only = [part for part in args.only.split(",") if part]
+    rows = json.loads(saved.read_text()) if only and saved.exists() else {}
+    wanted = lambda row: not only or any(part in row for part in only)  # noqa: E731
+
+    def record(row, path, truth):
+        rows[row] = measure(path, truth, params)
+        print(row, json.dumps(rows[row], default=float), flush=True)
+
+    for name in list(CASES)[:3] if args.quick else list(CASES):
+        labels = [] if args.quick or name not in DEGRADED else list(DEGRADATIONS)
+        if not any(wanted(f"gyrofit {name} {label}".strip()) for label in ["", *labels]):
+            continue
         path, truth = render(name, out)
-        rows[f"gyrofit {name}"] = measure(path, truth, params)
-        print(name, json.dumps(rows[f"gyrofit {name}"], default=float), flush=True)
-        if not args.quick and name in DEGRADED:
-            for label in DEGRADATIONS:
-                copy = degraded(path, label, out, truth)
-                rows[f"gyrofit {name} {label}"] = measure(copy, truth, params)
-                print(name, label, json.dumps(rows[f"gyrofit {name} {label}"], default=float))
+        if wanted(f"gyrofit {name}"):
+            record(f"gyrofit {name}", path, truth)
+        for label in labels:
+            if wanted(f"gyrofit {name} {label}"):
+                record(f"gyrofit {name} {label}", degraded(path, label, out, truth), truth)
     independent = pathlib.Path(args.independent)
     for truth_path in sorted(independent.glob("*.truth.json")):
         path = truth_path.with_name(truth_path.name.replace(".truth.json", ".mp4"))
-        if path.exists():
-            truth = json.loads(truth_path.read_text())
-            rows[f"mujoco {path.stem}"] = measure(path, truth, params)
-            print(path.stem, json.dumps(rows[f"mujoco {path.stem}"], default=float), flush=True)
+        if path.exists() and wanted(f"mujoco {path.stem}"):
+            record(f"mujoco {path.stem}", path, json.loads(truth_path.read_text()))
     write_json(out / "self_calibration_accuracy.json", rows)
     print(
         "\n| recording | tilt | alpha RMS | beta RMS | focal | tilt err | fit delta_dot0 | "
-        "beta0 | gamma_dot0 | camera after fit: focal / tilt | self-cal s |"
+        "beta0 | gamma_dot0 (rad/s) | camera after fit: focal / tilt | self-cal s |"
     )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
@@ -226,7 +244,7 @@ def main():
             f"| {name} | {r['view_tilt_deg']:.0f}° | {r['alpha_rms_deg']:.2f}° | "
             f"{r['beta_rms_deg']:.2f}° | {100 * r['focal_err']:+.1f}% | "
             f"{r['tilt_err_deg']:+.2f}° | {100 * r['delta_dot_err']:+.3f}% | "
-            f"{r['beta0_err_deg']:+.3f}° | {100 * r['gamma_dot_err']:+.1f}% | "
+            f"{r['beta0_err_deg']:+.3f}° | {r['gamma_dot_err_radps']:+.3f} | "
             f"{100 * r['fit_focal_err']:+.1f}% / {r['fit_tilt_err_deg']:+.2f}° | "
             f"{r['self_calibration_s']:.2f} |"
             + ("" if r["fit_converged"] else f" not converged: {r['fit_reason']}")
