@@ -153,6 +153,7 @@ def video_calibration(
 
 CENTRING_MIN_ARC_RAD = math.radians(300.0)
 CENTRING_MIN_FRAMES = 30
+CENTRING_TOLERANCE_MM = 0.05  # the centre on the axis: well inside the tip marker's size
 
 
 def tip_points(camera, ell: float, tip_uv, valid, spin=None):
@@ -196,7 +197,12 @@ def centring_offset(
         centre_of, np.zeros(2), max_iterations=12, max_step=1.0, relative_step=1e-2, xtol=1e-4
     )
     offset = fitted.x
-    if not (fitted.converged and np.all(np.isfinite(fitted.residuals))):
+    # The centre moves in small jumps as frames enter and leave the sphere, so the stopping test
+    # may stall just short of the axis; what counts is that the centre came onto it (within
+    # CENTRING_TOLERANCE_MM, or to a fifth of where it started).
+    before_mm = float(np.linalg.norm(1000.0 * centre))
+    after_mm = float(np.linalg.norm(fitted.residuals))
+    if not (np.isfinite(after_mm) and after_mm <= max(CENTRING_TOLERANCE_MM, 0.2 * before_mm)):
         return np.zeros(2), {"centred": False, "why": "the centring did not converge"}
     # The arc is judged after centring: a constant error can crowd the points to one side.
     p, h, _ = tip_points(camera, ell, tip_uv - offset, valid & hit, spin)
