@@ -327,12 +327,13 @@ refine_starts = Kernel("fit-refine", _refine_starts, rebuild=lambda out: Refined
 def refine_over_windows(thetas, problem: FitProblem, windows, solver) -> Refined:
     """The continuation (stage 4): each window starts every start where the last window's best
     answer ended; the last window is the whole record."""
+    thetas = np.asarray(thetas)
     for stage, limit in enumerate(windows):
-        refined = refine_starts(thetas, problem.windowed(limit), solver)
+        refined = refine_starts(jnp.asarray(thetas), problem.windowed(limit), solver)
         if stage + 1 < len(windows):
             costs = np.asarray(refined.cost)
             best = int(np.argmin(np.where(np.isfinite(costs), costs, np.inf)))
-            thetas = jnp.broadcast_to(refined.theta[best], thetas.shape)
+            thetas = np.broadcast_to(np.asarray(refined.theta)[best], thetas.shape)
     return refined
 
 
@@ -510,25 +511,28 @@ def fit(
         ode_solver,
     )
     windows = continuation_windows(float(observations.t[-1] - observations.t[0]))
-    candidates = jnp.asarray(start_points(starts, len(names)))
-    screened = np.asarray(screen_costs(candidates, problem.windowed(windows[0])))
+    # The host side stays in NumPy: each eager JAX operation would compile a program of its own.
+    candidates = start_points(starts, len(names))
+    screened = np.asarray(screen_costs(jnp.asarray(candidates), problem.windowed(windows[0])))
     order = choose_starts(screened, min(refine, starts))
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)
-    refined = refine_over_windows(candidates[jnp.asarray(order)], problem, windows, solver)
+    refined = refine_over_windows(candidates[order], problem, windows, solver)
+    refined = jax.tree.map(np.asarray, refined)
     bar.update(1)
 
     costs = np.asarray(refined.cost)
     costs = np.where(np.isfinite(costs), costs, np.inf)
     best = int(np.argmin(costs))
     theta = refined.theta[best]
-    values = np.asarray(problem.values(theta))
-    jacobian = np.asarray(refined.jacobian[best])
+    host = jax.tree.map(lambda leaf: np.asarray(leaf) if eqx.is_array(leaf) else leaf, problem)
+    values = host.values(theta)
+    jacobian = refined.jacobian[best]
     _, stderr, corr, _ = gauss_newton_covariance(
-        jacobian, np.asarray(refined.residuals[best]), problem.n_measured, np.asarray(problem.scale)
+        jacobian, refined.residuals[best], problem.n_measured, host.scale
     )
     n = observations.n_frames  # the problem's frames are padded beyond this (masked)
-    predicted = dict(zip(ANGLE_NAMES, np.asarray(refined.predicted[best])[:, :n]))
+    predicted = dict(zip(ANGLE_NAMES, refined.predicted[best][:, :n]))
     rmse = residual_rms_deg(observations, predicted)
     sigma = request.sigma_deg
     # Each residual against its own noise: alpha's limit, scaled by the noise.
@@ -538,7 +542,7 @@ def fit(
         rmse_px = residual_rms_px(problem, refined.residuals[best])
         sigma_of = dict(zip(PIXEL_MARKERS, np.asarray(problem.pixels.sigma).tolist()))
         checks = {f"{m} pixel": (v, per_noise * sigma_of[m], "px") for m, v in rmse_px.items()}
-        camera = numpy_camera(fitted_camera(theta, problem), like=observations.camera)
+        camera = numpy_camera(fitted_camera(theta, host), like=observations.camera)
     else:
         checks = {n: (v, per_noise * sigma[n], "deg") for n, v in rmse.items()}
     succeeded = np.asarray(refined.succeeded)
@@ -547,9 +551,7 @@ def fit(
     )
     observed = [n for n in ANGLE_NAMES if observations.observed(n)]
     warnings = identifiability_warnings(names, values, stderr, corr, jacobian, observed)
-    x0, fitted_params, t_offset = assemble(
-        names, jnp.asarray(values), problem.x0, params, problem.t_offset
-    )
+    x0, fitted_params, t_offset = assemble(names, values, host.x0, params, host.t_offset)
     values, corr, x0 = canonical_tilt(names, values, corr, x0, guess)
     bar.update(1)
     bar.close()

@@ -126,14 +126,17 @@ class FitProblem(eqx.Module):
 
     def theta(self, values):
         """Scaled unknowns of physical values."""
-        return (jnp.asarray(values) - self.start) / self.scale
+        return (values - self.start) / self.scale
 
     def windowed(self, limit_s) -> FitProblem:
         """The same problem seeing only the frames up to ``limit_s`` after the first."""
-        inside = self.t_rel <= limit_s + 1e-9
-        out = eqx.tree_at(lambda p: p.mask, self, self.mask & inside[None, :])
+        # on the host: an eager JAX operation would compile a program of its own
+        inside = np.asarray(self.t_rel) <= limit_s + 1e-9
+        mask = jnp.asarray(np.asarray(self.mask) & inside[None, :])
+        out = eqx.tree_at(lambda p: p.mask, self, mask)
         if self.pixels is not None:
-            out = eqx.tree_at(lambda p: p.pixels.mask, out, self.pixels.mask & inside[None, :])
+            pixel_mask = jnp.asarray(np.asarray(self.pixels.mask) & inside[None, :])
+            out = eqx.tree_at(lambda p: p.pixels.mask, out, pixel_mask)
         return out
 
     @property

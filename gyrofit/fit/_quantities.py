@@ -6,9 +6,12 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
+
 from .._constants import FITTABLE, PARAMETER_NAMES, STATE_NAMES, parse_fixed_item
 from .._errors import InputError
 from .._params import GyroParams
+from .._rotation import array_namespace
 
 # The camera's unknowns in a pixel-space fit, about its start: the focal length's logarithm, the
 # world's tilt about x0 and y0 (its turn about z0 only offsets alpha), O's offset in camera
@@ -110,9 +113,14 @@ def assemble(names, values, base_state, base_params: GyroParams, base_offset):
     """Put fitted values into ``(x0, params, t_offset)``; the others keep their base values
     (the camera's unknowns go to :func:`camera_offsets`)."""
     x0, params, t_offset = base_state, base_params, base_offset
+    if isinstance(x0, np.ndarray):  # on the host (a result), NumPy throughout
+        x0 = x0.copy()
     for i, name in enumerate(names):
         if name in STATE_NAMES:
-            x0 = x0.at[STATE_NAMES.index(name)].set(values[i])
+            if isinstance(x0, np.ndarray):
+                x0[STATE_NAMES.index(name)] = values[i]
+            else:
+                x0 = x0.at[STATE_NAMES.index(name)].set(values[i])
         elif name == "t_offset":
             t_offset = values[i]
         elif name in PARAMETER_NAMES:
@@ -121,9 +129,7 @@ def assemble(names, values, base_state, base_params: GyroParams, base_offset):
 
 
 def camera_offsets(names, values):
-    """The camera's unknowns in ``CAMERA_NAMES`` order (zero where not fitted)."""
-    import jax.numpy as jnp
-
-    return jnp.stack(
-        [values[names.index(n)] if n in names else jnp.zeros(()) for n in CAMERA_NAMES]
-    )
+    """The camera's unknowns in ``CAMERA_NAMES`` order (zero where not fitted); NumPy or JAX,
+    like ``values``."""
+    xp = array_namespace(values)
+    return xp.stack([values[names.index(n)] if n in names else xp.zeros(()) for n in CAMERA_NAMES])

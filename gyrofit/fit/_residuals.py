@@ -17,10 +17,11 @@ from __future__ import annotations
 import diffrax
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
-from .._rotation import quat_to_matrix, rot_x, rot_y
+from .._rotation import array_namespace, quat_to_matrix, rot_x, rot_y
 from .._simulate import simulate
 from ..camera import Camera, project_points
 from ..observations import ANGLE_NAMES, angle_difference
@@ -75,14 +76,17 @@ def predict(theta, problem: FitProblem, adjoint=None) -> Float[Array, "3 n"]:
 
 
 def fitted_camera(theta, problem: FitProblem) -> Camera:
-    """The camera at scaled unknowns ``theta`` (its start moved by the ``camera_*`` unknowns)."""
+    """The camera at scaled unknowns ``theta`` (its start moved by the ``camera_*`` unknowns);
+    NumPy or JAX, like the problem's arrays."""
     base = problem.pixels.camera
     log_f, tilt_x, tilt_y, dx, dy, dz = camera_offsets(problem.names, problem.values(theta))
-    zoom = jnp.exp(log_f)
+    xp = array_namespace(base.K)
+    zoom = xp.exp(log_f)
+    focal_entries = np.diag([1.0, 1.0, 0.0])  # the zoom scales fx and fy, not the centre
     return Camera(
-        K=base.K.at[0, 0].multiply(zoom).at[1, 1].multiply(zoom),
+        K=base.K * (1.0 + (zoom - 1.0) * focal_entries),
         R=base.R @ rot_x(tilt_x) @ rot_y(tilt_y),
-        t=base.t + jnp.stack([dx, dy, dz]),
+        t=base.t + xp.stack([dx, dy, dz]),
         dist=base.dist,
         width=base.width,
         height=base.height,
