@@ -165,6 +165,24 @@ def test_hidden_markers_are_painted_out(clips):
         assert gv.default_marker_colors()[name].mask(hsv).sum() == 0
 
 
+def test_blank_frames_cost_only_themselves(clips, tmp_path):
+    """A dropped or flashed frame (uniform grey) in a side view: that frame is flagged, and the
+    front/back choice and the shake registration of the others are as without it."""
+    blank = list(range(10, 60, 20))
+    plain = gv.degrade_video(clips["front_ccw"], tmp_path / "plain.mp4")  # the same re-encoding
+    copy = gv.degrade_video(clips["front_ccw"], tmp_path / "blank.mp4", blank_frames=blank)
+    obs, reference = gv.extract(copy, progress=False), gv.extract(plain, progress=False)
+    assert not obs.valid[blank].any()
+    others = np.setdiff1d(np.arange(obs.n_frames), blank)
+    assert obs.valid[others].mean() >= 0.95
+    assert obs.metadata["stabilized"] and obs.metadata["centring"]["centred"]
+    truth = truth_of(clips["front_ccw"])
+    a_blank, a_plain = (
+        rms_deg(wrap_angle(got.alpha[others] - truth[others, 0])) for got in (obs, reference)
+    )
+    assert a_blank <= ALPHA_LIMIT["front"] and a_blank <= a_plain + 0.1, (a_blank, a_plain)
+
+
 # --- outputs and the command line ---
 
 

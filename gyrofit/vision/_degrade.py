@@ -47,6 +47,7 @@ def degrade_video(
     jpeg_quality: int = 0,
     hidden_frames: Sequence[int] = (),
     hidden_colors: Iterable[Sequence[int]] | None = None,
+    blank_frames: Sequence[int] = (),
     seed: int = 0,
 ) -> pathlib.Path:
     """Write a degraded copy of a recording (``.mp4``) and its sidecar.
@@ -59,6 +60,7 @@ def degrade_video(
         jpeg_quality: JPEG round trip per frame at this quality (0: none).
         hidden_frames: frames whose markers are painted out.
         hidden_colors: the marker colours (BGR) to paint out; default the render's tip and ring.
+        blank_frames: frames replaced by a uniform grey frame (a dropped or flashed frame).
         seed: seed of the noise.
 
     Returns:
@@ -75,6 +77,7 @@ def degrade_video(
         else [MARKER_COLORS["tip"], MARKER_COLORS["ring"]]
     )
     hidden = set(int(k) for k in hidden_frames)
+    blank = set(int(k) for k in blank_frames)
     rng = np.random.default_rng(seed)
     with atomic_path(dst) as tmp:
         writer = cv2.VideoWriter(
@@ -89,6 +92,8 @@ def degrade_video(
         try:
             for k, _, frame in reader.frames():
                 img = hide_markers(frame, colors) if k in hidden else frame
+                if k in blank:
+                    img = np.full_like(frame, 128)
                 out = img.astype(np.float32)
                 if blur_px > 0:
                     out = cv2.GaussianBlur(out, (0, 0), blur_px)
@@ -111,6 +116,7 @@ def degrade_video(
             "blur_px": blur_px,
             "jpeg_quality": jpeg_quality,
             "hidden_frames": sorted(hidden),
+            "blank_frames": sorted(blank),
             "seed": seed,
         }
         write_json(sidecar_path(dst), doc)

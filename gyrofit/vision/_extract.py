@@ -374,8 +374,8 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
         }
     for k, _, frame in reader.frames():
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-        motion.update(gray)
-        mean_frame.update(gray)
+        if motion.update(gray):  # a blank or flashed frame stays out of the mean
+            mean_frame.update(gray)
         if automatic and not trackers:
             buffer.append((k, frame.copy()))
             if len(buffer) < AUTO_BUFFER_FRAMES:

@@ -34,6 +34,9 @@ GRADIENT_OVER_TYPICAL = 4.0
 MOTION_SCALE = 4  # the moving-region mask is built at 1/4 resolution
 MOTION_THRESHOLD = 10.0  # grey levels of change (after removing the frame's overall drift)
 MOTION_FRACTION = 0.02
+# A frame that differs from the first almost everywhere is not the scene moving: a dropped,
+# flashed or blank frame. It is left out of the moving mask and the mean frame.
+OUTLIER_CHANGED_FRACTION = 0.5
 MAX_ITERATIONS = 6
 CONVERGED_PX = 2e-3
 
@@ -43,7 +46,9 @@ class MotionMask:
 
     A pixel moved when it differs from the first frame (less the frame's overall brightness
     drift) by more than ``MOTION_THRESHOLD`` grey levels, or five times the noise of such
-    differences if that is more, in at least ``MOTION_FRACTION`` of the frames.
+    differences if that is more, in at least ``MOTION_FRACTION`` of the frames. A frame changed
+    in more than ``OUTLIER_CHANGED_FRACTION`` of the picture is an outlier (a blank or flashed
+    frame): :meth:`update` says so and it does not count.
     """
 
     def __init__(self, width: int, height: int):
@@ -54,33 +59,41 @@ class MotionMask:
         self.count = np.zeros(self.size[::-1], np.int32)
         self.frames = 0
 
-    def update(self, gray: np.ndarray) -> None:
+    def update(self, gray: np.ndarray) -> bool:
+        """Count where frame ``gray`` changed; False (and nothing counted) for an outlier."""
         small = cv2.resize(gray, self.size, interpolation=cv2.INTER_AREA).astype(np.float32)
-        self.frames += 1
         if self.first is None:
             # Shake moves static edges by a pixel or two (a fraction of a reduced pixel): compare
             # with the first frame's local range, not its value, so that they do not count.
+            self.frames += 1
             self.first = small
             self.low = cv2.erode(small, np.ones((3, 3), np.uint8))
             self.high = cv2.dilate(small, np.ones((3, 3), np.uint8))
-            return
+            return True
         drift = float(
             np.median((small - self.first)[::2, ::2])
         )  # auto-exposure drift is not motion
-        if self.frames == 2:
+        threshold = self.threshold
+        if self.frames == 1:
             mad = float(np.median(np.abs(small - self.first - drift)[::2, ::2]))
-            self.threshold = max(MOTION_THRESHOLD, 5.0 * 1.4826 * mad)
+            threshold = max(MOTION_THRESHOLD, 5.0 * 1.4826 * mad)
         shifted = small - drift
         kernel = np.ones((3, 3), np.uint8)
         low, high = cv2.erode(shifted, kernel), cv2.dilate(shifted, kernel)
         # Changed both ways: this frame outside the first's local range, or the first outside this
         # frame's (an edge of the first frame that moved away).
-        self.count += (
-            (shifted < self.low - self.threshold)
-            | (shifted > self.high + self.threshold)
-            | (self.first < low - self.threshold)
-            | (self.first > high + self.threshold)
+        changed = (
+            (shifted < self.low - threshold)
+            | (shifted > self.high + threshold)
+            | (self.first < low - threshold)
+            | (self.first > high + threshold)
         )
+        if changed.mean() > OUTLIER_CHANGED_FRACTION:
+            return False
+        self.frames += 1
+        self.threshold = threshold
+        self.count += changed
+        return True
 
     def moving(self, dilate_px: int = 10) -> Bool[np.ndarray, "h w"]:
         """Full-resolution mask of the pixels that moved, dilated by about ``dilate_px``."""
