@@ -11,6 +11,12 @@ The extractor does more than the naive loop (tracking windows, outline centres i
 background registration, calibration, the sphere geometry), so the ratio to ``naive`` says
 what that costs.
 
+Self-calibration (issue 10's goal: it adds at most 2 s to a 7 s 720p recording): each recording
+is also extracted without its camera (the camera estimated from the video), and the seconds that
+adds over the extraction with the camera given are reported -- for the study's recordings and,
+where ``experiments/mujoco_recordings.py`` has made them, MuJoCo's 1280x720 clips (their camera
+from ``NAME.truth.json``).
+
     python experiments/bench_extract.py               # the study's recordings, about 30 s
     python experiments/bench_extract.py --repeat 5
 """
@@ -18,14 +24,17 @@ what that costs.
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
 import statistics
 import time
 
 import cv2
 
+import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
+from gyrofit.camera import camera_from_dict
 from gyrofit.observations import Observations
 from gyrofit.recording import sidecar_path
 
@@ -76,8 +85,6 @@ def recordings() -> dict[str, pathlib.Path]:
     OUT.mkdir(parents=True, exist_ok=True)
     path = OUT / "bench_extract_top.mp4"
     if not path.exists():
-        import gyrofit
-
         shot = gr.make_shot(
             gyrofit.preset("ccw_top"), view="top", t_end=3.0, recording=gr.RECORDING, seed=1
         )
@@ -107,11 +114,9 @@ def main() -> None:
         nai = statistics.median(naive_fps(path) for _ in range(args.repeat))
         ext = statistics.median(extract_fps(path)[0] for _ in range(args.repeat))
         nos = statistics.median(extract_fps(path, stabilize=False)[0] for _ in range(args.repeat))
-        auto = float("nan")
-        if gv.extract(path, progress=False).view == "top":
-            auto = statistics.median(
-                extract_fps(path, view="top", use_sidecar=False)[0] for _ in range(args.repeat)
-            )
+        auto = statistics.median(
+            extract_fps(path, use_sidecar=False)[0] for _ in range(args.repeat)
+        )  # self-calibrated
         all_fps.append(ext)
         print(
             f"{name:22s} {info.width:4d}x{info.height:<4d} {dec:8.0f} {nai:8.0f} {ext:8.0f} "
@@ -123,6 +128,38 @@ def main() -> None:
         f"\nslowest full extraction: {worst:.0f} frames/s "
         f"({'meets' if worst >= 200 else 'misses'} the 200 frames/s goal)"
     )
+    print("\nself-calibration: seconds it adds to the extraction (camera given), per recording")
+    columns = ("size", "frames", "given s", "self-cal s", "adds s")
+    print(f"{'video':22s} " + " ".join(f"{c:>10s}" for c in columns))
+    clips = dict(videos)
+    for truth in sorted((OUT / "independent").glob("*.truth.json")):
+        video = truth.with_name(truth.name.replace(".truth.json", ".mp4"))
+        if video.exists() and gv.probe_video(video).height >= 720:
+            clips[f"mujoco {video.stem}"] = video
+    for name, path in clips.items():
+        camera = None
+        truth = path.with_name(path.stem + ".truth.json")
+        if truth.exists():
+            doc = json.loads(truth.read_text())
+            camera = camera_from_dict(doc["camera"], doc["width"], doc["height"])
+        given = statistics.median(timed(path, camera=camera) for _ in range(args.repeat))
+        try:
+            auto = statistics.median(timed(path, use_sidecar=False) for _ in range(args.repeat))
+        except gyrofit.InputError as err:
+            print(f"{name:22s} refused: {err}")
+            continue
+        info = gv.probe_video(path)
+        size = f"{info.width}x{info.height}"
+        print(
+            f"{name:22s} {size:>10s} {info.n_frames:10d} {given:10.2f} {auto:10.2f} "
+            f"{auto - given:10.2f}"
+        )
+
+
+def timed(path, **kwargs) -> float:
+    start = time.perf_counter()
+    gv.extract(path, progress=False, **kwargs)
+    return time.perf_counter() - start
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ MIN_BUCKET = 32
 def frame_bucket(n_frames: int) -> int:
     """The padded length of a recording of ``n_frames``: the smallest ``2**k * {1, 1.25, 1.5,
     1.75}`` (at least ``MIN_BUCKET``) that holds it, so at most a quarter is padding and
-    recordings of 150 to 600 frames share 7 compiled programs."""
+    recordings of 150 to 600 frames share 9 compiled programs."""
     n = max(int(n_frames), MIN_BUCKET)
     power = 2 ** (n.bit_length() - 1)  # the largest power of two <= n
     for factor in (1.0, 1.25, 1.5, 1.75, 2.0):
