@@ -45,6 +45,13 @@ def test_fit_csv(tmp_path, params, capsys):
     assert set(doc["fitted"]) == {"beta", "gamma_dot", "delta_dot"} == set(doc["stderr"])
     assert doc["converged"] is True
     assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
+    low, high = doc["interval95"]["delta_dot"]
+    assert low < truth[7] < high
+    # a CSV does not say the shutter: assumed, and carried in the error bars; the frames' times
+    # against the release fitted
+    assert doc["shutter"]["exposure_sd_s"] > 0 and "unknown" in doc["shutter"]["exposure_from"]
+    assert "time_shift" in doc["nuisance"]
+    assert doc["uncertainty"]["stderr_systematic"]["shutter"]["delta_dot"] > 0
     assert (out / "fit.png").stat().st_size > 10_000
     assert "delta_dot" in capsys.readouterr().out
 

@@ -33,6 +33,7 @@ def observe(x0, params, fps=30.0, seed=0, noise_deg=(0.3, 0.2, 1.0), ring=True, 
         gamma,
         valid,
         view="top",
+        exposure_s=0.0,  # simulated instants
         source=f"synthetic seed {seed}",
     )
 
@@ -59,6 +60,13 @@ def test_recovers_initial_conditions(params, case):
         assert abs(result.fitted[name] - truth[index]) < 5 * result.stderr[name] + 1e-9, name
     assert set(result.rmse_deg) == {"alpha", "beta", "gamma"}
     assert result.rmse_deg["alpha"] < 0.5
+    # 95% intervals around the values, at least as wide as the white-noise ones
+    for name in gf.DEFAULT_FIT:
+        low, high = result.interval95[name]
+        assert low < result.fitted[name] < high
+        assert result.stderr[name] >= result.uncertainty["stderr_white"][name] * (1 - 1e-9)
+    assert result.shutter["exposure_sd_s"] == 0.0  # the data say: instants
+    assert result.friction["fitted"] == [] and "shorter" in result.friction["why"]
 
 
 def test_initial_guess_is_close(params):
@@ -106,6 +114,7 @@ def test_wrong_model_is_not_confident(params):
         data.beta,
         data.gamma,
         view="top",
+        exposure_s=0.0,
     )
     result = gf.fit(bad, params, progress=False)
     assert not result.converged
@@ -117,7 +126,9 @@ def test_unfittable_ring_is_not_confident(params):
     # it, and a fit that leaves gamma 100 deg off is not reported as converged.
     data = observe(CASES["slow_ccw"], params)
     scrambled = np.random.default_rng(4).uniform(-np.pi, np.pi, N_FRAMES)
-    bad = observations_from_arrays(data.t, data.alpha, data.beta, scrambled, view="top")
+    bad = observations_from_arrays(
+        data.t, data.alpha, data.beta, scrambled, view="top", exposure_s=0.0
+    )
     result = gf.fit(bad, params, progress=False)
     assert result.rmse_deg["alpha"] < 3.0 and result.rmse_deg["gamma"] > 12.0
     assert not result.converged
@@ -192,14 +203,12 @@ def test_friction_from_a_long_record(params):
         ys[:, i] + rng.normal(0, math.radians(s), ts.size)
         for i, s in ((0, 0.3), (1, 0.2), (2, 1.0))
     ]
-    data = observations_from_arrays(ts, *noisy, view="top")
-    result = gf.fit(
-        data,
-        params,
-        fit_names=gf.DEFAULT_FIT + ("bearing_damping", "pivot_damping"),
-        progress=False,
-    )
+    data = observations_from_arrays(ts, *noisy, view="top", exposure_s=0.0)
+    result = gf.fit(data, params, progress=False)  # friction="auto" sees the drifts
     assert result.converged, result.reason
+    assert result.friction["fitted"] == ["bearing_damping", "pivot_damping"]
+    assert "precession rate drifts" in result.friction["why"]
+    assert all(result.friction["significant"].values())
     assert result.fitted["bearing_damping"] == pytest.approx(2.7e-7, rel=0.05)
     assert result.fitted["pivot_damping"] == pytest.approx(1e-5, rel=0.1)
     assert result.fitted["delta_dot"] == pytest.approx(400.0, rel=0.01)
@@ -279,7 +288,7 @@ def test_recordings_of_nearby_lengths_share_one_program(params):
     keep = slice(0, 84)
     short = observations_from_arrays(
         full.t[keep], full.alpha[keep], full.beta[keep], full.gamma[keep], full.valid[keep],
-        view="top",
+        view="top", exposure_s=0.0,
     )  # fmt: skip
     problem = gf.make_problem(
         short, params, ("beta",), gf.initial_guess(short, params),

@@ -74,8 +74,24 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         "--exposure-ms",
         type=non_negative_float,
         metavar="MS",
-        help="the camera's shutter time: each frame is compared with the motion "
-        "averaged over it (default: a rendered recording's sidecar; else 0, instants)",
+        help="the camera's shutter time: each frame is compared with the motion averaged over "
+        "it (default: a rendered recording's sidecar; else unknown: half the frame interval "
+        "assumed, the range 0..1 interval carried in the error bars)",
+    )
+    parser.add_argument(
+        "--timestamps",
+        choices=("middle", "opening"),
+        default=None,
+        help="where a frame's time lies in its exposure (default: a sidecar's middle; else "
+        "unknown, and the frames' times against the release are fitted)",
+    )
+    parser.add_argument(
+        "--friction",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="fit the bearing's and the ball joint's damping: auto (default) where the "
+        "precession or the frame's spin drifts or the frictionless fit fails its checks, and "
+        "kept only if that fit passes them; on: always; off: never",
     )
     add_params_argument(parser)
 
@@ -189,6 +205,8 @@ def run(args: argparse.Namespace) -> int:
         starts=args.starts,
         solver=SOLVERS[args.method](),
         exposure_s=exposure_s,
+        timestamps=args.timestamps,
+        friction=args.friction,
         residuals=args.residuals,
         progress=True,
     )
@@ -208,7 +226,13 @@ def run(args: argparse.Namespace) -> int:
     if args.animate:
         paths["animation"] = animate(result, out_dir)
     for name in result.names:
-        print(f"{name:>16} = {describe(name, result.fitted[name], result.stderr[name])}")
+        low, high = result.interval95[name]
+        print(
+            f"{name:>16} = {describe(name, result.fitted[name], result.stderr[name])}"
+            f"  (95%: {low:.6g} .. {high:.6g})"
+        )
+    if result.friction.get("fitted"):
+        print(f"friction fitted: {result.friction['why']}")
     rmse = ", ".join(f"{k} {v:.3f}°" for k, v in result.rmse_deg.items())
     if result.residual_kind == "pixels":
         pixels = ", ".join(f"{k} {v:.2f} px" for k, v in result.rmse_px.items())

@@ -12,6 +12,7 @@ A short pipeline of stages, each a function of its own:
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from typing import Any
 
@@ -29,12 +30,12 @@ from .._kernels import Kernel, program_seconds
 from .._params import GyroParams, load_params
 from ..camera import Camera
 from ..observations import ANGLE_NAMES, Observations, angle_difference
-from ._initial import initial_guess
+from ._initial import friction_evidence, initial_guess
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
-from ._quantities import CAMERA_NAMES, assemble, check_quantity, parse_fit_names
+from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, parse_fit_names
 from ._residuals import fitted_camera, predict, residuals
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
-from ._uncertainty import gauss_newton_covariance, identifiability_warnings
+from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 
 # The ODE tolerances inside the fit: what the data need, no more. At 1e-6 Dopri8 moves no fitted
 # value by more than 0.05 standard errors from a 1e-10 solve and computes in 0.63x the time of
@@ -79,6 +80,11 @@ class FitResult:
         camera: the camera as fitted (a pixel-space fit), else None.
         timings: where the seconds went: ``tracing``, ``lowering``, ``compiling``,
             ``cache_loading`` (making the programs) and ``computing`` (the rest), s.
+        interval95: each fitted quantity's 95% interval ``(low, high)``.
+        uncertainty: how the standard errors were made (:func:`uncertainty_summary`).
+        shutter: what was known of the shutter and the frames' timestamps, and what was
+            assumed (:class:`Shutter`).
+        friction: which friction model was fitted and why (see :func:`fit`).
     """
 
     names: tuple[str, ...]
@@ -107,6 +113,10 @@ class FitResult:
     rmse_px: dict[str, float] = dataclasses.field(default_factory=dict)
     camera: Camera | None = None
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
+    interval95: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    uncertainty: dict[str, Any] = dataclasses.field(default_factory=dict)
+    shutter: dict[str, Any] = dataclasses.field(default_factory=dict)
+    friction: dict[str, Any] = dataclasses.field(default_factory=dict)
 
     def summary(self) -> dict[str, Any]:
         """The JSON document ``fit.json`` holds."""
@@ -114,6 +124,10 @@ class FitResult:
         return {
             "fitted": self.fitted,
             "stderr": self.stderr,
+            "interval95": {n: list(v) for n, v in self.interval95.items()},
+            "uncertainty": self.uncertainty,
+            "shutter": self.shutter,
+            "friction": self.friction,
             "correlation": {
                 "names": list(self.names),
                 "matrix": np.round(self.correlation, 6).tolist(),
@@ -178,6 +192,7 @@ def validate_request(
     refine_start: bool,
     kind: str = "angles",
     fit_camera: bool | None = None,
+    fit_time_shift: bool = False,
 ) -> FitRequest:
     """Check what is asked against the data (stage 1).
 
@@ -206,6 +221,8 @@ def validate_request(
             nuisance += CAMERA_NAMES
     elif fit_camera:
         raise InputError("the camera can only be fitted in pixel space (residuals='pixels')")
+    if fit_time_shift and "t_offset" not in requested and "t_offset" not in fixed:
+        nuisance += (TIME_SHIFT,)
     sigma = {**DEFAULT_SIGMA_DEG, **(sigma_deg or {})}
     for name, value in sigma.items():
         if name not in ANGLE_NAMES or not value > 0:
@@ -234,7 +251,9 @@ def start_points(n_starts: int, k: int, spread: float = 1.5) -> np.ndarray:
     """``n_starts`` scaled starts: the data-driven one (zeros) and a Halton spread around it."""
     if n_starts < 1:
         raise InputError(f"--starts must be >= 1, got {n_starts}")
-    primes = [2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37][:k]
+    primes = [p for p in range(2, 200) if all(p % q for q in range(2, p))][:k]  # Halton bases
+    if len(primes) < k:
+        raise InputError(f"too many unknowns for the start design: {k}")
     points = [np.zeros(k)]
     for i in range(1, n_starts):
         u = []
@@ -287,7 +306,10 @@ def choose_starts(screened: np.ndarray, refine: int) -> np.ndarray:
 
 
 class Refined(eqx.Module):
-    """Each refined start's answer, result, cost, Jacobian, residuals and predicted angles."""
+    """Each refined start's answer, result, cost, Jacobian, residuals and predicted angles, and
+    the residuals' derivatives with respect to what is held at assumed values
+    (``systematic``, :data:`SYSTEMATIC_NAMES`: the shutter time and a shift of the frames'
+    times, per second; in a pixel fit also the markers' positions on the toy, per metre)."""
 
     theta: jax.Array
     iterations: jax.Array
@@ -297,6 +319,7 @@ class Refined(eqx.Module):
     jacobian: jax.Array
     residuals: jax.Array
     predicted: jax.Array
+    systematic: jax.Array
 
 
 def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
@@ -305,17 +328,32 @@ def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
 
     def one(theta0):
         outcome = solver.minimise(lambda th: residuals(th, problem, solver.adjoint), theta0)
-        f = lambda th: residuals(th, problem, diffrax.ForwardMode())  # noqa: E731
-        jacobian, r = jax.jacfwd(lambda th: (f(th),) * 2, has_aux=True)(outcome.theta)
+        k = theta0.shape[0]
+
+        def f(z):  # the unknowns, then SYSTEMATIC_NAMES' changes
+            moved = eqx.tree_at(
+                lambda p: (p.exposure_s, p.time_shift),
+                problem,
+                (problem.exposure_s + z[k], problem.time_shift + z[k + 1]),
+            )
+            if problem.kind == "pixels":
+                body = moved.pixels.body + z[k + 2 :].reshape(moved.pixels.body.shape)
+                moved = eqx.tree_at(lambda p: p.pixels.body, moved, body)
+            return residuals(z[:k], moved, diffrax.ForwardMode())
+
+        extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
+        z = jnp.concatenate([outcome.theta, jnp.zeros(extra, outcome.theta.dtype)])
+        derivatives, r = jax.jacfwd(lambda z: (f(z),) * 2, has_aux=True)(z)
         return Refined(
             theta=outcome.theta,
             iterations=outcome.iterations,
             succeeded=outcome.succeeded,
             out_of_budget=outcome.out_of_budget,
             cost=0.5 * r @ r,
-            jacobian=jacobian,
+            jacobian=derivatives[:, :k],
             residuals=r,
             predicted=predict(outcome.theta, problem),
+            systematic=derivatives[:, k:],
         )
 
     return tuple(jax.tree.leaves(jax.vmap(one)(thetas)))
@@ -413,69 +451,141 @@ def verdict(succeeded: bool, out_of_budget: bool, cost: float, checks: dict):
     return True, reason
 
 
-def fit(
-    observations: Observations,
-    params: GyroParams | None = None,
-    *,
-    fit_names=DEFAULT_FIT,
-    fixed: dict[str, float] | None = None,
-    starts: int = 8,
-    refine: int = 2,
-    solver=None,
-    sigma_deg: dict[str, float] | None = None,
-    max_rmse_deg: float = 3.0,
-    refine_start: bool = True,
-    exposure_s: float | None = None,
-    rtol: float = FIT_RTOL,
-    atol: float = FIT_RTOL,
-    ode_solver=None,
-    residuals: str | None = None,
-    fit_camera: bool | None = None,
-    sigma_px: dict[str, float] | None = None,
-    progress: bool = True,
-) -> FitResult:
-    """Fit initial conditions to a recording's angles or its markers' pixels.
+@dataclasses.dataclass(frozen=True)
+class Shutter:
+    """The shutter time and where a frame's timestamp lies in its exposure: known, or assumed
+    with a spread that the error bars carry.
 
-    By default beta0, gamma_dot0 and delta_dot0 are fitted (the study's tuned quantities); alpha0
-    comes from the first valid observations, gamma0 from the first ring observations (0 if none),
-    and alpha_dot0 = beta_dot0 = 0 (the study's constraints: released without precession or
-    wobble). With ``refine_start`` (default) alpha0 and gamma0 are refined with the fit as
-    nuisance unknowns, reported under ``nuisance``. Any state entry, ``t_offset`` (release
-    before the first frame), ``L``, ``bearing_damping`` and ``pivot_damping`` can be fitted too.
-
-    Arguments:
-        observations: the measured angles (:func:`gyrofit.vision.extract`,
-            :func:`gyrofit.observations.read_observations`).
-        params: the gyroscope; default :func:`gyrofit.load_params` ().
-        fit_names: the quantities to fit (names as in the CSVs).
-        fixed: values for unfitted quantities that override the defaults above.
-        starts: number of starts; their costs are screened together under ``jax.vmap`` and the
-            best ``refine`` of them are optimised together under ``jax.vmap``.
-        refine: how many screened starts to optimise.
-        solver: :class:`LevenbergMarquardt` (default), :class:`OptimistixLevenbergMarquardt` or
-            :class:`LBFGS`.
-        sigma_deg: expected measurement noise per angle (weights), degrees.
-        max_rmse_deg: a fit whose alpha residual RMS exceeds this is reported as not converged;
-            so is one whose beta or gamma RMS exceeds it scaled by ``sigma_deg[name] /
-            sigma_deg["alpha"]`` (with the defaults 1.8 deg and 12 deg).
-        refine_start: also fit alpha0 (and gamma0, if the ring is observed) as nuisance unknowns
-            unless they are fitted or fixed already.
-        exposure_s: the camera's shutter time, s (default ``observations.exposure_s``, which a
-            rendered recording's sidecar gives, else 0): each frame is compared with the
-            simulation averaged over it. 0 compares instants.
-        rtol, atol: ODE tolerances inside the fit.
-        ode_solver: the diffrax solver inside the fit (default ``diffrax.Dopri8()``).
-        residuals: ``pixels`` (compare the markers' projected positions with their pixels;
-            needs the observations' camera) or ``angles``; default pixels where the observations
-            carry the camera (as :func:`gyrofit.vision.extract` gives them), else angles.
-        fit_camera: fit the camera's unknowns with the motion (pixels only); default where the
-            camera was estimated from the video itself.
-        sigma_px: the markers' expected pixel noise, ``{"tip": .., "ring": ..}`` (weights).
-        progress: show a progress bar.
-
-    Returns:
-        A :class:`FitResult`; check ``converged`` and ``warnings``.
+    Attributes:
+        exposure_s: the shutter time the model averages each frame over, s.
+        exposure_sd_s: its standard deviation (0: known).
+        time_shift_s: added to every frame's time (a timestamp at the opening of an exposure
+            marks a moment half the exposure before its middle).
+        time_shift_sd_s: its standard deviation (0: known).
+        exposure_from, timestamps_from: where each came from, in words (for fit.json).
     """
+
+    exposure_s: float
+    exposure_sd_s: float
+    time_shift_s: float
+    time_shift_sd_s: float
+    exposure_from: str
+    timestamps_from: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+TIMESTAMPS = ("middle", "opening")
+# What the error bars carry beside the noise, in the order of Refined.systematic's columns.
+# The tip's along the axis; the ring marker's every way (a shift across the axis moves the tip's
+# seen centre with the frame's spin, which MuJoCo's renders did not show).
+MARKER_AXES = ("markers/tip_z", "markers/ring_x", "markers/ring_y", "markers/ring_z")
+SYSTEMATIC_NAMES = {"angles": ("shutter", "timestamps"), "pixels": ("shutter", "timestamps")}
+SYSTEMATIC_NAMES["pixels"] += tuple(f"markers/{m}_{axis}" for m in PIXEL_MARKERS for axis in "xyz")
+# A sticker's seen centre is not its centre: shading, blur through a camera's tone curve and the
+# ring's edge shift it. On MuJoCo's renders (experiments/coverage.py) the tip's seen track lay
+# 0.04-0.15 px outside its true one and the ring marker's 0.06-0.26 px, the same over a whole
+# record, so no noise model sees it: each marker's body position is uncertain by this much
+# (in pixels at its depth), in each direction.
+MARKER_BIAS_PX = {"tip": 0.15, "ring": 0.3}
+FRICTION_MODES = ("auto", "on", "off")
+FRICTION_NAMES = ("bearing_damping", "pivot_damping")
+
+
+def shutter_of(observations: Observations, exposure_s, timestamps) -> Shutter:
+    """What the fit assumes of the shutter (stage 1b).
+
+    The recording's own exposure (a sidecar's) is known, and its timestamps mark the middle of
+    each exposure (as :class:`~gyrofit.observations.Observations` defines). A shutter time given
+    by the caller is known, but a real camera does not say where its timestamp lies: the
+    middle is assumed and half the exposure's shift goes into the error bars. With neither, the
+    exposure is taken as half the frame interval (the middle of what a camera can do) and its
+    spread over 0 .. 1 frame interval, uniform, goes into the error bars.
+    """
+    if timestamps is not None and timestamps not in TIMESTAMPS:
+        raise InputError(f"timestamps must be one of {', '.join(TIMESTAMPS)}, got {timestamps!r}")
+    t = observations.t
+    interval = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    if exposure_s is not None:
+        exposure, exposure_sd, source = float(exposure_s), 0.0, "given"
+    elif observations.exposure_s is not None:
+        exposure, exposure_sd = float(observations.exposure_s), 0.0
+        source = "the recording's"
+        timestamps = "middle" if timestamps is None else timestamps
+    else:
+        exposure, exposure_sd = 0.5 * interval, interval / math.sqrt(12.0)
+        source = "unknown: half the frame interval assumed, 0 .. 1 interval in the error bars"
+    if timestamps == "middle":
+        shift, shift_sd, when = 0.0, 0.0, "the middle of each exposure"
+    elif timestamps == "opening":
+        shift, shift_sd, when = 0.5 * exposure, 0.0, "the opening of each exposure"
+    else:
+        # the middle assumed; the opening (half the longest exposure later) is as likely
+        longest = exposure if exposure_sd == 0 else interval
+        shift, shift_sd = 0.0, 0.5 * longest / math.sqrt(3.0)
+        when = "unknown: the middle of each exposure assumed, the opening in the error bars"
+    return Shutter(exposure, exposure_sd, shift, shift_sd, source, when)
+
+
+def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict[str, float]:
+    """The standard deviation of each of ``SYSTEMATIC_NAMES[kind]``: the shutter's and the
+    timestamps' (:class:`Shutter`), and each marker's body position, ``MARKER_BIAS_PX`` at the
+    scale of its depth in the camera."""
+    spreads = {"shutter": shutter.exposure_sd_s, "timestamps": shutter.time_shift_sd_s}
+    if kind == "pixels":
+        camera = problem.pixels.camera
+        focal = float(np.asarray(camera.K)[0, 0])
+        for i, marker in enumerate(PIXEL_MARKERS):
+            upright = np.asarray(camera.R) @ np.asarray(problem.pixels.body)[i]
+            depth = float(upright[2] + np.asarray(camera.t)[2])
+            for axis in "xyz":
+                spreads[f"markers/{marker}_{axis}"] = MARKER_BIAS_PX[marker] * depth / focal
+        # every axis has a derivative column; those not in MARKER_AXES are held known
+        spreads = {n: (v if not n.startswith("markers/") or n in MARKER_AXES else 0.0)
+                   for n, v in spreads.items()}  # fmt: skip
+    return spreads
+
+
+def uncertainty_summary(uncertainty: Uncertainty, names, index) -> dict[str, Any]:
+    """How the standard errors were made, for fit.json."""
+    return {
+        "method": "sandwich over frames: Newey-West (Bartlett) long-run covariance of the "
+        "per-frame scores, plus systematic terms (the shutter, the timestamps, the markers' "
+        "seen centres)",
+        "bandwidth_frames": uncertainty.bandwidth_frames,
+        "dof": uncertainty.dof,
+        "stderr_white": {n: float(uncertainty.stderr_white[index[n]]) for n in names},
+        "stderr_noise": {n: float(uncertainty.stderr_noise[index[n]]) for n in names},
+        "stderr_systematic": {
+            part: {n: float(shift[index[n]]) for n in names}
+            for part, shift in uncertainty.stderr_systematic.items()
+        },
+    }
+
+
+# fit()'s settings that fit_model() takes as they are (fit() keeps the friction choice)
+FIT_OPTIONS = (
+    "starts", "refine", "solver", "sigma_deg", "max_rmse_deg", "refine_start", "exposure_s",
+    "rtol", "atol", "ode_solver", "residuals", "fit_camera", "sigma_px", "timestamps", "progress",
+)  # fmt: skip
+
+
+def fit_model(
+    observations: Observations,
+    params: GyroParams | None,
+    fit_names,
+    fixed: dict[str, float] | None,
+    options: dict[str, Any],
+) -> FitResult:
+    """One model fitted: :func:`fit` without the choice of a friction model (``options``: the
+    rest of its arguments, by the names in ``FIT_OPTIONS``)."""
+    starts, refine, solver, sigma_deg, max_rmse_deg, refine_start, exposure_s = (
+        options[n] for n in FIT_OPTIONS[:7]
+    )
+    rtol, atol, ode_solver, residuals, fit_camera, sigma_px, timestamps, progress = (
+        options[n] for n in FIT_OPTIONS[7:]
+    )
     t_start, programs_before = time.perf_counter(), program_seconds()
     params = load_params() if params is None else params
     solver = LevenbergMarquardt() if solver is None else solver
@@ -485,16 +595,32 @@ def fit(
             f"LBFGS(), got {solver!r}"
         )
     kind = residual_kind(observations, residuals)
+    shutter = shutter_of(observations, exposure_s, timestamps)
     request = validate_request(
-        observations, fit_names, fixed, sigma_deg, refine_start, kind, fit_camera
+        observations,
+        fit_names,
+        fixed,
+        sigma_deg,
+        refine_start,
+        kind,
+        fit_camera,
+        fit_time_shift=shutter.time_shift_sd_s > 0,
     )
+    if TIME_SHIFT in request.nuisance:  # estimated, its spread no longer a systematic term
+        shutter = dataclasses.replace(
+            shutter,
+            time_shift_sd_s=0.0,
+            timestamps_from="unknown: the frames' times against the release fitted "
+            "(nuisance time_shift)",
+        )
     if exposure_s is not None:
         observations = observations.replace(exposure_s=float(exposure_s))  # checked there
-    exposure = observations.exposure_s or 0.0
+    exposure = shutter.exposure_s
     bar = tqdm(total=3, desc="fit", unit="stage", disable=not progress, leave=False)
 
     guess = initial_guess(observations, params, request.fixed)
     guess.update({n: 0.0 for n in CAMERA_NAMES})  # the camera's unknowns move from its start
+    guess[TIME_SHIFT] = 0.0
     names = request.names
     problem = make_problem(
         observations,
@@ -509,15 +635,33 @@ def fit(
         kind,
         sigma_px,
         ode_solver,
+        exposure_uncertain=shutter.exposure_sd_s > 0,
     )
+    if shutter.time_shift_s:
+        problem = eqx.tree_at(lambda p: p.time_shift, problem, jnp.asarray(shutter.time_shift_s))
     windows = continuation_windows(float(observations.t[-1] - observations.t[0]))
     # The host side stays in NumPy: each eager JAX operation would compile a program of its own.
-    candidates = start_points(starts, len(names))
-    screened = np.asarray(screen_costs(jnp.asarray(candidates), problem.windowed(windows[0])))
+    first = problem
+    if TIME_SHIFT in names:
+        # Solved first with the frames' times held, then freed from there: freed from the
+        # start, a side view's shift wanders while the motion is still far off (to a minimum
+        # 10x worse in cost, the first frames before the release).
+        held = names[:-1]  # validate_request puts it last
+        first = dataclasses.replace(
+            problem,
+            names=held,
+            start=jnp.asarray(np.asarray(problem.start)[:-1]),
+            scale=jnp.asarray(np.asarray(problem.scale)[:-1]),
+        )
+    candidates = start_points(starts, len(first.names))
+    screened = np.asarray(screen_costs(jnp.asarray(candidates), first.windowed(windows[0])))
     order = choose_starts(screened, min(refine, starts))
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)
-    refined = refine_over_windows(candidates[order], problem, windows, solver)
+    refined = refine_over_windows(candidates[order], first, windows, solver)
+    if first is not problem:
+        thetas = np.concatenate([np.asarray(refined.theta), np.zeros((len(order), 1))], axis=1)
+        refined = refine_over_windows(thetas, problem, windows[-1:], solver)
     refined = jax.tree.map(np.asarray, refined)
     bar.update(1)
 
@@ -528,9 +672,16 @@ def fit(
     host = jax.tree.map(lambda leaf: np.asarray(leaf) if eqx.is_array(leaf) else leaf, problem)
     values = host.values(theta)
     jacobian = refined.jacobian[best]
-    _, stderr, corr, _ = gauss_newton_covariance(
-        jacobian, refined.residuals[best], problem.n_measured, host.scale
+    uncertainty = fit_uncertainty(
+        jacobian,
+        refined.residuals[best],
+        host.residual_frames(),
+        problem.n_measured,
+        host.scale,
+        systematic=refined.systematic[best],
+        systematic_sd=systematic_spreads(shutter, host, kind),
     )
+    stderr, corr = uncertainty.stderr, uncertainty.correlation
     n = observations.n_frames  # the problem's frames are padded beyond this (masked)
     predicted = dict(zip(ANGLE_NAMES, refined.predicted[best][:, :n]))
     rmse = residual_rms_deg(observations, predicted)
@@ -558,6 +709,7 @@ def fit(
 
     index = {n: i for i, n in enumerate(names)}
     keep = [index[n] for n in request.requested]
+    half = uncertainty.half_width(0.95)
     iterations = np.asarray(refined.iterations)
     refined_at = {int(i): j for j, i in enumerate(order)}
     return FitResult(
@@ -606,6 +758,175 @@ def fit(
         residual_kind=kind,
         rmse_px=rmse_px,
         camera=camera,
+        interval95={
+            n: (float(values[index[n]] - half[index[n]]), float(values[index[n]] + half[index[n]]))
+            for n in request.requested
+        },
+        uncertainty=uncertainty_summary(uncertainty, request.requested, index),
+        shutter=shutter.as_dict(),
+    )
+
+
+def fit(
+    observations: Observations,
+    params: GyroParams | None = None,
+    *,
+    fit_names=DEFAULT_FIT,
+    fixed: dict[str, float] | None = None,
+    friction: str = "auto",
+    starts: int = 8,
+    refine: int = 2,
+    solver=None,
+    sigma_deg: dict[str, float] | None = None,
+    max_rmse_deg: float = 3.0,
+    refine_start: bool = True,
+    exposure_s: float | None = None,
+    rtol: float = FIT_RTOL,
+    atol: float = FIT_RTOL,
+    ode_solver=None,
+    residuals: str | None = None,
+    fit_camera: bool | None = None,
+    sigma_px: dict[str, float] | None = None,
+    timestamps: str | None = None,
+    progress: bool = True,
+) -> FitResult:
+    """Fit initial conditions to a recording's angles or its markers' pixels.
+
+    By default beta0, gamma_dot0 and delta_dot0 are fitted (the study's tuned quantities); alpha0
+    comes from the first valid observations, gamma0 from the first ring observations (0 if none),
+    and alpha_dot0 = beta_dot0 = 0 (the study's constraints: released without precession or
+    wobble). With ``refine_start`` (default) alpha0 and gamma0 are refined with the fit as
+    nuisance unknowns, reported under ``nuisance``. Any state entry, ``t_offset`` (release
+    before the first frame), ``L``, ``bearing_damping`` and ``pivot_damping`` can be fitted too.
+
+    Arguments:
+        observations: the measured angles (:func:`gyrofit.vision.extract`,
+            :func:`gyrofit.observations.read_observations`).
+        params: the gyroscope; default :func:`gyrofit.load_params` ().
+        fit_names: the quantities to fit (names as in the CSVs).
+        fixed: values for unfitted quantities that override the defaults above.
+        friction: ``auto`` (default): where the recording shows friction (the precession rate
+            or the frame's spin drifting, :func:`~gyrofit.fit._initial.friction_evidence`) or
+            the frictionless fit fails its checks, the bearing's and the ball joint's damping
+            are fitted too, and kept if that fit passes the same checks; ``on``: always fitted;
+            ``off``: never. Naming a damping in ``fit_names`` or ``fixed`` decides it.
+        starts: number of starts; their costs are screened together under ``jax.vmap`` and the
+            best ``refine`` of them are optimised together under ``jax.vmap``.
+        refine: how many screened starts to optimise.
+        solver: :class:`LevenbergMarquardt` (default), :class:`OptimistixLevenbergMarquardt` or
+            :class:`LBFGS`.
+        sigma_deg: expected measurement noise per angle (weights), degrees.
+        max_rmse_deg: a fit whose alpha residual RMS exceeds this is reported as not converged;
+            so is one whose beta or gamma RMS exceeds it scaled by ``sigma_deg[name] /
+            sigma_deg["alpha"]`` (with the defaults 1.8 deg and 12 deg).
+        refine_start: also fit alpha0 (and gamma0, if the ring is observed) as nuisance unknowns
+            unless they are fitted or fixed already.
+        exposure_s: the camera's shutter time, s (default ``observations.exposure_s``, which a
+            rendered recording's sidecar gives): each frame is compared with the simulation
+            averaged over it; 0 compares instants. Unknown (neither), half the frame interval
+            is assumed and the error bars carry the range 0 .. 1 interval (:func:`shutter_of`).
+        rtol, atol: ODE tolerances inside the fit.
+        ode_solver: the diffrax solver inside the fit (default ``diffrax.Dopri8()``).
+        residuals: ``pixels`` (compare the markers' projected positions with their pixels;
+            needs the observations' camera) or ``angles``; default pixels where the observations
+            carry the camera (as :func:`gyrofit.vision.extract` gives them), else angles.
+        fit_camera: fit the camera's unknowns with the motion (pixels only); default where the
+            camera was estimated from the video itself.
+        sigma_px: the markers' expected pixel noise, ``{"tip": .., "ring": ..}`` (weights).
+        timestamps: where a frame's time lies in its exposure, ``middle`` or ``opening``;
+            default ``middle`` for the recording's own exposure, else unknown (the middle
+            assumed, the opening in the error bars).
+        progress: show a progress bar.
+
+    Returns:
+        A :class:`FitResult`; check ``converged`` and ``warnings``; ``friction`` says which
+        friction model was fitted and why.
+    """
+    t_start, programs_before = time.perf_counter(), program_seconds()
+    requested = parse_fit_names(fit_names)
+    if friction not in FRICTION_MODES:
+        raise InputError(f"friction must be one of {', '.join(FRICTION_MODES)}, got {friction!r}")
+    options = {
+        "starts": starts, "refine": refine, "solver": solver, "sigma_deg": sigma_deg,
+        "max_rmse_deg": max_rmse_deg, "refine_start": refine_start, "exposure_s": exposure_s,
+        "rtol": rtol, "atol": atol, "ode_solver": ode_solver, "residuals": residuals,
+        "fit_camera": fit_camera, "sigma_px": sigma_px, "timestamps": timestamps,
+        "progress": progress,
+    }  # fmt: skip
+    assert tuple(options) == FIT_OPTIONS
+    named = [n for n in FRICTION_NAMES if n in requested or n in (fixed or {})]
+    damped_names = requested + tuple(n for n in FRICTION_NAMES if n not in requested)
+    if named or friction == "off":
+        result = fit_model(observations, params, requested, fixed, options)
+        why = f"named: {', '.join(named)}" if named else "friction='off'"
+        return _with_friction(result, {"mode": friction, "why": why}, t_start, programs_before)
+    if friction == "on":
+        result = fit_model(observations, params, damped_names, fixed, options)
+        report = {"mode": "on", "why": "friction='on'"}
+        return _with_friction(result, report, t_start, programs_before)
+    evidence = friction_evidence(observations)
+    plain = fit_model(observations, params, requested, fixed, options)
+    report = {"mode": "auto", "evidence": evidence}
+    if evidence["precession_drift"] is None:  # too short to tell friction from the start
+        report["why"] = evidence["why"]
+        return _with_friction(plain, report, t_start, programs_before)
+    if plain.converged and not evidence["shows_friction"]:
+        report["why"] = f"no sign of friction ({evidence['why']}); the frictionless fit holds"
+        return _with_friction(plain, report, t_start, programs_before)
+    report["why"] = (
+        evidence["why"]
+        if evidence["shows_friction"]
+        else f"the frictionless fit failed its checks ({plain.reason})"
+    )
+    report["frictionless_fit"] = {
+        "converged": plain.converged,
+        "reason": plain.reason,
+        "loss": plain.loss,
+    }
+    damped = fit_model(observations, params, damped_names, fixed, options)
+    # Model selection stays honest: the friction model is kept only if it passes the same
+    # checks, and a frictionless fit that passed is not replaced by one that did not, nor by
+    # one whose dampings are both indistinguishable from 0.
+    significant = [n for n in FRICTION_NAMES if _excludes_zero(damped.interval95[n])]
+    if damped.converged and plain.converged and not significant:
+        report["friction_fit"] = {
+            "converged": True,
+            "why_not_kept": "neither damping's 95% interval excludes 0",
+            "interval95": {n: list(damped.interval95[n]) for n in FRICTION_NAMES},
+        }
+        return _with_friction(plain, report, t_start, programs_before)
+    if damped.converged or (not plain.converged and damped.loss < plain.loss):
+        return _with_friction(damped, report, t_start, programs_before)
+    plain = dataclasses.replace(
+        plain,
+        warnings=plain.warnings
+        + [
+            f"friction suspected ({report['why']}) but the fit with friction did not pass: "
+            f"{damped.reason}"
+        ],
+    )
+    report["friction_fit"] = {"converged": damped.converged, "reason": damped.reason}
+    return _with_friction(plain, report, t_start, programs_before)
+
+
+def _excludes_zero(interval) -> bool:
+    low, high = interval
+    return bool(low > 0 or high < 0)
+
+
+def _with_friction(result: FitResult, report: dict, t_start, programs_before) -> FitResult:
+    """``result`` with the friction model's report (what was fitted, how significant) and the
+    seconds of every fit it took."""
+    fitted = [n for n in FRICTION_NAMES if n in result.fitted]
+    report = {**report, "fitted": fitted}
+    for name in fitted:
+        report.setdefault("significant", {})[name] = _excludes_zero(result.interval95[name])
+    total = time.perf_counter() - t_start
+    return dataclasses.replace(
+        result,
+        friction=report,
+        seconds=total,
+        timings=stage_timings(total, programs_before),
     )
 
 

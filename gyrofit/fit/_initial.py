@@ -142,3 +142,51 @@ def _friction_guess(data, params, precession, H_axial, omega_z, delta_dot):
         spin_dot = 2 * g2
     bearing = max(0.0, float((pivot * omega_z + float(params.I_frame[2]) * spin_dot) / delta_dot))
     return bearing, pivot
+
+
+# Drifts that a frictionless toy does not show: its mean precession rate and frame spin are
+# steady (the held-out frictionless recordings drift by at most 0.2% and 0.17 rad/s over 7 s;
+# the study's friction changes the precession by 10% and more in 10 s).
+PRECESSION_DRIFT = 0.02  # relative change of the precession rate over the record
+SPIN_DRIFT = 0.5  # rad/s: change of the frame's spin over the record
+MIN_DRIFT_SPAN_S = 3.0
+DRIFT_SIGNIFICANCE = 3.0  # a drift counts only beyond this many (white) standard errors
+
+
+def friction_evidence(data: Observations) -> dict:
+    """How much the precession rate and the frame's spin drift over the record (a parabola
+    through alpha(t) and gamma(t)), and whether that shows friction.
+
+    Returns:
+        ``{"precession_drift": relative, "precession_drift_stderr": .., "spin_drift_radps":
+        .., "shows_friction": bool, "why": text}``; drifts are None where the record is too
+        short or the ring not seen.
+    """
+    t = data.t - data.t[0]
+    ma, mg = data.valid_alpha, data.valid_gamma
+    out = {"precession_drift": None, "spin_drift_radps": None, "shows_friction": False}
+    if ma.sum() < 10 or t[ma][-1] - t[ma][0] < MIN_DRIFT_SPAN_S:
+        out["why"] = f"the record is shorter than {MIN_DRIFT_SPAN_S:g} s: no drift to measure"
+        return out
+    span = float(t[ma][-1] - t[ma][0])
+    (c2, c1, _), cov = np.polyfit(t[ma], data.alpha[ma], 2, cov=True)
+    out["precession_drift"] = float(2 * c2 * span / c1) if c1 else 0.0
+    # a side view's alpha errors (degrees, correlated) can bend the parabola on their own
+    noise = float(2 * np.sqrt(max(cov[0, 0], 0.0)) * span / abs(c1)) if c1 else np.inf
+    out["precession_drift_stderr"] = noise
+    if mg.sum() >= 10:
+        g2, _, _ = np.polyfit(t[mg], data.gamma[mg], 2)
+        out["spin_drift_radps"] = float(2 * g2 * (t[mg][-1] - t[mg][0]))
+    reasons = []
+    if abs(out["precession_drift"]) > max(PRECESSION_DRIFT, DRIFT_SIGNIFICANCE * noise):
+        reasons.append(
+            f"the precession rate drifts by {100 * out['precession_drift']:+.1f}% over {span:.1f} s"
+        )
+    if out["spin_drift_radps"] is not None and abs(out["spin_drift_radps"]) > SPIN_DRIFT:
+        reasons.append(f"the frame's spin drifts by {out['spin_drift_radps']:+.2f} rad/s")
+    out["shows_friction"] = bool(reasons)
+    out["why"] = "; ".join(reasons) or (
+        f"steady: precession drift {100 * out['precession_drift']:+.2f}% ± {100 * noise:.2f}% "
+        f"(limit {100 * PRECESSION_DRIFT:g}% and {DRIFT_SIGNIFICANCE:g} standard errors)"
+    )
+    return out

@@ -87,7 +87,12 @@ class FitProblem(eqx.Module):
         params: the gyroscope the unknowns are put into.
         t_offset: the release time before the first frame, s (>= 0).
         t_rel: frame times since the first frame, s.
-        exposure_offsets: instants across each frame's exposure, s (one zero: instants).
+        exposure_s: the shutter time each frame is averaged over, s.
+        exposure_fractions: instants across each frame's exposure, as fractions of it centred on
+            the frame's time (one zero: instants, whatever ``exposure_s``).
+        time_shift: added to every frame's time, s (0: a timestamp marks the middle of its
+            exposure); the error bars' derivatives are taken with respect to it and
+            ``exposure_s``.
         observed: ``(3, n)`` observed alpha, beta, gamma (0 where not measured).
         mask: ``(3, n)`` where each angle was measured (and lies inside the window).
         sigma: ``(3,)`` the angles' expected noise, rad (residual weights).
@@ -105,7 +110,9 @@ class FitProblem(eqx.Module):
     params: GyroParams
     t_offset: Float[Array, ""]
     t_rel: Float[Array, " n"]
-    exposure_offsets: Float[Array, " s"]
+    exposure_s: Float[Array, ""]
+    exposure_fractions: Float[Array, " s"]
+    time_shift: Float[Array, ""]
     observed: Float[Array, "3 n"]
     mask: Bool[Array, "3 n"]
     sigma: Float[Array, "3"]
@@ -115,6 +122,11 @@ class FitProblem(eqx.Module):
     ode_solver: diffrax.AbstractSolver = eqx.field(static=True, default=diffrax.Dopri8())
     pixels: PixelData | None = None
     kind: str = eqx.field(static=True, default="angles")
+
+    @property
+    def exposure_offsets(self):
+        """The instants across each frame's exposure, s, relative to its (shifted) time."""
+        return self.exposure_s * self.exposure_fractions
 
     @property
     def n_unknowns(self) -> int:
@@ -139,6 +151,15 @@ class FitProblem(eqx.Module):
             out = eqx.tree_at(lambda p: p.pixels.mask, out, pixel_mask)
         return out
 
+    def residual_frames(self) -> np.ndarray:
+        """The frame each entry of the residual vector belongs to (see
+        :func:`~gyrofit.fit._residuals.residuals`: pixels ``(marker, frame, u|v)``, angles
+        ``(angle, frame)``), on the host."""
+        n = int(np.asarray(self.t_rel).shape[0])
+        if self.kind == "pixels":
+            return np.tile(np.repeat(np.arange(n), 2), len(PIXEL_MARKERS))
+        return np.tile(np.arange(n), len(ANGLE_NAMES))
+
     @property
     def n_measured(self) -> int:
         """The number of residuals that are measurements."""
@@ -160,6 +181,7 @@ def make_problem(
     kind: str = "angles",
     sigma_px: dict[str, float] | None = None,
     ode_solver: diffrax.AbstractSolver | None = None,
+    exposure_uncertain: bool = False,
 ) -> FitProblem:
     """A :class:`FitProblem` from observations and a start.
 
@@ -174,12 +196,14 @@ def make_problem(
         kind: ``angles`` or ``pixels`` (needs the observations' camera).
         sigma_px: the markers' expected pixel noise (default ``DEFAULT_SIGMA_PX``).
         ode_solver: the diffrax solver inside the fit (default ``diffrax.Dopri8()``).
+        exposure_uncertain: average over instants across the exposure even where
+            ``exposure_s`` is 0, so that the residuals' derivative with respect to it exists.
     """
     t = np.asarray(observations.t, float)
     n_padded = frame_bucket(len(t))
     # Where the shutter stays open a while, each frame is the mean over EXPOSURE_SAMPLES instants
     # across it (motion blur damps the fast nutation the fit reads alpha_dot0 from).
-    if exposure_s > 0:
+    if exposure_s > 0 or exposure_uncertain:
         fractions = (np.arange(EXPOSURE_SAMPLES) + 0.5) / EXPOSURE_SAMPLES - 0.5
     else:
         fractions = np.zeros(1)
@@ -196,7 +220,9 @@ def make_problem(
         t_offset=jnp.asarray(guess["t_offset"], dtype=jnp.float64),
         # padding frames repeat the last time (no longer a simulation) and are masked out
         t_rel=jnp.asarray(_pad(t - t[0], n_padded, t[-1] - t[0])),
-        exposure_offsets=jnp.asarray(exposure_s * fractions),
+        exposure_s=jnp.asarray(exposure_s, dtype=jnp.float64),
+        exposure_fractions=jnp.asarray(fractions),
+        time_shift=jnp.zeros((), jnp.float64),
         observed=jnp.asarray(_pad(observed, n_padded, 0.0)),
         mask=jnp.asarray(_pad(masks, n_padded, False)),
         sigma=jnp.asarray([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),

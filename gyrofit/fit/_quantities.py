@@ -24,6 +24,9 @@ CAMERA_NAMES = (
     "camera_y",
     "camera_z",
 )
+# Where the frames lie in time against the release, fitted where the recording does not say
+# where a timestamp lies in its exposure: the release's nutation pins it to a fraction of a ms.
+TIME_SHIFT = "time_shift"
 UNITS = {
     "alpha": "rad",
     "beta": "rad",
@@ -43,6 +46,7 @@ UNITS = {
     "camera_x": "m",
     "camera_y": "m",
     "camera_z": "m",
+    "time_shift": "s",
 }
 ANGLE_QUANTITIES = ("alpha", "beta", "gamma", "delta")
 # Typical sizes: the optimiser sees (value - start) / scale, so every unknown is O(1). Without
@@ -66,6 +70,7 @@ FLOOR_SCALE = {
     "camera_x": 0.001,
     "camera_y": 0.001,
     "camera_z": 0.005,
+    "time_shift": 0.002,
 }
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from .._io import atomic_path, write_json
 from ..observations import ANGLE_NAMES, angle_difference
 from ._fit import FitResult
+from ._quantities import ANGLE_QUANTITIES, UNITS
 
 _LABELS = {"alpha": "precession α", "beta": "tilt β", "gamma": "frame spin γ"}
 
@@ -31,7 +32,11 @@ def fit_figure(result: FitResult, figure=None):
     obs = result.observations
     t = obs.t
     rows = [n for n in ANGLE_NAMES if obs.observed(n)]
-    fig = Figure(figsize=(11, 2.6 * len(rows) + 0.6)) if figure is None else figure
+    # constrained layout makes room for the title, however many lines it wraps to
+    fig = Figure(figsize=(11, 2.6 * len(rows) + 1.0), layout="constrained")
+    if figure is not None:
+        fig = figure
+        fig.set_layout_engine("constrained")
     fig.clear()
     axes = fig.subplots(len(rows), 2, squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
     for row, name in enumerate(rows):
@@ -60,12 +65,23 @@ def fit_figure(result: FitResult, figure=None):
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     status = "converged" if result.converged else f"NOT converged: {result.reason}"
-    fitted = [f"{n} = {result.fitted[n]:.5g} ± {result.stderr[n]:.2g}" for n in result.names]
     title = f"{pathlib.Path(obs.source).name or 'fit'} ({obs.view} view): {status}"
-    lines = textwrap.wrap(title, 110) + textwrap.wrap(", ".join(fitted), 110)
+    fitted = [_with_interval(result, n) for n in result.names]
+    pairs = ["; ".join(fitted[i : i + 2]) for i in range(0, len(fitted), 2)]
+    lines = textwrap.wrap(title, 120) + ["value ± standard error [95% interval]"] + pairs
     fig.suptitle("\n".join(lines), fontsize=9)
-    fig.tight_layout()
     return fig
+
+
+def _with_interval(result: FitResult, name: str) -> str:
+    """``name = value ± stderr [95% interval]`` for a title (angles in degrees)."""
+    value, stderr = result.fitted[name], result.stderr[name]
+    low, high = result.interval95.get(name, (np.nan, np.nan))
+    if name in ANGLE_QUANTITIES:
+        value, stderr, low, high = np.degrees([value, stderr, low, high])
+        return f"{name} = {value:.4g}° ± {stderr:.2g}° [{low:.4g}, {high:.4g}]"
+    unit = UNITS[name]
+    return f"{name} = {value:.5g} ± {stderr:.2g} [{low:.5g}, {high:.5g}] {unit}"
 
 
 def plot_fit(result: FitResult, path: str | os.PathLike) -> None:

@@ -26,7 +26,7 @@ from .._simulate import simulate
 from ..camera import Camera, project_points
 from ..observations import ANGLE_NAMES, angle_difference
 from ._problem import FitProblem
-from ._quantities import assemble, camera_offsets
+from ._quantities import TIME_SHIFT, assemble, camera_offsets
 
 
 def _trajectory(theta, problem: FitProblem, adjoint):
@@ -37,7 +37,11 @@ def _trajectory(theta, problem: FitProblem, adjoint):
     t_offset = jnp.maximum(t_offset, 0.0)  # a release after the first frame is not physical
     offsets = problem.exposure_offsets
     # Before the release the toy is held still at x0: the first exposure may start earlier.
-    ts = jnp.maximum((problem.t_rel[:, None] + offsets[None, :]).reshape(-1) + t_offset, 0.0)
+    shift = problem.time_shift
+    if TIME_SHIFT in problem.names:
+        shift = shift + problem.values(theta)[problem.names.index(TIME_SHIFT)]
+    frames = problem.t_rel + shift
+    ts = jnp.maximum((frames[:, None] + offsets[None, :]).reshape(-1) + t_offset, 0.0)
     # Padding frames (masked) repeat the last frame's time; their exposure instants would step
     # back in time, so every instant is held at the latest before it.
     ts = jax.lax.cummax(ts)

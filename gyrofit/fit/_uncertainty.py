@@ -1,49 +1,217 @@
-"""Standard errors and correlations from the Gauss–Newton approximation, and identifiability.
+"""Standard errors, correlations and intervals of a least-squares fit, and identifiability.
 
-Near the optimum the cost's Hessian is ~ J^T J, so cov(theta) = s^2 (J^T J)^-1 with the residual
-variance s^2 = |r|^2 / (m - k) estimated from the fit itself (the weights only set the angles'
-relative trust). A parameter the data do not constrain shows as a near-zero Jacobian column, a
-huge standard error, or a correlation of +-1 with another.
+Near the optimum the cost's Hessian is ~ A = J^T J. Two estimates of the unknowns' covariance:
+
+* **white**: s^2 A^-1, the residual variance s^2 = |r|^2 / (m - k) from the fit itself. It
+  assumes every residual independent, which extraction errors are not: blur, tracking bias and
+  leftover shake persist over many frames, and a white estimate is then several times too small.
+* **correlated noise** (the default; never below the white one): the sandwich A^-1 S A^-1, with
+  S the long-run covariance of the per-frame scores g_t = sum over frame t's residuals of
+  J_i r_i (one frame's residuals are summed, so its markers' and angles' errors may be
+  correlated with each other), from their autocovariances up to a lag L with Bartlett weights
+  (Newey and West 1987), L chosen from the scores' own lag-one autocorrelation (Andrews 1991).
+  White residuals give L ~ 1 and the white estimate back. Intervals take Student's t with
+  T / (L + 1) degrees of freedom (T frames).
+
+Beside the noise, what the recording does not say or no noise model sees, each held at an
+assumed value: the shutter time, where a frame's timestamp lies in its exposure, and where the
+markers' seen centres lie on the toy. Each moves the optimum by -A^-1 J^T (dr/dq) dq (the
+residuals' derivative with respect to the quantity q); the spread of q enters the covariance as
+the outer product of that shift.
+
+A parameter the data do not constrain shows as a near-zero Jacobian column, a huge standard
+error, or a correlation of +-1 with another.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 
+MAX_BANDWIDTH_FRACTION = 1 / 3  # of the frames: beyond, the long-run estimate is noise
+# Twice Andrews' rate: with a few hundred frames and strongly correlated errors his bandwidth
+# leaves 95% intervals covering 84-90%; twice it (with the t quantile below) 89-97%, and white
+# residuals unchanged (tests/test_uncertainty.py measures this).
+BANDWIDTH_FACTOR = 2.0
+MAX_LAG_ONE = 0.97  # the scores' lag-one autocorrelation used to choose the bandwidth
 
-def gauss_newton_covariance(jacobian, residuals, n_observations: int, scale):
-    """Covariance, standard errors and correlation matrix of the physical (unscaled) unknowns.
 
-    Arguments:
-        jacobian: d residuals / d theta at the optimum (m x k, theta scaled).
-        residuals: the residual vector at the optimum.
-        n_observations: the number of residuals that are real measurements (masked ones excluded).
-        scale: value = start + scale * theta, per unknown.
+@dataclasses.dataclass(frozen=True)
+class Uncertainty:
+    """The unknowns' uncertainty (physical units, in the problem's order).
 
-    Returns:
-        ``(covariance, stderr, correlation, rank_ok)``.
+    Attributes:
+        covariance: the reported covariance: correlated noise plus the systematic terms.
+        stderr: its standard errors.
+        correlation: its correlation matrix.
+        stderr_white: the standard errors if every residual were independent (s^2 (J^T J)^-1).
+        stderr_noise: the correlated-noise part alone.
+        stderr_systematic: each systematic term's part alone, by name or group (the shift it
+            causes over one standard deviation of the quantity).
+        bandwidth_frames: the lags the long-run covariance sums over.
+        dof: the degrees of freedom of the intervals' t quantile (frames per bandwidth).
+        rank_ok: whether J^T J has full rank.
     """
-    J = np.asarray(jacobian)
-    r = np.asarray(residuals)
-    scale = np.asarray(scale)
-    k = J.shape[1]
-    dof = max(n_observations - k, 1)
-    s2 = float(r @ r) / dof
-    H = J.T @ J
-    # SVD: a rank-deficient J^T J gives infinite errors along the null directions, not garbage.
+
+    covariance: np.ndarray
+    stderr: np.ndarray
+    correlation: np.ndarray
+    stderr_white: np.ndarray
+    stderr_noise: np.ndarray
+    stderr_systematic: dict[str, np.ndarray]
+    bandwidth_frames: int
+    dof: float
+    rank_ok: bool
+
+    def half_width(self, level: float = 0.95) -> np.ndarray:
+        """The half width of each unknown's two-sided ``level`` interval."""
+        return t_quantile(0.5 + level / 2, self.dof) * self.stderr
+
+
+def t_quantile(p: float, dof: float) -> float:
+    """Student's t quantile (SciPy, which JAX already installs)."""
+    from scipy import stats
+
+    return float(stats.t.ppf(p, max(dof, 1.0)))
+
+
+def _pseudo_inverse(H: np.ndarray) -> tuple[np.ndarray, bool]:
+    """H^-1 by SVD: a rank-deficient H gives infinite variances along its null directions, not
+    garbage; and whether H has full rank."""
     u, sv, vt = np.linalg.svd(H)
     tiny = sv <= sv.max() * 1e-13 if sv.size else np.array([], bool)
     inv_sv = np.where(tiny, np.inf, 1.0 / np.where(tiny, 1.0, sv))
     with np.errstate(invalid="ignore"):
-        cov_theta = (vt.T * inv_sv) @ vt
-        cov_theta = np.where(np.isnan(cov_theta), np.inf, cov_theta) * s2
-    cov = cov_theta * np.outer(scale, scale)
+        inverse = (vt.T * inv_sv) @ vt
+    return np.where(np.isnan(inverse), np.inf, inverse), not bool(tiny.any())
+
+
+def _correlation(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     stderr = np.sqrt(np.abs(np.diag(cov)))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(stderr, stderr)
     corr[~np.isfinite(corr)] = np.nan
     np.fill_diagonal(corr, 1.0)
-    return cov, stderr, corr, not bool(tiny.any())
+    return stderr, corr
+
+
+def frame_scores(jacobian, residuals, frames) -> np.ndarray:
+    """``(n_frames, k)``: each frame's sum of J_i r_i over its residuals (frames where nothing
+    was measured are rows of zeros)."""
+    J, r = np.asarray(jacobian), np.asarray(residuals)
+    frames = np.asarray(frames)
+    scores = np.zeros((int(frames.max()) + 1, J.shape[1]))
+    np.add.at(scores, frames, J * r[:, None])
+    return scores
+
+
+def bartlett_bandwidth(scores: np.ndarray) -> int:
+    """Andrews' (1991) AR(1) plug-in bandwidth for the Bartlett kernel, from the frames where
+    something was measured: 1.1447 (a T)^(1/3), each score component standardised, times
+    ``BANDWIDTH_FACTOR``."""
+    used = scores[np.any(scores != 0, axis=1)]
+    T = used.shape[0]
+    if T < 8:
+        return 0
+    numerator = denominator = 0.0
+    for column in used.T:
+        x = column - column.mean()
+        if not np.any(x):
+            continue
+        rho = float(np.clip(x[1:] @ x[:-1] / (x[:-1] @ x[:-1]), -MAX_LAG_ONE, MAX_LAG_ONE))
+        innovation = 1.0 - rho**2  # of the standardised series
+        numerator += 4 * rho**2 * innovation**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
+        denominator += innovation**2 / (1 - rho) ** 4
+    if denominator == 0:
+        return 0
+    bandwidth = BANDWIDTH_FACTOR * 1.1447 * (numerator / denominator * T) ** (1 / 3)
+    return int(min(math.ceil(bandwidth), MAX_BANDWIDTH_FRACTION * T))
+
+
+def long_run_covariance(scores: np.ndarray, bandwidth: int) -> np.ndarray:
+    """Newey–West: sum over lags |l| <= L of (1 - |l| / (L + 1)) sum_t g_t g_{t+l}^T."""
+    S = scores.T @ scores
+    for lag in range(1, bandwidth + 1):
+        gamma = scores[lag:].T @ scores[:-lag]
+        S += (1 - lag / (bandwidth + 1)) * (gamma + gamma.T)
+    return S
+
+
+def fit_uncertainty(
+    jacobian,
+    residuals,
+    frames,
+    n_observations: int,
+    scale,
+    systematic=None,
+    systematic_sd: dict[str, float] | None = None,
+) -> Uncertainty:
+    """The unknowns' uncertainty: correlated measurement noise plus what the recording leaves
+    unknown.
+
+    Arguments:
+        jacobian: d residuals / d theta at the optimum (m x k, theta scaled).
+        residuals: the residual vector at the optimum (masked entries 0).
+        frames: the frame of each residual (m,).
+        n_observations: the number of residuals that are real measurements.
+        scale: value = start + scale * theta, per unknown.
+        systematic: ``(m, q)``: the residuals' derivatives with respect to ``q`` quantities
+            held at assumed values (the shutter time, a shift of the frames' times), or None.
+        systematic_sd: each of those quantities' standard deviation, by name, in the order of
+            ``systematic``'s columns (0: known); ``group/name`` names are reported together
+            under ``group``.
+
+    Returns:
+        An :class:`Uncertainty`.
+    """
+    J, r = np.asarray(jacobian, float), np.asarray(residuals, float)
+    scale = np.asarray(scale, float)
+    k = J.shape[1]
+    bread, rank_ok = _pseudo_inverse(J.T @ J)
+    s2 = float(r @ r) / max(n_observations - k, 1)
+    with np.errstate(invalid="ignore"):
+        white = bread * s2 * np.outer(scale, scale)
+    scores = frame_scores(J, r, frames)
+    bandwidth = bartlett_bandwidth(scores)
+    n_frames = int(np.any(scores != 0, axis=1).sum())
+    correction = n_observations / max(n_observations - k, 1)  # as s^2's m - k
+    finite = np.where(np.isfinite(bread), bread, 0.0)
+    with np.errstate(invalid="ignore"):
+        noise = finite @ long_run_covariance(scores, bandwidth) @ finite * correction
+    noise = np.where(np.isfinite(bread), noise, np.inf) * np.outer(scale, scale)
+    # Never below the white estimate: residuals that alternate (a fast nutation seen at 30 fps)
+    # make the sandwich smaller than s^2 A^-1, which no data warrant. Scaled, so correlations stay.
+    white_sd, noise_sd = np.sqrt(np.abs(np.diag(white))), np.sqrt(np.abs(np.diag(noise)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lift = np.where(noise_sd < white_sd, white_sd / noise_sd, 1.0)
+    lift = np.where(np.isfinite(lift), lift, 1.0)
+    noise = noise * np.outer(lift, lift)
+    covariance = noise.copy()
+    parts = {}
+    for j, (name, sd) in enumerate((systematic_sd or {}).items()):
+        if not sd:
+            continue
+        shift = -(finite @ (J.T @ np.asarray(systematic, float)[:, j])) * scale * sd
+        group = name.split("/")[0]  # "markers/tip_x" is reported with the markers
+        parts[group] = np.hypot(parts.get(group, 0.0), shift)
+        covariance = covariance + np.outer(shift, shift)
+    stderr, corr = _correlation(covariance)
+    # A long-run covariance from T frames over lags up to L is about as certain as a variance
+    # from T / (L + 1) independent ones: the intervals take Student's t at that many.
+    dof = n_frames / (bandwidth + 1)
+    return Uncertainty(
+        covariance=covariance,
+        stderr=stderr,
+        correlation=corr,
+        stderr_white=np.sqrt(np.abs(np.diag(white))),
+        stderr_noise=np.sqrt(np.abs(np.diag(noise))),
+        stderr_systematic=parts,
+        bandwidth_frames=int(bandwidth),
+        dof=float(max(dof, 2.0)),
+        rank_ok=rank_ok,
+    )
 
 
 def identifiability_warnings(names, values, stderr, corr, jacobian, observed_angles) -> list[str]:

@@ -16,6 +16,7 @@ def fit_video(
     *,
     fit_names=DEFAULT_FIT,
     fixed: dict[str, float] | None = None,
+    friction: str = "auto",
     starts: int = 8,
     solver=None,
     progress: bool = True,
@@ -26,7 +27,7 @@ def fit_video(
     Arguments:
         video: any video OpenCV reads (its sidecar JSON, if any, gives the camera).
         params: the gyroscope; default the study's toy.
-        fit_names, fixed, starts, solver: as for :func:`fit`.
+        fit_names, fixed, friction, starts, solver: as for :func:`fit`.
         progress: progress bars for both stages.
         **extract_options: passed to :func:`gyrofit.vision.extract` (``view``, ``camera``,
             ``marker_hsv``, ``pivot_px``, ``scale_px_per_mm``, ...).
@@ -43,6 +44,7 @@ def fit_video(
         params,
         fit_names=fit_names,
         fixed=fixed,
+        friction=friction,
         starts=starts,
         solver=solver,
         progress=progress,
