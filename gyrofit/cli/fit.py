@@ -102,8 +102,9 @@ def add_parser(subparsers) -> None:
         help="fit initial conditions to a video or an observations CSV",
         description="Fit the gyroscope's initial conditions (default beta, gamma_dot, delta_dot) "
         "to the angles seen in a video, or to an observations CSV from `gyrofit extract`; write "
-        "fit.json (values, standard errors, convergence) and fit.png into --out DIR. Exit status 3 "
-        "when the fit did not converge (fit.json then says why).",
+        "fit.json (values, standard errors, 95% intervals, convergence, and why friction was or "
+        "was not fitted) and fit.png into --out DIR. Exit status 3 when the fit did not converge "
+        "(fit.json then says why).",
     )
     parser.add_argument("input", metavar="VIDEO|OBS.csv", help="a video, or observations CSV")
     parser.add_argument(

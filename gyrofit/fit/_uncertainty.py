@@ -31,9 +31,9 @@ import math
 import numpy as np
 
 MAX_BANDWIDTH_FRACTION = 1 / 3  # of the frames: beyond, the long-run estimate is noise
-# Twice Andrews' rate: with a few hundred frames and strongly correlated errors his bandwidth
-# leaves 95% intervals covering 84-90%; twice it (with the t quantile below) 89-97%, and white
-# residuals unchanged (tests/test_uncertainty.py measures this).
+# Twice Andrews' rate: with 240 frames of AR(1) errors the 95% intervals hold the truth 88.5% of
+# the time at rho 0.8 and 85% at 0.9 (his own rate: 88% and 83%), 95% for white errors either
+# way (tests/test_uncertainty.py's setting); strongly correlated errors matter most here.
 BANDWIDTH_FACTOR = 2.0
 MAX_LAG_ONE = 0.97  # the scores' lag-one autocorrelation used to choose the bandwidth
 
