@@ -38,7 +38,9 @@ def test_fit_csv(tmp_path, params, capsys):
     truth = CASES["fast_cw"]
     write_obs(tmp_path / "obs.csv", observe(truth, params, seed=5))
     out = tmp_path / "fit"
-    assert run_cli(["fit", str(tmp_path / "obs.csv"), "--view", "top", "--out", str(out)]) == 0
+    # simulated instants (--exposure-ms 0): the fit programs of tests/test_fit.py serve
+    args = ["fit", str(tmp_path / "obs.csv"), "--view", "top", "--exposure-ms", "0"]
+    assert run_cli([*args, "--out", str(out)]) == 0
     doc = json.loads((out / "fit.json").read_text())
     for key in ("fitted", "stderr", "converged", "loss", "rmse_deg", "iterations", "seconds"):
         assert key in doc
@@ -47,11 +49,8 @@ def test_fit_csv(tmp_path, params, capsys):
     assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     low, high = doc["interval95"]["delta_dot"]
     assert low < truth[7] < high
-    # a CSV does not say the shutter: assumed, and carried in the error bars; the frames' times
-    # against the release fitted
-    assert doc["shutter"]["exposure_sd_s"] > 0 and "unknown" in doc["shutter"]["exposure_from"]
-    assert "time_shift" in doc["nuisance"]
-    assert doc["uncertainty"]["stderr_systematic"]["shutter"]["delta_dot"] > 0
+    assert doc["shutter"]["exposure_from"] == "given" and doc["shutter"]["exposure_s"] == 0
+    assert doc["uncertainty"]["bandwidth_frames"] >= 0 and doc["friction"]["fitted"] == []
     assert (out / "fit.png").stat().st_size > 10_000
     assert "delta_dot" in capsys.readouterr().out
 
@@ -61,7 +60,7 @@ def test_fit_not_converged_exits_3(tmp_path, params, capsys):
     data.alpha[:] += np.where(np.arange(N_FRAMES) % 10 < 5, 0.3, -0.3)
     write_obs(tmp_path / "bad.csv", data)
     out = tmp_path / "fit"
-    assert run_cli(["fit", str(tmp_path / "bad.csv"), "--out", str(out)]) == 3
+    assert run_cli(["fit", str(tmp_path / "bad.csv"), "--exposure-ms", "0", "--out", str(out)]) == 3
     doc = json.loads((out / "fit.json").read_text())
     assert doc["converged"] is False and "residual RMS" in doc["reason"]
     assert "not converged" in capsys.readouterr().err

@@ -215,10 +215,11 @@ def test_friction_from_a_long_record(params):
 
 
 def test_lbfgs_agrees_with_levenberg_marquardt(params):
-    # optax's L-BFGS with reverse-mode gradients finds the same minimum from the same start.
+    # optax's L-BFGS with reverse-mode gradients, from the data's start, finds the minimum that
+    # the default Levenberg-Marquardt fit finds.
     truth = np.asarray(CASES["opposite_signs"])
     data = observe(truth, params, seed=3)
-    lm = gf.fit(data, params, starts=1, refine=1, progress=False)
+    lm = gf.fit(data, params, progress=False)  # the defaults: the suite's compiled program
     lbfgs = gf.fit(data, params, starts=1, refine=1, solver=gf.LBFGS(), progress=False)
     assert lm.converged and lbfgs.converged, (lm.reason, lbfgs.reason)
     assert lbfgs.method == "lbfgs" and lm.method == "lm"
