@@ -701,7 +701,9 @@ def fit_model(
         bool(succeeded[best]), bool(np.asarray(refined.out_of_budget)[best]), costs[best], checks
     )
     observed = [n for n in ANGLE_NAMES if observations.observed(n)]
-    warnings = identifiability_warnings(names, values, stderr, corr, jacobian, observed)
+    warnings = identifiability_warnings(
+        names, values, stderr, corr, jacobian, observed, request.requested
+    )
     x0, fitted_params, t_offset = assemble(names, values, host.x0, params, host.t_offset)
     values, corr, x0 = canonical_tilt(names, values, corr, x0, guess)
     bar.update(1)

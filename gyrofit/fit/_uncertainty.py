@@ -214,15 +214,21 @@ def fit_uncertainty(
     )
 
 
-def identifiability_warnings(names, values, stderr, corr, jacobian, observed_angles) -> list[str]:
-    """Plain-language warnings for unknowns the data do not pin down."""
+def identifiability_warnings(
+    names, values, stderr, corr, jacobian, observed_angles, requested=None
+) -> list[str]:
+    """Plain-language warnings for unknowns the data do not pin down (``requested``: those
+    whose standard error is weighed against their value; default all. A nuisance unknown that
+    moves from its start, such as a camera offset, has no value to weigh it against)."""
     warnings = []
     J = np.asarray(jacobian)
     column = np.linalg.norm(J, axis=0)
     for i, name in enumerate(names):
         if column[i] <= 1e-9 * max(column.max(), 1e-300) or not np.isfinite(stderr[i]):
             warnings.append(f"{name} is not identifiable from these data (no sensitivity)")
-        elif abs(stderr[i]) > 0.5 * max(abs(values[i]), 1e-12):
+        elif (requested is None or name in requested) and abs(stderr[i]) > 0.5 * max(
+            abs(values[i]), 1e-12
+        ):
             warnings.append(
                 f"{name} is poorly identified: standard error {stderr[i]:.3g} vs value "
                 f"{values[i]:.3g}"
