@@ -66,18 +66,9 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import gyrofit  # noqa: E402
+from gyrofit._constants import STATE_NAMES  # noqa: E402  (the truth file's column names)
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
-STATE_NAMES = (
-    "alpha",
-    "beta",
-    "gamma",
-    "delta",
-    "alpha_dot",
-    "beta_dot",
-    "gamma_dot",
-    "delta_dot",
-)
 PIXEL_PITCH_M = 1e-5  # the MJCF camera's nominal pixel size (only focal / pitch matters)
 SPOKE_COPIES = 4  # translucent copies of each spoke per sub-frame: the spinning rotor's blur
 MAX_STEP_S = 1e-4  # RK4 step bound: ~20 steps per rotor turn at 480 rad/s

@@ -499,7 +499,8 @@ def shutter_of(observations: Observations, exposure_s, timestamps) -> Shutter:
     The recording's own exposure (a sidecar's) is known, and its timestamps mark the middle of
     each exposure (as :class:`~gyrofit.observations.Observations` defines). A shutter time given
     by the caller is known, but a real camera does not say where its timestamp lies: the
-    middle is assumed and half the exposure's shift goes into the error bars. With neither, the
+    middle is assumed with a spread of half the exposure (which :func:`fit` replaces by fitting
+    the frames' times, nuisance ``time_shift``, where it can). With neither, the
     exposure is taken as half the frame interval (the middle of what a camera can do) and its
     spread over 0 .. 1 frame interval, uniform, goes into the error bars.
     """
@@ -539,11 +540,10 @@ def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict
         for i, marker in enumerate(PIXEL_MARKERS):
             upright = np.asarray(camera.R) @ np.asarray(problem.pixels.body)[i]
             depth = float(upright[2] + np.asarray(camera.t)[2])
-            for axis in "xyz":
-                spreads[f"markers/{marker}_{axis}"] = MARKER_BIAS_PX[marker] * depth / focal
-        # every axis has a derivative column; those not in MARKER_AXES are held known
-        spreads = {n: (v if not n.startswith("markers/") or n in MARKER_AXES else 0.0)
-                   for n, v in spreads.items()}  # fmt: skip
+            for axis in "xyz":  # every axis has a column; those not in MARKER_AXES held known
+                name = f"markers/{marker}_{axis}"
+                spread = MARKER_BIAS_PX[marker] * depth / focal
+                spreads[name] = spread if name in MARKER_AXES else 0.0
     return spreads
 
 
@@ -636,9 +636,8 @@ def fit_model(
         sigma_px,
         ode_solver,
         exposure_uncertain=shutter.exposure_sd_s > 0,
+        time_shift=shutter.time_shift_s,
     )
-    if shutter.time_shift_s:
-        problem = eqx.tree_at(lambda p: p.time_shift, problem, jnp.asarray(shutter.time_shift_s))
     windows = continuation_windows(float(observations.t[-1] - observations.t[0]))
     # The host side stays in NumPy: each eager JAX operation would compile a program of its own.
     first = problem

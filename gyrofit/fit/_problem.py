@@ -182,6 +182,7 @@ def make_problem(
     sigma_px: dict[str, float] | None = None,
     ode_solver: diffrax.AbstractSolver | None = None,
     exposure_uncertain: bool = False,
+    time_shift: float = 0.0,
 ) -> FitProblem:
     """A :class:`FitProblem` from observations and a start.
 
@@ -198,6 +199,7 @@ def make_problem(
         ode_solver: the diffrax solver inside the fit (default ``diffrax.Dopri8()``).
         exposure_uncertain: average over instants across the exposure even where
             ``exposure_s`` is 0, so that the residuals' derivative with respect to it exists.
+        time_shift: added to every frame's time, s (a timestamp at the opening of an exposure).
     """
     t = np.asarray(observations.t, float)
     n_padded = frame_bucket(len(t))
@@ -222,7 +224,7 @@ def make_problem(
         t_rel=jnp.asarray(_pad(t - t[0], n_padded, t[-1] - t[0])),
         exposure_s=jnp.asarray(exposure_s, dtype=jnp.float64),
         exposure_fractions=jnp.asarray(fractions),
-        time_shift=jnp.zeros((), jnp.float64),
+        time_shift=jnp.asarray(time_shift, dtype=jnp.float64),
         observed=jnp.asarray(_pad(observed, n_padded, 0.0)),
         mask=jnp.asarray(_pad(masks, n_padded, False)),
         sigma=jnp.asarray([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),

@@ -188,7 +188,7 @@ def fit_uncertainty(
         lift = np.where(noise_sd < white_sd, white_sd / noise_sd, 1.0)
     lift = np.where(np.isfinite(lift), lift, 1.0)
     noise = noise * np.outer(lift, lift)
-    covariance = noise.copy()
+    covariance = noise
     parts = {}
     for j, (name, sd) in enumerate((systematic_sd or {}).items()):
         if not sd:
@@ -205,8 +205,8 @@ def fit_uncertainty(
         covariance=covariance,
         stderr=stderr,
         correlation=corr,
-        stderr_white=np.sqrt(np.abs(np.diag(white))),
-        stderr_noise=np.sqrt(np.abs(np.diag(noise))),
+        stderr_white=white_sd,
+        stderr_noise=noise_sd * lift,
         stderr_systematic=parts,
         bandwidth_frames=int(bandwidth),
         dof=float(max(dof, 2.0)),
