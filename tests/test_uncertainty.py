@@ -126,3 +126,13 @@ def test_friction_is_seen_in_a_drifting_precession():
     assert rubbing["shows_friction"] and rubbing["precession_drift"] == pytest.approx(0.1, rel=0.1)
     short = friction_evidence(observations_from_arrays(t[:60], speeding[:60]))
     assert not short["shows_friction"] and short["precession_drift"] is None
+
+
+def test_t_quantile_matches_scipy():
+    # gyrofit's own t quantile (SciPy's import is slow) against SciPy's, which JAX installs.
+    stats = pytest.importorskip("scipy.stats")
+    for dof in (1.0, 1.5, 2.0, 3.7, 8.0, 30.0, 400.0):
+        for p in (0.5, 0.8413, 0.95, 0.975, 0.995, 0.0005):
+            assert t_quantile(p, dof) == pytest.approx(stats.t.ppf(p, dof), rel=1e-9, abs=1e-12)
+    with pytest.raises(ValueError, match="p must lie"):
+        t_quantile(1.0, 5.0)

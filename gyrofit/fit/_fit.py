@@ -12,6 +12,7 @@ A short pipeline of stages, each a function of its own:
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Any
@@ -33,7 +34,7 @@ from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import friction_evidence, initial_guess
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
 from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, parse_fit_names
-from ._residuals import fitted_camera, predict, residuals
+from ._residuals import fitted_camera, model_residuals, residuals, simulated
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 
@@ -325,38 +326,67 @@ class Refined(eqx.Module):
 def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
     """Every start refined by ``solver`` under vmap, with what the answer needs: one program
     (the fields of :class:`Refined`, in order)."""
+    extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
 
-    def one(theta0):
-        outcome = solver.minimise(lambda th: residuals(th, problem, solver.adjoint), theta0)
-        k = theta0.shape[0]
+    def evaluate(theta, adjoint=solver.adjoint):
+        """The residuals, and beside them the fitted angles and the residuals' derivatives
+        with respect to SYSTEMATIC_NAMES, from one simulation (no solve of their own)."""
+        sim = simulated(theta, problem, adjoint)
+        r, angles = model_residuals(theta, sim, problem)
 
-        def f(z):  # the unknowns, then SYSTEMATIC_NAMES' changes
-            moved = eqx.tree_at(
-                lambda p: (p.exposure_s, p.time_shift),
-                problem,
-                (problem.exposure_s + z[k], problem.time_shift + z[k + 1]),
-            )
+        def moved(change):
+            # the shutter time stretches each exposure's instants; the timestamps shift them
+            dt = sim.after_release * (change[0] * sim.fractions + change[1])
+            body = None
             if problem.kind == "pixels":
-                body = moved.pixels.body + z[k + 2 :].reshape(moved.pixels.body.shape)
-                moved = eqx.tree_at(lambda p: p.pixels.body, moved, body)
-            return residuals(z[:k], moved, diffrax.ForwardMode())
+                body = problem.pixels.body + change[2:].reshape(problem.pixels.body.shape)
+            return model_residuals(theta, sim, problem, dt, body)[0]
 
-        extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
-        z = jnp.concatenate([outcome.theta, jnp.zeros(extra, outcome.theta.dtype)])
-        derivatives, r = jax.jacfwd(lambda z: (f(z),) * 2, has_aux=True)(z)
+        systematic = jax.jacfwd(moved)(jnp.zeros(extra, r.dtype))
+        return r, (angles, systematic)
+
+    # what evaluate returns, known without tracing it again
+    m = problem.residual_frames().shape[0]
+    like = (
+        jax.ShapeDtypeStruct((m,), thetas.dtype),
+        (
+            jax.ShapeDtypeStruct((3, problem.t_rel.shape[0]), thetas.dtype),
+            jax.ShapeDtypeStruct((m, extra), thetas.dtype),
+        ),
+    )
+
+    outcomes = solver.minimise_starts(evaluate, thetas, has_aux=True, like=like)
+
+    def finish(outcome):
+        if outcome.evaluation is None:  # a solver that keeps none: one more evaluation
+            forward = functools.partial(evaluate, adjoint=diffrax.ForwardMode())
+            jacobian, (r, aux) = jax.jacfwd(_with_value(forward), has_aux=True)(outcome.theta)
+        else:
+            jacobian, r, aux = outcome.evaluation
+        angles, systematic = aux
         return Refined(
             theta=outcome.theta,
             iterations=outcome.iterations,
             succeeded=outcome.succeeded,
             out_of_budget=outcome.out_of_budget,
             cost=0.5 * r @ r,
-            jacobian=derivatives[:, :k],
+            jacobian=jacobian,
             residuals=r,
-            predicted=predict(outcome.theta, problem),
-            systematic=derivatives[:, k:],
+            predicted=angles,
+            systematic=systematic,
         )
 
-    return tuple(jax.tree.leaves(jax.vmap(one)(thetas)))
+    return tuple(jax.tree.leaves(jax.vmap(finish)(outcomes)))
+
+
+def _with_value(evaluate):
+    """``theta -> (r, (r, aux))`` from ``theta -> (r, aux)``: a Jacobian with its value."""
+
+    def both(theta):
+        r, aux = evaluate(theta)
+        return r, (r, aux)
+
+    return both
 
 
 refine_starts = Kernel("fit-refine", _refine_starts, rebuild=lambda out: Refined(*out))

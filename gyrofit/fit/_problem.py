@@ -155,7 +155,7 @@ class FitProblem(eqx.Module):
         """The frame each entry of the residual vector belongs to (see
         :func:`~gyrofit.fit._residuals.residuals`: pixels ``(marker, frame, u|v)``, angles
         ``(angle, frame)``), on the host."""
-        n = int(np.asarray(self.t_rel).shape[0])
+        n = self.t_rel.shape[0]
         if self.kind == "pixels":
             return np.tile(np.repeat(np.arange(n), 2), len(PIXEL_MARKERS))
         return np.tile(np.arange(n), len(ANGLE_NAMES))

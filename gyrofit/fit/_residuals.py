@@ -10,9 +10,19 @@
 
 Either way each frame is the mean over its exposure (``exposure_offsets``): of the angles, or of
 the projected pixels (a blurred marker's centre is the mean of where it was).
+
+The ODE solve never sees a derivative with respect to time: the instants it saves at are held
+(``stop_gradient``) and their derivatives (a fitted ``t_offset`` or ``time_shift``, the error
+bars' shutter and timestamp terms) enter through the saved states' own rates, which the study's
+state carries (alpha_dot, beta_dot, gamma_dot; the frame's body rates for the quaternion). The
+values are exact and so are the first derivatives; differentiating diffrax through its save
+times instead made the fit's program take three times as long to trace and a third longer to
+compile.
 """
 
 from __future__ import annotations
+
+from typing import Any, NamedTuple
 
 import diffrax
 import jax
@@ -21,7 +31,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
-from .._rotation import array_namespace, quat_to_matrix, rot_x, rot_y
+from .._rotation import array_namespace, body_rates, quat_multiply, quat_to_matrix, rot_x, rot_y
 from .._simulate import simulate
 from ..camera import Camera, project_points
 from ..observations import ANGLE_NAMES, angle_difference
@@ -29,25 +39,47 @@ from ._problem import FitProblem
 from ._quantities import TIME_SHIFT, assemble, camera_offsets
 
 
-def _trajectory(theta, problem: FitProblem, adjoint):
-    """The simulation at every frame's exposure instants, ``(n * s)`` of them."""
-    x0, params, t_offset = assemble(
-        problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
-    )
+def _instants(theta, t_offset, problem: FitProblem):
+    """Every frame's exposure instants since the release, ``(n * s)`` of them."""
     t_offset = jnp.maximum(t_offset, 0.0)  # a release after the first frame is not physical
-    offsets = problem.exposure_offsets
-    # Before the release the toy is held still at x0: the first exposure may start earlier.
     shift = problem.time_shift
     if TIME_SHIFT in problem.names:
         shift = shift + problem.values(theta)[problem.names.index(TIME_SHIFT)]
     frames = problem.t_rel + shift
-    ts = jnp.maximum((frames[:, None] + offsets[None, :]).reshape(-1) + t_offset, 0.0)
+    # Before the release the toy is held still at x0: the first exposure may start earlier.
+    instants = (frames[:, None] + problem.exposure_offsets[None, :]).reshape(-1)
+    ts = jnp.maximum(instants + t_offset, 0.0)
     # Padding frames (masked) repeat the last frame's time; their exposure instants would step
     # back in time, so every instant is held at the latest before it.
-    ts = jax.lax.cummax(ts)
-    return simulate(
+    return jax.lax.cummax(ts)
+
+
+class Simulated(NamedTuple):
+    """The simulation at the instants, and the instants' derivatives.
+
+    Attributes:
+        trajectory: the :class:`~gyrofit.Trajectory` at the (held) instants.
+        moved: zero-valued, carrying the instants' derivatives: ``ts - stop_gradient(ts)``.
+        fractions: each instant's place in its frame's exposure (a fraction of it).
+        after_release: where an instant lies after the release (before it the toy is held).
+    """
+
+    trajectory: Any
+    moved: jax.Array
+    fractions: jax.Array
+    after_release: jax.Array
+
+
+def simulated(theta, problem: FitProblem, adjoint=None) -> Simulated:
+    """The simulation at every frame's exposure instants for scaled unknowns ``theta``."""
+    x0, params, t_offset = assemble(
+        problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
+    )
+    ts = _instants(theta, t_offset, problem)
+    held = jax.lax.stop_gradient(ts)
+    trajectory = simulate(
         x0,
-        ts,
+        held,
         params,
         t0=jnp.zeros((), ts.dtype),
         rtol=problem.rtol,
@@ -56,6 +88,65 @@ def _trajectory(theta, problem: FitProblem, adjoint):
         solver=problem.ode_solver,
         adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
     )
+    n = problem.t_rel.shape[0]
+    return Simulated(
+        trajectory=trajectory,
+        moved=ts - held,
+        fractions=jnp.tile(problem.exposure_fractions, n),
+        after_release=held > 0,
+    )
+
+
+def _at_moved_instants(sim: Simulated, dt):
+    """The angles and quaternions at the instants moved by ``dt`` (zero-valued; first order is
+    exact for the derivatives): each moves along its own rate."""
+    traj = sim.trajectory
+    dt = sim.moved + dt
+    angles = traj.ys[:, :3] + dt[:, None] * traj.ys[:, 4:7]
+    omega = body_rates(traj.ys[:, 1], traj.ys[:, 2], traj.ys[:, 4], traj.ys[:, 5], traj.ys[:, 6])
+    spin = jnp.concatenate([jnp.zeros_like(omega[:, :1]), omega], axis=1)
+    quaternion = traj.quaternion + dt[:, None] * 0.5 * quat_multiply(traj.quaternion, spin)
+    return angles, quaternion
+
+
+def _frame_means(values, problem: FitProblem):
+    """Per-instant values ``(..., n * s, d)`` as each frame's mean over its exposure."""
+    samples = problem.exposure_offsets.shape[0]
+    return values.reshape(*values.shape[:-2], -1, samples, values.shape[-1]).mean(axis=-2)
+
+
+def model_residuals(theta, sim: Simulated, problem: FitProblem, dt=0.0, body=None):
+    """The weighted residuals and the frames' simulated angles ``(3, n)``, from a simulation.
+
+    Arguments:
+        theta: scaled unknowns (the camera's, in a pixel fit).
+        sim: :func:`simulated` at ``theta``.
+        problem: the data.
+        dt: a change of every instant's time, s (zero-valued: for derivatives).
+        body: the markers' positions on the toy (default the problem's).
+    """
+    angles, quaternion = _at_moved_instants(sim, dt)
+    # Unwrapped angles: their means over the exposure are safe.
+    frame_angles = _frame_means(angles, problem).T
+    if problem.kind == "pixels":
+        data = problem.pixels
+        body = data.body if body is None else body
+        world = jnp.einsum("nij,mj->mni", quat_to_matrix(quaternion), body)  # (2, n s, 3)
+        uv = _frame_means(project_points(fitted_camera(theta, problem), world), problem)
+        diff = (uv - data.observed) / data.sigma[:, None, None]
+        r = jnp.where(data.mask[..., None], diff, 0.0).reshape(-1)
+    else:
+        blocks = [
+            jnp.where(
+                problem.mask[i],
+                angle_difference(name, frame_angles[i], problem.observed[i]) / problem.sigma[i],
+                0.0,
+            )
+            for i, name in enumerate(ANGLE_NAMES)
+        ]
+        r = jnp.concatenate(blocks)
+    # A failed simulation (NaN) must read as a terrible fit, not poison the step logic.
+    return jnp.where(jnp.isfinite(r), r, 1e6), frame_angles
 
 
 def predict(theta, problem: FitProblem, adjoint=None) -> Float[Array, "3 n"]:
@@ -73,10 +164,20 @@ def predict(theta, problem: FitProblem, adjoint=None) -> Float[Array, "3 n"]:
     Returns:
         ``(3, n)``: alpha, beta, gamma per frame, radians, unwrapped.
     """
-    traj = _trajectory(theta, problem, adjoint)
-    samples = problem.exposure_offsets.shape[0]
-    # Unwrapped angles: their means over the exposure are safe.
-    return traj.ys[:, :3].reshape(-1, samples, 3).mean(axis=1).T
+    return residuals_and_angles(theta, problem, adjoint)[1]
+
+
+def residuals(theta, problem: FitProblem, adjoint=None):
+    """The fit's weighted residual vector (``problem.kind``: pixels, tip then ring, u and v per
+    frame, zero where not found; or angles, alpha, beta, gamma blocks, zero where not
+    observed)."""
+    return residuals_and_angles(theta, problem, adjoint)[0]
+
+
+def residuals_and_angles(theta, problem: FitProblem, adjoint=None):
+    """The weighted residuals and the simulated angles at the frames (as :func:`predict`), from
+    one simulation."""
+    return model_residuals(theta, simulated(theta, problem, adjoint), problem)
 
 
 def fitted_camera(theta, problem: FitProblem) -> Camera:
@@ -96,42 +197,3 @@ def fitted_camera(theta, problem: FitProblem) -> Camera:
         height=base.height,
         view=base.view,
     )
-
-
-def predict_pixels(theta, problem: FitProblem, adjoint=None) -> Float[Array, "2 n 2"]:
-    """The tip's and the ring marker's pixels on the simulated toy, mean over each exposure."""
-    traj = _trajectory(theta, problem, adjoint)
-    rotations = quat_to_matrix(traj.quaternion)  # the frame {3} in {0}, regular at beta = 0
-    world = jnp.einsum("nij,mj->mni", rotations, problem.pixels.body)  # (2, n s, 3)
-    uv = project_points(fitted_camera(theta, problem), world)
-    samples = problem.exposure_offsets.shape[0]
-    return uv.reshape(2, -1, samples, 2).mean(axis=2)
-
-
-def angle_residuals(theta, problem: FitProblem, adjoint=None) -> Float[Array, " 3n"]:
-    """Weighted angle residuals (alpha, beta, gamma blocks); zero where not observed."""
-    predicted = predict(theta, problem, adjoint)
-    blocks = [
-        jnp.where(
-            problem.mask[i],
-            angle_difference(name, predicted[i], problem.observed[i]) / problem.sigma[i],
-            0.0,
-        )
-        for i, name in enumerate(ANGLE_NAMES)
-    ]
-    return jnp.concatenate(blocks)
-
-
-def pixel_residuals(theta, problem: FitProblem, adjoint=None) -> Float[Array, " 4n"]:
-    """Weighted pixel residuals (tip, then ring; u and v per frame); zero where not found."""
-    data = problem.pixels
-    diff = (predict_pixels(theta, problem, adjoint) - data.observed) / data.sigma[:, None, None]
-    return jnp.where(data.mask[..., None], diff, 0.0).reshape(-1)
-
-
-def residuals(theta, problem: FitProblem, adjoint=None):
-    """The fit's weighted residual vector (``problem.kind``: pixels or angles)."""
-    fn = pixel_residuals if problem.kind == "pixels" else angle_residuals
-    r = fn(theta, problem, adjoint)
-    # A failed simulation (NaN) must read as a terrible fit, not poison the step logic.
-    return jnp.where(jnp.isfinite(r), r, 1e6)

@@ -18,7 +18,7 @@ All are jit-able and vmap-able (one compiled program solves every start together
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import diffrax
 import equinox as eqx
@@ -34,11 +34,14 @@ from ._levenberg_marquardt import levenberg_marquardt
 
 
 class Outcome(NamedTuple):
-    """Where a solver stopped: the scaled unknowns, its iterations and result code."""
+    """Where a solver stopped: the scaled unknowns, its iterations and result code, and where
+    the solver has them (gyrofit's Levenberg–Marquardt) the Jacobian, residuals and aux there
+    (``evaluation``: ``(jacobian, residuals, aux)``; None: evaluate them anew)."""
 
     theta: jax.Array
     iterations: jax.Array
     result: optx.RESULTS
+    evaluation: Any = None
 
     @property
     def succeeded(self) -> jax.Array:
@@ -76,8 +79,19 @@ class LevenbergMarquardt(eqx.Module):
     name = "lm"
     adjoint = diffrax.ForwardMode()
 
-    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
+    def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
+        returns ``(residuals, aux)``; ``like``: its output's shapes, if known)."""
+        return self._minimise(residual_fn, theta0, has_aux, like, batched=False)
+
+    def minimise_starts(
+        self, residual_fn: Callable, thetas, has_aux: bool = False, like=None
+    ) -> Outcome:
+        """:meth:`minimise` from every row of ``thetas`` (as ``jax.vmap`` of it, but one loop:
+        cheaper to trace)."""
+        return self._minimise(residual_fn, thetas, has_aux, like, batched=True)
+
+    def _minimise(self, residual_fn, theta0, has_aux, like, batched) -> Outcome:
         out = levenberg_marquardt(
             residual_fn,
             theta0,
@@ -85,20 +99,36 @@ class LevenbergMarquardt(eqx.Module):
             ftol=self.ftol,
             xtol=self.xtol,
             gtol=self.gtol,
+            has_aux=has_aux,
+            like=like,
+            batched=batched,
         )
-        result = optx.RESULTS.where(
-            out.converged,
-            optx.RESULTS.successful,
-            optx.RESULTS.where(
-                out.stalled,
-                optx.RESULTS.nonlinear_divergence,
-                optx.RESULTS.nonlinear_max_steps_reached,
-            ),
-        )
-        return Outcome(out.theta, out.iterations, result)
+        code = jax.vmap(_lm_result) if batched else _lm_result
+        result = code(out.converged, out.stalled)
+        return Outcome(out.theta, out.iterations, result, (out.jacobian, out.residuals, out.aux))
 
 
-class OptimistixLevenbergMarquardt(eqx.Module):
+def _lm_result(converged, stalled) -> optx.RESULTS:
+    return optx.RESULTS.where(
+        converged,
+        optx.RESULTS.successful,
+        optx.RESULTS.where(
+            stalled, optx.RESULTS.nonlinear_divergence, optx.RESULTS.nonlinear_max_steps_reached
+        ),
+    )
+
+
+class _EachStart:
+    """``minimise_starts`` as ``jax.vmap`` of ``minimise`` (solvers without a batched loop)."""
+
+    def minimise_starts(
+        self, residual_fn: Callable, thetas, has_aux: bool = False, like=None
+    ) -> Outcome:
+        """:meth:`minimise` from every row of ``thetas``, under ``jax.vmap``."""
+        return jax.vmap(lambda theta: self.minimise(residual_fn, theta, has_aux, like))(thetas)
+
+
+class OptimistixLevenbergMarquardt(_EachStart, eqx.Module):
     """Levenberg–Marquardt (optimistix) with forward-mode Jacobians.
 
     Attributes:
@@ -114,8 +144,10 @@ class OptimistixLevenbergMarquardt(eqx.Module):
     name = "optimistix-lm"
     adjoint = diffrax.ForwardMode()  # the ODE solve's derivatives, for jax.linearize
 
-    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
+    def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
+        returns ``(residuals, aux)``, of which only the residuals are used)."""
+        residual_fn = _without_aux(residual_fn, has_aux)
         solver = optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
         solution = optx.least_squares(
             lambda theta, _: residual_fn(theta),
@@ -128,7 +160,7 @@ class OptimistixLevenbergMarquardt(eqx.Module):
         return Outcome(solution.value, solution.stats["num_steps"], solution.result)
 
 
-class LBFGS(eqx.Module):
+class LBFGS(_EachStart, eqx.Module):
     """optax's L-BFGS on the cost, reverse-mode gradients.
 
     Attributes:
@@ -144,8 +176,10 @@ class LBFGS(eqx.Module):
     name = "lbfgs"
     adjoint = diffrax.RecursiveCheckpointAdjoint()
 
-    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
+    def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
+        returns ``(residuals, aux)``, of which only the residuals are used)."""
+        residual_fn = _without_aux(residual_fn, has_aux)
 
         def loss(theta):
             r = residual_fn(theta)
@@ -182,6 +216,10 @@ class LBFGS(eqx.Module):
             final.converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached
         )
         return Outcome(final.theta, final.iteration, result)
+
+
+def _without_aux(residual_fn: Callable, has_aux: bool) -> Callable:
+    return (lambda theta: residual_fn(theta)[0]) if has_aux else residual_fn
 
 
 SOLVERS = dict(zip(SOLVER_NAMES, (LevenbergMarquardt, OptimistixLevenbergMarquardt, LBFGS)))

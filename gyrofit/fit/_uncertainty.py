@@ -71,10 +71,61 @@ class Uncertainty:
 
 
 def t_quantile(p: float, dof: float) -> float:
-    """Student's t quantile (SciPy, which JAX already installs)."""
-    from scipy import stats
+    """Student's t quantile: the ``t`` with ``P(T <= t) = p`` for ``dof`` degrees of freedom
+    (at least 1; fractional allowed), by bisection on :func:`t_cdf` to rounding. Written out
+    rather than taken from SciPy, whose import alone took longer than a fit's compute."""
+    if not 0.0 < p < 1.0:
+        raise ValueError(f"p must lie in (0, 1), got {p}")
+    dof = max(float(dof), 1.0)
+    if p < 0.5:
+        return -t_quantile(1.0 - p, dof)
+    low, high = 0.0, 1.0
+    while t_cdf(high, dof) < p:
+        low, high = high, 2.0 * high
+    for _ in range(200):
+        middle = 0.5 * (low + high)
+        if middle in (low, high):
+            break
+        low, high = (middle, high) if t_cdf(middle, dof) < p else (low, middle)
+    return 0.5 * (low + high)
 
-    return float(stats.t.ppf(p, max(dof, 1.0)))
+
+def t_cdf(t: float, dof: float) -> float:
+    """Student's t distribution function: ``1 - I_x(dof/2, 1/2) / 2`` for ``t >= 0``, with
+    ``x = dof / (dof + t^2)`` and ``I`` the regularised incomplete beta function."""
+    tail = 0.5 * _incomplete_beta(dof / (dof + t * t), 0.5 * dof, 0.5)
+    return 1.0 - tail if t >= 0 else tail
+
+
+def _incomplete_beta(x: float, a: float, b: float) -> float:
+    """The regularised incomplete beta function ``I_x(a, b)``: its continued fraction (modified
+    Lentz), on the side of ``x`` where that converges fast."""
+    if x <= 0.0:
+        return 0.0
+    if x >= 1.0:
+        return 1.0
+    if x > (a + 1.0) / (a + b + 2.0):
+        return 1.0 - _incomplete_beta(1.0 - x, b, a)
+    log_front = (
+        math.lgamma(a + b) - math.lgamma(a) - math.lgamma(b) + a * math.log(x) + b * math.log1p(-x)
+    )
+    tiny = 1e-300
+    c, d = 1.0, 1.0 - (a + b) * x / (a + 1.0)
+    d = 1.0 / (d if abs(d) > tiny else tiny)
+    fraction = d
+    for m in range(1, 500):
+        for numerator in (
+            m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+            -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1)),
+        ):
+            d = 1.0 + numerator * d
+            d = 1.0 / (d if abs(d) > tiny else tiny)
+            c = 1.0 + numerator / c
+            c = c if abs(c) > tiny else tiny
+            fraction *= c * d
+        if abs(c * d - 1.0) < 1e-16:
+            break
+    return math.exp(log_front) * fraction / a
 
 
 def _pseudo_inverse(H: np.ndarray) -> tuple[np.ndarray, bool]:
