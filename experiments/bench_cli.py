@@ -4,8 +4,8 @@ The floor is ``python -c "import jax, diffrax"``, timed in the same run (this ma
 drifts by 3x from day to day, so only ratios to it mean anything). Each command runs in a fresh
 process with its own empty cache folder for the first run; the second run reuses it. ``gyrofit
 fit`` writes where its seconds went into ``fit.json`` (``timings_s``: start-up, imports,
-extraction, and the fit's tracing, lowering, compiling, cache loading and computing); the rest of
-the wall time is writing the plots and files.
+extraction, the fit's tracing, lowering, compiling, cache loading and computing, and drawing
+``fit.png``); the rest of the wall time is the other files and the process's exit.
 
     python experiments/bench_cli.py [--video data/videos/cw_top.mp4] [--repeats 3]
 """
@@ -55,7 +55,12 @@ def main():
     jobs = {
         "fit": [*GYROFIT, "fit", args.video, "--out", "fit-out"],
         "simulate": [*GYROFIT, "simulate", "--preset", "ccw_top", "--out", "traj.csv"],
-    }
+        # a small map (one device): the exported sweep program against tracing it anew
+        "sweep": [
+            *GYROFIT, "sweep", "--preset", "ccw_top", "--x", "delta_dot:100:600:16",
+            "--y", "beta:0:40:8", "--t-end", "2", "--no-progress", "--out", "sweep-out",
+        ],
+    }  # fmt: skip
     rows, timings = {}, {}
     for name, command in jobs.items():
         for kernels in (True, False):

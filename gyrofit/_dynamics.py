@@ -13,12 +13,8 @@ in all:
 
 Equations (1), (3) and the x, y parts of (2) give the constraint forces directly once the
 accelerations are known, so substituting them leaves four equations (4 and the z part of 2) affine
-in the four accelerations. Their matrix is the system's inertia about O, which splits into two 2 x 2
-blocks (the frame's x-y tilt; its spin with the rotor's), solved in closed form; forward-mode
-autodiff can read the matrix off the equations instead (``matrix="autodiff"``, the JAX analogue of
-the study's ``equationsToMatrix``), and the tests hold the two to each other. The closed form is
-what the ODE solver calls: a few dozen scalar operations against an autodiff reading and a
-pivoted LU, which made the fit's compiled program several seconds slower to build.
+in the four accelerations; forward-mode autodiff reads off their matrix (the JAX analogue of the
+study's ``equationsToMatrix``) and one 4 x 4 solve gives the accelerations, then the forces.
 Written with the frame's body rates as generalised speeds, the system is regular at every
 attitude; :func:`euler_rhs` maps it to the study's Euler-angle state (singular at beta = 0, pi).
 """
@@ -64,16 +60,13 @@ def newton_euler(
     omega: Float[Array, "3"],
     delta: Float[Array, ""],
     delta_dot: Float[Array, ""],
-    matrix: str = "closed-form",
 ) -> NewtonEuler:
     """Solve the study's equations (1)–(4) for accelerations and constraint forces.
 
     The structure does most of the elimination: (1) gives the rotor force and (3) the pivot force
     in terms of G's acceleration, (2) gives the rotor moment, so (4) and the axial part of (2) are
-    four equations in the four accelerations. They are affine, ``K a + c = 0``; ``c`` is the
-    equations at zero acceleration and ``K`` the system's inertia about O (:func:`_solve_inertia`),
-    or with ``matrix="autodiff"`` forward-mode autodiff reads ``K`` off the equations (the study's
-    ``equationsToMatrix``) and a general 4 x 4 solve follows.
+    four equations in the four accelerations. They are affine; forward-mode autodiff reads off the
+    4 x 4 matrix (the study's ``equationsToMatrix``) and one solve gives the accelerations.
 
     Arguments:
         params: the gyroscope.
@@ -81,8 +74,6 @@ def newton_euler(
         omega: the frame's angular velocity in {3}, rad/s.
         delta: the rotor's angle relative to the frame, rad.
         delta_dot: its rate, rad/s.
-        matrix: ``closed-form`` (default) or ``autodiff``: how ``K`` is found (the same numbers
-            to rounding; the tests compare them).
 
     Returns:
         A :class:`NewtonEuler` with the accelerations and the constraint forces.
@@ -117,12 +108,7 @@ def newton_euler(
         return jnp.concatenate([eq4, (M_rotor[2] - bearing_torque)[None]])
 
     zero = jnp.zeros(4, dtype=omega.dtype)
-    if matrix == "autodiff":
-        accelerations = jnp.linalg.solve(jax.jacfwd(residual)(zero), -residual(zero))
-    elif matrix == "closed-form":
-        accelerations = _solve_inertia(params, R43, residual(zero))
-    else:
-        raise ValueError(f"matrix must be 'closed-form' or 'autodiff', got {matrix!r}")
+    accelerations = jnp.linalg.solve(jax.jacfwd(residual)(zero), -residual(zero))
     F_rotor, M_rotor, F_frame = forces(accelerations)
     return NewtonEuler(
         omega_dot=accelerations[:3],
@@ -131,31 +117,6 @@ def newton_euler(
         rotor_moment=M_rotor,
         pivot_force=F_frame,
     )
-
-
-def _solve_inertia(params: GyroParams, R43, c: Float[Array, "4"]) -> Float[Array, "4"]:
-    """The accelerations ``a`` with ``K a + c = 0``, ``K`` the equations' matrix in closed form.
-
-    From the equations: rows 0-2 (moments about O) are ``-(A omega_dot + I_r3 e_z delta_ddot)``
-    with ``A = I_frame + I_r3 + m L^2 diag(1, 1, 0)`` (``I_r3`` the rotor's inertia in {3},
-    ``m`` both masses: G carries them at ``L``); row 3 (the bearing's axial moment) is
-    ``Izz (omega_dot_z + delta_ddot)``. ``I_r3 e_z = (0, 0, Izz)`` and ``A`` has no xz or yz
-    part, so the tilt rates' 2 x 2 block and the spins' 2 x 2 block solve apart.
-    """
-    I_f, I_r = params.I_frame, params.I_rotor
-    R34 = R43.T
-    I_r3 = (R34 * I_r) @ R34.T  # the rotor's inertia in {3}
-    lever = (params.m_frame + params.m_rotor) * params.L**2
-    a_xx = I_f[0] + I_r3[0, 0] + lever
-    a_yy = I_f[1] + I_r3[1, 1] + lever
-    a_xy = I_r3[0, 1]
-    det = a_xx * a_yy - a_xy**2
-    omega_dot_x = (a_yy * c[0] - a_xy * c[1]) / det
-    omega_dot_y = (a_xx * c[1] - a_xy * c[0]) / det
-    # rows 2 and 3: (I_f,zz + Izz) w + Izz d = c2 and Izz (w + d) = -c3
-    omega_dot_z = (c[2] + c[3]) / I_f[2]
-    delta_ddot = -c[3] / I_r[2] - omega_dot_z
-    return jnp.stack([omega_dot_x, omega_dot_y, omega_dot_z, delta_ddot])
 
 
 def euler_rhs(params: GyroParams, state: Float[Array, "8"]) -> Float[Array, "8"]:

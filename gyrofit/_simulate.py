@@ -23,6 +23,7 @@ from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
 from ._dynamics import newton_euler
 from ._errors import InputError, SimulationError
+from ._field import closed_form_vector_field
 from ._invariants import invariants_body
 from ._kernels import Kernel
 from ._params import GyroParams, load_params
@@ -88,7 +89,10 @@ def _sum_rate(omega, up):
 
 
 def body_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:
-    """d/dt of the solver state (diffrax signature ``f(t, y, args)``)."""
+    """d/dt of the solver state (diffrax signature ``f(t, y, args)``), from the study's
+    Newton–Euler equations (:func:`gyrofit.newton_euler`). :func:`simulate` integrates the same
+    field in closed form (:func:`gyrofit.closed_form_vector_field`; equal to rounding, tested),
+    which is cheaper to run and to compile."""
     q, omega, delta, delta_dot = y[0:4], y[4:7], y[7], y[8]
     up = quat_vertical(q)
     sol = newton_euler(params, up, omega, delta, delta_dot)
@@ -139,7 +143,7 @@ def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adj
     fine_ts = _refine(jnp.concatenate([t0[None], ts]), substeps)
     y0 = body_state(x0)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(body_vector_field),
+        diffrax.ODETerm(closed_form_vector_field),  # = body_vector_field, to rounding
         solver,
         t0=fine_ts[0],
         t1=fine_ts[-1],

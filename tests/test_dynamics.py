@@ -103,25 +103,3 @@ def test_bearing_friction_slows_the_rotor(params):
     # The Euler-angle form of the same state (tilted off the vertical) agrees on delta_ddot.
     tilted = gyrofit.euler_rhs(p, x.at[1].set(0.2))
     assert float(tilted[7]) == pytest.approx(-c * 400.0 * (1 / I_rz + 1 / I_fz), rel=1e-9)
-
-
-def test_closed_form_inertia_matches_the_autodiff_reading(params):
-    # The ODE's closed-form solve against autodiff's reading of the equations' matrix and a
-    # general 4 x 4 solve, at random states, for the study's toy and for a lopsided rotor with
-    # both frictions (where the rotor's inertia in {3} turns with delta).
-    lopsided = params.replace(
-        I_rotor=params.I_rotor * jnp.array([1.0, 1.7, 1.0]),
-        bearing_damping=2e-6,
-        pivot_damping=3e-5,
-    )
-    rng = np.random.default_rng(7)
-    for p in (params, lopsided):
-        for _ in range(6):
-            up = rng.normal(size=3)
-            args = (jnp.asarray(up / np.linalg.norm(up)), jnp.asarray(3 * rng.normal(size=3)))
-            delta, delta_dot = rng.uniform(0, 2 * np.pi), 400 * rng.normal()
-            closed = gyrofit.newton_euler(p, *args, delta, delta_dot)
-            read = gyrofit.newton_euler(p, *args, delta, delta_dot, matrix="autodiff")
-            for name in ("omega_dot", "delta_ddot", "rotor_force", "rotor_moment", "pivot_force"):
-                a, b = np.asarray(getattr(closed, name)), np.asarray(getattr(read, name))
-                np.testing.assert_allclose(a, b, rtol=1e-11, atol=1e-11 * np.abs(b).max())

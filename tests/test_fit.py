@@ -7,6 +7,7 @@ and three unknowns so that one compiled solver serves them all.
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -303,3 +304,29 @@ def test_recordings_of_nearby_lengths_share_one_program(params):
     assert result.predicted["alpha"].shape == (84,)
     assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3
+
+
+def test_levenberg_marquardt_batched_starts_equal_one_by_one():
+    # The batched loop (one loop over every start) against each start alone, on a problem with
+    # a known answer; the aux is the one of the accepted point.
+    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+
+    t = jnp.linspace(0.0, 2.0, 30)
+    observed = 2.0 * jnp.exp(-1.3 * t) + 0.1
+
+    def residual(theta):
+        r = theta[0] * jnp.exp(-theta[1] * t) + theta[2] - observed
+        return r, {"model_at_0": theta[0] + theta[2]}
+
+    starts = jnp.array([[1.0, 1.0, 0.0], [3.0, 0.5, 0.2], [0.5, 2.5, -0.1]])
+    batch = levenberg_marquardt(residual, starts, has_aux=True, batched=True)
+    for i, start in enumerate(starts):
+        alone = levenberg_marquardt(residual, start, has_aux=True)
+        assert bool(alone.converged) and bool(batch.converged[i])
+        np.testing.assert_allclose(batch.theta[i], alone.theta, rtol=1e-12)
+        assert int(batch.iterations[i]) == int(alone.iterations)
+        np.testing.assert_allclose(alone.theta, [2.0, 1.3, 0.1], rtol=1e-9)
+        np.testing.assert_allclose(batch.aux["model_at_0"][i], 2.1, rtol=1e-9)
+        np.testing.assert_allclose(
+            batch.jacobian[i], jax.jacfwd(lambda th: residual(th)[0])(batch.theta[i]), rtol=1e-12
+        )

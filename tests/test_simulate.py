@@ -164,7 +164,9 @@ def test_jit_vmap_grad(params):
     eager = np.asarray(gyrofit.simulate(x0, ts, params).ys)
 
     jitted = jax.jit(lambda x: gyrofit.simulate(x, ts, params).ys)(x0)
-    np.testing.assert_allclose(np.asarray(jitted), eager, rtol=1e-12, atol=1e-12)
+    # XLA fuses the closed-form field differently inside another program: rounding, which the
+    # precession rate (divided by sin^2 beta ~ 5e-3 here) and the adaptive steps amplify.
+    np.testing.assert_allclose(np.asarray(jitted), eager, rtol=1e-9, atol=1e-11)
 
     batch = jnp.stack([x0, x0.at[7].set(350.0), x0.at[1].set(0.1)])
     batched = jax.vmap(lambda x: gyrofit.simulate(x, ts, params).ys)(batch)

@@ -133,7 +133,8 @@ def test_chunks_bound_memory_and_huge_grids_are_refused(monkeypatch):
 
 
 def test_vector_field_equals_core(params):
-    """The closed-form accelerations equal the core's 12-equation Newton-Euler solve."""
+    """The closed-form accelerations (what simulate and the sweeps integrate) equal the study's
+    Newton-Euler equations solved by autodiff's reading of their matrix."""
     asymmetric = params.replace(
         I_rotor=jnp.array([1.2e-5, 1.6e-5, 2.6e-5]), bearing_damping=2e-6, pivot_damping=3e-6
     )

@@ -7,11 +7,13 @@ errors answer at once, and a command imports what it uses when it runs.
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
 import os
 import pathlib
 import re
 import sys
+import threading
 import time
 
 from .._constants import PRESET_NAMES, STATE_NAMES
@@ -39,6 +41,27 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
+def import_in_background(*modules: str) -> threading.Thread:
+    """Start importing ``modules`` in a thread, to overlap work that releases the GIL (XLA's
+    compute, video decoding); a later ``import`` of them waits for it (Python's import lock),
+    and an import that fails there fails again, with its message, where it is used.
+
+    Returns:
+        The thread (join it before the process ends).
+    """
+
+    def load():
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001 - reported by the import where the module is used
+                return
+
+    thread = threading.Thread(target=load, name="gyrofit-imports", daemon=True)
+    thread.start()
+    return thread
+
+
 def enable_compilation_cache() -> None:
     """Persistent XLA cache and exported kernels so that a second CLI run skips compilation and
     tracing (GYROFIT_CACHE_DIR='' disables both)."""
@@ -52,7 +75,8 @@ def enable_compilation_cache() -> None:
     # Through JAX's own environment variables: JAX reads them when a command first imports it,
     # so a command that fails on its arguments never loads JAX at all.
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", folder)
-    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+    # every program, however quick to compile: a second run would compile twenty small ones
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
     # and the traced programs themselves (gyrofit._kernels), so a second run skips tracing too
     os.environ.setdefault("GYROFIT_KERNEL_DIR", str(pathlib.Path(folder) / "kernels"))
@@ -60,7 +84,7 @@ def enable_compilation_cache() -> None:
         import jax
 
         jax.config.update("jax_compilation_cache_dir", folder)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 
 

@@ -16,6 +16,7 @@ from .._io import write_json
 from ._common import (
     PROCESS_STARTED,
     add_params_argument,
+    import_in_background,
     non_negative_float,
     params_from_args,
     positive_int,
@@ -198,19 +199,24 @@ def run(args: argparse.Namespace) -> int:
     observations = load_input(args, params, out_dir)
     extracted = time.perf_counter()
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
-    result = fit(
-        observations,
-        params,
-        fit_names=args.fit,
-        fixed=fixed,
-        starts=args.starts,
-        solver=SOLVERS[args.method](),
-        exposure_s=exposure_s,
-        timestamps=args.timestamps,
-        friction=args.friction,
-        residuals=args.residuals,
-        progress=True,
-    )
+    # the plots' library loads while the fit computes (XLA releases the GIL)
+    plotting = import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
+    try:
+        result = fit(
+            observations,
+            params,
+            fit_names=args.fit,
+            fixed=fixed,
+            starts=args.starts,
+            solver=SOLVERS[args.method](),
+            exposure_s=exposure_s,
+            timestamps=args.timestamps,
+            friction=args.friction,
+            residuals=args.residuals,
+            progress=True,
+        )
+    finally:
+        plotting.join()
     # where a run's seconds went, for fit.json: before the command ran (Python, argument
     # parsing), importing JAX and the rest, reading or extracting the data, then the fit's own
     timings = {

@@ -355,7 +355,10 @@ def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
         ),
     )
 
-    outcomes = solver.minimise_starts(evaluate, thetas, has_aux=True, like=like)
+    if solver.keeps_evaluation:
+        outcomes = solver.minimise_starts(evaluate, thetas, has_aux=True, like=like)
+    else:  # the plain residuals (under reverse mode, the aux would be differentiated too)
+        outcomes = solver.minimise_starts(lambda th: residuals(th, problem, solver.adjoint), thetas)
 
     def finish(outcome):
         if outcome.evaluation is None:  # a solver that keeps none: one more evaluation

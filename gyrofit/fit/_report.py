@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import pathlib
 import textwrap
+import time
 
 import numpy as np
 
@@ -32,11 +33,9 @@ def fit_figure(result: FitResult, figure=None):
     obs = result.observations
     t = obs.t
     rows = [n for n in ANGLE_NAMES if obs.observed(n)]
-    # constrained layout makes room for the title, however many lines it wraps to
-    fig = Figure(figsize=(11, 2.6 * len(rows) + 1.0), layout="constrained")
-    if figure is not None:
-        fig = figure
-        fig.set_layout_engine("constrained")
+    lines = _title_lines(result)
+    height = 2.6 * len(rows) + 0.6 + TITLE_LINE_IN * len(lines)
+    fig = Figure(figsize=(11, height)) if figure is None else figure
     fig.clear()
     axes = fig.subplots(len(rows), 2, squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
     for row, name in enumerate(rows):
@@ -61,16 +60,35 @@ def fit_figure(result: FitResult, figure=None):
         ax_res.set_title(f"RMS {result.rmse_deg.get(name, np.nan):.3f}°", fontsize=9)
         ax_res.grid(alpha=0.3)
         if row == 0:
-            ax.legend(loc="best", fontsize=8)
+            ax.legend(loc="upper right", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
+    fig.suptitle("\n".join(lines), fontsize=9, y=1.0 - 0.08 / fig.get_figheight(), va="top")
+    # Margins in inches, room for the title however many lines it wraps to (matplotlib's
+    # constrained layout found the same and took half the plot's time).
+    inches = fig.get_figwidth(), fig.get_figheight()
+    fig.subplots_adjust(
+        left=0.9 / inches[0],
+        right=1.0 - 0.15 / inches[0],
+        bottom=0.5 / inches[1],
+        top=1.0 - (0.2 + TITLE_LINE_IN * len(lines)) / inches[1],
+        hspace=0.4,
+        wspace=0.22,
+    )
+    return fig
+
+
+TITLE_LINE_IN = 0.17  # a 9 pt title line, inches
+
+
+def _title_lines(result: FitResult) -> list[str]:
+    """The figure's title: the recording and the verdict, then the fitted values, two a line."""
+    obs = result.observations
     status = "converged" if result.converged else f"NOT converged: {result.reason}"
     title = f"{pathlib.Path(obs.source).name or 'fit'} ({obs.view} view): {status}"
     fitted = [_with_interval(result, n) for n in result.names]
     pairs = ["; ".join(fitted[i : i + 2]) for i in range(0, len(fitted), 2)]
-    lines = textwrap.wrap(title, 120) + ["value ± standard error [95% interval]"] + pairs
-    fig.suptitle("\n".join(lines), fontsize=9)
-    return fig
+    return textwrap.wrap(title, 120) + ["value ± standard error [95% interval]"] + pairs
 
 
 def _with_interval(result: FitResult, name: str) -> str:
@@ -100,6 +118,9 @@ def write_fit_outputs(result: FitResult, out_dir: str | os.PathLike) -> dict[str
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"plot": out_dir / "fit.png", "json": out_dir / "fit.json"}
+    started = time.perf_counter()
     plot_fit(result, paths["plot"])
-    write_json(paths["json"], result.summary())  # last: its presence means the fit finished
+    summary = result.summary()
+    summary["timings_s"] = {**summary["timings_s"], "plot": time.perf_counter() - started}
+    write_json(paths["json"], summary)  # last: its presence means the fit finished
     return paths

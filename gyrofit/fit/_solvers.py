@@ -78,6 +78,7 @@ class LevenbergMarquardt(eqx.Module):
 
     name = "lm"
     adjoint = diffrax.ForwardMode()
+    keeps_evaluation = True  # Outcome.evaluation: the answer's Jacobian, residuals and aux
 
     def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
         """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
@@ -120,6 +121,8 @@ def _lm_result(converged, stalled) -> optx.RESULTS:
 
 class _EachStart:
     """``minimise_starts`` as ``jax.vmap`` of ``minimise`` (solvers without a batched loop)."""
+
+    keeps_evaluation = False  # Outcome.evaluation is None: the caller evaluates the answer
 
     def minimise_starts(
         self, residual_fn: Callable, thetas, has_aux: bool = False, like=None

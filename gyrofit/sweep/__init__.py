@@ -28,7 +28,7 @@ _NAMES = {
     "solve_points": "._solve",
     "SolveSettings": "._solve",
     "sweep_figure": "._plot",
-    "sweep_vector_field": "._field",
+    "sweep_vector_field": "._solve",
     "SweepAxis": "._grid",
     "SweepGrid": "._grid",
     "SweepResult": "._result",

@@ -1,10 +1,10 @@
 """One batched solve: integrate until the fall (a diffrax Event), keep running summaries only.
 
 Each point is integrated from its initial state with the core's quaternion state (regular at
-beta = 0) and the closed-form vector field of :mod:`._field`. The solve stops early when the tilt
-beta reaches the fall angle: a :class:`diffrax.Event` on ``cos(beta) - cos(fall)`` with
-``cos(beta) = R[2, 2]`` read off the quaternion, located to ~1e-10 s by bisection on the solver's
-dense interpolant.
+beta = 0) and the closed-form vector field (:func:`gyrofit.closed_form_vector_field`, which
+:func:`gyrofit.simulate` integrates too). The solve stops early when the tilt beta reaches the
+fall angle: a :class:`diffrax.Event` on ``cos(beta) - cos(fall)`` with ``cos(beta) = R[2, 2]``
+read off the quaternion, located to ~1e-10 s by bisection on the solver's dense interpolant.
 
 No trajectory is saved (``SaveAt(t1=True)`` and the final solver state only): five running
 summaries ride in the solver state of :class:`SummarySolver` (a wrapper around ``Dopri8``), which
@@ -29,12 +29,14 @@ import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import _jax  # noqa: F401  (float64 before any array)
+from .._field import closed_form_vector_field
+from .._field import closed_form_vector_field as sweep_vector_field  # noqa: F401 (its old name)
+from .._kernels import Kernel
 from .._params import GyroParams
 from .._rotation import quat_axis as axis_in_world
 from .._rotation import quat_vertical as up_in_body
 from .._rotation import wrap_angle
 from .._simulate import body_state
-from ._field import sweep_vector_field
 
 DEFAULT_RTOL = 1e-7
 DEFAULT_ATOL = 1e-7
@@ -230,7 +232,7 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
         return up_in_body(y[0:4])[2] - settings.cos_fall
 
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(sweep_vector_field),
+        diffrax.ODETerm(closed_form_vector_field),
         SummarySolver(diffrax.Dopri8()),
         t0=0.0,
         t1=settings.t_end,
@@ -297,4 +299,13 @@ def solve_points(
     return jax.vmap(solve_point, in_axes=(0, 0, None))(x0s, params, settings)
 
 
-solve_points_jit = eqx.filter_jit(solve_points)
+def _solve_points_leaves(x0s, params: GyroParams, settings: SolveSettings) -> tuple:
+    return tuple(jax.tree.leaves(solve_points(x0s, params, settings)))
+
+
+# One device's sweep program, exported beside the compilation cache (gyrofit._kernels) so that a
+# second sweep of the same chunk size skips tracing and compiling. The sharded program
+# (several devices, gyrofit.sweep._shard) is traced in every process.
+solve_points_kernel = Kernel(
+    "sweep", _solve_points_leaves, rebuild=lambda leaves: PointSummary(*leaves)
+)

@@ -1,9 +1,10 @@
-"""The core's equations of motion in closed form, for batched sweeps.
+"""The equations of motion in closed form: what the ODE solver integrates.
 
-:func:`gyrofit.body_vector_field` solves the study's twelve Newton–Euler equations (accelerations
-and constraint forces together) with a 12 x 12 linear solve at every evaluation. A sweep needs only
-the accelerations, and eliminating the constraint forces by hand leaves the angular-momentum balance
-of the whole toy about O plus the rotor's axial balance:
+:func:`gyrofit.body_vector_field` solves the study's Newton–Euler equations (accelerations and
+constraint forces together: autodiff reads their 4 x 4 matrix off the equations, then a general
+solve) at every evaluation. Integration needs only the accelerations, and eliminating the
+constraint forces by hand leaves the angular-momentum balance of the whole toy about O plus the
+rotor's axial balance:
 
     d/dt H_O = r_OG x (m g) + (pivot friction),    H_O = A omega + J(delta) omega_rotor,
     e_z . d/dt (J omega_rotor) = (bearing friction),
@@ -11,8 +12,11 @@ of the whole toy about O plus the rotor's axial balance:
 with A = I_frame + m L^2 diag(1, 1, 0), J the rotor's inertia about G in {3} and
 omega_rotor = omega + delta_dot e_z. J keeps e_z as an eigenvector (the rotor turns about z3), so
 the axial rows decouple and the transverse rows are a 2 x 2 solve: a few dozen flops instead of a
-12 x 12 factorisation. Same state layout and same values as the core (tests check agreement to
-rounding for asymmetric rotors and friction), about an order of magnitude faster under ``vmap``.
+general factorisation. Same state layout and same values as the Newton–Euler form (tests check
+agreement to rounding for asymmetric rotors and friction), about an order of magnitude faster
+under ``vmap``, and a smaller program to compile: :func:`gyrofit.simulate` (and with it the fit)
+and the sweeps integrate this form; the Newton–Euler form gives the constraint forces and is the
+reference it is held to.
 """
 
 from __future__ import annotations
@@ -20,13 +24,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .. import _jax  # noqa: F401  (float64 before any array)
-from .._params import GyroParams
-from .._rotation import quat_multiply
-from .._rotation import quat_vertical as up_in_body
+from . import _jax  # noqa: F401  (float64 before any array)
+from ._params import GyroParams
+from ._rotation import quat_multiply
+from ._rotation import quat_vertical as up_in_body
 
 
-def sweep_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:
+def closed_form_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:
     """d/dt of the core's solver state ``(q, omega, delta, delta_dot, alpha + gamma)``.
 
     Equal to :func:`gyrofit.body_vector_field` (diffrax signature ``f(t, y, args)``).
