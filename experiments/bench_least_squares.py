@@ -3,9 +3,9 @@ against optimistix's (gyrofit.fit.OptimistixLevenbergMarquardt).
 
 Both minimise the same residuals (gyrofit.fit.residuals on one FitProblem: a 7 s, 30 fps record
 with extraction-like noise, five unknowns) with forward-mode Jacobians through the ODE solve,
-vmapped over starts in one jitted program. Measured in one run: compile time (first call), solve
-time (second call), iterations, final cost, and robustness: how many of 8 Halton starts around the
-data-driven start reach the best cost.
+every start in one jitted program (``minimise_starts``, as the fit calls them). Measured in one
+run: compile time (first call), solve time (second call), iterations, final cost, and robustness:
+how many of 8 Halton starts around the data-driven start reach the best cost.
 
     python experiments/bench_least_squares.py [--json out.json]
 """
@@ -50,12 +50,15 @@ def problem_for(observations, params):
 
 @eqx.filter_jit
 def solve(thetas, problem, solver):
-    def one(theta0):
-        out = solver.minimise(lambda th: gf.residuals(th, problem, solver.adjoint), theta0)
-        r = gf.residuals(out.theta, problem)
-        return out.theta, 0.5 * r @ r, out.iterations, out.succeeded
+    # every start at once, as the fit runs them (gyrofit's: one batched loop; optimistix's:
+    # jax.vmap of its loop)
+    out = solver.minimise_starts(lambda th: gf.residuals(th, problem, solver.adjoint), thetas)
 
-    return jax.vmap(one)(thetas)
+    def cost(theta):
+        r = gf.residuals(theta, problem)
+        return 0.5 * r @ r
+
+    return out.theta, jax.vmap(cost)(out.theta), out.iterations, out.succeeded
 
 
 def measure(solver, thetas, problem):

@@ -215,9 +215,12 @@ def test_friction_from_a_long_record(params):
     assert result.fitted["delta_dot"] == pytest.approx(400.0, rel=0.01)
 
 
+@pytest.mark.slow
 def test_lbfgs_agrees_with_levenberg_marquardt(params):
     # optax's L-BFGS with reverse-mode gradients, from the data's start, finds the minimum that
-    # the default Levenberg-Marquardt fit finds.
+    # the default Levenberg-Marquardt fit finds. Slow: compiling reverse mode through the ODE
+    # inside optax's line search takes a minute (test_solvers_find_a_known_minimum checks the
+    # solvers themselves in the default run).
     truth = np.asarray(CASES["opposite_signs"])
     data = observe(truth, params, seed=3)
     lm = gf.fit(data, params, progress=False)  # the defaults: the suite's compiled program
@@ -330,3 +333,20 @@ def test_levenberg_marquardt_batched_starts_equal_one_by_one():
         np.testing.assert_allclose(
             batch.jacobian[i], jax.jacfwd(lambda th: residual(th)[0])(batch.theta[i]), rtol=1e-12
         )
+
+
+@pytest.mark.parametrize("solver", [gf.LBFGS(), gf.OptimistixLevenbergMarquardt()])
+def test_solvers_find_a_known_minimum(solver):
+    # Every solver object the fit offers, batched as the fit runs them, on a problem with a known
+    # answer (no ODE: seconds, not a minute of compiling).
+    t = jnp.linspace(0.0, 2.0, 30)
+    observed = 2.0 * jnp.exp(-1.3 * t) + 0.1
+
+    def residual(theta):
+        return theta[0] * jnp.exp(-theta[1] * t) + theta[2] - observed
+
+    starts = jnp.array([[1.0, 1.0, 0.0], [2.5, 1.0, 0.2]])
+    outcome = jax.jit(lambda th: solver.minimise_starts(residual, th))(starts)
+    assert np.all(np.asarray(outcome.succeeded)), outcome.result
+    np.testing.assert_allclose(outcome.theta, [[2.0, 1.3, 0.1]] * 2, rtol=1e-4)
+    assert outcome.evaluation is None and not solver.keeps_evaluation
