@@ -55,7 +55,10 @@ def program_seconds() -> dict[str, float]:
     """Seconds this process has spent so far making programs: ``tracing``, ``lowering`` (to
     StableHLO), ``compiling`` (XLA) and ``cache_loading`` (from the compilation cache). The
     difference of two readings is what a piece of work spent."""
-    return dict(_SPENT)
+    spent = dict(_SPENT)
+    # JAX times a cache hit inside its compile event: the parts must not count it twice
+    spent["compiling"] = max(spent["compiling"] - spent["cache_loading"], 0.0)
+    return spent
 
 
 def set_kernel_folder(folder: str | os.PathLike | None) -> None:
