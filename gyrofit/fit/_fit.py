@@ -674,26 +674,23 @@ def fit_model(
     windows = continuation_windows(float(observations.t[-1] - observations.t[0]))
     # The host side stays in NumPy: each eager JAX operation would compile a program of its own.
     first = problem
+    candidates = start_points(starts, len(names))
     if TIME_SHIFT in names:
         # Solved first with the frames' times held, then freed from there: freed from the
         # start, a side view's shift wanders while the motion is still far off (to a minimum
-        # 10x worse in cost, the first frames before the release).
-        held = names[:-1]  # validate_request puts it last
-        first = dataclasses.replace(
-            problem,
-            names=held,
-            start=jnp.asarray(np.asarray(problem.start)[:-1]),
-            scale=jnp.asarray(np.asarray(problem.scale)[:-1]),
-        )
-    candidates = start_points(starts, len(first.names))
+        # 10x worse in cost, the first frames before the release). Held by a zero scale, not
+        # by dropping it: both stages are then one compiled program.
+        held_scale = np.asarray(problem.scale).copy()
+        held_scale[names.index(TIME_SHIFT)] = 0.0
+        first = dataclasses.replace(problem, scale=jnp.asarray(held_scale))
+        candidates[:, names.index(TIME_SHIFT)] = 0.0
     screened = np.asarray(screen_costs(jnp.asarray(candidates), first.windowed(windows[0])))
     order = choose_starts(screened, min(refine, starts))
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)
     refined = refine_over_windows(candidates[order], first, windows, solver)
-    if first is not problem:
-        thetas = np.concatenate([np.asarray(refined.theta), np.zeros((len(order), 1))], axis=1)
-        refined = refine_over_windows(thetas, problem, windows[-1:], solver)
+    if first is not problem:  # freed, from where the held stage ended (its shift still 0)
+        refined = refine_over_windows(np.asarray(refined.theta), problem, windows[-1:], solver)
     refined = jax.tree.map(np.asarray, refined)
     bar.update(1)
 
