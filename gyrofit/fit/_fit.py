@@ -324,8 +324,10 @@ class Refined(eqx.Module):
 
 
 def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
-    """Every start refined by ``solver`` under vmap, with what the answer needs: one program
-    (the fields of :class:`Refined`, in order)."""
+    """Every start refined by ``solver``, all together (:meth:`minimise_starts`), with what the
+    answer needs: one program (the fields of :class:`Refined`, in order). gyrofit's
+    Levenberg–Marquardt hands back the evaluation of its answer, so the program holds one
+    differentiated ODE solve; other solvers' answers are evaluated once more."""
     extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
 
     def evaluate(theta, adjoint=solver.adjoint):

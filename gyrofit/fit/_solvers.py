@@ -10,7 +10,8 @@
   reverse-mode autodiff through the ODE solve (diffrax's ``RecursiveCheckpointAdjoint``), as one
   ``lax.while_loop`` of optax's pure ``init``/``update``.
 
-All are jit-able and vmap-able (one compiled program solves every start together) and report an
+All are jit-able and vmap-able, and ``minimise_starts`` solves every start together in one
+compiled program (gyrofit's as one batched loop, the others under ``jax.vmap``). Each reports an
 ``optimistix.RESULTS`` code: ``successful``, or why not (``nonlinear_max_steps_reached``,
 ``nonlinear_divergence`` where no step lowered the cost any more).
 """
