@@ -34,7 +34,7 @@ def fit_figure(result: FitResult, figure=None):
     t = obs.t
     rows = [n for n in ANGLE_NAMES if obs.observed(n)]
     lines = _title_lines(result)
-    height = 2.6 * len(rows) + 0.6 + TITLE_LINE_IN * len(lines)
+    height = 2.6 * len(rows) + 0.8 + TITLE_LINE_IN * len(lines)
     fig = Figure(figsize=(11, height)) if figure is None else figure
     fig.clear()
     axes = fig.subplots(len(rows), 2, squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
@@ -60,7 +60,10 @@ def fit_figure(result: FitResult, figure=None):
         ax_res.set_title(f"RMS {result.rmse_deg.get(name, np.nan):.3f}°", fontsize=9)
         ax_res.grid(alpha=0.3)
         if row == 0:
-            ax.legend(loc="upper right", fontsize=8)
+            # the corner the angle's trend leaves empty (matplotlib's search for one is slow)
+            seen = observed[mask]
+            rising = seen.size > 1 and seen[-1] > seen[0]
+            ax.legend(loc="upper left" if rising else "upper right", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     fig.suptitle("\n".join(lines), fontsize=9, y=1.0 - 0.08 / fig.get_figheight(), va="top")
@@ -71,7 +74,7 @@ def fit_figure(result: FitResult, figure=None):
         left=0.9 / inches[0],
         right=1.0 - 0.15 / inches[0],
         bottom=0.5 / inches[1],
-        top=1.0 - (0.2 + TITLE_LINE_IN * len(lines)) / inches[1],
+        top=1.0 - (0.4 + TITLE_LINE_IN * len(lines)) / inches[1],  # the axes' titles too
         hspace=0.4,
         wspace=0.22,
     )
