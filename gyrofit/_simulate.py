@@ -267,6 +267,18 @@ def simulate(
     return traj
 
 
+def simulate_held(
+    x0, ts, params: GyroParams, *, t0, rtol, atol, max_steps: int, solver, adjoint
+) -> Trajectory:
+    """:func:`simulate` for a caller that owns its output times and its failures (the fit):
+    ``ts`` need only not decrease (repeats allowed), nothing is checked, a failure raises
+    nothing (``Trajectory.success`` says), and no output substeps are added (the caller's outputs
+    lie close enough to unwrap the angles). The same program eagerly and under a transformation.
+    """
+    traj, _ = _solve(params, x0, t0, ts, rtol, atol, 1, max_steps, solver, adjoint)
+    return traj
+
+
 def _failure(traj: Trajectory, hit_max_steps: bool, max_steps: int) -> SimulationError:
     finite = np.all(np.isfinite(np.asarray(traj.ys)), axis=1)
     ts = np.asarray(traj.ts)

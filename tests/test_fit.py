@@ -350,3 +350,33 @@ def test_solvers_find_a_known_minimum(solver):
     assert np.all(np.asarray(outcome.succeeded)), outcome.result
     np.testing.assert_allclose(outcome.theta, [[2.0, 1.3, 0.1]] * 2, rtol=1e-4)
     assert outcome.evaluation is None and not solver.keeps_evaluation
+
+
+def test_time_derivatives_match_finite_differences(params):
+    # The fit differentiates the instants' times (a fitted t_offset, or time_shift where the
+    # timestamps are unknown) through the saved states' own rates, with the ODE's save times
+    # held: its Jacobian columns against central differences that move the solve's own save
+    # times (an open shutter, so every frame averages five instants).
+    import diffrax
+
+    data = observe(CASES["slow_ccw"], params, seed=2)
+    guess = {**gf.initial_guess(data, params), "t_offset": 0.05, "time_shift": 0.0}
+    for fitted, shift, name in (
+        ("beta,delta_dot,t_offset", False, "t_offset"),
+        ("beta,delta_dot", True, "time_shift"),
+    ):
+        request = gf.validate_request(data, fitted, None, None, True, fit_time_shift=shift)
+        problem = gf.make_problem(
+            data, params, request.names, guess, request.sigma_deg, 0.01, 1e-10, 1e-10, 20_000
+        )
+        theta = jnp.zeros(len(request.names)).at[0].set(0.3)
+        jacobian = jax.jacfwd(gf.residuals)(theta, problem, diffrax.ForwardMode())
+        j = request.names.index(name)
+        h = 1e-5 / float(problem.scale[j])  # 10 us
+        step = jnp.zeros_like(theta).at[j].set(h)
+        up, down = gf.residuals(theta + step, problem), gf.residuals(theta - step, problem)
+        central = (up - down) / (2 * h)
+        assert float(jnp.abs(central).max()) > 1.0  # the column is not trivially zero
+        np.testing.assert_allclose(
+            jacobian[:, j], central, rtol=1e-4, atol=1e-4 * float(jnp.abs(central).max())
+        )

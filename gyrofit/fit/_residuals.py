@@ -32,7 +32,7 @@ from jaxtyping import Array, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._rotation import array_namespace, body_rates, quat_multiply, quat_to_matrix, rot_x, rot_y
-from .._simulate import simulate
+from .._simulate import simulate_held
 from ..camera import Camera, project_points
 from ..observations import ANGLE_NAMES, angle_difference
 from ._problem import FitProblem
@@ -77,7 +77,8 @@ def simulated(theta, problem: FitProblem, adjoint=None) -> Simulated:
     )
     ts = _instants(theta, t_offset, problem)
     held = jax.lax.stop_gradient(ts)
-    trajectory = simulate(
+    # (simulate's checks would refuse the padding frames' repeated instants in an eager call)
+    trajectory = simulate_held(
         x0,
         held,
         params,
