@@ -32,6 +32,7 @@ from .._params import GyroParams, load_params
 from ..camera import Camera
 from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import friction_evidence, initial_guess
+from ._levenberg_marquardt import residuals_and_jacobian
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
 from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, parse_fit_names
 from ._residuals import fitted_camera, model_residuals, residuals, simulated
@@ -365,7 +366,7 @@ def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
     def finish(outcome):
         if outcome.evaluation is None:  # a solver that keeps none: one more evaluation
             forward = functools.partial(evaluate, adjoint=diffrax.ForwardMode())
-            jacobian, (r, aux) = jax.jacfwd(_with_value(forward), has_aux=True)(outcome.theta)
+            jacobian, r, aux = residuals_and_jacobian(forward, outcome.theta, has_aux=True)
         else:
             jacobian, r, aux = outcome.evaluation
         angles, systematic = aux
@@ -382,16 +383,6 @@ def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
         )
 
     return tuple(jax.tree.leaves(jax.vmap(finish)(outcomes)))
-
-
-def _with_value(evaluate):
-    """``theta -> (r, (r, aux))`` from ``theta -> (r, aux)``: a Jacobian with its value."""
-
-    def both(theta):
-        r, aux = evaluate(theta)
-        return r, (r, aux)
-
-    return both
 
 
 refine_starts = Kernel("fit-refine", _refine_starts, rebuild=lambda out: Refined(*out))

@@ -30,6 +30,18 @@ class LMResult(NamedTuple):
     aux: Any = None  # what residual_fn returned beside the residuals at theta (has_aux)
 
 
+def residuals_and_jacobian(residual_fn: Callable, theta, has_aux: bool = False):
+    """``(jacobian, residuals, aux)`` of ``residual_fn`` at ``theta`` from one forward-mode pass
+    (``aux`` None unless ``has_aux``: then ``residual_fn`` returns ``(residuals, aux)``)."""
+
+    def with_value(theta):
+        r, aux = residual_fn(theta) if has_aux else (residual_fn(theta), None)
+        return r, (r, aux)
+
+    J, (r, aux) = jax.jacfwd(with_value, has_aux=True)(theta)
+    return J, r, aux
+
+
 def levenberg_marquardt(
     residual_fn: Callable,
     theta0: jnp.ndarray,
@@ -68,14 +80,8 @@ def levenberg_marquardt(
         damping blew up before a stopping test passed.
     """
 
-    def with_aux(theta):
-        r, aux = residual_fn(theta) if has_aux else (residual_fn(theta), None)
-        return r, (r, aux)
-
     def value_and_jacobian(theta):
-        # One forward-mode pass gives the residuals and their Jacobian together.
-        J, (r, aux) = jax.jacfwd(with_aux, has_aux=True)(theta)
-        return J, r, aux
+        return residuals_and_jacobian(residual_fn, theta, has_aux)
 
     class State(NamedTuple):
         theta: jnp.ndarray  # the best point so far, with its residuals, Jacobian and cost

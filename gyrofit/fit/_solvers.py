@@ -125,11 +125,9 @@ class _EachStart:
 
     keeps_evaluation = False  # Outcome.evaluation is None: the caller evaluates the answer
 
-    def minimise_starts(
-        self, residual_fn: Callable, thetas, has_aux: bool = False, like=None
-    ) -> Outcome:
+    def minimise_starts(self, residual_fn: Callable, thetas) -> Outcome:
         """:meth:`minimise` from every row of ``thetas``, under ``jax.vmap``."""
-        return jax.vmap(lambda theta: self.minimise(residual_fn, theta, has_aux, like))(thetas)
+        return jax.vmap(lambda theta: self.minimise(residual_fn, theta))(thetas)
 
 
 class OptimistixLevenbergMarquardt(_EachStart, eqx.Module):
@@ -148,10 +146,8 @@ class OptimistixLevenbergMarquardt(_EachStart, eqx.Module):
     name = "optimistix-lm"
     adjoint = diffrax.ForwardMode()  # the ODE solve's derivatives, for jax.linearize
 
-    def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
-        returns ``(residuals, aux)``, of which only the residuals are used)."""
-        residual_fn = _without_aux(residual_fn, has_aux)
+    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
         solver = optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
         solution = optx.least_squares(
             lambda theta, _: residual_fn(theta),
@@ -180,10 +176,8 @@ class LBFGS(_EachStart, eqx.Module):
     name = "lbfgs"
     adjoint = diffrax.RecursiveCheckpointAdjoint()
 
-    def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
-        returns ``(residuals, aux)``, of which only the residuals are used)."""
-        residual_fn = _without_aux(residual_fn, has_aux)
+    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
+        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
 
         def loss(theta):
             r = residual_fn(theta)
@@ -220,10 +214,6 @@ class LBFGS(_EachStart, eqx.Module):
             final.converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached
         )
         return Outcome(final.theta, final.iteration, result)
-
-
-def _without_aux(residual_fn: Callable, has_aux: bool) -> Callable:
-    return (lambda theta: residual_fn(theta)[0]) if has_aux else residual_fn
 
 
 SOLVERS = dict(zip(SOLVER_NAMES, (LevenbergMarquardt, OptimistixLevenbergMarquardt, LBFGS)))

@@ -30,13 +30,14 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._field import closed_form_vector_field
-from .._field import closed_form_vector_field as sweep_vector_field  # noqa: F401 (its old name)
 from .._kernels import Kernel
 from .._params import GyroParams
 from .._rotation import quat_axis as axis_in_world
 from .._rotation import quat_vertical as up_in_body
 from .._rotation import wrap_angle
 from .._simulate import body_state
+
+sweep_vector_field = closed_form_vector_field  # gyrofit.sweep's name for it, kept
 
 DEFAULT_RTOL = 1e-7
 DEFAULT_ATOL = 1e-7
