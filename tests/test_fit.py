@@ -309,17 +309,19 @@ def test_recordings_of_nearby_lengths_share_one_program(params):
     assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3
 
 
+def decay_residual(theta):
+    """A least-squares problem with a known answer, (2, 1.3, 0.1), and no ODE."""
+    t = jnp.linspace(0.0, 2.0, 30)
+    return theta[0] * jnp.exp(-theta[1] * t) + theta[2] - (2.0 * jnp.exp(-1.3 * t) + 0.1)
+
+
 def test_levenberg_marquardt_batched_starts_equal_one_by_one():
     # The batched loop (one loop over every start) against each start alone, on a problem with
     # a known answer; the aux is the one of the accepted point.
     from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
 
-    t = jnp.linspace(0.0, 2.0, 30)
-    observed = 2.0 * jnp.exp(-1.3 * t) + 0.1
-
     def residual(theta):
-        r = theta[0] * jnp.exp(-theta[1] * t) + theta[2] - observed
-        return r, {"model_at_0": theta[0] + theta[2]}
+        return decay_residual(theta), {"model_at_0": theta[0] + theta[2]}
 
     starts = jnp.array([[1.0, 1.0, 0.0], [3.0, 0.5, 0.2], [0.5, 2.5, -0.1]])
     batch = levenberg_marquardt(residual, starts, has_aux=True, batched=True)
@@ -339,14 +341,8 @@ def test_levenberg_marquardt_batched_starts_equal_one_by_one():
 def test_solvers_find_a_known_minimum(solver):
     # Every solver object the fit offers, batched as the fit runs them, on a problem with a known
     # answer (no ODE: seconds, not a minute of compiling).
-    t = jnp.linspace(0.0, 2.0, 30)
-    observed = 2.0 * jnp.exp(-1.3 * t) + 0.1
-
-    def residual(theta):
-        return theta[0] * jnp.exp(-theta[1] * t) + theta[2] - observed
-
     starts = jnp.array([[1.0, 1.0, 0.0], [2.5, 1.0, 0.2]])
-    outcome = jax.jit(lambda th: solver.minimise_starts(residual, th))(starts)
+    outcome = jax.jit(lambda th: solver.minimise_starts(decay_residual, th))(starts)
     assert np.all(np.asarray(outcome.succeeded)), outcome.result
     np.testing.assert_allclose(outcome.theta, [[2.0, 1.3, 0.1]] * 2, rtol=1e-4)
     assert outcome.evaluation is None and not solver.keeps_evaluation
