@@ -13,6 +13,7 @@ extraction, the fit's tracing, lowering, compiling, cache loading and computing,
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
 import os
 import pathlib
@@ -52,6 +53,10 @@ def main():
     numpy_s = statistics.median(
         timed([sys.executable, "-c", "import numpy"], base_env, work) for _ in range(3)
     )
+    # inside the floor: JAX's numeric types (1.1 s for ml_dtypes 0.7.0, 0.1 s for 0.6.0)
+    ml_dtypes_s = statistics.median(
+        timed([sys.executable, "-c", "import numpy, ml_dtypes"], base_env, work) for _ in range(3)
+    )
     jobs = {
         "fit": [*GYROFIT, "fit", args.video, "--out", "fit-out"],
         "simulate": [*GYROFIT, "simulate", "--preset", "ccw_top", "--out", "traj.csv"],
@@ -83,6 +88,8 @@ def main():
     result = {
         "floor_import_jax_diffrax_s": floor,
         "import_numpy_s": numpy_s,
+        "import_numpy_ml_dtypes_s": ml_dtypes_s,
+        "ml_dtypes_version": importlib.metadata.version("ml_dtypes"),
         "help_s": help_s,
         "rows": rows,
         "fit_timings_s": timings,
@@ -91,6 +98,7 @@ def main():
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
     print(f"\nfloor (python -c 'import jax, diffrax'): {floor:.2f} s; numpy: {numpy_s:.2f} s")
+    print(f"numpy and ml_dtypes {result['ml_dtypes_version']}: {ml_dtypes_s:.2f} s")
     print(f"gyrofit --help: {help_s:.2f} s ({help_s / numpy_s:.1f}x numpy's import)\n")
     print("| command | first run | second run |")
     print("|---|---|---|")

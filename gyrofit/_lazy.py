@@ -4,6 +4,9 @@ it, does not import what its other modules need (JAX, OpenCV, matplotlib)."""
 from __future__ import annotations
 
 import importlib
+import importlib.util
+import sys
+import types
 
 
 def lazy_names(package: str, names: dict[str, str], submodules=()):
@@ -24,3 +27,25 @@ def lazy_names(package: str, names: dict[str, str], submodules=()):
         return sorted(set(names) | set(submodules))
 
     return __getattr__, __dir__
+
+
+def lazy_module(name: str) -> types.ModuleType:
+    """The module ``name``, imported when one of its attributes is first used.
+
+    A fit whose programs are exported (``gyrofit._kernels``) never traces them again, so it
+    needs diffrax, optimistix and optax only to build a program anew; importing them took 0.8 s
+    of every run. Python's own :class:`importlib.util.LazyLoader` defers the import; the module
+    is the same object everywhere (it sits in ``sys.modules``), so an ``import diffrax``
+    elsewhere gets it too. A module already imported is returned as it is.
+    """
+    if name in sys.modules:
+        return sys.modules[name]
+    spec = importlib.util.find_spec(name)
+    if spec is None:
+        raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+    loader = importlib.util.LazyLoader(spec.loader)
+    spec.loader = loader
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    loader.exec_module(module)
+    return module

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -26,6 +25,7 @@ from ._errors import InputError, SimulationError
 from ._field import closed_form_vector_field
 from ._invariants import invariants_body
 from ._kernels import Kernel
+from ._lazy import lazy_module
 from ._params import GyroParams, load_params
 from ._rotation import (
     body_rates,
@@ -35,6 +35,9 @@ from ._rotation import (
     quat_vertical,
     wrap_angle,
 )
+
+# imported on first use: a run whose programs are exported never needs it
+diffrax = lazy_module("diffrax")
 
 DEFAULT_MAX_STEPS = 100_000
 # Outputs are unwrapped against the previous output; keep them this close internally (s) so that
@@ -142,6 +145,10 @@ def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adj
     # the unwrapping also covers the gap from t0 to the first output; its output is dropped.
     fine_ts = _refine(jnp.concatenate([t0[None], ts]), substeps)
     y0 = body_state(x0)
+    # the defaults are made here, where the program is traced: a run that loads the program
+    # from a file needs no diffrax at all
+    solver = diffrax.Dopri8() if solver is None else solver
+    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(closed_form_vector_field),  # = body_vector_field, to rounding
         solver,
@@ -248,8 +255,6 @@ def simulate(
             raise InputError(f"t0 = {float(t0)} is after the first output time ts[0] = {ts_np[0]}")
         spacing = max(float(np.max(np.diff(ts_np))), ts_np[0] - float(t0))
         substeps = max(1, math.ceil(spacing / UNWRAP_SPACING - 1e-9))
-    solver = diffrax.Dopri8() if solver is None else solver
-    adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
     traj, hit_max_steps = _solve(
         params,
         x0,
@@ -268,7 +273,7 @@ def simulate(
 
 
 def simulate_held(
-    x0, ts, params: GyroParams, *, t0, rtol, atol, max_steps: int, solver, adjoint
+    x0, ts, params: GyroParams, *, t0, rtol, atol, max_steps: int, solver=None, adjoint=None
 ) -> Trajectory:
     """:func:`simulate` for a caller that owns its output times and its failures (the fit):
     ``ts`` need only not decrease (repeats allowed), nothing is checked, a failure raises

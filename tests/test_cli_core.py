@@ -214,24 +214,35 @@ def test_negative_numbers_parse_as_written(tmp_path):
     assert args.x == "delta_dot:-600:-100:6"
 
 
+# The installed command's own entry point, then which of the libraries that only tracing needs
+# were really imported (gyrofit imports them lazily: see gyrofit._lazy.lazy_module).
+COMMAND_REPORTING_IMPORTS = """
+import sys
+sys.argv[0] = "gyrofit"  # as the console script is named: the command's own settings
+from gyrofit.cli import main
+code = main(sys.argv[1:])
+names = ("diffrax", "optimistix", "optax")
+loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
+print("imported:", ",".join(loaded))
+sys.exit(code)
+"""
+
+
 def test_second_run_reuses_the_exported_program(tmp_path):
     """The command exports its traced programs beside the compilation cache; a second process
-    loads them instead of tracing, and gets the same numbers."""
-    import pathlib
-    import shutil
-
-    script = shutil.which("gyrofit", path=str(pathlib.Path(sys.executable).parent))
-    assert script, "the gyrofit command is not installed beside this Python"
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_"))}
+    loads them instead of tracing, gets the same numbers, and never imports diffrax."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_", "EQX_"))}
     env["GYROFIT_CACHE_DIR"] = str(tmp_path / "cache")
-    tables = []
+    tables, imported = [], []
     for run in range(2):
         out = tmp_path / f"run{run}.csv"
         done = subprocess.run(
-            [script, "simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(out)],
+            [sys.executable, "-c", COMMAND_REPORTING_IMPORTS,
+             "simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(out)],
             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
+        imported.append(done.stdout.splitlines()[-1])
         kernels = sorted((tmp_path / "cache" / "kernels").glob("simulate-*.jax"))
         assert len(kernels) == 1, kernels  # exported by the first run, found by the second
         tables.append(out.read_bytes())
@@ -239,3 +250,28 @@ def test_second_run_reuses_the_exported_program(tmp_path):
             written = kernels[0].stat().st_mtime_ns
     assert kernels[0].stat().st_mtime_ns == written  # loaded, not exported again
     assert tables[0] == tables[1]
+    assert "diffrax" in imported[0]  # traced
+    assert imported[1] == "imported: "  # loaded: no library of tracing imported
+
+
+def test_lazy_module_imports_on_first_use():
+    """gyrofit._lazy.lazy_module: the module is imported at its first attribute, is the same
+    object as a plain import's, and a missing one is an ImportError at once."""
+    check = """
+import sys
+from gyrofit._lazy import lazy_module
+colorsys = lazy_module("colorsys")
+before = type(sys.modules["colorsys"]).__name__
+value = colorsys.rgb_to_hsv(1.0, 0.0, 0.0)
+import colorsys as plain
+print(before, type(colorsys).__name__, plain is colorsys, value, lazy_module("sys") is sys)
+try:
+    lazy_module("no_such_module_here")
+except ModuleNotFoundError as err:
+    print(err.name)
+"""
+    done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == [
+        "_LazyModule", "module", "True", "(0.0,", "1.0,", "1.0)", "True", "no_such_module_here"
+    ]  # fmt: skip

@@ -17,7 +17,6 @@ import math
 import time
 from typing import Any
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -28,6 +27,7 @@ from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import DEFAULT_FIT, RESIDUAL_KINDS, STATE_NAMES
 from .._errors import InputError
 from .._kernels import Kernel, program_seconds
+from .._lazy import lazy_module
 from .._params import GyroParams, load_params
 from ..camera import Camera
 from ..observations import ANGLE_NAMES, Observations, angle_difference
@@ -38,6 +38,9 @@ from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, par
 from ._residuals import fitted_camera, model_residuals, residuals, simulated
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
+
+# imported on first use: a run whose programs are exported never needs it
+diffrax = lazy_module("diffrax")
 
 # The ODE tolerances inside the fit: what the data need, no more. At 1e-6 Dopri8 moves no fitted
 # value by more than 0.05 standard errors from a 1e-10 solve and computes in 0.63x the time of

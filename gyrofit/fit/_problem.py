@@ -9,8 +9,8 @@ recording whose length falls in the same bucket: the frames are padded to a few 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import diffrax
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -24,6 +24,9 @@ from ..camera import Camera
 from ..markers import default_markers
 from ..observations import ANGLE_NAMES, Observations
 from ._quantities import scale_of
+
+if TYPE_CHECKING:  # annotations only: the solver is made where a program is traced
+    import diffrax
 
 EXPOSURE_SAMPLES = 5  # instants averaged over an open shutter
 DEFAULT_SIGMA_DEG = {"alpha": 0.5, "beta": 0.3, "gamma": 2.0}  # typical extraction noise
@@ -98,7 +101,8 @@ class FitProblem(eqx.Module):
         sigma: ``(3,)`` the angles' expected noise, rad (residual weights).
         rtol, atol: ODE tolerances inside the fit.
         max_steps: the ODE's step budget.
-        ode_solver: the diffrax solver of the simulations inside the fit.
+        ode_solver: the diffrax solver of the simulations inside the fit (None:
+            ``diffrax.Dopri8()``).
         pixels: the markers' pixels (None: an angle-space fit).
         kind: ``pixels`` (the markers' pixels are compared) or ``angles``.
     """
@@ -119,7 +123,7 @@ class FitProblem(eqx.Module):
     rtol: Float[Array, ""]
     atol: Float[Array, ""]
     max_steps: int = eqx.field(static=True)
-    ode_solver: diffrax.AbstractSolver = eqx.field(static=True, default=diffrax.Dopri8())
+    ode_solver: diffrax.AbstractSolver | None = eqx.field(static=True, default=None)
     pixels: PixelData | None = None
     kind: str = eqx.field(static=True, default="angles")
 
@@ -231,7 +235,7 @@ def make_problem(
         rtol=jnp.asarray(rtol, dtype=jnp.float64),
         atol=jnp.asarray(atol, dtype=jnp.float64),
         max_steps=int(max_steps),
-        ode_solver=diffrax.Dopri8() if ode_solver is None else ode_solver,
+        ode_solver=ode_solver,
         pixels=pixel_data(observations, params, sigma_px, n_padded) if kind == "pixels" else None,
         kind=kind,
     )

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -87,7 +86,7 @@ def simulated(theta, problem: FitProblem, adjoint=None) -> Simulated:
         atol=problem.atol,
         max_steps=problem.max_steps,
         solver=problem.ode_solver,
-        adjoint=diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint,
+        adjoint=adjoint,
     )
     n = problem.t_rel.shape[0]
     return Simulated(

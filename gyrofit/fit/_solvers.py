@@ -21,17 +21,19 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optax
-import optax.tree
-import optimistix as optx
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import SOLVER_NAMES
+from .._lazy import lazy_module
 from ._levenberg_marquardt import levenberg_marquardt
+
+# imported on first use: a run whose programs are exported never needs them
+diffrax = lazy_module("diffrax")
+optax = lazy_module("optax")
+optx = lazy_module("optimistix")
 
 
 class Outcome(NamedTuple):
@@ -78,8 +80,12 @@ class LevenbergMarquardt(eqx.Module):
     gtol: float = eqx.field(static=True, default=1e-8)
 
     name = "lm"
-    adjoint = diffrax.ForwardMode()
     keeps_evaluation = True  # Outcome.evaluation: the answer's Jacobian, residuals and aux
+
+    @property
+    def adjoint(self):
+        """Forward-mode derivatives through the ODE solve (the Jacobian's columns)."""
+        return diffrax.ForwardMode()
 
     def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
         """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
@@ -144,7 +150,11 @@ class OptimistixLevenbergMarquardt(_EachStart, eqx.Module):
     atol: float = eqx.field(static=True, default=1e-4)
 
     name = "optimistix-lm"
-    adjoint = diffrax.ForwardMode()  # the ODE solve's derivatives, for jax.linearize
+
+    @property
+    def adjoint(self):
+        """Forward-mode derivatives through the ODE solve, for ``jax.linearize``."""
+        return diffrax.ForwardMode()
 
     def minimise(self, residual_fn: Callable, theta0) -> Outcome:
         """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
@@ -174,7 +184,11 @@ class LBFGS(_EachStart, eqx.Module):
     ftol: float = eqx.field(static=True, default=1e-12)
 
     name = "lbfgs"
-    adjoint = diffrax.RecursiveCheckpointAdjoint()
+
+    @property
+    def adjoint(self):
+        """Reverse-mode derivatives through the ODE solve (the cost's gradient)."""
+        return diffrax.RecursiveCheckpointAdjoint()
 
     def minimise(self, residual_fn: Callable, theta0) -> Outcome:
         """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
