@@ -18,12 +18,16 @@ cannot be exported. Elsewhere a kernel is plain ``equinox.filter_jit``.
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 import hashlib
 import importlib.metadata
+import json
 import os
 import pathlib
 import tempfile
+import threading
+import time
 from collections.abc import Callable
 
 import equinox as eqx
@@ -40,12 +44,20 @@ _EVENTS = {
     "/jax/core/compile/backend_compile_duration": "compiling",
     "/jax/compilation_cache/cache_retrieval_time_sec": "cache_loading",
 }
-_SPENT = dict.fromkeys(_EVENTS.values(), 0.0)
+# and "waiting": for a program still being made ready on the other thread
+_SPENT = dict.fromkeys([*_EVENTS.values(), "waiting"], 0.0)
+# the same, spent on the thread that makes programs ready ahead of their use
+_SPENT_AHEAD = dict.fromkeys([*_EVENTS.values(), "waiting"], 0.0)
+_AHEAD_THREAD = "gyrofit-programs"
+# kernel files this process ran from its folder (in order), and those being made ready ahead
+_RAN: dict[str, None] = {}
+_AHEAD: dict[pathlib.Path, concurrent.futures.Future] = {}
 
 
 def _on_duration(event: str, duration: float, **_) -> None:
     if event in _EVENTS:
-        _SPENT[_EVENTS[event]] += duration
+        ahead = threading.current_thread().name == _AHEAD_THREAD
+        (_SPENT_AHEAD if ahead else _SPENT)[_EVENTS[event]] += duration
 
 
 jax.monitoring.register_event_duration_secs_listener(_on_duration)
@@ -53,12 +65,69 @@ jax.monitoring.register_event_duration_secs_listener(_on_duration)
 
 def program_seconds() -> dict[str, float]:
     """Seconds this process has spent so far making programs: ``tracing``, ``lowering`` (to
-    StableHLO), ``compiling`` (XLA) and ``cache_loading`` (from the compilation cache). The
-    difference of two readings is what a piece of work spent."""
-    spent = dict(_SPENT)
+    StableHLO), ``compiling`` (XLA), ``cache_loading`` (from the compilation cache) and
+    ``waiting`` (for one being made ready ahead, :func:`prepare_programs`). The difference of
+    two readings is what a piece of work spent."""
+    return _net(_SPENT)
+
+
+def program_seconds_ahead() -> dict[str, float]:
+    """:func:`program_seconds` spent on the background thread of :func:`prepare_programs`
+    (beside other work, not on the way to an answer)."""
+    return _net(_SPENT_AHEAD)
+
+
+def _net(spent: dict[str, float]) -> dict[str, float]:
+    spent = dict(spent)
     # JAX times a cache hit inside its compile event: the parts must not count it twice
     spent["compiling"] = max(spent["compiling"] - spent["cache_loading"], 0.0)
     return spent
+
+
+def prepare_programs(command: str) -> None:
+    """Start making ready, on a background thread, the exported programs that the last run of
+    ``command`` ran (see :func:`remember_programs`): each is read, lowered and fetched from the
+    compilation cache while this process does other work (reading a video), so that a rerun
+    finds them ready. A program that is not wanted this time only cost the other core; one that
+    cannot be made ready is made the usual way when it is called."""
+    folder = kernel_folder()
+    if folder is None:
+        return
+    try:
+        names = json.loads((folder / f"last-{command}.json").read_text())["kernels"]
+        paths = [folder / pathlib.PurePath(name).name for name in names]
+    except (OSError, ValueError, KeyError, TypeError):
+        return  # no record yet, or an unreadable one: nothing to prepare
+    queued = [(path, _AHEAD.setdefault(path, concurrent.futures.Future())) for path in paths]
+
+    def work():
+        for path, future in queued:
+            try:
+                future.set_result(_ready_program(path))
+            except Exception:  # whatever went wrong: the caller makes it the usual way
+                future.set_result(None)
+
+    threading.Thread(target=work, name=_AHEAD_THREAD, daemon=True).start()
+
+
+def _ready_program(path: pathlib.Path) -> Callable:
+    from jax import export
+
+    exported = export.deserialize(bytearray(path.read_bytes()))
+    program = jax.jit(exported.call)
+    # lowered and compiled (found in the compilation cache) for the arguments it was exported
+    # for: a call with them then runs at once
+    program.lower(*exported.in_avals).compile()
+    return program
+
+
+def remember_programs(command: str) -> None:
+    """Record which exported programs this process ran, for :func:`prepare_programs` in the
+    next run of ``command`` (``<kernels>/last-<command>.json``)."""
+    folder = kernel_folder()
+    if folder is not None and _RAN:
+        document = json.dumps({"kernels": list(_RAN)}, indent=1) + "\n"
+        _write_atomic(folder / f"last-{command}.json", document.encode())
 
 
 def set_kernel_folder(folder: str | os.PathLike | None) -> None:
@@ -145,6 +214,14 @@ class Kernel:
     def _load_or_export(self, path: pathlib.Path, leaves, treedef, static) -> Callable:
         from jax import export
 
+        _RAN[path.name] = None
+        ahead = _AHEAD.pop(path, None)
+        if ahead is not None:
+            started = time.perf_counter()
+            program = ahead.result()
+            _SPENT["waiting"] += time.perf_counter() - started
+            if program is not None:
+                return program  # made ready beside other work (prepare_programs)
         try:
             exported = export.deserialize(bytearray(path.read_bytes()))
         except (OSError, ValueError):  # not there yet, or unreadable: export it anew

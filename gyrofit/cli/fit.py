@@ -186,10 +186,13 @@ def camera_document(result) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
+    from .._kernels import prepare_programs, program_seconds_ahead, remember_programs
     from ..fit import SOLVERS, fit, write_fit_outputs
     from ..fit._quantities import describe
 
     imported = time.perf_counter()
+    # a rerun's programs are made ready on the other core while the video is read
+    prepare_programs("fit")
 
     out_dir = pathlib.Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
@@ -217,6 +220,8 @@ def run(args: argparse.Namespace) -> int:
         )
     finally:
         plotting.join()
+    remember_programs("fit")
+    ahead = program_seconds_ahead()
     # where a run's seconds went, for fit.json: before the command ran (Python, argument
     # parsing), importing JAX and the rest, reading or extracting the data, then the fit's own
     timings = {
@@ -224,6 +229,8 @@ def run(args: argparse.Namespace) -> int:
         "import": imported - started,
         "extraction": extracted - imported,
         **{f"fit_{k}": v for k, v in result.timings.items()},
+        # beside the extraction, on the other core: programs made ready for the fit
+        **{f"ahead_{k}": ahead[k] for k in ("lowering", "compiling", "cache_loading")},
     }
     result = dataclasses.replace(result, timings=timings)
     paths = write_fit_outputs(result, out_dir)
