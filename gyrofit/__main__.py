@@ -1,5 +1,3 @@
-import sys
+from gyrofit.cli import run_command
 
-from gyrofit.cli import main
-
-sys.exit(main())
+run_command()

@@ -214,17 +214,26 @@ def test_negative_numbers_parse_as_written(tmp_path):
     assert args.x == "delta_dot:-600:-100:6"
 
 
-# The installed command's own entry point, then which of the libraries that only tracing needs
-# were really imported (gyrofit imports them lazily: see gyrofit._lazy.lazy_module).
+# The installed command's own entry point (run_command: main, then os._exit once the streams are
+# flushed), reporting on its way out which of the libraries that only tracing needs were really
+# imported (gyrofit imports them lazily: see gyrofit._lazy.lazy_module).
 COMMAND_REPORTING_IMPORTS = """
+import os
 import sys
 sys.argv[0] = "gyrofit"  # as the console script is named: the command's own settings
-from gyrofit.cli import main
-code = main(sys.argv[1:])
-names = ("diffrax", "optimistix", "optax")
-loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
-print("imported:", ",".join(loaded))
-sys.exit(code)
+from gyrofit.cli import run_command
+exit_now = os._exit
+
+
+def report_and_exit(code):
+    names = ("diffrax", "optimistix", "optax")
+    loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
+    print("imported:", ",".join(loaded), flush=True)
+    exit_now(code)
+
+
+os._exit = report_and_exit
+run_command()
 """
 
 
@@ -242,6 +251,7 @@ def test_second_run_reuses_the_exported_program(tmp_path):
             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
+        assert f"rows to {out}" in done.stdout  # flushed before the process ended
         imported.append(done.stdout.splitlines()[-1])
         kernels = sorted((tmp_path / "cache" / "kernels").glob("simulate-*.jax"))
         assert len(kernels) == 1, kernels  # exported by the first run, found by the second

@@ -7,6 +7,7 @@ its work through the public API. Errors from gyrofit become one line on stderr a
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 from .._errors import GyrofitError
@@ -51,5 +52,21 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run_command() -> None:
+    """The ``gyrofit`` program: :func:`main`, then the process ends at once.
+
+    Every output is written and closed by then (through temporary files), so what Python's
+    exit would still do is tear down XLA's client and every loaded module: 0.35 s of each run
+    on this project's machine. Only the standard streams need flushing first.
+    """
+    try:
+        code = main()
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except BrokenPipeError:  # the reader went away (`gyrofit fit ... | head -1`): stop quietly
+        code = 1
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run_command()
