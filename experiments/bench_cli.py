@@ -1,7 +1,8 @@
 """How long the command line takes, first run and second run, against the floor no work avoids.
 
-The floor is ``python -c "import jax, diffrax"``, timed in the same run (this machine's speed
-drifts by 3x from day to day, so only ratios to it mean anything). Each command runs in a fresh
+The floor is ``python -c "import jax, diffrax"``, timed just before each run (this machine's
+speed drifts by 3x from day to day and by 1.5x within minutes, so only ratios to it mean
+anything; each ratio is of a run and its own floor). Each command runs in a fresh
 process with its own empty cache folder for the first run; the second run reuses it. ``gyrofit
 fit`` writes where its seconds went into ``fit.json`` (``timings_s``: start-up, imports,
 extraction, the fit's tracing, lowering, compiling, cache loading and computing, and drawing
@@ -42,13 +43,17 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--video", default=str(REPO / "data" / "videos" / "cw_top.mp4"))
     parser.add_argument("--repeats", type=int, default=3, help="second runs (median reported)")
+    parser.add_argument(
+        "--only", choices=("fit", "simulate", "sweep"), action="append", help="these commands"
+    )
     parser.add_argument("--out", default=str(REPO / "experiments" / "out" / "bench_cli.json"))
     args = parser.parse_args()
     work = tempfile.mkdtemp(prefix="gyrofit-bench-cli-")
     base_env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_"))}
-    floor = statistics.median(
-        timed([sys.executable, "-c", "import jax, diffrax"], base_env, work) for _ in range(3)
-    )
+
+    def floor_s() -> float:
+        return timed([sys.executable, "-c", "import jax, diffrax"], base_env, work)
+
     help_s = statistics.median(timed([*GYROFIT, "--help"], base_env, work) for _ in range(3))
     numpy_s = statistics.median(
         timed([sys.executable, "-c", "import numpy"], base_env, work) for _ in range(3)
@@ -66,27 +71,42 @@ def main():
             "--y", "beta:0:40:8", "--t-end", "2", "--no-progress", "--out", "sweep-out",
         ],
     }  # fmt: skip
-    rows, timings = {}, {}
+    # The machine's speed drifts within minutes: every run is paired with a floor timed just
+    # before it, and the ratios are of those pairs.
+    rows, timings, floors = {}, {}, []
     for name, command in jobs.items():
+        if args.only and name not in args.only:
+            continue
         for kernels in (True, False):
             cache = pathlib.Path(work) / f"cache-{name}-{kernels}"
             env = {**base_env, "GYROFIT_CACHE_DIR": str(cache)}
             if not kernels:
                 env["GYROFIT_KERNEL_DIR"] = ""  # the compilation cache only
             label = f"{name}" + ("" if kernels else " (compilation cache only)")
+            floors.append(floor_s())
             first = timed(command, env, work)
+            first_ratio = first / floors[-1]
             if name == "fit":
                 timings[f"{label} first"] = fit_timings(work)
-            seconds = []
+            seconds, ratios = [], []
             for _ in range(args.repeats):
+                floors.append(floor_s())
                 seconds.append(timed(command, env, work))
+                ratios.append(seconds[-1] / floors[-1])
             if name == "fit":
                 timings[f"{label} second"] = fit_timings(work)
-            rows[label] = {"first_s": first, "second_s": statistics.median(seconds)}
+            rows[label] = {
+                "first_s": first,
+                "first_ratio": first_ratio,
+                "second_s": statistics.median(seconds),
+                "second_ratio": statistics.median(ratios),
+            }
             shutil.rmtree(cache, ignore_errors=True)
             print(label, {k: round(v, 2) for k, v in rows[label].items()}, flush=True)
+    floor = statistics.median(floors)
     result = {
         "floor_import_jax_diffrax_s": floor,
+        "floor_range_s": [min(floors), max(floors)],
         "import_numpy_s": numpy_s,
         "import_numpy_ml_dtypes_s": ml_dtypes_s,
         "ml_dtypes_version": importlib.metadata.version("ml_dtypes"),
@@ -97,21 +117,25 @@ def main():
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=1))
-    print(f"\nfloor (python -c 'import jax, diffrax'): {floor:.2f} s; numpy: {numpy_s:.2f} s")
+    print(
+        f"\nfloor (python -c 'import jax, diffrax'): median {floor:.2f} s "
+        f"({min(floors):.2f}-{max(floors):.2f} s over the run); numpy: {numpy_s:.2f} s"
+    )
     print(f"numpy and ml_dtypes {result['ml_dtypes_version']}: {ml_dtypes_s:.2f} s")
     print(f"gyrofit --help: {help_s:.2f} s ({help_s / numpy_s:.1f}x numpy's import)\n")
-    print("| command | first run | second run |")
+    print("| command | first run | second run (median) |")
     print("|---|---|---|")
     for label, r in rows.items():
         print(
-            f"| {label} | {r['first_s']:.1f} s ({r['first_s'] / floor:.1f}x floor) | "
-            f"{r['second_s']:.1f} s ({r['second_s'] / floor:.1f}x floor) |"
+            f"| {label} | {r['first_s']:.1f} s ({r['first_ratio']:.1f}x floor) | "
+            f"{r['second_s']:.1f} s ({r['second_ratio']:.1f}x floor) |"
         )
-    keys = list(next(iter(timings.values())))
-    print("\n| fit run | " + " | ".join(keys) + " |")
-    print("|---|" + "---|" * len(keys))
-    for label, t in timings.items():
-        print(f"| {label} | " + " | ".join(f"{t[k]:.2f}" for k in keys) + " |")
+    if timings:
+        keys = list(next(iter(timings.values())))
+        print("\n| fit run | " + " | ".join(keys) + " |")
+        print("|---|" + "---|" * len(keys))
+        for label, t in timings.items():
+            print(f"| {label} | " + " | ".join(f"{t[k]:.2f}" for k in keys) + " |")
     shutil.rmtree(work, ignore_errors=True)
 
 
