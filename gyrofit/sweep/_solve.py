@@ -7,8 +7,9 @@ fall angle: a :class:`diffrax.Event` on ``cos(beta) - cos(fall)`` with ``cos(bet
 read off the quaternion, located to ~1e-10 s by bisection on the solver's dense interpolant.
 
 No trajectory is saved (``SaveAt(t1=True)`` and the final solver state only): five running
-summaries ride in the solver state of :class:`SummarySolver` (a wrapper around ``Dopri8``), which
-folds every accepted step into them from that step's dense interpolant:
+summaries ride in the solver state of ``SummarySolver`` (``_summary_solver.py``, a wrapper
+around ``Dopri8``), which folds every accepted step into them from that step's dense
+interpolant:
 
 - the extremes of ``cos(beta)`` over the step, from the cubic Hermite interpolant of its values
   and rates at ``_SUBSTEPS + 1`` points of the step (error ~(h/4)^4): ``max_beta``, ``min_beta``
@@ -21,21 +22,24 @@ Memory per point is a few kB whatever the span or the step count.
 
 from __future__ import annotations
 
-import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._field import closed_form_vector_field
 from .._kernels import Kernel
+from .._lazy import lazy_module
 from .._params import GyroParams
 from .._rotation import quat_axis as axis_in_world
 from .._rotation import quat_vertical as up_in_body
 from .._rotation import wrap_angle
 from .._simulate import body_state
+
+# imported on first use: a sweep whose program is exported never needs them
+diffrax = lazy_module("diffrax")
+optx = lazy_module("optimistix")
 
 sweep_vector_field = closed_form_vector_field  # gyrofit.sweep's name for it, kept
 
@@ -43,7 +47,6 @@ DEFAULT_RTOL = 1e-7
 DEFAULT_ATOL = 1e-7
 DEFAULT_MAX_STEPS = 50_000
 _VERTICAL_SIN2 = 1e-20  # sin(beta)^2 below this: alpha is undefined, the step is not counted
-_ROOT_FINDER = optx.Bisection(rtol=1e-10, atol=1e-12, flip=True)
 
 
 class SolveSettings(eqx.Module):
@@ -157,69 +160,6 @@ def initial_summary(y0: Float[Array, "10"]) -> Float[Array, "5"]:
     return jnp.stack([cos0, cos0, jnp.zeros_like(cos0), alpha0, usable0.astype(y0.dtype)])
 
 
-class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver):
-    """Wraps a diffrax solver and folds every accepted step into running summaries.
-
-    The summaries live in the solver state, next to the wrapped solver's own: diffrax keeps a
-    step's new solver state only when it accepts the step, so rejected steps never count, and
-    the state the solve ends with (``SaveAt(solver_state=True)``) holds the summaries of every
-    accepted step. Per step, from its dense interpolant: the extremes of ``cos(beta)`` (cubic
-    Hermite on ``_SUBSTEPS`` sub-intervals, values and rates from the interpolant) and the change
-    of the precession angle. Memory is O(1) per point; the ODE state is the core's.
-    """
-
-    solver: diffrax.AbstractSolver
-
-    @property
-    def term_structure(self):
-        return self.solver.term_structure
-
-    @property
-    def interpolation_cls(self):  # pyright: ignore
-        return self.solver.interpolation_cls
-
-    @property
-    def term_compatible_contr_kwargs(self):
-        return self.solver.term_compatible_contr_kwargs
-
-    def order(self, terms):
-        return self.solver.order(terms)
-
-    def error_order(self, terms):
-        return self.solver.error_order(terms)
-
-    def init(self, terms, t0, t1, y0, args):
-        return self.solver.init(terms, t0, t1, y0, args), initial_summary(y0)
-
-    def func(self, terms, t0, y0, args):
-        return self.solver.func(terms, t0, y0, args)
-
-    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
-        inner_state, summary = solver_state
-        y1, y_error, dense_info, inner_state, result = self.solver.step(
-            terms, t0, t1, y0, args, inner_state, made_jump
-        )
-        interpolation = self.solver.interpolation_cls(t0=t0, t1=t1, **dense_info)
-        fractions = jnp.arange(1, _SUBSTEPS) / _SUBSTEPS
-        inner = jax.vmap(lambda f: interpolation.evaluate(t0 + f * (t1 - t0)))(fractions)
-        states = jnp.concatenate([y0[None], inner, y1[None]])
-        times = t0 + (t1 - t0) * jnp.concatenate([jnp.zeros(1), fractions, jnp.ones(1)])
-        cosb, dcos = jax.vmap(_cos_beta_and_rate)(states)
-        low, high = _cos_beta_extremes(times, cosb, dcos)
-        alpha1, usable1 = _alpha_of(y1)
-        turned = jnp.where((summary[4] > 0) & usable1, wrap_angle(alpha1 - summary[3]), 0.0)
-        summary = jnp.stack(
-            [
-                jnp.minimum(summary[0], low),
-                jnp.maximum(summary[1], high),
-                summary[2] + turned,
-                alpha1,
-                usable1.astype(y1.dtype),
-            ]
-        )
-        return y1, y_error, dense_info, (inner_state, summary), result
-
-
 def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettings) -> PointSummary:
     """Integrate one point until the fall or t_end and reduce it to a :class:`PointSummary`."""
     cos_beta0 = jnp.cos(x0[1])
@@ -231,6 +171,8 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
 
     def cond_fn(t, y, args, **kwargs):
         return up_in_body(y[0:4])[2] - settings.cos_fall
+
+    from ._summary_solver import SummarySolver  # a diffrax solver: diffrax loads with it
 
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(closed_form_vector_field),
@@ -246,7 +188,7 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
         # beta runs fast through the fall angle, bisection cannot. cond_fn only ever goes from
         # + to - (the first crossing stops the solve), hence flip=True; fixing it also skips a
         # bracket check that batch members without an event would fail under vmap.
-        event=diffrax.Event(cond_fn, root_finder=_ROOT_FINDER),
+        event=diffrax.Event(cond_fn, root_finder=optx.Bisection(rtol=1e-10, atol=1e-12, flip=True)),
         max_steps=settings.max_steps,
         throw=False,
     )
