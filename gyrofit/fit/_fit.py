@@ -396,7 +396,7 @@ def refine_over_windows(thetas, problem: FitProblem, windows, solver) -> Refined
     answer ended; the last window is the whole record."""
     thetas = np.asarray(thetas)
     for stage, limit in enumerate(windows):
-        refined = refine_starts(jnp.asarray(thetas), problem.windowed(limit), solver)
+        refined = refine_starts(jax.device_put(thetas), problem.windowed(limit), solver)
         if stage + 1 < len(windows):
             costs = np.asarray(refined.cost)
             best = int(np.argmin(np.where(np.isfinite(costs), costs, np.inf)))
@@ -678,9 +678,9 @@ def fit_model(
         # by dropping it: both stages are then one compiled program.
         held_scale = np.asarray(problem.scale).copy()
         held_scale[names.index(TIME_SHIFT)] = 0.0
-        first = dataclasses.replace(problem, scale=jnp.asarray(held_scale))
+        first = dataclasses.replace(problem, scale=jax.device_put(held_scale))
         candidates[:, names.index(TIME_SHIFT)] = 0.0
-    screened = np.asarray(screen_costs(jnp.asarray(candidates), first.windowed(windows[0])))
+    screened = np.asarray(screen_costs(jax.device_put(candidates), first.windowed(windows[0])))
     order = choose_starts(screened, min(refine, starts))
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)

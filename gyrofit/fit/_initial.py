@@ -7,6 +7,7 @@ and H_a = I_fz w_z + I_rz (w_z + delta_dot) into the rotor's spin.
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
 from .._errors import InputError
@@ -67,6 +68,8 @@ def initial_guess(
         A dict of start values by name, plus ``precession_rate`` (rad/s) for reports.
     """
     fixed = dict(fixed or {})
+    # NumPy values: JAX's eager arithmetic would run (and load) a small program per operation
+    params = jax.tree.map(np.asarray, params)
     t = data.t
     ma, mb, mg = data.valid_alpha, data.valid_beta, data.valid_gamma
     precession = _rate_at_start(t[ma] - t[0], data.alpha[ma])

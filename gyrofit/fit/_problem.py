@@ -12,7 +12,7 @@ import math
 from typing import TYPE_CHECKING
 
 import equinox as eqx
-import jax.numpy as jnp
+import jax
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
@@ -27,6 +27,13 @@ from ._quantities import scale_of
 
 if TYPE_CHECKING:  # annotations only: the solver is made where a program is traced
     import diffrax
+
+
+def _device(values, dtype=None) -> jax.Array:
+    """``values`` as a JAX array, by a transfer (``jnp.asarray`` with a dtype runs a small
+    compiled program per call: 10-30 ms each in a fresh process)."""
+    return jax.device_put(np.asarray(values, dtype))
+
 
 EXPOSURE_SAMPLES = 5  # instants averaged over an open shutter
 DEFAULT_SIGMA_DEG = {"alpha": 0.5, "beta": 0.3, "gamma": 2.0}  # typical extraction noise
@@ -148,10 +155,10 @@ class FitProblem(eqx.Module):
         """The same problem seeing only the frames up to ``limit_s`` after the first."""
         # on the host: an eager JAX operation would compile a program of its own
         inside = np.asarray(self.t_rel) <= limit_s + 1e-9
-        mask = jnp.asarray(np.asarray(self.mask) & inside[None, :])
+        mask = _device(np.asarray(self.mask) & inside[None, :])
         out = eqx.tree_at(lambda p: p.mask, self, mask)
         if self.pixels is not None:
-            pixel_mask = jnp.asarray(np.asarray(self.pixels.mask) & inside[None, :])
+            pixel_mask = _device(np.asarray(self.pixels.mask) & inside[None, :])
             out = eqx.tree_at(lambda p: p.pixels.mask, out, pixel_mask)
         return out
 
@@ -219,21 +226,21 @@ def make_problem(
     )
     return FitProblem(
         names=tuple(names),
-        start=jnp.asarray([guess[n] for n in names], dtype=jnp.float64),
-        scale=jnp.asarray([scale_of(n, guess[n]) for n in names], dtype=jnp.float64),
-        x0=jnp.asarray([guess[n] for n in STATE_NAMES], dtype=jnp.float64),
+        start=_device([guess[n] for n in names], np.float64),
+        scale=_device([scale_of(n, guess[n]) for n in names], np.float64),
+        x0=_device([guess[n] for n in STATE_NAMES], np.float64),
         params=params,
-        t_offset=jnp.asarray(guess["t_offset"], dtype=jnp.float64),
+        t_offset=_device(guess["t_offset"], np.float64),
         # padding frames repeat the last time (no longer a simulation) and are masked out
-        t_rel=jnp.asarray(_pad(t - t[0], n_padded, t[-1] - t[0])),
-        exposure_s=jnp.asarray(exposure_s, dtype=jnp.float64),
-        exposure_fractions=jnp.asarray(fractions),
-        time_shift=jnp.asarray(time_shift, dtype=jnp.float64),
-        observed=jnp.asarray(_pad(observed, n_padded, 0.0)),
-        mask=jnp.asarray(_pad(masks, n_padded, False)),
-        sigma=jnp.asarray([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),
-        rtol=jnp.asarray(rtol, dtype=jnp.float64),
-        atol=jnp.asarray(atol, dtype=jnp.float64),
+        t_rel=_device(_pad(t - t[0], n_padded, t[-1] - t[0])),
+        exposure_s=_device(exposure_s, np.float64),
+        exposure_fractions=_device(fractions),
+        time_shift=_device(time_shift, np.float64),
+        observed=_device(_pad(observed, n_padded, 0.0)),
+        mask=_device(_pad(masks, n_padded, False)),
+        sigma=_device([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),
+        rtol=_device(rtol, np.float64),
+        atol=_device(atol, np.float64),
         max_steps=int(max_steps),
         ode_solver=ode_solver,
         pixels=pixel_data(observations, params, sigma_px, n_padded) if kind == "pixels" else None,
@@ -280,15 +287,15 @@ def pixel_data(
     camera = observations.camera
     n_padded = observations.n_frames if n_padded is None else n_padded
     return PixelData(
-        observed=jnp.asarray(_pad(np.stack(observed), n_padded, 0.0, axis=1)),
-        mask=jnp.asarray(_pad(np.stack(masks), n_padded, False)),
-        sigma=jnp.asarray([float(sigma[n]) for n in PIXEL_MARKERS]),
-        body=jnp.asarray(np.stack(bodies)),
+        observed=_device(_pad(np.stack(observed), n_padded, 0.0, axis=1)),
+        mask=_device(_pad(np.stack(masks), n_padded, False)),
+        sigma=_device([float(sigma[n]) for n in PIXEL_MARKERS]),
+        body=_device(np.stack(bodies)),
         camera=Camera(
-            K=jnp.asarray(camera.K, dtype=jnp.float64),
-            R=jnp.asarray(camera.R, dtype=jnp.float64),
-            t=jnp.asarray(camera.t, dtype=jnp.float64),
-            dist=jnp.asarray(camera.dist, dtype=jnp.float64),
+            K=_device(camera.K, np.float64),
+            R=_device(camera.R, np.float64),
+            t=_device(camera.t, np.float64),
+            dist=_device(camera.dist, np.float64),
             # Static fields are part of a compiled program's key, and the projection needs
             # neither the image size nor the view's name: left out, every camera shares one.
             width=0,
