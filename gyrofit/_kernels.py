@@ -145,7 +145,7 @@ def kernel_folder() -> pathlib.Path | None:
 
 
 @functools.cache
-def _code_fingerprint() -> str:
+def code_fingerprint() -> str:
     """gyrofit's source and the traced libraries' versions, hashed (once per process)."""
     digest = hashlib.sha256()
     package = pathlib.Path(__file__).resolve().parent
@@ -204,7 +204,7 @@ class Kernel:
 
     def _key(self, treedef, static, leaves) -> str:
         digest = hashlib.sha256()
-        for part in (self.name, _code_fingerprint(), str(treedef), str(static)):
+        for part in (self.name, code_fingerprint(), str(treedef), str(static)):
             digest.update(part.encode())
             digest.update(b"\0")
         for leaf in leaves:

@@ -94,6 +94,49 @@ def extracted(clips):
     return {name: gv.extract(path, progress=False) for name, path in clips.items()}
 
 
+def test_a_rerun_reads_an_identical_extraction_back(clips, extracted, tmp_path):
+    """extract_reusing keeps a result under a key of everything it depends on: the same bytes,
+    read the same way, come back (identical); any change is another key."""
+    name = next(iter(clips))
+    video = tmp_path / "clip.mp4"
+    video.write_bytes(clips[name].read_bytes())
+    sidecar_path(video).write_bytes(sidecar_path(clips[name]).read_bytes())
+    folder = tmp_path / "kept"
+    first, reused = gv.extract_reusing(video, folder, progress=False)
+    assert not reused
+    again, reused = gv.extract_reusing(video, folder, progress=False)
+    assert reused
+    for obs in (first, again):
+        for field in ("t", "alpha", "beta", "gamma", "valid_alpha", "valid_beta", "shake"):
+            np.testing.assert_array_equal(getattr(obs, field), getattr(extracted[name], field))
+        np.testing.assert_array_equal(obs.pixels["tip"], extracted[name].pixels["tip"])
+        np.testing.assert_array_equal(obs.camera.K, extracted[name].camera.K)
+    assert again.source == str(video) and again.metadata == first.metadata
+
+    key = gv.extraction_key(video, {}, None)
+    assert gv.extraction_key(video, {"stabilize": False}, None) != key
+    assert gv.extraction_key(video, {}, gyrofit.load_params()) != key
+    # the path as given (it is the observations' source)
+    assert gv.extraction_key(f"{video.parent}//{video.name}", {}, None) != key
+    sidecar = sidecar_path(video)
+    sidecar.write_bytes(sidecar.read_bytes() + b" ")
+    assert gv.extraction_key(video, {}, None) != key  # the sidecar's bytes
+    unused = gv.extraction_key(video, {"use_sidecar": False}, None)
+    sidecar.write_bytes(sidecar.read_bytes()[:-1])
+    assert gv.extraction_key(video, {"use_sidecar": False}, None) == unused  # not read
+    assert gv.extraction_key(video, {}, None) == key
+    with open(video, "ab") as f:
+        f.write(b"\0")
+    assert gv.extraction_key(video, {}, None) != key  # the recording's bytes
+
+    # a kept result that cannot be read back: the video is read again
+    for kept in folder.glob("*.pickle"):
+        kept.write_bytes(b"not a pickle")
+    video.write_bytes(clips[name].read_bytes())
+    _, reused = gv.extract_reusing(video, folder, progress=False)
+    assert not reused
+
+
 # --- accuracy on fresh recordings ---
 
 

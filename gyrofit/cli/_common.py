@@ -62,16 +62,26 @@ def import_in_background(*modules: str) -> threading.Thread:
     return thread
 
 
-def enable_compilation_cache() -> None:
-    """Persistent XLA cache and exported kernels so that a second CLI run skips compilation and
-    tracing (GYROFIT_CACHE_DIR='' disables both)."""
+def cache_root() -> pathlib.Path | None:
+    """The command's cache folder: ``GYROFIT_CACHE_DIR``, default ``~/.cache/gyrofit``; None
+    when it is set empty (every cache off) or cannot be made (a read-only home: run without)."""
     folder = os.environ.get("GYROFIT_CACHE_DIR", str(pathlib.Path.home() / ".cache" / "gyrofit"))
     if not folder:
-        return
+        return None
     try:
         pathlib.Path(folder).mkdir(parents=True, exist_ok=True)
     except OSError:
-        return  # a read-only home: run without the cache rather than fail
+        return None
+    return pathlib.Path(folder)
+
+
+def enable_compilation_cache() -> None:
+    """Persistent XLA cache and exported kernels so that a second CLI run skips compilation and
+    tracing (GYROFIT_CACHE_DIR='' disables both)."""
+    root = cache_root()
+    if root is None:
+        return
+    folder = str(root)
     # Through JAX's own environment variables: JAX reads them when a command first imports it,
     # so a command that fails on its arguments never loads JAX at all.
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", folder)

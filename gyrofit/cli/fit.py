@@ -150,7 +150,8 @@ def animate(result, out_dir: pathlib.Path) -> pathlib.Path:
 
 def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
     """Observations from a CSV (with --camera, the camera they were measured with), or extracted
-    from a video (saved as obs.csv and obs.camera.json beside the fit)."""
+    from a video (saved as obs.csv and obs.camera.json beside the fit; an identical earlier
+    extraction, kept in the cache folder, is read back instead)."""
     from ..camera import read_camera
     from ..markers import default_markers
     from ..observations import read_observations
@@ -164,10 +165,24 @@ def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
             camera=camera,
             markers=default_markers(params) if camera is not None else None,
         )
-    from ..vision import extract
+    from ..vision import extract_reusing
+    from ._common import cache_root
     from .extract import extract_options, write_observations
 
-    observations = extract(source, params=params, progress=True, **extract_options(args))
+    root = cache_root()
+    observations, reused = extract_reusing(
+        source,
+        None if root is None else root / "observations",
+        params=params,
+        progress=True,
+        **extract_options(args),
+    )
+    if reused:
+        print(
+            f"extract: {source} read as before (the same bytes and options); "
+            "GYROFIT_CACHE_DIR='' reads it anew",
+            file=sys.stderr,
+        )
     out_dir.mkdir(parents=True, exist_ok=True)
     write_observations(observations, out_dir / "obs.csv")
     return observations
@@ -187,12 +202,14 @@ def camera_document(result) -> dict:
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     from .._kernels import prepare_programs, program_seconds_ahead, remember_programs
+
+    # a rerun's programs are made ready on the other core while the rest loads and the video
+    # is read
+    prepare_programs("fit")
     from ..fit import SOLVERS, fit, write_fit_outputs
     from ..fit._quantities import describe
 
     imported = time.perf_counter()
-    # a rerun's programs are made ready on the other core while the video is read
-    prepare_programs("fit")
 
     out_dir = pathlib.Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():

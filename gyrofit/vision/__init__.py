@@ -28,6 +28,8 @@ _NAMES = {
     "default_marker_colors": "._colors",
     "degrade_video": "._degrade",
     "extract": "._extract",
+    "extract_reusing": "._reuse",
+    "extraction_key": "._reuse",
     "file_calibration": "._calibration",
     "find_blobs": "._tracking",
     "fit_circle": "._geometry",
