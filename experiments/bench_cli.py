@@ -2,8 +2,10 @@
 
 The floor is ``python -c "import jax, diffrax"``, timed just before each run (this machine's
 speed drifts by 3x from day to day and by 1.5x within minutes, so only ratios to it mean
-anything; each ratio is of a run and its own floor). Each command runs in a fresh
-process with its own empty cache folder for the first run; the second run reuses it. ``gyrofit
+anything; each ratio is of a run and its own floor). Each command runs in a fresh process
+with its own empty cache folder for the first run; the second run reuses it. ``gyrofit fit`` is
+also run on a copy of the recording under a new name each time: its programs are shared, but
+its extraction is not (a rerun of the same recording reads its extraction back). ``gyrofit
 fit`` writes where its seconds went into ``fit.json`` (``timings_s``: start-up, imports,
 extraction, the fit's tracing, lowering, compiling, cache loading and computing, and drawing
 ``fit.png``); the rest of the wall time is the other files and the process's exit.
@@ -62,36 +64,61 @@ def main():
     ml_dtypes_s = statistics.median(
         timed([sys.executable, "-c", "import numpy, ml_dtypes"], base_env, work) for _ in range(3)
     )
+    video = pathlib.Path(args.video)
+
+    def copy_of_video(i: int) -> str:
+        """The recording under another name (its sidecar too): a recording gyrofit has not read,
+        of the same length (its programs are shared, its extraction is not)."""
+        copy = pathlib.Path(work) / f"recording-{i}{video.suffix}"
+        shutil.copyfile(video, copy)
+        if (sidecar := video.with_suffix(".json")).is_file():
+            shutil.copyfile(sidecar, copy.with_suffix(".json"))
+        return str(copy)
+
     jobs = {
-        "fit": [*GYROFIT, "fit", args.video, "--out", "fit-out"],
-        "simulate": [*GYROFIT, "simulate", "--preset", "ccw_top", "--out", "traj.csv"],
+        "fit": lambda i: [*GYROFIT, "fit", str(video), "--out", "fit-out"],
+        "simulate": lambda i: [*GYROFIT, "simulate", "--preset", "ccw_top", "--out", "traj.csv"],
         # a small map (one device): the exported sweep program against tracing it anew
-        "sweep": [
+        "sweep": lambda i: [
             *GYROFIT, "sweep", "--preset", "ccw_top", "--x", "delta_dot:100:600:16",
             "--y", "beta:0:40:8", "--t-end", "2", "--no-progress", "--out", "sweep-out",
         ],
     }  # fmt: skip
+    variants = {
+        "": (True, None),  # the same command again
+        " (compilation cache only)": (False, None),
+    }
     # The machine's speed drifts within minutes: every run is paired with a floor timed just
     # before it, and the ratios are of those pairs.
     rows, timings, floors = {}, {}, []
-    for name, command in jobs.items():
+    for name, job in jobs.items():
         if args.only and name not in args.only:
             continue
-        for kernels in (True, False):
-            cache = pathlib.Path(work) / f"cache-{name}-{kernels}"
+        runs = dict(variants)
+        if name == "fit":  # and each second run on a recording it has not read yet
+            runs[" (another recording each run)"] = (True, copy_of_video)
+        for suffix, (kernels, recording) in runs.items():
+            cache = pathlib.Path(work) / f"cache-{name}-{len(rows)}"
             env = {**base_env, "GYROFIT_CACHE_DIR": str(cache)}
             if not kernels:
                 env["GYROFIT_KERNEL_DIR"] = ""  # the compilation cache only
-            label = f"{name}" + ("" if kernels else " (compilation cache only)")
+
+            def command(i, job=job, recording=recording):
+                argv = job(i)
+                if recording is None:
+                    return argv
+                return [recording(i) if a == str(video) else a for a in argv]
+
+            label = name + suffix
             floors.append(floor_s())
-            first = timed(command, env, work)
+            first = timed(command(0), env, work)
             first_ratio = first / floors[-1]
             if name == "fit":
                 timings[f"{label} first"] = fit_timings(work)
             seconds, ratios = [], []
-            for _ in range(args.repeats):
+            for i in range(1, args.repeats + 1):
                 floors.append(floor_s())
-                seconds.append(timed(command, env, work))
+                seconds.append(timed(command(i), env, work))
                 ratios.append(seconds[-1] / floors[-1])
             if name == "fit":
                 timings[f"{label} second"] = fit_timings(work)

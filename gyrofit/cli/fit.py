@@ -105,7 +105,8 @@ def add_parser(subparsers) -> None:
         "to the angles seen in a video, or to an observations CSV from `gyrofit extract`; write "
         "fit.json (values, standard errors, 95% intervals, convergence, and why friction was or "
         "was not fitted) and fit.png into --out DIR. Exit status 3 when the fit did not converge "
-        "(fit.json then says why).",
+        "(fit.json then says why). A rerun of the same recording, read the same way, reads its "
+        "extraction back from the cache folder (GYROFIT_CACHE_DIR='' turns every cache off).",
     )
     parser.add_argument("input", metavar="VIDEO|OBS.csv", help="a video, or observations CSV")
     parser.add_argument(
