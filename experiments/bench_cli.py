@@ -64,7 +64,7 @@ def main():
     ml_dtypes_s = statistics.median(
         timed([sys.executable, "-c", "import numpy, ml_dtypes"], base_env, work) for _ in range(3)
     )
-    video = pathlib.Path(args.video)
+    video = pathlib.Path(args.video).resolve()  # the runs start in a folder of their own
 
     def copy_of_video(i: int) -> str:
         """The recording under another name (its sidecar too): a recording gyrofit has not read,
