@@ -135,6 +135,10 @@ def test_a_rerun_reads_an_identical_extraction_back(clips, extracted, tmp_path):
     video.write_bytes(clips[name].read_bytes())
     _, reused = gv.extract_reusing(video, folder, progress=False)
     assert not reused
+    # a folder that cannot be made: the extraction stands, nothing is kept
+    (tmp_path / "a-file").write_text("")
+    obs, reused = gv.extract_reusing(video, tmp_path / "a-file" / "kept", progress=False)
+    assert not reused and obs.n_frames == first.n_frames
 
 
 # --- accuracy on fresh recordings ---

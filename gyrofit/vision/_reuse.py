@@ -17,6 +17,7 @@ user's own cache folder, read back only under its own key.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import pathlib
@@ -137,7 +138,8 @@ def extract_reusing(
     kept = folder / f"{key[:40]}.pickle"
     observations = _read(kept)
     if observations is not None:
-        os.utime(kept)  # recently used
+        with contextlib.suppress(OSError):  # (a read-only cache: still read, never refreshed)
+            os.utime(kept)  # recently used
         return observations, True
     observations = extract()
     try:
@@ -145,8 +147,8 @@ def extract_reusing(
         with atomic_path(kept) as tmp:
             tmp.write_bytes(pickle.dumps(observations, protocol=pickle.HIGHEST_PROTOCOL))
         _forget_oldest(folder)
-    except OSError:
-        pass  # a folder that cannot be written only means the next run reads the video again
+    except Exception:  # keeping it is a courtesy: the next run then reads the video again
+        pass
     return observations, False
 
 
