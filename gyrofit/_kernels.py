@@ -10,6 +10,10 @@ A program's key is everything its code depends on: the kernel's name, gyrofit's 
 versions of JAX and the libraries traced through, the backend, and the arguments' structure,
 static parts, shapes and dtypes. A change to any of them is a new program, never a stale one.
 
+A command's rerun finds its programs ready sooner: :func:`remember_programs` records which
+programs a run used, and :func:`prepare_programs` makes them ready on a background thread at the
+start of the next run, while the rest of it loads and the video is read.
+
 Persistence is on only where a folder is set (:func:`set_kernel_folder`, or the
 ``GYROFIT_KERNEL_DIR`` environment variable, which the ``gyrofit`` command sets) and equinox's
 runtime checks are NaNs (``EQX_ON_ERROR=nan``): its default checks are host callbacks, which
@@ -98,7 +102,13 @@ def prepare_programs(command: str) -> None:
         paths = [folder / pathlib.PurePath(name).name for name in names]
     except (OSError, ValueError, KeyError, TypeError):
         return  # no record yet, or an unreadable one: nothing to prepare
-    queued = [(path, _AHEAD.setdefault(path, concurrent.futures.Future())) for path in paths]
+    queued = []
+    for path in paths:
+        if path not in _AHEAD:  # (not already being made ready by an earlier call)
+            _AHEAD[path] = concurrent.futures.Future()
+            queued.append((path, _AHEAD[path]))
+    if not queued:
+        return
 
     def work():
         for path, future in queued:

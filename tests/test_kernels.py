@@ -38,6 +38,8 @@ def test_a_rerun_finds_its_programs_ready(kernel_folder):
     prepare_programs("test")
     assert list(_kernels._AHEAD) == [exported]
     assert _kernels._AHEAD[exported].result(timeout=60) is not None  # made ready
+    prepare_programs("test")  # again: the one being made ready is not queued twice
+    assert list(_kernels._AHEAD) == [exported]
     again = Kernel("test-scaled", _scaled)
     np.testing.assert_array_equal(again(x, 4 * factor)[0], [0.0, 10.0, 20.0])
     assert _kernels._AHEAD == {}  # taken, not made a second time
