@@ -7,6 +7,7 @@ and three unknowns so that one compiled solver serves them all.
 
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -19,12 +20,14 @@ from gyrofit.observations import observations_from_arrays, read_observations
 N_FRAMES = 90
 
 
-def observe(x0, params, fps=30.0, seed=0, noise_deg=(0.3, 0.2, 1.0), ring=True, hidden=()):
-    ts = np.arange(N_FRAMES) / fps
+def observe(
+    x0, params, fps=30.0, seed=0, noise_deg=(0.3, 0.2, 1.0), ring=True, hidden=(), n=N_FRAMES
+):
+    ts = np.arange(n) / fps
     ys = np.asarray(gyrofit.simulate(jnp.asarray(x0), jnp.asarray(ts), params).ys)
     rng = np.random.default_rng(seed)
-    noise = [rng.normal(0, math.radians(s), N_FRAMES) for s in noise_deg]
-    valid = np.ones(N_FRAMES, bool)
+    noise = [rng.normal(0, math.radians(s), n) for s in noise_deg]
+    valid = np.ones(n, bool)
     valid[list(hidden)] = False
     gamma = ys[:, 2] + noise[2] if ring else None
     return observations_from_arrays(
@@ -348,14 +351,20 @@ def test_solvers_find_a_known_minimum(solver):
     assert outcome.evaluation is None and not solver.keeps_evaluation
 
 
+@eqx.filter_jit  # one program (called eagerly, each of its operations would compile apart)
+def _jacobian_and_difference(theta, step, problem):
+    import diffrax
+
+    jacobian = jax.jacfwd(gf.residuals)(theta, problem, diffrax.ForwardMode())
+    return jacobian, gf.residuals(theta + step, problem) - gf.residuals(theta - step, problem)
+
+
 def test_time_derivatives_match_finite_differences(params):
     # The fit differentiates the instants' times (a fitted t_offset, or time_shift where the
     # timestamps are unknown) through the saved states' own rates, with the ODE's save times
     # held: its Jacobian columns against central differences that move the solve's own save
     # times (an open shutter, so every frame averages five instants).
-    import diffrax
-
-    data = observe(CASES["slow_ccw"], params, seed=2)
+    data = observe(CASES["slow_ccw"], params, seed=2, n=45)  # 1.5 s: the check needs no more
     guess = {**gf.initial_guess(data, params), "t_offset": 0.05, "time_shift": 0.0}
     for fitted, shift, name in (
         ("beta,delta_dot,t_offset", False, "t_offset"),
@@ -366,12 +375,12 @@ def test_time_derivatives_match_finite_differences(params):
             data, params, request.names, guess, request.sigma_deg, 0.01, 1e-10, 1e-10, 20_000
         )
         theta = jnp.zeros(len(request.names)).at[0].set(0.3)
-        jacobian = jax.jacfwd(gf.residuals)(theta, problem, diffrax.ForwardMode())
         j = request.names.index(name)
         h = 1e-5 / float(problem.scale[j])  # 10 us
         step = jnp.zeros_like(theta).at[j].set(h)
-        up, down = gf.residuals(theta + step, problem), gf.residuals(theta - step, problem)
-        central = (up - down) / (2 * h)
+
+        jacobian, difference = _jacobian_and_difference(theta, step, problem)
+        central = difference / (2 * h)
         assert float(jnp.abs(central).max()) > 1.0  # the column is not trivially zero
         np.testing.assert_allclose(
             jacobian[:, j], central, rtol=1e-4, atol=1e-4 * float(jnp.abs(central).max())
