@@ -135,6 +135,9 @@ def test_a_rerun_reads_an_identical_extraction_back(clips, extracted, tmp_path):
     video.write_bytes(clips[name].read_bytes())
     _, reused = gv.extract_reusing(video, folder, progress=False)
     assert not reused
+    # a file the key would read is missing: the extractor's own message, not an OSError
+    with pytest.raises(gyrofit.InputError, match="cannot read camera file"):
+        gv.extract_reusing(video, folder, progress=False, camera=tmp_path / "none.json")
     # a folder that cannot be made: the extraction stands, nothing is kept
     (tmp_path / "a-file").write_text("")
     obs, reused = gv.extract_reusing(video, tmp_path / "a-file" / "kept", progress=False)

@@ -131,10 +131,13 @@ def extract_reusing(
 
         return extract(video_path, params=params, progress=progress, **options)
 
-    if folder is None or not pathlib.Path(video_path).exists():  # (extract's own message)
+    if folder is None:
+        return extract(), False
+    try:
+        key = extraction_key(video_path, options, params)
+    except OSError:  # a file it reads is missing or unreadable: extract says which, as it does
         return extract(), False
     folder = pathlib.Path(folder)
-    key = extraction_key(video_path, options, params)
     kept = folder / f"{key[:40]}.pickle"
     observations = _read(kept)
     if observations is not None:
