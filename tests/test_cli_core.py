@@ -285,3 +285,18 @@ except ModuleNotFoundError as err:
     assert done.stdout.split() == [
         "_LazyModule", "module", "True", "(0.0,", "1.0,", "1.0)", "True", "no_such_module_here"
     ]  # fmt: skip
+
+
+def test_the_program_reports_an_unexpected_error_and_exits_1():
+    """run_command ends every run with os._exit, an unexpected error too: its traceback, then
+    status 1 (Python's own shutdown would abort while a thread is inside XLA)."""
+    check = """
+import gyrofit.cli as cli
+def broken(argv=None):
+    raise RuntimeError("a bug")
+cli.main = broken
+cli.run_command()
+"""
+    done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 1
+    assert "Traceback" in done.stderr and "RuntimeError: a bug" in done.stderr

@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import traceback
 
 from .._errors import GyrofitError
 from ._common import ArgumentParser, enable_compilation_cache
@@ -57,13 +58,25 @@ def run_command() -> None:
 
     Every output is written and closed by then (through temporary files), so what Python's
     exit would still do is tear down XLA's client and every loaded module: 0.35 s of each run
-    on this project's machine. Only the standard streams need flushing first.
+    on this project's machine. Only the standard streams need flushing first. An unexpected
+    error ends the same way, after its traceback: Python's own shutdown aborts the process
+    while a background thread is still inside XLA (gyrofit._kernels.prepare_programs).
     """
     try:
         code = main()
+    except SystemExit as stop:  # argparse: --help, --version, an argument error (printed)
+        code = stop.code if isinstance(stop.code, int) else 0 if stop.code is None else 1
+        if isinstance(stop.code, str):
+            print(stop.code, file=sys.stderr)
+    except BrokenPipeError:  # the reader went away (`gyrofit fit ... | head -1`): stop quietly
+        code = 1
+    except BaseException:
+        traceback.print_exc()
+        code = 1
+    try:
         sys.stdout.flush()
         sys.stderr.flush()
-    except BrokenPipeError:  # the reader went away (`gyrofit fit ... | head -1`): stop quietly
+    except BrokenPipeError:
         code = 1
     os._exit(code)
 
