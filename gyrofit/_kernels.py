@@ -50,8 +50,8 @@ _EVENTS = {
 }
 # and "waiting": for a program still being made ready on the other thread
 _SPENT = dict.fromkeys([*_EVENTS.values(), "waiting"], 0.0)
-# the same, spent on the thread that makes programs ready ahead of their use
-_SPENT_AHEAD = dict.fromkeys([*_EVENTS.values(), "waiting"], 0.0)
+# the same, spent on the thread that makes programs ready ahead of their use (it never waits)
+_SPENT_AHEAD = dict.fromkeys(_EVENTS.values(), 0.0)
 _AHEAD_THREAD = "gyrofit-programs"
 # kernel files this process ran from its folder (in order), and those being made ready ahead
 _RAN: dict[str, None] = {}
@@ -120,10 +120,20 @@ def prepare_programs(command: str) -> None:
     threading.Thread(target=work, name=_AHEAD_THREAD, daemon=True).start()
 
 
-def _ready_program(path: pathlib.Path) -> Callable:
+def _read_exported(path: pathlib.Path):
+    """The exported program in ``path``, or None (not there yet, or unreadable)."""
     from jax import export
 
-    exported = export.deserialize(bytearray(path.read_bytes()))
+    try:
+        return export.deserialize(bytearray(path.read_bytes()))
+    except (OSError, ValueError):
+        return None
+
+
+def _ready_program(path: pathlib.Path) -> Callable | None:
+    exported = _read_exported(path)
+    if exported is None:
+        return None
     program = jax.jit(exported.call)
     # lowered and compiled (found in the compilation cache) for the arguments it was exported
     # for: a call with them then runs at once
@@ -232,11 +242,8 @@ class Kernel:
             _SPENT["waiting"] += time.perf_counter() - started
             if program is not None:
                 return program  # made ready beside other work (prepare_programs)
-        try:
-            exported = export.deserialize(bytearray(path.read_bytes()))
-        except (OSError, ValueError):  # not there yet, or unreadable: export it anew
-            exported = None
-        if exported is None:
+        exported = _read_exported(path)
+        if exported is None:  # export it anew
 
             def flat(*flat_leaves):
                 return _as_tuple(
