@@ -90,7 +90,9 @@ def _opencv_version() -> str:
 
 
 def _add_file(digest, path: pathlib.Path) -> None:
+    """The file's size, then its bytes (framed like every other part of the key)."""
     with open(path, "rb") as f:
+        digest.update(os.fstat(f.fileno()).st_size.to_bytes(8, "little"))
         while chunk := f.read(_CHUNK):
             digest.update(chunk)
 
