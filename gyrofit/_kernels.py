@@ -10,9 +10,17 @@ A program's key is everything its code depends on: the kernel's name, gyrofit's 
 versions of JAX and the libraries traced through, the backend, and the arguments' structure,
 static parts, shapes and dtypes. A change to any of them is a new program, never a stale one.
 
+Beside each exported program its compiled form is kept too, once XLA has compiled it in this
+process (``jax.experimental.serialize_executable``, keyed further by this machine's processor and
+XLA's flags): a later process loads that (a few tenths of a second) instead of lowering the
+exported program and finding it in the compilation cache (a second or more). An executable that
+calls LAPACK needs jaxlib's LAPACK table filled first (lowering does that; loading does not, and
+the call would crash), so it is filled before such an executable is loaded; one that calls any
+other foreign function is not kept.
+
 A command's rerun finds its programs ready sooner: :func:`remember_programs` records which
-programs a run used, and :func:`prepare_programs` makes them ready on a background thread at the
-start of the next run, while the rest of it loads and the video is read.
+programs a run used, and :func:`prepare_programs` loads their executables on a background thread
+at the start of the next run, while the rest of it loads and the video is read.
 
 Persistence is on only where a folder is set (:func:`set_kernel_folder`, or the
 ``GYROFIT_KERNEL_DIR`` environment variable, which the ``gyrofit`` command sets) and equinox's
@@ -25,10 +33,16 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import hashlib
+import importlib.machinery
 import importlib.metadata
+import importlib.util
 import json
 import os
 import pathlib
+import pickle
+import platform
+import re
+import sys
 import tempfile
 import threading
 import time
@@ -48,30 +62,47 @@ _EVENTS = {
     "/jax/core/compile/backend_compile_duration": "compiling",
     "/jax/compilation_cache/cache_retrieval_time_sec": "cache_loading",
 }
-# and "waiting": for a program still being made ready on the other thread
-_SPENT = dict.fromkeys([*_EVENTS.values(), "waiting"], 0.0)
+# and "loading": a compiled executable kept from an earlier process; "waiting": for a program
+# still being made ready on the other thread
+_SPENT = dict.fromkeys([*_EVENTS.values(), "loading", "waiting"], 0.0)
 # the same, spent on the thread that makes programs ready ahead of their use (it never waits)
-_SPENT_AHEAD = dict.fromkeys(_EVENTS.values(), 0.0)
+_SPENT_AHEAD = dict.fromkeys([*_EVENTS.values(), "loading"], 0.0)
 _AHEAD_THREAD = "gyrofit-programs"
 # kernel files this process ran from its folder (in order), and those being made ready ahead
 _RAN: dict[str, None] = {}
 _AHEAD: dict[pathlib.Path, concurrent.futures.Future] = {}
 
 
+# compilation-cache hits on this thread: an executable loaded from that cache cannot be serialised
+# again whole (XLA's CPU client drops parts of it), so only a fresh compilation is kept
+_THREAD = threading.local()
+
+
+def _tally(kind: str, duration: float) -> None:
+    ahead = threading.current_thread().name == _AHEAD_THREAD
+    (_SPENT_AHEAD if ahead else _SPENT)[kind] += duration
+
+
 def _on_duration(event: str, duration: float, **_) -> None:
     if event in _EVENTS:
-        ahead = threading.current_thread().name == _AHEAD_THREAD
-        (_SPENT_AHEAD if ahead else _SPENT)[_EVENTS[event]] += duration
+        _tally(_EVENTS[event], duration)
+
+
+def _on_event(event: str, **_) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _THREAD.cache_hits = getattr(_THREAD, "cache_hits", 0) + 1
 
 
 jax.monitoring.register_event_duration_secs_listener(_on_duration)
+jax.monitoring.register_event_listener(_on_event)
 
 
 def program_seconds() -> dict[str, float]:
     """Seconds this process has spent so far making programs: ``tracing``, ``lowering`` (to
-    StableHLO), ``compiling`` (XLA), ``cache_loading`` (from the compilation cache) and
-    ``waiting`` (for one being made ready ahead, :func:`prepare_programs`). The difference of
-    two readings is what a piece of work spent."""
+    StableHLO), ``compiling`` (XLA), ``cache_loading`` (from the compilation cache),
+    ``loading`` (an executable kept by an earlier process) and ``waiting`` (for one being made
+    ready ahead, :func:`prepare_programs`). The difference of two readings is what a piece of
+    work spent."""
     return _net(_SPENT)
 
 
@@ -89,11 +120,12 @@ def _net(spent: dict[str, float]) -> dict[str, float]:
 
 
 def prepare_programs(command: str) -> None:
-    """Start making ready, on a background thread, the exported programs that the last run of
-    ``command`` ran (see :func:`remember_programs`): each is read, lowered and fetched from the
-    compilation cache while this process does other work (reading a video), so that a rerun
-    finds them ready. A program that is not wanted this time only cost the other core; one that
-    cannot be made ready is made the usual way when it is called."""
+    """Start loading, on a background thread, the compiled programs that the last run of
+    ``command`` ran (see :func:`remember_programs`), while this process does other work (its
+    imports, reading a video), so that a rerun finds them ready. A program that is not wanted
+    this time only cost the other core a few tenths of a second; one whose compiled form was not
+    kept is made the usual way when it is called (never compiled here: a stale record would
+    cost the other core a whole compilation)."""
     folder = kernel_folder()
     if folder is None:
         return
@@ -111,9 +143,13 @@ def prepare_programs(command: str) -> None:
         return
 
     def work():
-        for path, future in queued:
+        # from the last-used end: a caller reaching a program this thread has not begun loads
+        # it itself (Kernel._load_or_export), so the two meet in the middle
+        for path, future in reversed(queued):
+            if not future.set_running_or_notify_cancel():
+                continue  # taken by the caller
             try:
-                future.set_result(_ready_program(path))
+                future.set_result(_read_executable(path))
             except Exception:  # whatever went wrong: the caller makes it the usual way
                 future.set_result(None)
 
@@ -130,15 +166,119 @@ def _read_exported(path: pathlib.Path):
         return None
 
 
-def _ready_program(path: pathlib.Path) -> Callable | None:
-    exported = _read_exported(path)
-    if exported is None:
+def _compile(path: pathlib.Path, exported) -> Callable:
+    """The exported program lowered and compiled for the arguments it was exported for (or
+    found in the compilation cache); a fresh compilation is kept beside it
+    (:func:`_write_executable`)."""
+
+    def program(*args):
+        return exported.call(*args)
+
+    # named for the program's own key: the compilation cache's key covers the module's name, so
+    # a program traced anew (gyrofit changed) is compiled anew, and kept, rather than found in
+    # the compilation cache under an older program's entry, which could not be kept
+    program.__name__ = path.stem.replace("-", "_")
+    hits = getattr(_THREAD, "cache_hits", 0)
+    compiled = jax.jit(program).lower(*exported.in_avals).compile()
+    if getattr(_THREAD, "cache_hits", 0) == hits:
+        _write_executable(path, exported, compiled)
+    return compiled
+
+
+@functools.cache
+def machine_fingerprint() -> str:
+    """What a compiled executable depends on beyond its program: the processor (its model and
+    instruction-set flags) and XLA's flags."""
+    digest = hashlib.sha256(f"{platform.system()};{platform.machine()};".encode())
+    try:
+        cpuinfo = pathlib.Path("/proc/cpuinfo").read_text()
+    except OSError:
+        cpuinfo = platform.processor()
+    for field in ("model name", "flags", "Features", "CPU part"):  # (x86 and ARM's names)
+        found = re.search(rf"^{field}\s*:(.*)$", cpuinfo, re.MULTILINE)
+        digest.update(f"{field}={found.group(1).strip() if found else ''};".encode())
+    digest.update(os.environ.get("XLA_FLAGS", "").encode())
+    return digest.hexdigest()
+
+
+def _executable_path(path: pathlib.Path) -> pathlib.Path:
+    return path.with_name(f"{path.stem}-{machine_fingerprint()[:16]}.xla")
+
+
+# foreign functions an executable may call, and what each needs done before it is loaded
+def _fill_lapack_table() -> None:
+    from jaxlib import lapack
+
+    _load_scipy_lapack_tables()
+    lapack._lapack.initialize()
+
+
+def _load_scipy_lapack_tables() -> None:
+    """Load SciPy's ``cython_blas`` and ``cython_lapack``, from which jaxlib fills its table,
+    without the rest of ``scipy.linalg``: importing them the usual way runs all of it, 0.2-0.4 s
+    holding the interpreter while the command loads. Anything amiss leaves it to jaxlib."""
+    if "scipy.linalg" in sys.modules:
+        return
+    try:
+        spec = importlib.util.find_spec("scipy")
+        folder = pathlib.Path(spec.origin).parent / "linalg"
+        for name in ("cython_blas", "cython_lapack"):
+            full = f"scipy.linalg.{name}"
+            if full in sys.modules:
+                continue
+            path = next(
+                folder / f"{name}{suffix}"
+                for suffix in importlib.machinery.EXTENSION_SUFFIXES
+                if (folder / f"{name}{suffix}").is_file()
+            )
+            module_spec = importlib.util.spec_from_file_location(full, path)
+            module = importlib.util.module_from_spec(module_spec)
+            module_spec.loader.exec_module(module)
+            sys.modules[full] = module
+    except Exception:  # noqa: BLE001 - jaxlib's own import then does it
+        return
+
+
+_FOREIGN_FUNCTIONS = {"lapack_": _fill_lapack_table}
+
+
+def _write_executable(path: pathlib.Path, exported, compiled) -> None:
+    """Keep ``compiled`` beside the exported program in ``path``, unless it calls a foreign
+    function that loading could not prepare for, or it cannot be serialised."""
+    from jax.experimental import serialize_executable
+
+    targets = sorted(set(re.findall(r"custom_call @([\w.]+)", exported.mlir_module())))
+    if not all(target.startswith(tuple(_FOREIGN_FUNCTIONS)) for target in targets):
+        return
+    try:
+        payload, in_tree, out_tree = serialize_executable.serialize(compiled)
+        document = pickle.dumps((payload, in_tree, out_tree, targets))
+    except (ValueError, NotImplementedError, TypeError, pickle.PicklingError):
+        return
+    _write_atomic(_executable_path(path), document)
+
+
+def _read_executable(path: pathlib.Path) -> Callable | None:
+    """The compiled form kept beside the exported program in ``path``, loaded, or None (not
+    kept, for this machine, or unreadable)."""
+    from jax.experimental import serialize_executable
+
+    try:
+        document = _executable_path(path).read_bytes()
+    except OSError:
         return None
-    program = jax.jit(exported.call)
-    # lowered and compiled (found in the compilation cache) for the arguments it was exported
-    # for: a call with them then runs at once
-    program.lower(*exported.in_avals).compile()
-    return program
+    started = time.perf_counter()
+    try:
+        # (the folder is trusted as JAX's own compilation cache is: both hold machine code)
+        payload, in_tree, out_tree, targets = pickle.loads(document)
+        for prefix, prepare in _FOREIGN_FUNCTIONS.items():
+            if any(target.startswith(prefix) for target in targets):
+                prepare()
+        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+    except Exception:  # an unreadable file or another jaxlib's: compile the usual way
+        return None
+    finally:
+        _tally("loading", time.perf_counter() - started)
 
 
 def remember_programs(command: str) -> None:
@@ -236,12 +376,14 @@ class Kernel:
 
         _RAN[path.name] = None
         ahead = _AHEAD.pop(path, None)
-        if ahead is not None:
+        if ahead is not None and not ahead.cancel():  # begun on the other thread: wait for it
             started = time.perf_counter()
             program = ahead.result()
             _SPENT["waiting"] += time.perf_counter() - started
-            if program is not None:
-                return program  # made ready beside other work (prepare_programs)
+        else:
+            program = _read_executable(path)
+        if program is not None:
+            return program  # compiled by an earlier process
         exported = _read_exported(path)
         if exported is None:  # export it anew
 
@@ -253,8 +395,7 @@ class Kernel:
             specs = [jax.ShapeDtypeStruct(leaf.shape, leaf.dtype) for leaf in leaves]
             exported = export.export(jax.jit(flat))(*specs)
             _write_atomic(path, exported.serialize())
-        # jit: the wrapper around the exported program is traced once per process, not per call
-        return jax.jit(exported.call)
+        return _compile(path, exported)
 
 
 def _as_tuple(out) -> tuple:

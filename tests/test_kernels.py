@@ -1,6 +1,10 @@
 """gyrofit._kernels: exported programs, and a rerun's programs made ready ahead of their use."""
 
+import concurrent.futures
 import json
+import os
+import subprocess
+import sys
 
 import jax.numpy as jnp
 import numpy as np
@@ -57,3 +61,94 @@ def test_a_bad_record_prepares_nothing(kernel_folder):
     _kernels._AHEAD[kernel_folder / "gone.jax"].result(timeout=60)  # made None, not raised
     kernel = Kernel("test-scaled", _scaled)
     np.testing.assert_array_equal(kernel(jnp.ones(2), jnp.asarray(3.0))[0], [3.0, 3.0])
+
+
+# A process that solves a linear system through a kernel (LAPACK's getrf and trsm on the CPU)
+# and reports the answer, the seconds it spent making programs, and the files it kept.
+SOLVING_PROCESS = """
+import json, os, pathlib, sys
+os.environ["EQX_ON_ERROR"] = "nan"
+import jax.numpy as jnp
+import numpy as np
+from gyrofit._kernels import Kernel, program_seconds, set_kernel_folder
+
+set_kernel_folder(sys.argv[1])
+kernel = Kernel("test-solve", lambda a, b: jnp.linalg.solve(a, b))
+(x,) = kernel(np.array([[4.0, 1.0], [2.0, 3.0]]), np.array([1.0, 2.0]))
+files = sorted(p.suffix for p in pathlib.Path(sys.argv[1]).iterdir())
+print(json.dumps({"x": np.asarray(x).tolist(), "spent": program_seconds(), "files": files}))
+"""
+
+
+def _solving_process(folder, env_extra=None):
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_", "EQX_"))}
+    env.update(env_extra or {})
+    done = subprocess.run(
+        [sys.executable, "-c", SOLVING_PROCESS, str(folder)],
+        env=env, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    # (a negative status is a signal: an executable loaded without its LAPACK table crashes)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def test_a_later_process_loads_the_compiled_program(tmp_path):
+    """The process that compiles a kernel keeps its executable; the next process loads it (no
+    tracing, lowering or compiling) and gets the same numbers, LAPACK calls included."""
+    first = _solving_process(tmp_path)
+    assert first["files"] == [".jax", ".xla"]
+    assert first["spent"]["compiling"] > 0 and first["spent"]["loading"] == 0
+    second = _solving_process(tmp_path)
+    assert second["x"] == first["x"]
+    np.testing.assert_allclose(second["x"], np.linalg.solve([[4, 1], [2, 3]], [1, 2]))
+    spent = second["spent"]
+    assert spent["tracing"] == spent["lowering"] == spent["compiling"] == 0, spent
+    assert spent["loading"] > 0
+
+
+def test_an_executable_from_the_compilation_cache_is_not_kept(tmp_path):
+    """XLA's CPU client cannot serialise again, whole, an executable it read from the
+    compilation cache: only a fresh compilation is kept."""
+    kernels, cache = tmp_path / "kernels", tmp_path / "xla"
+    env = {
+        "JAX_COMPILATION_CACHE_DIR": str(cache),
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+        "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "0",
+    }
+    first = _solving_process(kernels, env)
+    (executable,) = kernels.glob("*.xla")
+    executable.unlink()  # (as if it had never been written)
+    second = _solving_process(kernels, env)
+    assert second["spent"]["cache_loading"] > 0  # found in the compilation cache
+    assert second["files"] == [".jax"]
+    assert second["x"] == first["x"]
+
+
+def test_an_unreadable_executable_is_compiled_again(kernel_folder):
+    x, factor = jnp.arange(3.0), jnp.asarray(2.0)
+    Kernel("test-scaled", _scaled)(x, factor)
+    (executable,) = kernel_folder.glob("test-scaled-*.xla")
+    executable.write_bytes(b"not an executable")
+    np.testing.assert_array_equal(Kernel("test-scaled", _scaled)(x, factor)[0], [0.0, 2.0, 4.0])
+    assert executable.read_bytes() != b"not an executable"  # compiled and kept anew
+
+
+def test_an_executable_calling_an_unknown_foreign_function_is_not_kept(tmp_path):
+    class Exported:  # a program calling a foreign function that loading cannot prepare for
+        def mlir_module(self):
+            return "stablehlo.custom_call @some_library_kernel(%arg0) : ..."
+
+    path = tmp_path / "test-foreign-0123.jax"
+    _kernels._write_executable(path, Exported(), compiled=None)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_program_the_other_thread_has_not_begun_is_loaded_by_its_caller(kernel_folder):
+    x, factor = jnp.arange(3.0), jnp.asarray(2.0)
+    Kernel("test-scaled", _scaled)(x, factor)
+    (exported,) = kernel_folder.glob("test-scaled-*.jax")
+    pending = concurrent.futures.Future()  # queued, not yet begun on the other thread
+    _kernels._AHEAD[exported] = pending
+    np.testing.assert_array_equal(Kernel("test-scaled", _scaled)(x, factor)[0], [0.0, 2.0, 4.0])
+    assert pending.cancelled()  # taken by the caller: the other thread skips it
+    assert _kernels._AHEAD == {}

@@ -248,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         "extraction": extracted - imported,
         **{f"fit_{k}": v for k, v in result.timings.items()},
         # beside the extraction, on the other core: programs made ready for the fit
-        **{f"ahead_{k}": ahead[k] for k in ("lowering", "compiling", "cache_loading")},
+        **{f"ahead_{k}": ahead[k] for k in ("lowering", "compiling", "cache_loading", "loading")},
     }
     result = dataclasses.replace(result, timings=timings)
     paths = write_fit_outputs(result, out_dir)
