@@ -54,6 +54,22 @@ def atomic_path(path: str | os.PathLike) -> Iterator[pathlib.Path]:
         raise
 
 
+def forget_least_recent(folder: str | os.PathLike, pattern: str, keep: int) -> None:
+    """Delete all but the ``keep`` most recently used files matching ``pattern`` in ``folder``
+    (a cache's files, touched when used: by modification time)."""
+
+    def used(path: pathlib.Path) -> int:
+        try:
+            return path.stat().st_mtime_ns
+        except OSError:  # (gone meanwhile: another process pruning)
+            return 0
+
+    kept = sorted(pathlib.Path(folder).glob(pattern), key=used, reverse=True)
+    for path in kept[keep:]:
+        with contextlib.suppress(OSError):
+            path.unlink()
+
+
 def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format: str = "%.12g"):
     """Write equal-length columns as a CSV with a header row, atomically.
 

@@ -31,6 +31,7 @@ cannot be exported. Elsewhere a kernel is plain ``equinox.filter_jit``.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import functools
 import hashlib
 import importlib.machinery
@@ -52,6 +53,7 @@ import equinox as eqx
 import jax
 
 from . import _jax  # noqa: F401  (float64 before any array)
+from ._io import forget_least_recent
 
 _FOLDER: list[pathlib.Path | None] = [None]
 LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "optax", "lineax")
@@ -68,6 +70,9 @@ _SPENT = dict.fromkeys([*_EVENTS.values(), "loading", "waiting"], 0.0)
 # the same, spent on the thread that makes programs ready ahead of their use (it never waits)
 _SPENT_AHEAD = dict.fromkeys([*_EVENTS.values(), "loading"], 0.0)
 _AHEAD_THREAD = "gyrofit-programs"
+# programs kept of each kind (exported .jax, compiled .xla: up to 2 MB each); the least recently
+# used go first
+KEEP = 40
 # kernel files this process ran from its folder (in order), and those being made ready ahead
 _RAN: dict[str, None] = {}
 _AHEAD: dict[pathlib.Path, concurrent.futures.Future] = {}
@@ -161,9 +166,17 @@ def _read_exported(path: pathlib.Path):
     from jax import export
 
     try:
-        return export.deserialize(bytearray(path.read_bytes()))
+        exported = export.deserialize(bytearray(path.read_bytes()))
     except (OSError, ValueError):
         return None
+    _touch(path)
+    return exported
+
+
+def _touch(path: pathlib.Path) -> None:
+    """Mark a kept file recently used (the least recently used go first, KEEP)."""
+    with contextlib.suppress(OSError):  # (a read-only cache: still read, never refreshed)
+        os.utime(path)
 
 
 def _compile(path: pathlib.Path, exported) -> Callable:
@@ -256,6 +269,7 @@ def _write_executable(path: pathlib.Path, exported, compiled) -> None:
     except (ValueError, NotImplementedError, TypeError, pickle.PicklingError):
         return
     _write_atomic(_executable_path(path), document)
+    forget_least_recent(path.parent, "*.xla", KEEP)
 
 
 def _read_executable(path: pathlib.Path) -> Callable | None:
@@ -274,11 +288,14 @@ def _read_executable(path: pathlib.Path) -> Callable | None:
         for prefix, prepare in _FOREIGN_FUNCTIONS.items():
             if any(target.startswith(prefix) for target in targets):
                 prepare()
-        return serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+        program = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
     except Exception:  # an unreadable file or another jaxlib's: compile the usual way
         return None
     finally:
         _tally("loading", time.perf_counter() - started)
+    _touch(_executable_path(path))
+    _touch(path)  # (its exported form with it: the two are kept alike)
+    return program
 
 
 def remember_programs(command: str) -> None:
@@ -395,6 +412,7 @@ class Kernel:
             specs = [jax.ShapeDtypeStruct(leaf.shape, leaf.dtype) for leaf in leaves]
             exported = export.export(jax.jit(flat))(*specs)
             _write_atomic(path, exported.serialize())
+            forget_least_recent(path.parent, "*.jax", KEEP)
         return _compile(path, exported)
 
 

@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import jax.numpy as jnp
 import numpy as np
@@ -152,3 +153,21 @@ def test_a_program_the_other_thread_has_not_begun_is_loaded_by_its_caller(kernel
     np.testing.assert_array_equal(Kernel("test-scaled", _scaled)(x, factor)[0], [0.0, 2.0, 4.0])
     assert pending.cancelled()  # taken by the caller: the other thread skips it
     assert _kernels._AHEAD == {}
+
+
+def test_the_least_recently_used_programs_go_first(kernel_folder, monkeypatch):
+    """The folder keeps KEEP programs of each kind; a program used is kept over one not."""
+    monkeypatch.setattr(_kernels, "KEEP", 2)
+
+    def run(n):  # a program of its own for each length n; returns the files it added
+        before = set(kernel_folder.iterdir())
+        Kernel("test-scaled", _scaled)(jnp.arange(float(n)), jnp.asarray(2.0))
+        time.sleep(0.05)  # (apart in the files' times)
+        return {p.suffix: p for p in set(kernel_folder.iterdir()) - before}
+
+    one, two, three = run(1), run(2), run(3)
+    left = set(kernel_folder.iterdir())
+    assert left == {*two.values(), *three.values()} and not left & set(one.values())
+    assert run(2) == {}  # loaded, not made again: and so the most recently used
+    four = run(4)
+    assert set(kernel_folder.iterdir()) == {*two.values(), *four.values()}

@@ -26,7 +26,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .._io import atomic_path
+from .._io import atomic_path, forget_least_recent
 from ..camera import Camera
 from ..observations import Observations
 from ..recording import sidecar_path
@@ -151,7 +151,7 @@ def extract_reusing(
         folder.mkdir(parents=True, exist_ok=True)
         with atomic_path(kept) as tmp:
             tmp.write_bytes(pickle.dumps(observations, protocol=pickle.HIGHEST_PROTOCOL))
-        _forget_oldest(folder)
+        forget_least_recent(folder, "*.pickle", KEEP)
     except Exception:  # keeping it is a courtesy: the next run then reads the video again
         pass
     return observations, False
@@ -163,9 +163,3 @@ def _read(path: pathlib.Path) -> Observations | None:
     except Exception:  # none kept, or unreadable: the video is read again
         return None
     return observations if isinstance(observations, Observations) else None
-
-
-def _forget_oldest(folder: pathlib.Path) -> None:
-    kept = sorted(folder.glob("*.pickle"), key=lambda p: p.stat().st_mtime_ns, reverse=True)
-    for path in kept[KEEP:]:
-        path.unlink(missing_ok=True)
