@@ -51,6 +51,7 @@ from collections.abc import Callable
 
 import equinox as eqx
 import jax
+import numpy as np
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._io import forget_least_recent
@@ -179,10 +180,10 @@ def _touch(path: pathlib.Path) -> None:
         os.utime(path)
 
 
-def _compile(path: pathlib.Path, exported) -> Callable:
-    """The exported program lowered and compiled for the arguments it was exported for (or
-    found in the compilation cache); a fresh compilation is kept beside it
-    (:func:`_write_executable`)."""
+def _compile(path: pathlib.Path, exported, specs) -> Callable:
+    """The exported program lowered and compiled for ``specs``, the arguments it was exported
+    for (with their devices), or found in the compilation cache; a fresh compilation is kept
+    beside it (:func:`_write_executable`)."""
 
     def program(*args):
         return exported.call(*args)
@@ -192,7 +193,7 @@ def _compile(path: pathlib.Path, exported) -> Callable:
     # the compilation cache under an older program's entry, which could not be kept
     program.__name__ = path.stem.replace("-", "_")
     hits = getattr(_THREAD, "cache_hits", 0)
-    compiled = jax.jit(program).lower(*exported.in_avals).compile()
+    compiled = jax.jit(program).lower(*specs).compile()
     if getattr(_THREAD, "cache_hits", 0) == hits:
         _write_executable(path, exported, compiled)
     return compiled
@@ -265,7 +266,9 @@ def _write_executable(path: pathlib.Path, exported, compiled) -> None:
         return
     try:
         payload, in_tree, out_tree = serialize_executable.serialize(compiled)
-        document = pickle.dumps((payload, in_tree, out_tree, targets))
+        # the devices it runs on, in its order (loaded, it would otherwise take every device)
+        devices = [device.id for device in compiled.runtime_executable().local_devices()]
+        document = pickle.dumps((payload, in_tree, out_tree, targets, devices))
     except (ValueError, NotImplementedError, TypeError, pickle.PicklingError):
         return
     _write_atomic(_executable_path(path), document)
@@ -284,11 +287,15 @@ def _read_executable(path: pathlib.Path) -> Callable | None:
     started = time.perf_counter()
     try:
         # (the folder is trusted as JAX's own compilation cache is: both hold machine code)
-        payload, in_tree, out_tree, targets = pickle.loads(document)
+        payload, in_tree, out_tree, targets, device_ids = pickle.loads(document)
+        by_id = {device.id: device for device in jax.local_devices()}
+        devices = [by_id[i] for i in device_ids]  # (a device gone: KeyError, compiled anew)
         for prefix, prepare in _FOREIGN_FUNCTIONS.items():
             if any(target.startswith(prefix) for target in targets):
                 prepare()
-        program = serialize_executable.deserialize_and_load(payload, in_tree, out_tree)
+        program = serialize_executable.deserialize_and_load(
+            payload, in_tree, out_tree, execution_devices=devices
+        )
     except Exception:  # an unreadable file or another jaxlib's: compile the usual way
         return None
     finally:
@@ -367,8 +374,13 @@ class Kernel:
         folder = kernel_folder()
         dynamic, static = eqx.partition(args, eqx.is_array)
         leaves, treedef = jax.tree.flatten(dynamic)
-        # Inside another transformation (jit, vmap, grad) the kernel is part of that program.
-        if folder is None or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+        # Inside another transformation (jit, vmap, grad) the kernel is part of that program; a
+        # program spanning several processes is traced in each.
+        if (
+            folder is None
+            or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+            or jax.process_count() > 1
+        ):
             return self.rebuild(_as_tuple(self._jitted(*args)))
         key = self._key(treedef, static, leaves)
         program = self._programs.get(key)
@@ -385,7 +397,7 @@ class Kernel:
             digest.update(part.encode())
             digest.update(b"\0")
         for leaf in leaves:
-            digest.update(f"{leaf.shape}{leaf.dtype};".encode())
+            digest.update(f"{leaf.shape}{leaf.dtype}{_placement(leaf)};".encode())
         return digest.hexdigest()
 
     def _load_or_export(self, path: pathlib.Path, leaves, treedef, static) -> Callable:
@@ -401,6 +413,7 @@ class Kernel:
             program = _read_executable(path)
         if program is not None:
             return program  # compiled by an earlier process
+        specs = [_spec(leaf) for leaf in leaves]
         exported = _read_exported(path)
         if exported is None:  # export it anew
 
@@ -409,11 +422,31 @@ class Kernel:
                     self.fn(*eqx.combine(jax.tree.unflatten(treedef, flat_leaves), static))
                 )
 
-            specs = [jax.ShapeDtypeStruct(leaf.shape, leaf.dtype) for leaf in leaves]
             exported = export.export(jax.jit(flat))(*specs)
             _write_atomic(path, exported.serialize())
             forget_least_recent(path.parent, "*.jax", KEEP)
-        return _compile(path, exported)
+        return _compile(path, exported, specs)
+
+
+def _spread(leaf):
+    """The sharding of a leaf spread over several devices, else None (on one, or the host)."""
+    sharding = getattr(leaf, "sharding", None)
+    return sharding if sharding is not None and len(sharding.device_set) > 1 else None
+
+
+def _placement(leaf) -> str:
+    """For a kernel's key: the devices of a leaf spread over several, in their mesh's order
+    (a program compiled for them runs on them only); '' otherwise."""
+    sharding = _spread(leaf)
+    if sharding is None:
+        return ""
+    mesh = getattr(sharding, "mesh", None)
+    order = sorted(d.id for d in sharding.device_set) if mesh is None else mesh.device_ids
+    return f"{sharding!r}{list(np.ravel(order))}"
+
+
+def _spec(leaf) -> jax.ShapeDtypeStruct:
+    return jax.ShapeDtypeStruct(leaf.shape, leaf.dtype, sharding=_spread(leaf))
 
 
 def _as_tuple(out) -> tuple:

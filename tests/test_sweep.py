@@ -322,12 +322,15 @@ def test_tolerances_justified_by_the_core(params):
 
 SHARD_SCRIPT = textwrap.dedent(
     """
-    import json, math, sys
+    import json, math, os, sys
+    os.environ["EQX_ON_ERROR"] = "nan"  # (as the command sets it: kernels persist)
     import numpy as np
     import jax
     import gyrofit
+    from gyrofit._kernels import program_seconds, set_kernel_folder
     from gyrofit.sweep import SweepGrid, parse_axis, run_sweep
     assert len(jax.devices()) == 4, jax.devices()
+    set_kernel_folder(sys.argv[1])
     grid = SweepGrid(parse_axis("delta_dot:60:600:6"), parse_axis("beta:0:63:4"))
     x0 = gyrofit.preset("ccw_top")
     kw = dict(t_end=0.6, chunk_size=8, progress=False, analytic=False)
@@ -335,23 +338,36 @@ SHARD_SCRIPT = textwrap.dedent(
     single = run_sweep(grid, x0, devices=jax.devices()[:1], **kw)
     same = {k: bool(np.array_equal(sharded[k], single[k], equal_nan=True)) for k in sharded.metrics}
     print(json.dumps({"devices": sharded.n_devices, "chunk": sharded.chunk_size, "same": same,
-                      "fell": int(sharded.fell.sum())}))
+                      "fell": int(sharded.fell.sum()), "spent": program_seconds(),
+                      "metrics": {k: np.asarray(sharded[k]).tolist() for k in sharded.metrics}}))
     """
 )
 
 
-def test_sharded_run_equals_unsharded():
+def test_sharded_run_equals_unsharded(tmp_path):
+    """Four devices against one, the same numbers; a second process loads both programs, the
+    sharded one's compiled for the four devices and the other's for the one (no tracing)."""
     env = dict(
         os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
     )
-    proc = subprocess.run(
-        [sys.executable, "-c", SHARD_SCRIPT], capture_output=True, text=True, env=env, timeout=300
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    report = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert report["devices"] == 4 and report["chunk"] == 8
-    assert 0 < report["fell"] < 24
-    assert all(report["same"].values()), report["same"]
+    reports, made = [], []
+    for _ in range(2):
+        proc = subprocess.run(
+            [sys.executable, "-c", SHARD_SCRIPT, str(tmp_path)],
+            capture_output=True, text=True, env=env, timeout=300,
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        reports.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+        made.append({p.name: p.stat().st_ino for p in tmp_path.iterdir()})
+    first, second = reports
+    assert first["devices"] == 4 and first["chunk"] == 8
+    assert 0 < first["fell"] < 24
+    assert all(first["same"].values()), first["same"]
+    assert len(list(tmp_path.glob("sweep-sharded-*.xla"))) == 1
+    assert len(list(tmp_path.glob("sweep-*.xla"))) == 2  # and the one-device program
+    assert made[1] == made[0]  # loaded, not made again
+    assert second["spent"]["loading"] > 0
+    assert second["metrics"] == first["metrics"] and all(second["same"].values())
 
 
 # ----------------------------------------------------------------------------- CLI

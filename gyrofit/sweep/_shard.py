@@ -17,14 +17,14 @@ from __future__ import annotations
 
 import os
 
-import equinox as eqx
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import GyrofitError, InputError
-from ._solve import PointSummary, SolveSettings, solve_points
+from .._kernels import Kernel
+from ._solve import PointSummary, SolveSettings, solve_points_leaves
 
 BATCH_AXIS = "batch"
 
@@ -142,17 +142,19 @@ def gather(tree):
 def sharded_solver(mesh: Mesh):
     """``solve(x0s, params, settings) -> PointSummary``, the batch split over ``mesh``.
 
-    The batch length must be a multiple of the mesh size.
+    The batch length must be a multiple of the mesh size. The program is a
+    :class:`gyrofit._kernels.Kernel`: exported, and compiled once, for these devices (traced in
+    every process where the mesh spans several).
     """
     spec = PartitionSpec(BATCH_AXIS)
     mapped = jax.shard_map(
-        solve_points,
+        solve_points_leaves,
         mesh=mesh,
         in_specs=(spec, spec, PartitionSpec()),
         out_specs=spec,
         check_vma=False,  # diffrax's while-loops carry unannotated state
     )
-    return eqx.filter_jit(mapped)
+    return Kernel("sweep-sharded", mapped, rebuild=lambda leaves: PointSummary(*leaves))
 
 
 def solve_sharded(solver, x0s, params, settings: SolveSettings, mesh: Mesh) -> PointSummary:

@@ -242,13 +242,14 @@ def solve_points(
     return jax.vmap(solve_point, in_axes=(0, 0, None))(x0s, params, settings)
 
 
-def _solve_points_leaves(x0s, params: GyroParams, settings: SolveSettings) -> tuple:
+def solve_points_leaves(x0s, params: GyroParams, settings: SolveSettings) -> tuple:
+    """:func:`solve_points`, its summary as a tuple of arrays (a kernel's output)."""
     return tuple(jax.tree.leaves(solve_points(x0s, params, settings)))
 
 
 # One device's sweep program, exported beside the compilation cache (gyrofit._kernels) so that a
-# second sweep of the same chunk size skips tracing and compiling. The sharded program
-# (several devices, gyrofit.sweep._shard) is traced in every process.
+# second sweep of the same chunk size skips tracing and compiling (the sharded program, over
+# several devices: gyrofit.sweep._shard).
 solve_points_kernel = Kernel(
-    "sweep", _solve_points_leaves, rebuild=lambda leaves: PointSummary(*leaves)
+    "sweep", solve_points_leaves, rebuild=lambda leaves: PointSummary(*leaves)
 )
