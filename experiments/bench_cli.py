@@ -46,7 +46,10 @@ def main():
     parser.add_argument("--video", default=str(REPO / "data" / "videos" / "cw_top.mp4"))
     parser.add_argument("--repeats", type=int, default=3, help="second runs (median reported)")
     parser.add_argument(
-        "--only", choices=("fit", "simulate", "sweep"), action="append", help="these commands"
+        "--only",
+        choices=("fit", "simulate", "sweep", "sweep-sharded"),
+        action="append",
+        help="these commands",
     )
     parser.add_argument("--out", default=str(REPO / "experiments" / "out" / "bench_cli.json"))
     args = parser.parse_args()
@@ -82,6 +85,12 @@ def main():
         "sweep": lambda i: [
             *GYROFIT, "sweep", "--preset", "ccw_top", "--x", "delta_dot:100:600:16",
             "--y", "beta:0:40:8", "--t-end", "2", "--no-progress", "--out", "sweep-out",
+        ],
+        # the same map sharded over two CPU devices (jax.shard_map: its own program)
+        "sweep-sharded": lambda i: [
+            *GYROFIT, "sweep", "--preset", "ccw_top", "--x", "delta_dot:100:600:16",
+            "--y", "beta:0:40:8", "--t-end", "2", "--no-progress", "--cpu-devices", "2",
+            "--out", "sweep-out",
         ],
     }  # fmt: skip
     variants = {

@@ -255,10 +255,11 @@ def test_second_run_reuses_the_exported_program(tmp_path):
         imported.append(done.stdout.splitlines()[-1])
         kernels = sorted((tmp_path / "cache" / "kernels").glob("simulate-*.jax"))
         assert len(kernels) == 1, kernels  # exported by the first run, found by the second
+        assert len(list(kernels[0].parent.glob("simulate-*.xla"))) == 1  # and its executable
         tables.append(out.read_bytes())
         if run == 0:
-            written = kernels[0].stat().st_mtime_ns
-    assert kernels[0].stat().st_mtime_ns == written  # loaded, not exported again
+            written = kernels[0].stat().st_ino  # (its time is touched when used)
+    assert kernels[0].stat().st_ino == written  # loaded, not exported again (a new file)
     assert tables[0] == tables[1]
     assert "diffrax" in imported[0]  # traced
     assert imported[1] == "imported: "  # loaded: no library of tracing imported
