@@ -14,6 +14,7 @@ from .._constants import split_axis_spec
 from .._errors import InputError
 from ._common import (
     add_state_arguments,
+    import_in_background,
     initial_state,
     params_from_args,
     positive_float,
@@ -188,20 +189,27 @@ def run(args: argparse.Namespace) -> int:
             out.mkdir(exist_ok=True)
             for name in ("sweep.csv", "sweep.npz", "sweep.json", "heatmap.png"):
                 check_writable(out / name)  # before the work: a bad folder fails fast
-        result = run_sweep(
-            grid,
-            x0,
-            params,
-            t_end=args.t_end,
-            fall_deg=args.fall_deg,
-            rtol=args.rtol,
-            atol=args.atol,
-            max_steps=args.max_steps,
-            chunk_size=args.chunk,
-            memory_limit_mb=args.max_memory_mb,
-            progress=not args.no_progress,
-            label=label,
+        # the plot's library loads while the sweep computes (XLA releases the GIL)
+        plotting = import_in_background(
+            "matplotlib.figure", "matplotlib.backends.backend_agg", "matplotlib.colors"
         )
+        try:
+            result = run_sweep(
+                grid,
+                x0,
+                params,
+                t_end=args.t_end,
+                fall_deg=args.fall_deg,
+                rtol=args.rtol,
+                atol=args.atol,
+                max_steps=args.max_steps,
+                chunk_size=args.chunk,
+                memory_limit_mb=args.max_memory_mb,
+                progress=not args.no_progress,
+                label=label,
+            )
+        finally:
+            plotting.join()
         if not writer:
             return 0
         paths = write_result_files(result, out)
