@@ -1,9 +1,13 @@
 import pathlib
 
-import jax.numpy as jnp
-import pytest
+from gyrofit._xla_flags import enable_quick_compiles
 
-import gyrofit
+enable_quick_compiles()  # as the command does, before JAX starts (its processes inherit it)
+
+import jax.numpy as jnp  # noqa: E402
+import pytest  # noqa: E402
+
+import gyrofit  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 

@@ -301,3 +301,24 @@ cli.run_command()
     done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1
     assert "Traceback" in done.stderr and "RuntimeError: a bug" in done.stderr
+
+
+def test_quicker_compiles_give_the_same_numbers(tmp_path):
+    """The command compiles with XLA's CPU loop emitters (gyrofit._xla_flags): a simulation's
+    table is XLA's default fusion emitters' to rounding (1e-12), far inside the solver's 1e-9."""
+    tables = []
+    for flags in ("--xla_cpu_use_fusion_emitters=true", ""):  # XLA's default; the command's
+        env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_"))}
+        env.update(GYROFIT_CACHE_DIR="", XLA_FLAGS=flags)
+        out = tmp_path / f"run{len(tables)}.csv"
+        done = subprocess.run(
+            [sys.executable, "-m", "gyrofit", "simulate", "--preset", "ccw_top", "--t-end", "1",
+             "--out", str(out)],
+            env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        tables.append(np.genfromtxt(out, delimiter=",", names=True))
+    default, quick = tables
+    assert default.dtype.names == quick.dtype.names and default.shape == quick.shape
+    for name in default.dtype.names:
+        np.testing.assert_allclose(quick[name], default[name], rtol=1e-11, atol=1e-11)

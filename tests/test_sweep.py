@@ -348,7 +348,9 @@ def test_sharded_run_equals_unsharded(tmp_path):
     """Four devices against one, the same numbers; a second process loads both programs, the
     sharded one's compiled for the four devices and the other's for the one (no tracing)."""
     env = dict(
-        os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu"
+        os.environ,
+        XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4",
+        JAX_PLATFORMS="cpu",
     )
     reports, made = [], []
     for _ in range(2):

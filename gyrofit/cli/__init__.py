@@ -12,6 +12,7 @@ import sys
 import traceback
 
 from .._errors import GyrofitError
+from .._xla_flags import enable_quick_compiles
 from ._common import ArgumentParser, enable_compilation_cache
 
 # Subcommand modules, in the order --help lists them.
@@ -43,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     enable_compilation_cache()
+    enable_quick_compiles()
     try:
         return int(args.func(args) or 0)
     except GyrofitError as err:
