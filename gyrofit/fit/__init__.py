@@ -37,6 +37,7 @@ _NAMES = {
     "plot_fit": "._report",
     "predict": "._residuals",
     "read_observations": "..observations",
+    "refine_start": "._fit",
     "refine_starts": "._fit",
     "residuals": "._residuals",
     "screen_costs": "._fit",
