@@ -54,6 +54,13 @@ def atomic_path(path: str | os.PathLike) -> Iterator[pathlib.Path]:
         raise
 
 
+def mark_used(path: str | os.PathLike) -> None:
+    """Mark a cache's file recently used, for :func:`forget_least_recent` (its modification
+    time)."""
+    with contextlib.suppress(OSError):  # (a read-only cache: still read, never refreshed)
+        os.utime(path)
+
+
 def forget_least_recent(folder: str | os.PathLike, pattern: str, keep: int) -> None:
     """Delete all but the ``keep`` most recently used files matching ``pattern`` in ``folder``
     (a cache's files, touched when used: by modification time)."""

@@ -31,7 +31,6 @@ cannot be exported. Elsewhere a kernel is plain ``equinox.filter_jit``.
 from __future__ import annotations
 
 import concurrent.futures
-import contextlib
 import functools
 import hashlib
 import importlib.machinery
@@ -54,7 +53,7 @@ import jax
 import numpy as np
 
 from . import _jax  # noqa: F401  (float64 before any array)
-from ._io import forget_least_recent
+from ._io import forget_least_recent, mark_used
 
 _FOLDER: list[pathlib.Path | None] = [None]
 LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "optax", "lineax")
@@ -170,14 +169,8 @@ def _read_exported(path: pathlib.Path):
         exported = export.deserialize(bytearray(path.read_bytes()))
     except (OSError, ValueError):
         return None
-    _touch(path)
+    mark_used(path)
     return exported
-
-
-def _touch(path: pathlib.Path) -> None:
-    """Mark a kept file recently used (the least recently used go first, KEEP)."""
-    with contextlib.suppress(OSError):  # (a read-only cache: still read, never refreshed)
-        os.utime(path)
 
 
 def _compile(path: pathlib.Path, exported, specs) -> Callable:
@@ -300,8 +293,8 @@ def _read_executable(path: pathlib.Path) -> Callable | None:
         return None
     finally:
         _tally("loading", time.perf_counter() - started)
-    _touch(_executable_path(path))
-    _touch(path)  # (its exported form with it: the two are kept alike)
+    mark_used(_executable_path(path))
+    mark_used(path)  # (its exported form with it: the two are kept alike)
     return program
 
 

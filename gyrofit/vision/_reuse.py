@@ -17,7 +17,6 @@ user's own cache folder, read back only under its own key.
 
 from __future__ import annotations
 
-import contextlib
 import hashlib
 import os
 import pathlib
@@ -26,7 +25,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .._io import atomic_path, forget_least_recent
+from .._io import atomic_path, forget_least_recent, mark_used
 from ..camera import Camera
 from ..observations import Observations
 from ..recording import sidecar_path
@@ -143,8 +142,7 @@ def extract_reusing(
     kept = folder / f"{key[:40]}.pickle"
     observations = _read(kept)
     if observations is not None:
-        with contextlib.suppress(OSError):  # (a read-only cache: still read, never refreshed)
-            os.utime(kept)  # recently used
+        mark_used(kept)
         return observations, True
     observations = extract()
     try:
