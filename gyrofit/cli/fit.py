@@ -239,7 +239,6 @@ def run(args: argparse.Namespace) -> int:
     finally:
         plotting.join()
     remember_programs("fit")
-    ahead = program_seconds_ahead()
     # where a run's seconds went, for fit.json: before the command ran (Python, argument
     # parsing), importing JAX and the rest, reading or extracting the data, then the fit's own
     timings = {
@@ -247,8 +246,9 @@ def run(args: argparse.Namespace) -> int:
         "import": imported - started,
         "extraction": extracted - imported,
         **{f"fit_{k}": v for k, v in result.timings.items()},
-        # beside the extraction, on the other core: programs made ready for the fit
-        **{f"ahead_{k}": ahead[k] for k in ("lowering", "compiling", "cache_loading", "loading")},
+        # beside the imports and the extraction, on the other core: the kept programs loaded
+        # for the fit (that thread only loads: it never traces, lowers or compiles)
+        "ahead_loading": program_seconds_ahead()["loading"],
     }
     result = dataclasses.replace(result, timings=timings)
     paths = write_fit_outputs(result, out_dir)
