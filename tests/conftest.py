@@ -1,3 +1,4 @@
+import os
 import pathlib
 
 from gyrofit._xla_flags import enable_quick_compiles
@@ -25,3 +26,10 @@ N_OUT = 701
 def grid(t_end: float):
     """701 output times from 0 to t_end (spacing <= 0.01 s for t_end <= 7 s)."""
     return jnp.linspace(0.0, t_end, N_OUT)
+
+
+def fresh_env(**settings: str) -> dict[str, str]:
+    """This process's environment without its gyrofit, JAX and equinox settings (a subprocess
+    then starts as a user's would), plus ``settings``."""
+    prefixes = ("GYROFIT_", "JAX_", "EQX_")
+    return {**{k: v for k, v in os.environ.items() if not k.startswith(prefixes)}, **settings}

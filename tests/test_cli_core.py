@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import fresh_env
 
 from gyrofit._io import read_csv
 from gyrofit.cli import main
@@ -240,8 +241,7 @@ run_command()
 def test_second_run_reuses_the_exported_program(tmp_path):
     """The command exports its traced programs beside the compilation cache; a second process
     loads them instead of tracing, gets the same numbers, and never imports diffrax."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_", "EQX_"))}
-    env["GYROFIT_CACHE_DIR"] = str(tmp_path / "cache")
+    env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
     tables, imported = [], []
     for run in range(2):
         out = tmp_path / f"run{run}.csv"
@@ -308,8 +308,7 @@ def test_quicker_compiles_give_the_same_numbers(tmp_path):
     table is XLA's default fusion emitters' to rounding (1e-12), far inside the solver's 1e-9."""
     tables = []
     for flags in ("--xla_cpu_use_fusion_emitters=true", ""):  # XLA's default; the command's
-        env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_"))}
-        env.update(GYROFIT_CACHE_DIR="", XLA_FLAGS=flags)
+        env = fresh_env(GYROFIT_CACHE_DIR="", XLA_FLAGS=flags)
         out = tmp_path / f"run{len(tables)}.csv"
         done = subprocess.run(
             [sys.executable, "-m", "gyrofit", "simulate", "--preset", "ccw_top", "--t-end", "1",

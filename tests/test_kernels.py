@@ -2,7 +2,6 @@
 
 import concurrent.futures
 import json
-import os
 import subprocess
 import sys
 import time
@@ -10,6 +9,7 @@ import time
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import fresh_env
 
 from gyrofit import _kernels
 from gyrofit._kernels import Kernel, prepare_programs, remember_programs, set_kernel_folder
@@ -82,8 +82,7 @@ print(json.dumps({"x": np.asarray(x).tolist(), "spent": program_seconds(), "file
 
 
 def _solving_process(folder, env_extra=None):
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_", "EQX_"))}
-    env.update(env_extra or {})
+    env = fresh_env(**(env_extra or {}))
     done = subprocess.run(
         [sys.executable, "-c", SOLVING_PROCESS, str(folder)],
         env=env, capture_output=True, text=True, timeout=300,
