@@ -138,8 +138,10 @@ def _branch_path(cands, valid, spin: int, spin_weight: float = 1.0, upright_deg:
     backs = []
     for k in range(2, m):
         total = cost[:, :, None] + pair[k - 1][None, :, :] + bend_cost[k - 2]  # (i, j, l)
-        back = np.argmin(total, axis=0)  # best i for each (j, l)
-        cost = np.take_along_axis(total, back[None], axis=0)[0]
+        # Two choices of i: a comparison picks as argmin does (a tie takes 0) and np.minimum is
+        # its value, without argmin's and take_along_axis's overhead in every frame.
+        back = (total[1] < total[0]).astype(int)  # best i for each (j, l)
+        cost = np.minimum(total[0], total[1])
         backs.append(back)
     j, last = np.unravel_index(int(np.argmin(cost)), cost.shape)
     best = float(cost[j, last])

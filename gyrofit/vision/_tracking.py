@@ -14,6 +14,7 @@ keeps NaN coordinates.
 
 from __future__ import annotations
 
+import statistics
 from typing import NamedTuple
 
 import cv2
@@ -206,7 +207,9 @@ class MarkerTracker:
         self._recent_areas: list = []
 
     def _typical_area(self) -> float | None:
-        return float(np.median(self._recent_areas)) if len(self._recent_areas) >= 3 else None
+        # statistics, not NumPy: the median of at most AREA_HISTORY floats, called several times a
+        # frame, costs NumPy 50x more in call overhead than the sort.
+        return statistics.median(self._recent_areas) if len(self._recent_areas) >= 3 else None
 
     def _window(self, k: int):
         if self._last is None or self._misses >= REACQUIRE_AFTER:
@@ -214,7 +217,7 @@ class MarkerTracker:
         k_last, p_last = self._last
         gap = k - k_last
         predicted = p_last if self._velocity is None else p_last + self._velocity * gap
-        area = self._typical_area() or float(np.mean(self._recent_areas))
+        area = self._typical_area() or statistics.fmean(self._recent_areas)
         r = np.sqrt(area / np.pi)
         if self._velocity is None:  # one sighting only: allow any plausible motion
             return predicted, SEARCH_RADII * r + UNKNOWN_MOTION * np.hypot(
@@ -339,15 +342,24 @@ def reject_jumps(
         return keep
     radius = np.sqrt(np.nanmedian(area[valid]) / np.pi)
     tol = max(2.0, tolerance_radii * radius)
-    for k in idx:
-        lo, hi = max(0, k - half_window), min(n, k + half_window + 1)
-        nb = [j for j in range(lo, hi) if j != k and valid[j]]
-        if len(nb) < 4:
-            continue
-        tj = np.asarray(nb, float) - k
-        A = np.stack([np.ones_like(tj), tj, tj * tj], axis=1)
-        coef, *_ = np.linalg.lstsq(A, xy[nb], rcond=None)
-        scatter = np.sqrt(np.mean(np.sum((A @ coef - xy[nb]) ** 2, axis=1)))
-        if np.linalg.norm(xy[k] - coef[0]) > tol + 3.0 * scatter:
-            keep[k] = False
+    # Every point's fit at once: weighted normal equations over the 2 * half_window neighbour
+    # slots (weight 0 for a slot outside the video or invalid), one batched 3x3 solve.
+    offsets = np.array([j for j in range(-half_window, half_window + 1) if j != 0])
+    slots = idx[:, None] + offsets[None, :]
+    inside = (slots >= 0) & (slots < n)
+    slots = np.clip(slots, 0, n - 1)
+    weight = (inside & valid[slots]).astype(float)
+    fitted = weight.sum(axis=1) >= 4
+    if not fitted.any():
+        return keep
+    idx, slots, weight = idx[fitted], slots[fitted], weight[fitted]
+    t = offsets.astype(float)
+    basis = np.stack([np.ones_like(t), t, t * t], axis=1)  # (slots, 3)
+    seen = np.where(weight[:, :, None] > 0, xy[slots], 0.0)  # (m, slots, 2)
+    normal = np.einsum("ms,sa,sb->mab", weight, basis, basis)
+    coef = np.linalg.solve(normal, np.einsum("ms,sa,msd->mad", weight, basis, seen))
+    misfit = np.einsum("sa,mad->msd", basis, coef) - seen
+    scatter = np.sqrt(np.sum(weight * np.sum(misfit**2, axis=2), axis=1) / weight.sum(axis=1))
+    jump = np.linalg.norm(xy[idx] - coef[:, 0], axis=1) > tol + 3.0 * scatter
+    keep[idx[jump]] = False
     return keep
