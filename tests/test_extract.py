@@ -519,6 +519,79 @@ def test_jumps_are_rejected_and_gaps_are_never_filled():
     assert not kept[17] and not kept[25] and kept.sum() == 38
 
 
+def _reject_jumps_one_by_one(xy, valid, area, half_window=3, tolerance_radii=1.5):
+    """reject_jumps's rule written point by point (numpy's lstsq per point): the reference."""
+    keep = valid.copy()
+    tol = max(2.0, tolerance_radii * np.sqrt(np.nanmedian(area[valid]) / np.pi))
+    for k in np.flatnonzero(valid):
+        near = [j for j in range(k - half_window, k + half_window + 1) if j != k]
+        near = [j for j in near if 0 <= j < len(xy) and valid[j]]
+        if len(near) < 4:
+            continue
+        tj = np.asarray(near, float) - k
+        A = np.stack([np.ones_like(tj), tj, tj * tj], axis=1)
+        coef = np.linalg.lstsq(A, xy[near], rcond=None)[0]
+        scatter = np.sqrt(np.mean(np.sum((A @ coef - xy[near]) ** 2, axis=1)))
+        keep[k] = np.linalg.norm(xy[k] - coef[0]) <= tol + 3.0 * scatter
+    return keep
+
+
+def test_jump_rejection_matches_the_rule_point_by_point():
+    rng = np.random.default_rng(3)
+    rejected = 0
+    for _ in range(60):
+        n = int(rng.integers(5, 80))
+        t = np.arange(n)
+        xy = np.stack([100 + 30 * np.cos(0.2 * t), 80 + 30 * np.sin(0.2 * t)], 1)
+        xy += rng.normal(0, 0.3, (n, 2))
+        jumps = rng.random(n) < 0.1
+        xy[jumps] += rng.normal(0, 8, (int(jumps.sum()), 2))
+        valid = rng.random(n) < 0.8
+        xy[~valid] = np.nan
+        area = np.where(valid, 50 + rng.normal(0, 2, n), np.nan)
+        kept = gv.reject_jumps(xy, valid, area)
+        np.testing.assert_array_equal(kept, _reject_jumps_one_by_one(xy, valid, area))
+        rejected += int((valid & ~kept).sum())
+    assert rejected > 10  # the comparison covered points that were dropped
+
+
+def test_frames_read_ahead_keep_order_errors_and_release():
+    from gyrofit.vision._video_reader import read_ahead
+
+    released = []
+
+    def source(n, fail_at=None):
+        try:
+            for i in range(n):
+                if i == fail_at:
+                    raise gyrofit.InputError(f"frame {i} is corrupt")
+                yield i
+        finally:
+            released.append(n)
+
+    assert list(read_ahead(source(50), depth=3)) == list(range(50))
+    with pytest.raises(gyrofit.InputError, match="frame 7 is corrupt"):
+        list(read_ahead(source(20, fail_at=7)))
+    ahead = read_ahead(source(1000), depth=2)
+    assert [next(ahead) for _ in range(3)] == [0, 1, 2]
+    ahead.close()  # stopped early: the thread ends and the source's finally runs
+    assert released == [50, 20, 1000]
+
+
+def test_mean_frame_is_exact_and_goes_on_past_float32(monkeypatch):
+    from gyrofit.vision import _stabilize
+
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (7, 12, 16), dtype=np.uint8)
+    for limit in (10**6, 3):  # the float32 sum throughout, and switched to float64 after 3
+        monkeypatch.setattr(_stabilize, "EXACT_FLOAT32_FRAMES", limit)
+        mean = _stabilize.MeanFrame()
+        for frame in frames:
+            mean.update(frame)
+        expected = (frames.astype(np.float64).sum(0) / len(frames)).astype(np.float32)
+        np.testing.assert_array_equal(mean.image, expected)
+
+
 def test_tracker_marks_missing_frames_invalid(clips):
     color = gv.default_marker_colors()["tip"]
     tracker = gv.MarkerTracker(color, (640, 480))

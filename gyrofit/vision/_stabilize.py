@@ -111,8 +111,13 @@ def prepare_gray(frame: np.ndarray) -> np.ndarray:
     return cv2.boxFilter(gray, cv2.CV_32F, (3, 3))
 
 
+# A float32 sum of uint8 frames is exact (whole numbers below 2**24) for this many frames, and
+# accumulates 2.5x as fast as a float64 one; past it the sum goes on in float64.
+EXACT_FLOAT32_FRAMES = (2**24 - 1) // 255
+
+
 class MeanFrame:
-    """The running mean of a recording's grey frames (the registration's reference)."""
+    """The running mean of a recording's grey (uint8) frames (the registration's reference)."""
 
     def __init__(self):
         self._sum = None
@@ -120,14 +125,19 @@ class MeanFrame:
 
     def update(self, gray: np.ndarray) -> None:
         if self._sum is None:
-            self._sum = np.zeros(gray.shape, np.float64)
+            exact = gray.dtype == np.uint8
+            self._sum = np.zeros(gray.shape, np.float32 if exact else np.float64)
+        elif self.frames == EXACT_FLOAT32_FRAMES and self._sum.dtype == np.float32:
+            self._sum = self._sum.astype(np.float64)
         cv2.accumulate(gray, self._sum)
         self.frames += 1
 
     @property
     def image(self) -> np.ndarray:
         """The mean grey frame, float32 (None before the first frame)."""
-        return None if self._sum is None else (self._sum / self.frames).astype(np.float32)
+        if self._sum is None:
+            return None
+        return (self._sum.astype(np.float64) / self.frames).astype(np.float32)
 
 
 class BackgroundRegistration:

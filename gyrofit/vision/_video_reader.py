@@ -16,6 +16,8 @@ import contextlib
 import math
 import os
 import pathlib
+import queue
+import threading
 from collections.abc import Iterator
 
 import cv2
@@ -31,6 +33,8 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 CONSTANT_RATE_TOLERANCE = 0.25
 # The container's frame count may be an estimate (duration x rate): allow this much shortfall.
 FRAME_COUNT_SLACK = 1
+# Frames decoded ahead of the one being measured, on a thread (OpenCV decodes without the GIL).
+FRAMES_AHEAD = 4
 
 os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET: no "moov atom not found" spam
 
@@ -195,9 +199,10 @@ class VideoReader:
             InputError: the recording holds zero frames, decodes fewer frames than its container
                 promises (truncated or corrupt), or a frame's size changes.
         """
-        if self.info.kind == "frames":
-            yield from self._folder_frames(stride)
-            return
+        folder = self.info.kind == "frames"
+        yield from read_ahead(self._folder_frames(stride) if folder else self._decode(stride))
+
+    def _decode(self, stride: int):
         cap = _open_capture(pathlib.Path(self.path))
         stamps, k = [], 0
         try:
@@ -276,6 +281,52 @@ class VideoReader:
             for _ in self.frames(stride=1 << 30):
                 pass
         return self.times
+
+
+def read_ahead(items: Iterator, depth: int = FRAMES_AHEAD) -> Iterator:
+    """Yield what ``items`` yields, produced on a thread up to ``depth`` items ahead.
+
+    The next frame then decodes (OpenCV releases the GIL) while the caller measures this one. An
+    exception in ``items`` is raised here, where the item would have come; closing this iterator
+    early stops the thread and closes ``items`` (its ``finally`` releases the decoder).
+    """
+    slots: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    end = object()
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                slots.put(entry, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce():
+        try:
+            for item in items:
+                if not put((item, None)):
+                    return
+            put((end, None))
+        except BaseException as error:  # noqa: BLE001 - raised again in the caller's thread
+            put((end, error))
+        finally:
+            items.close()
+
+    thread = threading.Thread(target=produce, name="gyrofit-decode", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item, error = slots.get()
+            if item is end:
+                if error is not None:
+                    raise error
+                return
+            yield item
+    finally:
+        stop.set()
+        thread.join()
 
 
 def frame_times(
