@@ -32,6 +32,18 @@ def array_namespace(*values):
 
 def _matrix(xp, rows):
     """Stack nine same-shaped entries, row by row, into ``(..., 3, 3)``."""
+    if xp is np:
+        # Filled in place: the same values as the stacks, without their overhead, which host
+        # code (the self-calibration's least squares) pays thousands of times per recording.
+        entries = [np.asarray(entry) for row in rows for entry in row]
+        shapes = {entry.shape for entry in entries}
+        shape = shapes.pop() if len(shapes) == 1 else np.broadcast_shapes(*shapes)
+        dtypes = {entry.dtype for entry in entries}
+        dtype = dtypes.pop() if len(dtypes) == 1 else np.result_type(*dtypes)
+        out = np.empty((*shape, 3, 3), dtype)
+        for i, entry in enumerate(entries):
+            out[..., i // 3, i % 3] = entry
+        return out
     return xp.stack([xp.stack(row, axis=-1) for row in rows], axis=-2)
 
 
