@@ -117,3 +117,62 @@ def test_too_short_an_arc_says_so(tmp_path, capsys):
     assert code == 2 and len(err) == 1, err
     assert "too little to find the vertical" in err[0] and "--camera FILE" in err[0]
     assert not (tmp_path / "o.csv").exists()
+
+
+def test_bundle_adjustment_jacobian_is_the_derivative_of_the_resolved_pixels():
+    # Kaufman's variable-projection Jacobian (the camera's columns with the attitudes held,
+    # their attitude part projected out) against central differences of the residuals with
+    # every attitude solved again, tightly, at each camera: an oblique view, a nutating top.
+    from gyrofit._least_squares import least_squares
+    from gyrofit._rotation import frame_matrix
+    from gyrofit.camera import look_at, project_points
+    from gyrofit.vision import _self_calibration as sc
+    from gyrofit.vision._calibration import layout_from_params
+
+    markers = layout_from_params(None)
+    camera = look_at([0.25, -0.35, 0.3], [0.0, 0.0, 0.03], 900.0, 640, 480)
+    t = np.arange(90) / 30.0
+    attitudes = frame_matrix(0.3 + 2.0 * t, 0.12 + 0.02 * np.sin(21 * t), 1.0 + 14 * t)
+    noise = np.random.default_rng(1).normal(0, 0.1, (2, len(t), 2))
+    tracks = sc.Tracks(
+        t,
+        project_points(camera, attitudes @ np.array([0, 0, gyrofit.markers.tip_length(markers)]))
+        + noise[0],
+        project_points(camera, attitudes @ np.asarray(markers["ring"].position_m)) + noise[1],
+        markers,
+        640,
+        480,
+    )
+    model = sc.CameraModel(camera, with_k1=False)
+    adjustment = sc.Adjustment(model, tracks, attitudes, tracks.has_ring)
+    c = model.vector(camera)  # where the pixels fit to their noise, as at a solution
+    adjustment(c)
+    kaufman = adjustment.jacobian(c)
+
+    def resolved(vector):
+        pinhole, base = model.pinhole(vector), adjustment.base
+
+        def residuals(v):
+            r = tracks.residuals(pinhole, sc.rotation_vector_matrix(v) @ base, adjustment.used)
+            return np.concatenate([r, sc.ATTITUDE_PRIOR * v], axis=1)
+
+        def jacobian(v):
+            return adjustment.attitude_jacobian(pinhole, sc.rotation_vector_matrix(v) @ base)
+
+        start = np.zeros((len(base), 3))
+        solved = least_squares(
+            residuals, start, jacobian_fn=jacobian, max_iterations=60, xtol=0, ftol=0, gtol=0
+        )
+        return solved.residuals.ravel()
+
+    columns = []
+    for j in range(len(c)):
+        h = np.zeros_like(c)
+        h[j] = 1e-5 * max(abs(c[j]), 1.0)
+        columns.append((resolved(c + h) - resolved(c - h)) / (2 * h[j]))
+    differences = np.stack(columns, axis=1)
+    relative = np.linalg.norm(kaufman - differences, axis=0) / np.linalg.norm(differences, axis=0)
+    assert relative.max() < 0.01, relative
+    # and the standard errors it gives (the covariance of the camera) agree to 1%
+    errors = [np.sqrt(np.diag(np.linalg.inv(J.T @ J))) for J in (kaufman, differences)]
+    np.testing.assert_allclose(errors[0], errors[1], rtol=0.01)

@@ -39,6 +39,7 @@ raises one clear error naming the override.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -57,20 +58,16 @@ MAX_TILT_STDERR_DEG = 1.0
 OUTLIER_PX = 4.0  # a frame whose reprojection is this much worse than typical is left out
 ATTITUDE_PRIOR = 1e-4  # keeps an unobserved spin (no ring marker in a frame) where it is
 SUBSAMPLE_FRAMES = 70  # frames used to choose between the starts
+PRECESSION_STEP = 1e-7  # the smooth motion's forward-difference step, relative (at least that)
 
 
 def rotation_vector_matrix(v):
     """Rodrigues' formula, batched: rotation matrices of rotation vectors ``(..., 3)``."""
     theta = np.linalg.norm(v, axis=-1, keepdims=True)[..., None]
-    zero = np.zeros(v.shape[:-1])
-    vx = np.stack(
-        [
-            np.stack([zero, -v[..., 2], v[..., 1]], -1),
-            np.stack([v[..., 2], zero, -v[..., 0]], -1),
-            np.stack([-v[..., 1], v[..., 0], zero], -1),
-        ],
-        -2,
-    )
+    vx = np.zeros(v.shape + (3,))  # [v]x, filled in place (the least squares build thousands)
+    vx[..., 0, 1], vx[..., 0, 2] = -v[..., 2], v[..., 1]
+    vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
+    vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
     small = theta < 1e-8
     safe = np.where(small, 1.0, theta)
     a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
@@ -78,7 +75,7 @@ def rotation_vector_matrix(v):
     return np.eye(3) + a * vx + b * (vx @ vx)
 
 
-def project_jacobian(camera: Camera, points):
+def project_jacobian(camera: Camera | Pinhole, points):
     """``d pixel / d world point`` (``(..., 2, 3)``), the lens distortion left out."""
     R, t, f = camera.R, camera.t, camera.K[0, 0]
     cam = points @ R.T + t
@@ -89,6 +86,15 @@ def project_jacobian(camera: Camera, points):
         [np.stack([inv, zero, -x * inv * inv], -1), np.stack([zero, inv, -y * inv * inv], -1)], -2
     )
     return d_cam @ R
+
+
+class Pinhole(NamedTuple):
+    """A camera's arrays (as :class:`Camera`'s): what :func:`project_points` reads."""
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    dist: np.ndarray
 
 
 class CameraModel:
@@ -138,6 +144,15 @@ class CameraModel:
         return np.array(caps)
 
     def camera(self, c) -> Camera:
+        """The camera of the vector ``c``."""
+        p = self.pinhole(c)
+        return Camera(
+            K=p.K, R=p.R, t=p.t, dist=p.dist, width=self.width, height=self.height, view="custom"
+        )
+
+    def pinhole(self, c) -> Pinhole:
+        """The arrays of :meth:`camera` alone, all that a projection reads: the least squares
+        build thousands of cameras, and a :class:`Camera` costs 40 times as much to make."""
         c = list(c)
         log_f = None if self.scale is not None else c.pop(0)
         depth_only = self.ray is not None
@@ -152,15 +167,7 @@ class CameraModel:
         if self.with_tilt:
             a, b = c.pop(0), c.pop(0)
             R = R @ rot_x(a) @ rot_y(b)
-        return Camera(
-            K=intrinsics(f, self.width, self.height),
-            R=R,
-            t=t,
-            dist=dist,
-            width=self.width,
-            height=self.height,
-            view="custom",
-        )
+        return Pinhole(K=intrinsics(f, self.width, self.height), R=R, t=t, dist=dist)
 
 
 class Tracks:
@@ -174,6 +181,8 @@ class Tracks:
         self.ell = tip_length(markers)
         self.p_tip = np.array([0.0, 0.0, self.ell])
         self.p_ring = None if "ring" not in markers else np.asarray(markers["ring"].position_m)
+        # the pixels where seen, zeros elsewhere (each residual's weight is zero there)
+        self.tip_seen, self.ring_seen = np.nan_to_num(self.tip), np.nan_to_num(self.ring)
         self.has_tip = np.all(np.isfinite(self.tip), axis=1)
         self.has_ring = np.all(np.isfinite(self.ring), axis=1) & self.has_tip
         if self.p_ring is None:
@@ -184,15 +193,17 @@ class Tracks:
         out = object.__new__(Tracks)
         out.__dict__.update(self.__dict__)
         out.t, out.tip, out.ring = self.t[frames], self.tip[frames], self.ring[frames]
+        out.tip_seen, out.ring_seen = self.tip_seen[frames], self.ring_seen[frames]
         out.has_tip, out.has_ring = self.has_tip[frames], self.has_ring[frames]
         return out
 
-    def residuals(self, camera: Camera, attitudes, used):
-        """``(n, 4)``: tip and ring reprojection errors, px (zero where not used or not seen)."""
-        tip = project_points(camera, attitudes @ self.p_tip) - np.nan_to_num(self.tip)
-        ring = project_points(camera, attitudes @ self.p_ring) - np.nan_to_num(self.ring)
+    def residuals(self, camera: Camera | Pinhole, attitudes, used):
+        """``(..., n, 4)``: tip and ring reprojection errors, px (zero where not used or not
+        seen), for attitudes ``(..., n, 3, 3)``."""
+        tip = project_points(camera, attitudes @ self.p_tip) - self.tip_seen
+        ring = project_points(camera, attitudes @ self.p_ring) - self.ring_seen
         weights = np.stack([used, used, used & self.has_ring, used & self.has_ring], 1)
-        r = np.concatenate([tip, ring], axis=1) * weights
+        r = np.concatenate([tip, ring], axis=-1) * weights
         return np.where(np.isfinite(r), r, 1e3)
 
 
@@ -412,13 +423,30 @@ def fit_precession(camera: Camera, motion, tracks: Tracks, model: CameraModel, i
     m = model.size
 
     def residuals(x):
-        cam = model.camera(x[:m])
-        a, b, g = precession_angles(x[m:], tracks.t)
-        return tracks.residuals(cam, frame_matrix(a, b, g), used).ravel()
+        attitudes = frame_matrix(*precession_angles(x[m:], tracks.t))
+        return tracks.residuals(model.pinhole(x[:m]), attitudes, used).ravel()
+
+    def jacobian(x):
+        # Forward differences, as least_squares takes them, in fewer calls: a camera unknown
+        # moves no attitude, and the motion's unknowns move no camera (all of them in one batch).
+        attitudes = frame_matrix(*precession_angles(x[m:], tracks.t))
+        r = tracks.residuals(model.pinhole(x[:m]), attitudes, used)
+        step = PRECESSION_STEP * np.maximum(np.abs(x), 1.0)
+        moved = []
+        for j in range(m):
+            shifted = x[:m].copy()
+            shifted[j] += step[j]
+            moved.append(tracks.residuals(model.pinhole(shifted), attitudes, used))
+        motions = x[m:] + np.diag(step[m:])  # row i: the motion with its unknown i moved
+        angles = precession_angles(motions.T[:, :, None], tracks.t)  # each (motions, frames)
+        moved.extend(tracks.residuals(model.pinhole(x[:m]), frame_matrix(*angles), used))
+        return np.stack([(mj - r).ravel() / h for mj, h in zip(moved, step)], axis=1)
 
     x0 = np.concatenate([model.vector(camera), motion])
     caps = np.concatenate([model.steps(x0[:m]), [0.5, 0.5, 0.2, 0.05, 0.02, 1.0, 1.0, 0.5]])
-    fitted = least_squares(residuals, x0, max_iterations=iterations, max_step=caps, xtol=1e-8)
+    fitted = least_squares(
+        residuals, x0, jacobian_fn=jacobian, max_iterations=iterations, max_step=caps, xtol=1e-8
+    )
     rms = float(np.sqrt(np.sum(fitted.residuals**2) / max(1, 4 * used.sum())))
     return leveled(model.camera(fitted.x[:m])), fitted.x[m:], rms
 
@@ -432,36 +460,51 @@ def leveled(camera: Camera) -> Camera:
 
 class Adjustment:
     """Variable projection: for a camera vector, every frame's attitude by batched least squares
-    (the Jacobian of each frame's pixels in its attitude analytic, on small rotations)."""
+    (the Jacobian of each frame's pixels in its attitude analytic, on small rotations).
 
-    def __init__(self, model: CameraModel, tracks: Tracks, attitudes, used):
+    The outer least squares moves the camera alone; its Jacobian is Kaufman's: the pixels'
+    derivatives in the camera with the attitudes held, less their part that the attitudes'
+    own re-solution would take up (projected out frame by frame). That is the derivative of the
+    re-solved residuals to first order, at the cost of one projection per camera unknown,
+    instead of one whole re-solution of every attitude per unknown that forward differences of
+    the re-solved residuals would take.
+    """
+
+    def __init__(self, model: CameraModel, tracks: Tracks, attitudes, used, relative_step=1e-6):
         self.model, self.tracks = model, tracks
         self.base = np.asarray(attitudes, float)  # the best attitudes found so far
         self.best_cost = np.inf
         self.used = np.asarray(used, bool)
+        self.relative_step = relative_step
         self.weights = np.stack(
             [self.used, self.used, self.used & tracks.has_ring, self.used & tracks.has_ring], 1
         ).astype(float)
+        self._last = None  # (camera vector, attitudes solved for it)
 
-    def solve_attitudes(self, camera: Camera):
+    def attitude_jacobian(self, camera: Camera | Pinhole, attitudes):
+        """``(n, 7, 3)``: each frame's residuals (4 pixels, 3 prior) in a small rotation of its
+        attitude, ``exp([dv]x) attitudes``, at ``dv = 0``."""
+        tr = self.tracks
+        blocks = []
+        for p, w in ((tr.p_tip, self.weights[:, 0]), (tr.p_ring, self.weights[:, 2])):
+            X = attitudes @ p  # d(exp([dv]x) X)/d dv = -[X]x
+            cross = np.zeros(X.shape + (3,))
+            cross[..., 0, 1], cross[..., 0, 2] = X[..., 2], -X[..., 1]
+            cross[..., 1, 0], cross[..., 1, 2] = -X[..., 2], X[..., 0]
+            cross[..., 2, 0], cross[..., 2, 1] = X[..., 1], -X[..., 0]
+            blocks.append(np.nan_to_num(project_jacobian(camera, X) @ cross) * w[:, None, None])
+        prior = ATTITUDE_PRIOR * np.broadcast_to(np.eye(3), (len(attitudes), 3, 3))
+        return np.concatenate(blocks + [prior], axis=1)
+
+    def solve_attitudes(self, camera: Camera | Pinhole):
         base, tr = self.base, self.tracks
-        prior = ATTITUDE_PRIOR * np.broadcast_to(np.eye(3), (len(base), 3, 3))
 
         def residuals(v):
             r = tr.residuals(camera, rotation_vector_matrix(v) @ base, self.used)
             return np.concatenate([r, ATTITUDE_PRIOR * v], axis=1)
 
         def jacobian(v):
-            attitudes = rotation_vector_matrix(v) @ base
-            blocks = []
-            for p, w in ((tr.p_tip, self.weights[:, 0]), (tr.p_ring, self.weights[:, 2])):
-                X = attitudes @ p  # d(exp([dv]x) X)/d dv = -[X]x
-                cross = np.zeros(X.shape + (3,))
-                cross[..., 0, 1], cross[..., 0, 2] = X[..., 2], -X[..., 1]
-                cross[..., 1, 0], cross[..., 1, 2] = -X[..., 2], X[..., 0]
-                cross[..., 2, 0], cross[..., 2, 1] = X[..., 1], -X[..., 0]
-                blocks.append(np.nan_to_num(project_jacobian(camera, X) @ cross) * w[:, None, None])
-            return np.concatenate(blocks + [prior], axis=1)
+            return self.attitude_jacobian(camera, rotation_vector_matrix(v) @ base)
 
         fitted = least_squares(
             residuals, np.zeros((len(base), 3)), jacobian_fn=jacobian, max_iterations=10, xtol=1e-12
@@ -469,12 +512,36 @@ class Adjustment:
         return rotation_vector_matrix(fitted.x) @ base, fitted.residuals
 
     def __call__(self, c):
-        camera = self.model.camera(c)
+        camera = self.model.pinhole(c)
         attitudes, r = self.solve_attitudes(camera)
+        self._last = (np.array(c, float), attitudes)
         cost = float(np.sum(r * r))
         if cost < self.best_cost:
             self.best_cost, self.base = cost, attitudes
         return r.ravel()
+
+    def jacobian(self, c):
+        """Kaufman's Jacobian of :meth:`__call__` at ``c`` (see the class docstring)."""
+        c = np.array(c, float)
+        if self._last is None or not np.array_equal(self._last[0], c):
+            self(c)
+        attitudes = self._last[1]
+        tr, camera = self.tracks, self.model.pinhole(c)
+        r0 = tr.residuals(camera, attitudes, self.used)
+        step = self.relative_step * np.maximum(np.abs(c), 1.0)
+        columns = []
+        for j in range(len(c)):
+            shifted = c.copy()
+            shifted[j] += step[j]
+            moved = tr.residuals(self.model.pinhole(shifted), attitudes, self.used)
+            columns.append((moved - r0) / step[j])
+        held = np.stack(columns, axis=2)  # (n, 4, k): the attitudes held
+        held = np.concatenate([held, np.zeros((len(held), 3, len(c)))], axis=1)  # the prior's
+        blocks = self.attitude_jacobian(camera, attitudes)  # (n, 7, 3)
+        normal = np.einsum("nri,nrj->nij", blocks, blocks)
+        coupling = np.einsum("nri,nrk->nik", blocks, held)
+        projected = held - blocks @ np.linalg.solve(normal, coupling)
+        return projected.reshape(-1, len(c))
 
 
 def bundle_adjust(
@@ -496,9 +563,9 @@ def bundle_adjust(
     fitted = least_squares(
         adjustment,
         c0,
+        jacobian_fn=adjustment.jacobian,
         max_iterations=max_iterations,
         max_step=model.steps(c0),
-        relative_step=1e-6,
         xtol=1e-9,
         ftol=1e-12,
     )
