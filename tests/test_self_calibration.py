@@ -46,6 +46,8 @@ def test_independent_recording_calibrates_itself(mujoco, tmp_path):
     assert main(["extract", str(MUJOCO_CLIP), "--out", str(out)]) == 0
     obs = gv.extract(MUJOCO_CLIP, progress=False)
     assert obs.metadata["calibration"] == "self-calibrated"
+    assert obs.metadata["calibration_details"]["converged"]
+    assert "warning" not in obs.metadata["calibration_details"]
     alpha, beta, offset = errors(obs, truth)
     assert alpha <= 0.5 and beta <= 0.3, (alpha, beta)
     assert offset == pytest.approx(-doc["camera_pose"]["turn_deg"], abs=2.0)
@@ -176,3 +178,19 @@ def test_bundle_adjustment_jacobian_is_the_derivative_of_the_resolved_pixels():
     # and the standard errors it gives (the covariance of the camera) agree to 1%
     errors = [np.sqrt(np.diag(np.linalg.inv(J.T @ J))) for J in (kaufman, differences)]
     np.testing.assert_allclose(errors[0], errors[1], rtol=0.01)
+
+
+def test_a_bundle_adjustment_that_does_not_converge_says_so(monkeypatch, tmp_path, capsys):
+    from gyrofit.vision import _self_calibration as sc
+
+    adjust = sc.bundle_adjust
+
+    def unconverged(*args, **kwargs):
+        *rest, _ = adjust(*args, **kwargs)
+        return (*rest, False)
+
+    monkeypatch.setattr(sc, "bundle_adjust", unconverged)
+    assert main(["extract", str(MUJOCO_CLIP), "--out", str(tmp_path / "obs.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: the camera's self-calibration did not converge" in err
+    assert "--camera FILE" in err

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import sys
 
 import numpy as np
 
@@ -189,6 +190,14 @@ def write_observations(obs, path, also=None) -> pathlib.Path:
     return side
 
 
+def warn_about_calibration(obs) -> None:
+    """Print the calibration's warning, if it left one (a self-calibration that did not
+    converge), on stderr."""
+    warning = obs.metadata.get("calibration_details", {}).get("warning")
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..vision import check_overlay_path, extract, write_overlay
 
@@ -217,5 +226,6 @@ def run(args: argparse.Namespace) -> int:
         f"{cam.tilt_from_vertical_deg:.2f} deg from straight down, "
         f"{1000 * float(np.linalg.norm(cam.center)):.0f} mm from the pivot"
     )
+    warn_about_calibration(obs)
     print(f"wrote {args.out}, {side}" + (f" and {args.overlay}" if args.overlay else ""))
     return 0

@@ -168,7 +168,7 @@ def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
         )
     from ..vision import extract_reusing
     from ._common import cache_root
-    from .extract import extract_options, write_observations
+    from .extract import extract_options, warn_about_calibration, write_observations
 
     root = cache_root()
     observations, reused = extract_reusing(
@@ -184,6 +184,7 @@ def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
             "GYROFIT_CACHE_DIR='' reads it anew",
             file=sys.stderr,
         )
+    warn_about_calibration(observations)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_observations(observations, out_dir / "obs.csv")
     return observations

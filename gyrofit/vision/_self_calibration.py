@@ -715,4 +715,11 @@ def self_calibrate(
             "scale_given": scale_px_per_mm is not None,
         }
     )
+    if not converged:
+        details["warning"] = (
+            f"the camera's self-calibration did not converge (its focal length, {f:.0f} px, may "
+            "be far off: seen from the side, focal length and distance trade off along a nearly "
+            "flat valley); give the camera (--camera FILE), or fit in pixels (gyrofit fit's "
+            "default for a self-calibrated video), which refines it with the motion"
+        )
     return camera, details
