@@ -61,13 +61,20 @@ SUBSAMPLE_FRAMES = 70  # frames used to choose between the starts
 PRECESSION_STEP = 1e-7  # the smooth motion's forward-difference step, relative (at least that)
 
 
-def rotation_vector_matrix(v):
-    """Rodrigues' formula, batched: rotation matrices of rotation vectors ``(..., 3)``."""
-    theta = np.linalg.norm(v, axis=-1, keepdims=True)[..., None]
-    vx = np.zeros(v.shape + (3,))  # [v]x, filled in place (the least squares build thousands)
+def skew(v):
+    """``[v]x`` (``(..., 3, 3)``, ``[v]x w = v x w``) of vectors ``(..., 3)``, filled in place
+    (the least squares build thousands)."""
+    vx = np.zeros(v.shape + (3,))
     vx[..., 0, 1], vx[..., 0, 2] = -v[..., 2], v[..., 1]
     vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
     vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
+    return vx
+
+
+def rotation_vector_matrix(v):
+    """Rodrigues' formula, batched: rotation matrices of rotation vectors ``(..., 3)``."""
+    theta = np.linalg.norm(v, axis=-1, keepdims=True)[..., None]
+    vx = skew(v)
     small = theta < 1e-8
     safe = np.where(small, 1.0, theta)
     a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
@@ -488,10 +495,7 @@ class Adjustment:
         blocks = []
         for p, w in ((tr.p_tip, self.weights[:, 0]), (tr.p_ring, self.weights[:, 2])):
             X = attitudes @ p  # d(exp([dv]x) X)/d dv = -[X]x
-            cross = np.zeros(X.shape + (3,))
-            cross[..., 0, 1], cross[..., 0, 2] = X[..., 2], -X[..., 1]
-            cross[..., 1, 0], cross[..., 1, 2] = -X[..., 2], X[..., 0]
-            cross[..., 2, 0], cross[..., 2, 1] = X[..., 1], -X[..., 0]
+            cross = -skew(X)
             blocks.append(np.nan_to_num(project_jacobian(camera, X) @ cross) * w[:, None, None])
         prior = ATTITUDE_PRIOR * np.broadcast_to(np.eye(3), (len(attitudes), 3, 3))
         return np.concatenate(blocks + [prior], axis=1)
