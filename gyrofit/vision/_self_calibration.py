@@ -213,6 +213,17 @@ class Tracks:
         r = np.concatenate([tip, ring], axis=-1) * weights
         return np.where(np.isfinite(r), r, 1e3)
 
+    def camera_differences(self, model: CameraModel, c, attitudes, used, step, r):
+        """``(n, 4, k)``: forward differences of :meth:`residuals` in each of the camera vector
+        ``c``'s ``k`` unknowns (by ``step``), the attitudes held; ``r``: the residuals at ``c``."""
+        columns = []
+        for j in range(len(c)):
+            shifted = np.array(c, float)
+            shifted[j] += step[j]
+            moved = self.residuals(model.pinhole(shifted), attitudes, used)
+            columns.append((moved - r) / step[j])
+        return np.stack(columns, axis=-1)
+
 
 def _tip_ellipse(tracks: Tracks):
     pts = tracks.tip[tracks.has_tip].astype(np.float32)
@@ -437,17 +448,15 @@ def fit_precession(camera: Camera, motion, tracks: Tracks, model: CameraModel, i
         # Forward differences, as least_squares takes them, in fewer calls: a camera unknown
         # moves no attitude, and the motion's unknowns move no camera (all of them in one batch).
         attitudes = frame_matrix(*precession_angles(x[m:], tracks.t))
-        r = tracks.residuals(model.pinhole(x[:m]), attitudes, used)
+        camera = model.pinhole(x[:m])
+        r = tracks.residuals(camera, attitudes, used)
         step = PRECESSION_STEP * np.maximum(np.abs(x), 1.0)
-        moved = []
-        for j in range(m):
-            shifted = x[:m].copy()
-            shifted[j] += step[j]
-            moved.append(tracks.residuals(model.pinhole(shifted), attitudes, used))
+        held = tracks.camera_differences(model, x[:m], attitudes, used, step[:m], r)
         motions = x[m:] + np.diag(step[m:])  # row i: the motion with its unknown i moved
         angles = precession_angles(motions.T[:, :, None], tracks.t)  # each (motions, frames)
-        moved.extend(tracks.residuals(model.pinhole(x[:m]), frame_matrix(*angles), used))
-        return np.stack([(mj - r).ravel() / h for mj, h in zip(moved, step)], axis=1)
+        moved = tracks.residuals(camera, frame_matrix(*angles), used)  # (motions, frames, 4)
+        in_motion = (moved - r) / step[m:, None, None]
+        return np.concatenate([held.reshape(-1, m), in_motion.reshape(len(motions), -1).T], 1)
 
     x0 = np.concatenate([model.vector(camera), motion])
     caps = np.concatenate([model.steps(x0[:m]), [0.5, 0.5, 0.2, 0.05, 0.02, 1.0, 1.0, 0.5]])
@@ -486,7 +495,7 @@ class Adjustment:
         self.weights = np.stack(
             [self.used, self.used, self.used & tracks.has_ring, self.used & tracks.has_ring], 1
         ).astype(float)
-        self._last = None  # (camera vector, attitudes solved for it)
+        self._last = None  # (camera vector, attitudes solved for it, their pixels' residuals)
 
     def attitude_jacobian(self, camera: Camera | Pinhole, attitudes):
         """``(n, 7, 3)``: each frame's residuals (4 pixels, 3 prior) in a small rotation of its
@@ -518,7 +527,7 @@ class Adjustment:
     def __call__(self, c):
         camera = self.model.pinhole(c)
         attitudes, r = self.solve_attitudes(camera)
-        self._last = (np.array(c, float), attitudes)
+        self._last = (np.array(c, float), attitudes, r[:, :4])
         cost = float(np.sum(r * r))
         if cost < self.best_cost:
             self.best_cost, self.base = cost, attitudes
@@ -529,19 +538,11 @@ class Adjustment:
         c = np.array(c, float)
         if self._last is None or not np.array_equal(self._last[0], c):
             self(c)
-        attitudes = self._last[1]
-        tr, camera = self.tracks, self.model.pinhole(c)
-        r0 = tr.residuals(camera, attitudes, self.used)
+        _, attitudes, r = self._last
         step = self.relative_step * np.maximum(np.abs(c), 1.0)
-        columns = []
-        for j in range(len(c)):
-            shifted = c.copy()
-            shifted[j] += step[j]
-            moved = tr.residuals(self.model.pinhole(shifted), attitudes, self.used)
-            columns.append((moved - r0) / step[j])
-        held = np.stack(columns, axis=2)  # (n, 4, k): the attitudes held
+        held = self.tracks.camera_differences(self.model, c, attitudes, self.used, step, r)
         held = np.concatenate([held, np.zeros((len(held), 3, len(c)))], axis=1)  # the prior's
-        blocks = self.attitude_jacobian(camera, attitudes)  # (n, 7, 3)
+        blocks = self.attitude_jacobian(self.model.pinhole(c), attitudes)  # (n, 7, 3)
         normal = np.einsum("nri,nrj->nij", blocks, blocks)
         coupling = np.einsum("nri,nrk->nik", blocks, held)
         projected = held - blocks @ np.linalg.solve(normal, coupling)
