@@ -59,6 +59,7 @@ OUTLIER_PX = 4.0  # a frame whose reprojection is this much worse than typical i
 ATTITUDE_PRIOR = 1e-4  # keeps an unobserved spin (no ring marker in a frame) where it is
 SUBSAMPLE_FRAMES = 70  # frames used to choose between the starts
 PRECESSION_STEP = 1e-7  # the smooth motion's forward-difference step, relative (at least that)
+CAMERA_STEP = 1e-6  # the bundle adjustment's, in the camera's unknowns
 
 
 def skew(v):
@@ -486,12 +487,11 @@ class Adjustment:
     the re-solved residuals would take.
     """
 
-    def __init__(self, model: CameraModel, tracks: Tracks, attitudes, used, relative_step=1e-6):
+    def __init__(self, model: CameraModel, tracks: Tracks, attitudes, used):
         self.model, self.tracks = model, tracks
         self.base = np.asarray(attitudes, float)  # the best attitudes found so far
         self.best_cost = np.inf
         self.used = np.asarray(used, bool)
-        self.relative_step = relative_step
         self.weights = np.stack(
             [self.used, self.used, self.used & tracks.has_ring, self.used & tracks.has_ring], 1
         ).astype(float)
@@ -539,7 +539,7 @@ class Adjustment:
         if self._last is None or not np.array_equal(self._last[0], c):
             self(c)
         _, attitudes, r = self._last
-        step = self.relative_step * np.maximum(np.abs(c), 1.0)
+        step = CAMERA_STEP * np.maximum(np.abs(c), 1.0)
         held = self.tracks.camera_differences(self.model, c, attitudes, self.used, step, r)
         held = np.concatenate([held, np.zeros((len(held), 3, len(c)))], axis=1)  # the prior's
         blocks = self.attitude_jacobian(self.model.pinhole(c), attitudes)  # (n, 7, 3)
