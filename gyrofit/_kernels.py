@@ -361,6 +361,7 @@ class Kernel:
         self.rebuild = rebuild
         self._jitted = eqx.filter_jit(fn)
         self._programs: dict[str, Callable] = {}
+        self._mapped: set[str] = set()  # programs map() has made ready (persistent or not)
         functools.update_wrapper(self, fn)
 
     def __call__(self, *args):
@@ -383,6 +384,37 @@ class Kernel:
             )
             self._programs[key] = program
         return self.rebuild(tuple(program(*leaves)))
+
+    def map(self, argument_lists) -> list:
+        """``[self(*args) for args in argument_lists]``, computed side by side.
+
+        One compiled solve runs on one processor, and XLA releases the GIL while it runs, so
+        independent calls (the fit's starts) go on threads, one a processor. A program not yet
+        made ready in this process is made ready by the first call, run here alone (loaded, or
+        traced and compiled once, not by every thread at the same time).
+
+        Returns:
+            The results, in order, ready (computed).
+        """
+        argument_lists = list(argument_lists)
+        workers = min(processors(), len(argument_lists))
+        if workers < 2:
+            return [jax.block_until_ready(self(*args)) for args in argument_lists]
+        done = []
+        key = self._key_of(argument_lists[0])
+        if key not in self._programs and key not in self._mapped:
+            done.append(jax.block_until_ready(self(*argument_lists[0])))
+            self._mapped.add(key)
+        with concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix=self.name) as pool:
+            rest = pool.map(
+                lambda args: jax.block_until_ready(self(*args)), argument_lists[len(done) :]
+            )
+            return [*done, *rest]
+
+    def _key_of(self, args) -> str:
+        dynamic, static = eqx.partition(args, eqx.is_array)
+        leaves, treedef = jax.tree.flatten(dynamic)
+        return self._key(treedef, static, leaves)
 
     def _key(self, treedef, static, leaves) -> str:
         digest = hashlib.sha256()
@@ -419,6 +451,14 @@ class Kernel:
             _write_atomic(path, exported.serialize())
             forget_least_recent(path.parent, "*.jax", KEEP)
         return _compile(path, exported, specs)
+
+
+def processors() -> int:
+    """The processors this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # (not Linux)
+        return os.cpu_count() or 1
 
 
 def _spread(leaf):

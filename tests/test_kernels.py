@@ -170,3 +170,29 @@ def test_the_least_recently_used_programs_go_first(kernel_folder, monkeypatch):
     assert run(2) == {}  # loaded, not made again: and so the most recently used
     four = run(4)
     assert set(kernel_folder.iterdir()) == {*two.values(), *four.values()}
+
+
+def test_map_runs_side_by_side_and_makes_a_program_ready_once(kernel_folder, monkeypatch):
+    # Kernel.map's answers are the plain calls', in order; the first call, run alone, makes the
+    # program ready, so the threads after it never trace it again (with a kernel folder or not)
+    monkeypatch.setattr(_kernels, "processors", lambda: 2)
+    traces = []
+
+    def scaled(x, factor):
+        traces.append(None)
+        return x * factor
+
+    factors = [jnp.asarray(float(f)) for f in range(6)]
+    x = jnp.arange(3.0)
+    for folder in (kernel_folder, None):
+        set_kernel_folder(folder)
+        traces.clear()
+        kernel = Kernel("test-map", scaled)
+        answers = kernel.map((x, factor) for factor in factors)
+        assert len(traces) == 1
+        for factor, answer in zip(factors, answers, strict=True):
+            np.testing.assert_array_equal(answer[0], x * factor)
+        assert kernel.map([]) == []
+        # made ready already: every call goes to a thread, and none traces
+        assert [a[0][1] for a in kernel.map((x, f) for f in factors[:2])] == [0.0, 1.0]
+        assert len(traces) == 1
