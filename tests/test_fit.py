@@ -283,7 +283,7 @@ def test_mirror_tilt_is_reported_as_the_same_motion():
     assert unchanged[0] is not None and np.array_equal(unchanged[0], np.abs(values))
 
 
-def test_recordings_of_nearby_lengths_share_one_program(params):
+def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
     """Frames are padded to a few bucket sizes (masked), so a shorter recording reuses the
     compiled solver of the tests above, and the padding changes nothing."""
     from gyrofit.fit._problem import frame_bucket
@@ -305,9 +305,25 @@ def test_recordings_of_nearby_lengths_share_one_program(params):
     assert problem.t_rel.shape == (96,) and problem.mask.shape == (3, 96)
     assert not np.asarray(problem.mask)[:, 84:].any()
     assert float(problem.t_rel[-1]) == pytest.approx(float(full.t[83] - full.t[0]))
+    screened = []
+
+    def screen(thetas, problem, solver=None):  # (spied on: the fit's own call)
+        costs = screen_costs(thetas, problem, solver)
+        screened.append((thetas, problem, costs))
+        return costs
+
+    from gyrofit.fit import _fit
+
+    screen_costs = _fit.screen_costs
+    monkeypatch.setattr(_fit, "screen_costs", screen)
     result = gf.fit(short, params, progress=False)
     assert result.converged, result.reason
     assert result.predicted["alpha"].shape == (84,)
+    # The start screen's costs, taken by the refine program allowed its start's evaluation
+    # alone, are the costs of a plain solve at each start
+    ((thetas, problem, costs),) = screened
+    plain = jax.jit(jax.vmap(lambda th, p: 0.5 * jnp.sum(gf.residuals(th, p) ** 2), (0, None)))
+    np.testing.assert_allclose(costs, plain(thetas, problem), rtol=1e-10)
     assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3
 
@@ -338,6 +354,26 @@ def test_levenberg_marquardt_batched_starts_equal_one_by_one():
         np.testing.assert_allclose(
             batch.jacobian[i], jax.jacfwd(lambda th: residual(th)[0])(batch.theta[i]), rtol=1e-12
         )
+
+
+def test_levenberg_marquardt_budget_may_be_traced():
+    # One compiled program serves every budget: 1 evaluates the start alone (its cost and
+    # Jacobian, no step), the solver's own limit gives the usual answer
+    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+
+    start = jnp.array([1.0, 1.0, 0.0])
+    traced = jax.jit(
+        lambda budget: levenberg_marquardt(decay_residual, start, max_iterations=budget)
+    )
+    first = traced(jnp.int32(1))
+    assert int(first.iterations) == 1 and not bool(first.converged)
+    np.testing.assert_array_equal(first.theta, start)
+    r = decay_residual(start)
+    np.testing.assert_allclose(first.cost, 0.5 * r @ r, rtol=1e-14)
+    np.testing.assert_allclose(first.jacobian, jax.jacfwd(decay_residual)(start), rtol=1e-14)
+    whole, plain = traced(jnp.int32(40)), levenberg_marquardt(decay_residual, start)
+    assert bool(whole.converged) and int(whole.iterations) == int(plain.iterations)
+    np.testing.assert_allclose(whole.theta, plain.theta, rtol=1e-14)
 
 
 @pytest.mark.parametrize("solver", [gf.LBFGS(), gf.OptimistixLevenbergMarquardt()])

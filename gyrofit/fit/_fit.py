@@ -3,8 +3,8 @@
 A short pipeline of stages, each a function of its own:
 
     validate the request -> a start from the data (:mod:`._initial`) -> the problem
-    (:mod:`._problem`) -> several starts, screened together under ``jax.vmap`` (periodic signals
-    have local minima) -> the best few refined together by the solver (:mod:`._solvers`), over
+    (:mod:`._problem`) -> several starts screened, each by its cost (periodic signals have local
+    minima) -> the best few refined by the solver (:mod:`._solvers`), side by side, over
     growing windows for long records -> the best answer's standard errors (:mod:`._uncertainty`)
     -> the verdict (did it converge, do the residuals look like noise) -> the result.
 """
@@ -287,17 +287,28 @@ def continuation_windows(span_s: float) -> list[float]:
     return windows
 
 
-def _screen_costs(thetas, problem: FitProblem):
-    """The cost at every start, from one batched forward solve (no derivatives)."""
+def screen_costs(thetas, problem: FitProblem, solver=None) -> np.ndarray:
+    """The cost at every start (stage 3), each from the refine program (:data:`refine_start`,
+    gyrofit's Levenberg–Marquardt) allowed its start's evaluation alone, the starts side by side
+    on the processors (:meth:`~gyrofit._kernels.Kernel.map`). One compiled program then serves
+    both stages. The screen's own program (one batched forward solve) cost a first run 4-5 s
+    more to trace and compile, and a second run 0.14 s of CPU to load, against the 0.1-0.15 s
+    that eight differentiated evaluations add to computing (the MuJoCo clip, 2 processors).
 
-    def cost(theta):
-        r = residuals(theta, problem)
-        return 0.5 * r @ r
+    Arguments:
+        thetas: ``(n, k)`` scaled starts.
+        problem: the problem (windowed as the first stage fits it).
+        solver: the fit's solver: its program where it is gyrofit's Levenberg–Marquardt, else
+            that solver's default.
 
-    return jax.vmap(cost)(thetas)
-
-
-screen_costs = Kernel("fit-screen", _screen_costs, rebuild=lambda out: out[0])
+    Returns:
+        ``(n,)`` host costs (inf where the start's solve failed).
+    """
+    lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
+    first_only = jax.device_put(np.int32(1))
+    answers = refine_start.map((jax.device_put(theta), problem, lm, first_only) for theta in thetas)
+    costs = np.array([np.asarray(answer.cost) for answer in answers], dtype=float)
+    return np.where(np.isfinite(costs), costs, np.inf)
 
 
 def choose_starts(screened: np.ndarray, refine: int) -> np.ndarray:
@@ -327,12 +338,13 @@ class Refined(eqx.Module):
     systematic: jax.Array
 
 
-def _refine(thetas, problem: FitProblem, solver, batched: bool) -> tuple:
+def _refine(thetas, problem: FitProblem, solver, batched: bool, budget=None) -> tuple:
     """Starts refined by ``solver`` with what the answer needs, as one program (the fields of
     :class:`Refined`, in order): every row of ``thetas`` together (:meth:`minimise_starts`)
-    when ``batched``, else the one start ``thetas``. gyrofit's Levenberg–Marquardt hands back
-    the evaluation of its answer, so the program holds one differentiated ODE solve; other
-    solvers' answers are evaluated once more."""
+    when ``batched``, else the one start ``thetas``, within ``budget`` Jacobian evaluations
+    (a traced integer; gyrofit's Levenberg–Marquardt only; None: the solver's own limit).
+    gyrofit's Levenberg–Marquardt hands back the evaluation of its answer, so the program holds
+    one differentiated ODE solve; other solvers' answers are evaluated once more."""
     extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
 
     def evaluate(theta, adjoint=solver.adjoint):
@@ -363,6 +375,8 @@ def _refine(thetas, problem: FitProblem, solver, batched: bool) -> tuple:
     )
 
     minimise = solver.minimise_starts if batched else solver.minimise
+    if budget is not None:
+        minimise = functools.partial(minimise, budget=budget)
     if solver.keeps_evaluation:
         outcomes = minimise(evaluate, thetas, has_aux=True, like=like)
     else:  # the plain residuals (under reverse mode, the aux would be differentiated too)
@@ -394,8 +408,10 @@ def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
     return _refine(thetas, problem, solver, batched=True)
 
 
-def _refine_start(theta, problem: FitProblem, solver) -> tuple:
-    return _refine(theta, problem, solver, batched=False)
+def _refine_start(theta, problem: FitProblem, solver, budget) -> tuple:
+    # (budget: gyrofit's Levenberg–Marquardt's; other solvers run to their own limit)
+    lm = isinstance(solver, LevenbergMarquardt)
+    return _refine(theta, problem, solver, batched=False, budget=budget if lm else None)
 
 
 # Every start of a batch together (one loop, batched evaluations), and one start alone: the fit
@@ -408,16 +424,20 @@ refine_start = Kernel("fit-refine-one", _refine_start, rebuild=lambda out: Refin
 def refine_over_windows(thetas, problem: FitProblem, windows, solver) -> Refined:
     """The continuation (stage 4): each window starts every start where the last window's best
     answer ended; the last window is the whole record. Each distinct start is refined once, on
-    its own (:data:`refine_start`): a start repeated (:func:`choose_starts`) shares its answer.
+    its own (:data:`refine_start`), beside the others on the processors: a start repeated
+    (:func:`choose_starts`) shares its answer.
 
     Returns:
         :class:`Refined` of host arrays, a row for each row of ``thetas``.
     """
     thetas = np.asarray(thetas)
+    whole = jax.device_put(np.int32(getattr(solver, "max_iterations", 0)))  # (its own limit)
     for stage, limit in enumerate(windows):
         distinct, row_of = np.unique(thetas, axis=0, return_inverse=True)
         windowed = problem.windowed(limit)
-        answers = [refine_start(jax.device_put(theta), windowed, solver) for theta in distinct]
+        answers = refine_start.map(
+            (jax.device_put(theta), windowed, solver, whole) for theta in distinct
+        )
         refined = _rows(answers, row_of.ravel())
         if stage + 1 < len(windows):
             costs = np.asarray(refined.cost)
@@ -707,7 +727,7 @@ def fit_model(
         held_scale[names.index(TIME_SHIFT)] = 0.0
         first = dataclasses.replace(problem, scale=jax.device_put(held_scale))
         candidates[:, names.index(TIME_SHIFT)] = 0.0
-    screened = np.asarray(screen_costs(jax.device_put(candidates), first.windowed(windows[0])))
+    screened = screen_costs(candidates, first.windowed(windows[0]), solver)
     order = choose_starts(screened, min(refine, starts))
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)
@@ -864,8 +884,9 @@ def fit(
             the frictionless fit fails its checks, the bearing's and the ball joint's damping
             are fitted too, and kept if that fit passes the same checks; ``on``: always fitted;
             ``off``: never. Naming a damping in ``fit_names`` or ``fixed`` decides it.
-        starts: number of starts; their costs are screened together under ``jax.vmap`` and the
-            best ``refine`` of them are optimised together under ``jax.vmap``.
+        starts: number of starts; each one's cost is screened (:func:`screen_costs`) and the
+            best ``refine`` of them are optimised, each alone, side by side on the processors
+            (:meth:`gyrofit._kernels.Kernel.map`).
         refine: how many screened starts to optimise.
         solver: :class:`LevenbergMarquardt` (default), :class:`OptimistixLevenbergMarquardt` or
             :class:`LBFGS`.

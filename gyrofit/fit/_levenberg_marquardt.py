@@ -46,7 +46,7 @@ def levenberg_marquardt(
     residual_fn: Callable,
     theta0: jnp.ndarray,
     *,
-    max_iterations: int = 40,
+    max_iterations: int | jax.Array = 40,
     ftol: float = 1e-8,
     xtol: float = 1e-8,
     gtol: float = 1e-8,
@@ -69,7 +69,9 @@ def levenberg_marquardt(
             start has stopped, whose evaluations are batched (``jax.vmap``). The same as
             ``jax.vmap`` of the whole, and cheaper to trace: vmap of a loop re-traces its body
             (here a differentiated ODE solve) until the batched parts settle.
-        max_iterations: Jacobian evaluations allowed (the start's included).
+        max_iterations: Jacobian evaluations allowed (the start's included); may be a traced
+            integer, so that one compiled program serves every budget (1: the start's
+            evaluation alone, its cost and Jacobian).
         ftol: stop when an accepted step lowers the cost by less than ``ftol * cost``.
         xtol: stop when an accepted step is below ``xtol * (|theta| + xtol)``.
         gtol: stop when every Jacobian column is orthogonal to the residual to within ``gtol``

@@ -87,10 +87,13 @@ class LevenbergMarquardt(eqx.Module):
         """Forward-mode derivatives through the ODE solve (the Jacobian's columns)."""
         return diffrax.ForwardMode()
 
-    def minimise(self, residual_fn: Callable, theta0, has_aux: bool = False, like=None) -> Outcome:
+    def minimise(
+        self, residual_fn: Callable, theta0, has_aux: bool = False, like=None, budget=None
+    ) -> Outcome:
         """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
-        returns ``(residuals, aux)``; ``like``: its output's shapes, if known)."""
-        return self._minimise(residual_fn, theta0, has_aux, like, batched=False)
+        returns ``(residuals, aux)``; ``like``: its output's shapes, if known; ``budget``: a
+        traced integer, Jacobian evaluations allowed within ``max_iterations``)."""
+        return self._minimise(residual_fn, theta0, has_aux, like, batched=False, budget=budget)
 
     def minimise_starts(
         self, residual_fn: Callable, thetas, has_aux: bool = False, like=None
@@ -99,11 +102,12 @@ class LevenbergMarquardt(eqx.Module):
         cheaper to trace)."""
         return self._minimise(residual_fn, thetas, has_aux, like, batched=True)
 
-    def _minimise(self, residual_fn, theta0, has_aux, like, batched) -> Outcome:
+    def _minimise(self, residual_fn, theta0, has_aux, like, batched, budget=None) -> Outcome:
+        limit = self.max_iterations
         out = levenberg_marquardt(
             residual_fn,
             theta0,
-            max_iterations=self.max_iterations,
+            max_iterations=limit if budget is None else jnp.minimum(budget, limit),
             ftol=self.ftol,
             xtol=self.xtol,
             gtol=self.gtol,
