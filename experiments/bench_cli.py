@@ -53,6 +53,11 @@ def main():
     )
     parser.add_argument("--out", default=str(REPO / "experiments" / "out" / "bench_cli.json"))
     args = parser.parse_args()
+    # gyrofit's bytecode as `pip install` leaves it: a source file newer than its .pyc would
+    # otherwise be compiled again in every run (PYTHONDONTWRITEBYTECODE, as on this machine)
+    import compileall
+
+    compileall.compile_dir(str(REPO / "gyrofit"), quiet=1)
     work = tempfile.mkdtemp(prefix="gyrofit-bench-cli-")
     base_env = {k: v for k, v in os.environ.items() if not k.startswith(("GYROFIT_", "JAX_"))}
 
