@@ -324,6 +324,16 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
     ((thetas, problem, costs),) = screened
     plain = jax.jit(jax.vmap(lambda th, p: 0.5 * jnp.sum(gf.residuals(th, p) ** 2), (0, None)))
     np.testing.assert_allclose(costs, plain(thetas, problem), rtol=1e-10)
+    # and the batched refinement (refine_starts, public, not the fit's) agrees with the fit's
+    # one start at a time
+    lm = gf.LevenbergMarquardt()
+    batch = gf.refine_starts(jnp.asarray(thetas[:2]), problem, lm)
+    whole = jnp.int32(lm.max_iterations)
+    for i, theta in enumerate(thetas[:2]):
+        alone = gf.refine_start(jnp.asarray(theta), problem, lm, whole)
+        np.testing.assert_allclose(batch.theta[i], alone.theta, rtol=1e-7, atol=1e-10)
+        np.testing.assert_allclose(batch.cost[i], alone.cost, rtol=1e-9)
+        assert int(batch.iterations[i]) == int(alone.iterations)
     assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3
 
