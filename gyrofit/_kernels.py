@@ -426,8 +426,6 @@ class Kernel:
         return digest.hexdigest()
 
     def _load_or_export(self, path: pathlib.Path, leaves, treedef, static) -> Callable:
-        from jax import export
-
         _RAN[path.name] = None
         ahead = _AHEAD.pop(path, None)
         if ahead is not None and not ahead.cancel():  # begun on the other thread: wait for it
@@ -447,10 +445,28 @@ class Kernel:
                     self.fn(*eqx.combine(jax.tree.unflatten(treedef, flat_leaves), static))
                 )
 
-            exported = export.export(jax.jit(flat))(*specs)
+            exported = _export(jax.jit(flat), specs)
             _write_atomic(path, exported.serialize())
             forget_least_recent(path.parent, "*.jax", KEEP)
         return _compile(path, exported, specs)
+
+
+def _export(jitted, specs):
+    """``jax.export`` of ``jitted`` for ``specs``, custom calls that JAX does not promise to keep
+    stable across its versions included (LAPACK's ``ormqr``, which lineax's QR solve calls
+    under ``--method optimistix-lm``): a kept program is keyed by the exact JAX and jaxlib that
+    made it and runs only beside them, so that promise is not needed. The programs that need
+    no such exception are exported with every check."""
+    from jax import export
+
+    try:
+        return export.export(jitted)(*specs)
+    except ValueError as err:
+        if "custom calls whose targets have no compatibility guarantees" not in str(err):
+            raise
+    targets = sorted(set(re.findall(r"custom_call @([\w.]+)", jitted.lower(*specs).as_text())))
+    checks = [export.DisabledSafetyCheck.custom_call(target) for target in targets]
+    return export.export(jitted, disabled_checks=checks)(*specs)
 
 
 def processors() -> int:

@@ -196,3 +196,25 @@ def test_map_runs_side_by_side_and_makes_a_program_ready_once(kernel_folder, mon
         # made ready already: every call goes to a thread, and none traces
         assert [a[0][1] for a in kernel.map((x, f) for f in factors[:2])] == [0.0, 1.0]
         assert len(traces) == 1
+
+
+def _least_squares_by_qr(matrix, vector):
+    import lineax as lx
+
+    # (throw=False: no runtime check, which is a host callback under equinox's default)
+    return lx.linear_solve(lx.MatrixLinearOperator(matrix), vector, lx.QR(), throw=False).value
+
+
+def test_a_program_calling_lapack_without_a_stability_promise_is_kept(kernel_folder):
+    # lineax's QR solve calls LAPACK's ormqr, a custom call jax.export refuses by default
+    # (`gyrofit fit --method optimistix-lm` failed so); a kept program runs only beside the JAX
+    # that made it, so it is exported and kept all the same, and a later process loads it
+    matrix = jnp.asarray(np.random.default_rng(0).normal(size=(5, 3)))
+    vector = matrix @ jnp.asarray([1.0, -2.0, 0.5])
+    first = Kernel("test-qr", _least_squares_by_qr)
+    np.testing.assert_allclose(first(matrix, vector)[0], [1.0, -2.0, 0.5], rtol=1e-12)
+    (exported,) = kernel_folder.glob("test-qr-*.jax")
+    assert "ormqr" in _kernels._read_exported(exported).mlir_module()
+    assert list(kernel_folder.glob("test-qr-*.xla"))  # its compiled form kept beside it
+    later = Kernel("test-qr", _least_squares_by_qr)
+    np.testing.assert_allclose(later(matrix, 2 * vector)[0], [2.0, -4.0, 1.0], rtol=1e-12)
