@@ -405,11 +405,24 @@ def _refine(thetas, problem: FitProblem, solver, batched: bool, budget=None) -> 
 
 
 def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
+    """Every row of ``thetas`` (``(n, k)`` scaled starts) refined by ``solver`` together, one
+    loop with batched evaluations: a :class:`Refined` whose fields have a row per start (through
+    the kernel). The fit itself refines each start alone (:data:`refine_start`)."""
     return _refine(thetas, problem, solver, batched=True)
 
 
-def _refine_start(theta, problem: FitProblem, solver, budget) -> tuple:
-    # (budget: gyrofit's Levenberg–Marquardt's; other solvers run to their own limit)
+def _refine_start(theta, problem: FitProblem, solver, budget=None) -> tuple:
+    """One start ``theta`` refined by ``solver``: a :class:`Refined` (through the kernel).
+
+    Arguments:
+        theta: ``(k,)`` scaled start.
+        problem: the problem.
+        solver: the solver object.
+        budget: an integer array, the Jacobian evaluations allowed to gyrofit's
+            Levenberg–Marquardt within its ``max_iterations`` (1: the start's evaluation alone,
+            as :func:`screen_costs` asks); traced, so one program serves every budget. None
+            (default): ``max_iterations``. Other solvers run to their own limit.
+    """
     lm = isinstance(solver, LevenbergMarquardt)
     return _refine(theta, problem, solver, batched=False, budget=budget if lm else None)
 
