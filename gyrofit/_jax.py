@@ -3,5 +3,22 @@ the fits need it). Every module that uses JAX imports this first, so that import
 itself imports no JAX until something needs it."""
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 jax.config.update("jax_enable_x64", True)
+
+
+def float64(value) -> jax.Array:
+    """``value`` as a float64 JAX array, without an eager program for a value from the host.
+
+    ``jnp.asarray(v, dtype=jnp.float64)`` of a number, a list or a NumPy array lowers and
+    compiles a conversion program of its own (5-50 ms each, the first one making MLIR's context):
+    a command's second run spent 0.1 s on them before doing anything. A host value is put on the
+    device as it is instead; a traced value converts inside its trace; a float64 array stays.
+    """
+    if isinstance(value, jax.core.Tracer):
+        return jnp.asarray(value, dtype=jnp.float64)
+    if isinstance(value, jax.Array):
+        return value if value.dtype == jnp.float64 else jnp.asarray(value, dtype=jnp.float64)
+    return jax.device_put(np.asarray(value, dtype=np.float64))

@@ -16,13 +16,12 @@ import tomllib
 from typing import Any
 
 import equinox as eqx
-import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import _jax  # noqa: F401  (float64 before any array)
 from ._data import data_path
 from ._errors import ParamsError
+from ._jax import float64  # (float64 on before any array)
 
 MEASURED_KEYS = (
     "m_rotor_g",
@@ -89,7 +88,7 @@ class GyroParams(eqx.Module):
 
     def replace(self, **changes: Any) -> GyroParams:
         """A copy with some fields changed, e.g. ``params.replace(L=0.05)``."""
-        changes = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in changes.items()}
+        changes = {k: float64(v) for k, v in changes.items()}
         return dataclasses.replace(self, **changes)
 
     def as_dict(self) -> dict[str, Any]:
@@ -280,7 +279,7 @@ def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroPar
             raise ParamsError(f"{source}: [dissipation] {key} = {number} must be >= 0")
         damping[key] = number
 
-    f64 = lambda v: jnp.asarray(v, dtype=jnp.float64)  # noqa: E731
+    f64 = float64
     mm = 1e-3
     geometry = Geometry(
         r_rot=f64(measured["r_rot_mm"] * mm),

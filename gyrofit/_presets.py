@@ -6,12 +6,11 @@ import functools
 import math
 import tomllib
 
-import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from . import _jax  # noqa: F401  (float64 before any array)
 from ._data import data_path
 from ._errors import InputError
+from ._jax import float64  # (float64 on before any array)
 
 
 @functools.cache
@@ -34,7 +33,7 @@ def preset(name: str) -> Float[Array, "8"]:
         raise InputError(f"unknown preset {name!r} (choose from {', '.join(table)})")
     entry = table[name]
     angles = [math.radians(a) for a in entry["angles_deg"]]
-    return jnp.asarray(angles + list(entry["rates_radps"]), dtype=jnp.float64)
+    return float64(angles + list(entry["rates_radps"]))
 
 
 def preset_view(name: str) -> str:

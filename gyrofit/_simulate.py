@@ -18,12 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
 from ._dynamics import newton_euler
 from ._errors import InputError, SimulationError
 from ._field import closed_form_vector_field
 from ._invariants import invariants_body
+from ._jax import float64  # (float64 on before any array)
 from ._kernels import Kernel
 from ._lazy import lazy_module
 from ._params import GyroParams, load_params
@@ -242,11 +242,14 @@ def simulate(
             names the time it reached.
     """
     params = load_params() if params is None else params
-    x0 = jnp.asarray(x0, dtype=jnp.float64)
+    x0 = float64(x0)
     if x0.shape != (8,):
         raise InputError(f"x0 must have 8 entries (the study's state), got shape {x0.shape}")
-    ts = jnp.asarray(ts, dtype=jnp.float64)
-    t0 = ts[0] if t0 is None else jnp.asarray(t0, dtype=jnp.float64)
+    ts = float64(ts)
+    if t0 is None:  # (from the host where it can be: indexing the device array is a program)
+        t0 = float64(np.asarray(ts)[0]) if _is_concrete(ts) and ts.ndim == 1 else ts[0]
+    else:
+        t0 = float64(t0)
     substeps = 1
     if _is_concrete(ts, t0):
         ts_np = np.asarray(ts)
@@ -260,8 +263,8 @@ def simulate(
         x0,
         t0,
         ts,
-        jnp.asarray(rtol, dtype=jnp.float64),
-        jnp.asarray(atol, dtype=jnp.float64),
+        float64(rtol),
+        float64(atol),
         substeps,
         max_steps,
         solver,

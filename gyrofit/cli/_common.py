@@ -243,8 +243,6 @@ def output_times(t_end: float, dt: float):
         ts.append(t_end)
     else:
         ts[-1] = t_end
-    import jax.numpy as jnp
+    from .._jax import float64
 
-    from .. import _jax  # noqa: F401  (float64 before any array)
-
-    return jnp.asarray(ts, dtype=jnp.float64)
+    return float64(ts)

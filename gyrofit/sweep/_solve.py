@@ -25,10 +25,11 @@ from __future__ import annotations
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._field import closed_form_vector_field
+from .._jax import float64  # (float64 on before any array)
 from .._kernels import Kernel
 from .._lazy import lazy_module
 from .._params import GyroParams
@@ -75,10 +76,10 @@ def make_settings(
     max_steps: int = DEFAULT_MAX_STEPS,
 ) -> SolveSettings:
     """Settings for :func:`solve_points`; ``fall_angle`` in radians."""
-    f64 = lambda v: jnp.asarray(v, dtype=jnp.float64)  # noqa: E731
+    f64 = float64
     return SolveSettings(
         t_end=f64(t_end),
-        cos_fall=f64(jnp.cos(f64(fall_angle))),
+        cos_fall=f64(np.cos(np.float64(fall_angle))),
         rtol=f64(rtol),
         atol=f64(atol),
         max_steps=int(max_steps),

@@ -7,7 +7,6 @@ import os
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -178,7 +177,7 @@ def run_sweep(
         device = devices[0]
 
         def solve(x0s, batch):
-            x0s, batch = jax.device_put((jnp.asarray(x0s), batch), device)
+            x0s, batch = jax.device_put((x0s, batch), device)  # (host arrays)
             return gather(solve_points_kernel(x0s, batch, settings))
 
     # A vmapped adaptive solve runs until its slowest member is done: batch points of similar
