@@ -119,3 +119,33 @@ def test_presets_in_si():
     assert gyrofit.preset_view("ccw_iso") == "iso"
     with pytest.raises(gyrofit.InputError, match="unknown preset 'ccw_side'"):
         gyrofit.preset("ccw_side")
+
+
+def test_float64_needs_no_program_for_a_host_value(monkeypatch):
+    # gyrofit._jax.float64 puts a host value on the device as it is: jnp.asarray(v, dtype=...)
+    # lowered and compiled a conversion program for each, at every command's start
+    import jax
+    import jax.numpy as jnp
+    from jax._src.interpreters import mlir
+
+    from gyrofit._jax import float64
+
+    lowered = []
+    lower = mlir.lower_jaxpr_to_module
+    monkeypatch.setattr(
+        mlir,
+        "lower_jaxpr_to_module",
+        lambda name, *a, **k: lowered.append(name) or lower(name, *a, **k),
+    )
+    for value in (1.5, 3, [1.0, 2.0], np.arange(3, dtype=np.float32)):
+        array = float64(value)
+        assert isinstance(array, jax.Array) and array.dtype == jnp.float64
+        np.testing.assert_array_equal(array, np.asarray(value, dtype=np.float64))
+    params = gyrofit.load_params()
+    assert params.m_rotor.dtype == jnp.float64
+    assert lowered == []
+    kept = float64(np.arange(2.0))
+    assert float64(kept) is kept  # a float64 array stays as it is
+    # a traced value converts inside its trace
+    doubled = jax.jit(lambda n: 2 * float64(n))(jnp.int32(4))
+    assert doubled.dtype == jnp.float64 and float(doubled) == 8.0
