@@ -386,6 +386,20 @@ def test_levenberg_marquardt_budget_may_be_traced():
     np.testing.assert_allclose(whole.theta, plain.theta, rtol=1e-14)
 
 
+def test_a_start_that_fails_has_no_cost():
+    # A start whose evaluation fails (NaN residuals) is never accepted: it hands back NaN
+    # residuals, not the zeros the loop started from, whose cost 0 would make the start screen
+    # choose it first
+    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+
+    failed = levenberg_marquardt(
+        lambda theta: decay_residual(theta) * jnp.nan, jnp.array([1.0, 1.0, 0.0]), max_iterations=1
+    )
+    assert bool(failed.stalled) and not bool(failed.converged)
+    assert float(failed.cost) == np.inf
+    assert np.all(np.isnan(failed.residuals)) and np.all(np.isnan(failed.jacobian))
+
+
 @pytest.mark.parametrize("solver", [gf.LBFGS(), gf.OptimistixLevenbergMarquardt()])
 def test_solvers_find_a_known_minimum(solver):
     # Every solver object the fit offers, batched as the fit runs them, on a problem with a known

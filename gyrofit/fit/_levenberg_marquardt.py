@@ -161,10 +161,13 @@ def levenberg_marquardt(
     r_shape, aux_shape = like if has_aux else (like, None)
 
     def start(theta):
+        # No point evaluated yet: NaN residuals and Jacobian, so that a start whose evaluation
+        # failed (never accepted) hands back no cost (0.5 |r|^2 of zeros would read as a
+        # perfect fit, and the start screen would choose it first)
         return State(
             theta=theta,
-            r=jnp.zeros(r_shape.shape, theta.dtype),
-            J=jnp.zeros((*r_shape.shape, theta.shape[0]), theta.dtype),
+            r=jnp.full(r_shape.shape, jnp.nan, theta.dtype),
+            J=jnp.full((*r_shape.shape, theta.shape[0]), jnp.nan, theta.dtype),
             aux=jax.tree.map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype), aux_shape),
             cost=jnp.asarray(jnp.inf, theta.dtype),
             trial=theta,
