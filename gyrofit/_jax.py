@@ -9,6 +9,13 @@ import numpy as np
 jax.config.update("jax_enable_x64", True)
 
 
+def on_device(values, dtype=None) -> jax.Array:
+    """Host ``values`` (a number, a list, a NumPy array) as a JAX array of ``dtype`` (default
+    theirs), by a transfer alone: ``jnp.asarray`` with a dtype runs a small compiled program of
+    its own for each."""
+    return jax.device_put(np.asarray(values, dtype))
+
+
 def float64(value) -> jax.Array:
     """``value`` as a float64 JAX array, without an eager program for a value from the host.
 
@@ -21,4 +28,4 @@ def float64(value) -> jax.Array:
         return jnp.asarray(value, dtype=jnp.float64)
     if isinstance(value, jax.Array):
         return value if value.dtype == jnp.float64 else jnp.asarray(value, dtype=jnp.float64)
-    return jax.device_put(np.asarray(value, dtype=np.float64))
+    return on_device(value, np.float64)

@@ -203,11 +203,9 @@ def parse_ic(values, degrees: bool):
     values = list(ic_values(values) if isinstance(values, str) else values)
     if degrees:
         values[:4] = [math.radians(v) for v in values[:4]]
-    import jax.numpy as jnp
+    from .._jax import float64
 
-    from .. import _jax  # noqa: F401  (float64 before any array)
-
-    return jnp.asarray(values, dtype=jnp.float64)
+    return float64(values)
 
 
 def initial_state(args: argparse.Namespace):

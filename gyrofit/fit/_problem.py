@@ -12,13 +12,12 @@ import math
 from typing import TYPE_CHECKING
 
 import equinox as eqx
-import jax
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import STATE_NAMES
 from .._errors import InputError
+from .._jax import on_device  # (float64 on before any array)
 from .._params import GyroParams
 from ..camera import Camera
 from ..markers import default_markers
@@ -27,12 +26,6 @@ from ._quantities import scale_of
 
 if TYPE_CHECKING:  # annotations only: the solver is made where a program is traced
     import diffrax
-
-
-def _device(values, dtype=None) -> jax.Array:
-    """``values`` as a JAX array, by a transfer (``jnp.asarray`` with a dtype runs a small
-    compiled program per call: 10-30 ms each in a fresh process)."""
-    return jax.device_put(np.asarray(values, dtype))
 
 
 EXPOSURE_SAMPLES = 5  # instants averaged over an open shutter
@@ -155,10 +148,10 @@ class FitProblem(eqx.Module):
         """The same problem seeing only the frames up to ``limit_s`` after the first."""
         # on the host: an eager JAX operation would compile a program of its own
         inside = np.asarray(self.t_rel) <= limit_s + 1e-9
-        mask = _device(np.asarray(self.mask) & inside[None, :])
+        mask = on_device(np.asarray(self.mask) & inside[None, :])
         out = eqx.tree_at(lambda p: p.mask, self, mask)
         if self.pixels is not None:
-            pixel_mask = _device(np.asarray(self.pixels.mask) & inside[None, :])
+            pixel_mask = on_device(np.asarray(self.pixels.mask) & inside[None, :])
             out = eqx.tree_at(lambda p: p.pixels.mask, out, pixel_mask)
         return out
 
@@ -226,21 +219,21 @@ def make_problem(
     )
     return FitProblem(
         names=tuple(names),
-        start=_device([guess[n] for n in names], np.float64),
-        scale=_device([scale_of(n, guess[n]) for n in names], np.float64),
-        x0=_device([guess[n] for n in STATE_NAMES], np.float64),
+        start=on_device([guess[n] for n in names], np.float64),
+        scale=on_device([scale_of(n, guess[n]) for n in names], np.float64),
+        x0=on_device([guess[n] for n in STATE_NAMES], np.float64),
         params=params,
-        t_offset=_device(guess["t_offset"], np.float64),
+        t_offset=on_device(guess["t_offset"], np.float64),
         # padding frames repeat the last time (no longer a simulation) and are masked out
-        t_rel=_device(_pad(t - t[0], n_padded, t[-1] - t[0])),
-        exposure_s=_device(exposure_s, np.float64),
-        exposure_fractions=_device(fractions),
-        time_shift=_device(time_shift, np.float64),
-        observed=_device(_pad(observed, n_padded, 0.0)),
-        mask=_device(_pad(masks, n_padded, False)),
-        sigma=_device([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),
-        rtol=_device(rtol, np.float64),
-        atol=_device(atol, np.float64),
+        t_rel=on_device(_pad(t - t[0], n_padded, t[-1] - t[0])),
+        exposure_s=on_device(exposure_s, np.float64),
+        exposure_fractions=on_device(fractions),
+        time_shift=on_device(time_shift, np.float64),
+        observed=on_device(_pad(observed, n_padded, 0.0)),
+        mask=on_device(_pad(masks, n_padded, False)),
+        sigma=on_device([math.radians(sigma_deg[n]) for n in ANGLE_NAMES]),
+        rtol=on_device(rtol, np.float64),
+        atol=on_device(atol, np.float64),
         max_steps=int(max_steps),
         ode_solver=ode_solver,
         pixels=pixel_data(observations, params, sigma_px, n_padded) if kind == "pixels" else None,
@@ -287,15 +280,15 @@ def pixel_data(
     camera = observations.camera
     n_padded = observations.n_frames if n_padded is None else n_padded
     return PixelData(
-        observed=_device(_pad(np.stack(observed), n_padded, 0.0, axis=1)),
-        mask=_device(_pad(np.stack(masks), n_padded, False)),
-        sigma=_device([float(sigma[n]) for n in PIXEL_MARKERS]),
-        body=_device(np.stack(bodies)),
+        observed=on_device(_pad(np.stack(observed), n_padded, 0.0, axis=1)),
+        mask=on_device(_pad(np.stack(masks), n_padded, False)),
+        sigma=on_device([float(sigma[n]) for n in PIXEL_MARKERS]),
+        body=on_device(np.stack(bodies)),
         camera=Camera(
-            K=_device(camera.K, np.float64),
-            R=_device(camera.R, np.float64),
-            t=_device(camera.t, np.float64),
-            dist=_device(camera.dist, np.float64),
+            K=on_device(camera.K, np.float64),
+            R=on_device(camera.R, np.float64),
+            t=on_device(camera.t, np.float64),
+            dist=on_device(camera.dist, np.float64),
             # Static fields are part of a compiled program's key, and the projection needs
             # neither the image size nor the view's name: left out, every camera shares one.
             width=0,
