@@ -246,13 +246,13 @@ def simulate(
     if x0.shape != (8,):
         raise InputError(f"x0 must have 8 entries (the study's state), got shape {x0.shape}")
     ts = float64(ts)
+    ts_np = np.asarray(ts) if _is_concrete(ts) else None  # (on the host, once)
     if t0 is None:  # (from the host where it can be: indexing the device array is a program)
-        t0 = float64(np.asarray(ts)[0]) if _is_concrete(ts) and ts.ndim == 1 else ts[0]
+        t0 = float64(ts_np[0]) if ts_np is not None and ts_np.ndim == 1 else ts[0]
     else:
         t0 = float64(t0)
     substeps = 1
-    if _is_concrete(ts, t0):
-        ts_np = np.asarray(ts)
+    if ts_np is not None and _is_concrete(t0):
         _check_ts(ts_np)
         if float(t0) > ts_np[0]:
             raise InputError(f"t0 = {float(t0)} is after the first output time ts[0] = {ts_np[0]}")
