@@ -366,8 +366,7 @@ class Kernel:
 
     def __call__(self, *args):
         folder = kernel_folder()
-        dynamic, static = eqx.partition(args, eqx.is_array)
-        leaves, treedef = jax.tree.flatten(dynamic)
+        leaves, treedef, static = _split(args)
         # Inside another transformation (jit, vmap, grad) the kernel is part of that program; a
         # program spanning several processes is traced in each.
         if (
@@ -397,24 +396,21 @@ class Kernel:
             The results, in order, ready (computed).
         """
         argument_lists = list(argument_lists)
+
+        def run(args):
+            return jax.block_until_ready(self(*args))
+
         workers = min(processors(), len(argument_lists))
         if workers < 2:
-            return [jax.block_until_ready(self(*args)) for args in argument_lists]
+            return [run(args) for args in argument_lists]
         done = []
-        key = self._key_of(argument_lists[0])
+        leaves, treedef, static = _split(argument_lists[0])
+        key = self._key(treedef, static, leaves)
         if key not in self._programs and key not in self._mapped:
-            done.append(jax.block_until_ready(self(*argument_lists[0])))
+            done.append(run(argument_lists[0]))
             self._mapped.add(key)
         with concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix=self.name) as pool:
-            rest = pool.map(
-                lambda args: jax.block_until_ready(self(*args)), argument_lists[len(done) :]
-            )
-            return [*done, *rest]
-
-    def _key_of(self, args) -> str:
-        dynamic, static = eqx.partition(args, eqx.is_array)
-        leaves, treedef = jax.tree.flatten(dynamic)
-        return self._key(treedef, static, leaves)
+            return [*done, *pool.map(run, argument_lists[len(done) :])]
 
     def _key(self, treedef, static, leaves) -> str:
         digest = hashlib.sha256()
@@ -449,6 +445,13 @@ class Kernel:
             _write_atomic(path, exported.serialize())
             forget_least_recent(path.parent, "*.jax", KEEP)
         return _compile(path, exported, specs)
+
+
+def _split(args) -> tuple:
+    """A kernel's arguments as ``(array leaves, their tree, the static rest)``."""
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, treedef = jax.tree.flatten(dynamic)
+    return leaves, treedef, static
 
 
 def _export(jitted, specs):
