@@ -255,6 +255,11 @@ def test_fit_report_leaves_matplotlib_alone(params, tmp_path):
     paths = gf.write_fit_outputs(result, tmp_path)
     assert paths["plot"].stat().st_size > 10_000 and paths["json"].is_file()
     assert matplotlib.get_backend() == backend
+    # a row (fit, residuals) per observed angle; the time axis labelled under the last row alone
+    axes = np.reshape(gf.fit_figure(result).axes, (-1, 2))
+    assert len(axes) == sum(data.observed(n) for n in ("alpha", "beta", "gamma"))
+    shown = [[ax.xaxis.get_tick_params()["labelbottom"] for ax in row] for row in axes]
+    assert shown == [[False, False]] * (len(axes) - 1) + [[True, True]]
 
 
 def test_mirror_tilt_is_reported_as_the_same_motion():

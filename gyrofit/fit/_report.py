@@ -37,7 +37,10 @@ def fit_figure(result: FitResult, figure=None):
     height = 2.6 * len(rows) + 0.8 + TITLE_LINE_IN * len(lines)
     fig = Figure(figsize=(11, height)) if figure is None else figure
     fig.clear()
-    axes = fig.subplots(len(rows), 2, squeeze=False, gridspec_kw={"width_ratios": [2.2, 1]})
+    # one time axis per column: its tick labels drawn once, under the last row
+    axes = fig.subplots(
+        len(rows), 2, squeeze=False, sharex="col", gridspec_kw={"width_ratios": [2.2, 1]}
+    )
     for row, name in enumerate(rows):
         mask = obs.mask(name)
         observed = getattr(obs, name)
@@ -57,7 +60,9 @@ def fit_figure(result: FitResult, figure=None):
         ax_res.plot(t[mask], np.degrees(diff), ".", ms=3, color="tab:gray")
         ax_res.axhline(0, color="k", lw=0.8)
         ax_res.set_ylabel("residual (deg)")
-        ax_res.set_title(f"RMS {result.rmse_deg.get(name, np.nan):.3f}°", fontsize=9)
+        # at a fixed height: matplotlib's search for room above the top ticks took a tenth of
+        # the plot's time
+        ax_res.set_title(f"RMS {result.rmse_deg.get(name, np.nan):.3f}°", fontsize=9, y=1.0)
         ax_res.grid(alpha=0.3)
         if row == 0:
             # the corner the angle's trend leaves empty (matplotlib's search for one is slow)
@@ -66,6 +71,8 @@ def fit_figure(result: FitResult, figure=None):
             ax.legend(loc="upper left" if rising else "upper right", fontsize=8)
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
+    for ax in axes[:-1].ravel():
+        ax.tick_params(labelbottom=False)
     fig.suptitle("\n".join(lines), fontsize=9, y=1.0 - 0.08 / fig.get_figheight(), va="top")
     # Margins in inches, room for the title however many lines it wraps to (matplotlib's
     # constrained layout found the same and took half the plot's time).
@@ -75,7 +82,7 @@ def fit_figure(result: FitResult, figure=None):
         right=1.0 - 0.15 / inches[0],
         bottom=0.5 / inches[1],
         top=1.0 - (0.4 + TITLE_LINE_IN * len(lines)) / inches[1],  # the axes' titles too
-        hspace=0.4,
+        hspace=0.25,
         wspace=0.22,
     )
     return fig
