@@ -361,20 +361,28 @@ class Kernel:
         self.rebuild = rebuild
         self._jitted = eqx.filter_jit(fn)
         self._programs: dict[str, Callable] = {}
-        self._mapped: set[str] = set()  # programs map() has made ready (persistent or not)
+        self._mapped: set[str] = set()  # plain-jit programs map() has traced and compiled
         functools.update_wrapper(self, fn)
 
     def __call__(self, *args):
-        folder = kernel_folder()
         leaves, treedef, static = _split(args)
-        # Inside another transformation (jit, vmap, grad) the kernel is part of that program; a
-        # program spanning several processes is traced in each.
+        program = self._program(leaves, treedef, static)
+        if program is None:
+            return self.rebuild(_as_tuple(self._jitted(*args)))
+        return self.rebuild(tuple(program(*leaves)))
+
+    def _program(self, leaves, treedef, static) -> Callable | None:
+        """The persistent program for these arguments, made ready first if need be (loaded, or
+        exported and compiled); None where programs do not persist: no folder, inside another
+        transformation (jit, vmap, grad: the kernel is part of that program), or a program
+        spanning several processes (traced in each)."""
+        folder = kernel_folder()
         if (
             folder is None
             or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
             or jax.process_count() > 1
         ):
-            return self.rebuild(_as_tuple(self._jitted(*args)))
+            return None
         key = self._key(treedef, static, leaves)
         program = self._programs.get(key)
         if program is None:
@@ -382,15 +390,16 @@ class Kernel:
                 folder / f"{self.name}-{key[:32]}.jax", leaves, treedef, static
             )
             self._programs[key] = program
-        return self.rebuild(tuple(program(*leaves)))
+        return program
 
     def map(self, argument_lists) -> list:
         """``[self(*args) for args in argument_lists]``, computed side by side.
 
         One compiled solve runs on one processor, and XLA releases the GIL while it runs, so
-        independent calls (the fit's starts) go on threads, one a processor. A program not yet
-        made ready in this process is made ready by the first call, run here alone (loaded, or
-        traced and compiled once, not by every thread at the same time).
+        independent calls (the fit's starts) go on threads, one a processor. The program is
+        made ready here first, once, not by every thread at the same time: a persistent one is
+        loaded (or exported and compiled) before any call runs; a plain ``filter_jit`` one is
+        traced and compiled by the first call, run here alone.
 
         Returns:
             The results, in order, ready (computed).
@@ -405,16 +414,17 @@ class Kernel:
             return [run(args) for args in argument_lists]
         done = []
         leaves, treedef, static = _split(argument_lists[0])
-        key = self._key(treedef, static, leaves)
-        if key not in self._programs and key not in self._mapped:
-            done.append(run(argument_lists[0]))
-            self._mapped.add(key)
+        if self._program(leaves, treedef, static) is None:
+            key = self._key(treedef, static, leaves)
+            if key not in self._mapped:
+                done.append(run(argument_lists[0]))
+                self._mapped.add(key)
         with concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix=self.name) as pool:
             return [*done, *pool.map(run, argument_lists[len(done) :])]
 
     def _key(self, treedef, static, leaves) -> str:
         digest = hashlib.sha256()
-        for part in (self.name, code_fingerprint(), str(treedef), str(static)):
+        for part in (self.name, code_fingerprint(), *_described(treedef, static)):
             digest.update(part.encode())
             digest.update(b"\0")
         for leaf in leaves:
@@ -445,6 +455,22 @@ class Kernel:
             _write_atomic(path, exported.serialize())
             forget_least_recent(path.parent, "*.jax", KEEP)
         return _compile(path, exported, specs)
+
+
+_DESCRIBED: dict = {}
+
+
+def _described(treedef, static) -> tuple[str, str]:
+    """``(str(treedef), str(static))`` for a kernel's key, each pair written once per process:
+    equinox prints a module through a pretty-printer, 7 ms for the fit's problem, on every call
+    of the kernel (twenty in a fit). Static parts that cannot be hashed are printed each time."""
+    try:
+        known = _DESCRIBED.get((treedef, static))
+    except TypeError:  # (an unhashable static value)
+        return str(treedef), str(static)
+    if known is None:
+        known = _DESCRIBED[(treedef, static)] = (str(treedef), str(static))
+    return known
 
 
 def _split(args) -> tuple:

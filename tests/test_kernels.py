@@ -4,6 +4,7 @@ import concurrent.futures
 import json
 import subprocess
 import sys
+import threading
 import time
 
 import jax.numpy as jnp
@@ -173,29 +174,37 @@ def test_the_least_recently_used_programs_go_first(kernel_folder, monkeypatch):
 
 
 def test_map_runs_side_by_side_and_makes_a_program_ready_once(kernel_folder, monkeypatch):
-    # Kernel.map's answers are the plain calls', in order; the first call, run alone, makes the
-    # program ready, so the threads after it never trace it again (with a kernel folder or not)
+    # Kernel.map's answers are the plain calls', in order, and the program is made ready once:
+    # a persistent one before any call (every call then runs on a thread), a plain-jit one by
+    # its first call, run here alone; the threads after it never trace it again
     monkeypatch.setattr(_kernels, "processors", lambda: 2)
-    traces = []
+    traces, callers = [], []
 
     def scaled(x, factor):
         traces.append(None)
         return x * factor
 
+    class Watched(Kernel):
+        def __call__(self, *args):
+            callers.append(threading.current_thread() is threading.main_thread())
+            return super().__call__(*args)
+
     factors = [jnp.asarray(float(f)) for f in range(6)]
     x = jnp.arange(3.0)
     for folder in (kernel_folder, None):
         set_kernel_folder(folder)
-        traces.clear()
-        kernel = Kernel("test-map", scaled)
+        traces.clear(), callers.clear()
+        kernel = Watched("test-map", scaled)
         answers = kernel.map((x, factor) for factor in factors)
         assert len(traces) == 1
+        assert callers == [folder is None] + [False] * 5
         for factor, answer in zip(factors, answers, strict=True):
             np.testing.assert_array_equal(answer[0], x * factor)
         assert kernel.map([]) == []
         # made ready already: every call goes to a thread, and none traces
+        callers.clear()
         assert [a[0][1] for a in kernel.map((x, f) for f in factors[:2])] == [0.0, 1.0]
-        assert len(traces) == 1
+        assert len(traces) == 1 and callers == [False, False]
 
 
 def _least_squares_by_qr(matrix, vector):
