@@ -319,16 +319,39 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
 
     from gyrofit.fit import _fit
 
-    screen_costs = _fit.screen_costs
+    refined = []
+
+    def refine(thetas, problem, windows, solver):  # (spied on: the problem before windows)
+        refined.append(problem)
+        return refine_over_windows(thetas, problem, windows, solver)
+
+    screen_costs, refine_over_windows = _fit.screen_costs, _fit.refine_over_windows
     monkeypatch.setattr(_fit, "screen_costs", screen)
+    monkeypatch.setattr(_fit, "refine_over_windows", refine)
     result = gf.fit(short, params, progress=False)
     assert result.converged, result.reason
     assert result.predicted["alpha"].shape == (84,)
     # The start screen's costs, taken by the refine program allowed its start's evaluation
     # alone, are the costs of a plain solve at each start
     ((thetas, problem, costs),) = screened
-    plain = jax.jit(jax.vmap(lambda th, p: 0.5 * jnp.sum(gf.residuals(th, p) ** 2), (0, None)))
-    np.testing.assert_allclose(costs, plain(thetas, problem), rtol=1e-10)
+    plain = jax.jit(jax.vmap(gf.residuals, (0, None)))
+    screen_residuals = np.asarray(plain(thetas, problem))
+    np.testing.assert_allclose(costs, 0.5 * np.sum(screen_residuals**2, axis=1), rtol=1e-10)
+    # The screen sees the first 2 s of the 2.8 s: the later frames masked out, their times held
+    # at its last frame (the solves end there); inside it the residuals are the whole record's,
+    # but for the last solver step, cut short (to 1% of a frame's noise)
+    (whole,) = refined
+    t_rel = np.asarray(whole.t_rel)
+    inside = t_rel <= 2.0 + 1e-9
+    assert 50 < inside.sum() < 84 and not np.asarray(problem.mask)[:, ~inside].any()
+    np.testing.assert_array_equal(np.asarray(problem.t_rel), np.minimum(t_rel, t_rel[inside][-1]))
+    # the whole record's window: the problem itself, to the bit
+    same = jax.tree.map(np.array_equal, whole.windowed(float(whole.t_rel[-1])), whole)
+    assert all(jax.tree.leaves(same))
+    seen = inside[whole.residual_frames()]
+    whole_residuals = np.asarray(plain(thetas, whole))
+    np.testing.assert_allclose(screen_residuals[:, seen], whole_residuals[:, seen], atol=0.01)
+    assert np.abs(whole_residuals[:, ~seen]).max() > 0  # (the whole record's do count there)
     # and the batched refinement (refine_starts, public, not the fit's) agrees with the fit's
     # one start at a time
     lm = gf.LevenbergMarquardt()

@@ -82,15 +82,37 @@ def oblique(tmp_path_factory):
     return path, shot
 
 
-def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params):
+def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monkeypatch):
     path, shot = oblique
     obs = gv.extract(path, progress=False)
     alpha, beta, _ = errors(obs, shot.truth)
     assert alpha <= 1.5 and beta <= 1.0, (alpha, beta)
     assert obs.camera.focal_px == pytest.approx(shot.camera.focal_px, rel=0.05)
     # The pixel-space fit refines the camera with the motion; the dynamics fix the vertical.
+    from gyrofit.fit import _fit
+
+    refined, refine = [], _fit.refine_over_windows
+
+    def spied(thetas, problem, windows, solver):  # (each stage's problem and answers)
+        refined.append((problem, refine(thetas, problem, windows, solver)))
+        return refined[-1][1]
+
+    monkeypatch.setattr(_fit, "refine_over_windows", spied)
     result = gf.fit(obs, params, progress=False)
     assert result.residual_kind == "pixels" and result.converged, result.reason
+    # Its Jacobian, taken in two parts (through the ODE solve only for the unknowns that move
+    # the simulation, the camera's and the time shift's with it held), is one jacfwd's
+    problem, answers = refined[-1]
+    assert {"camera_log_focal", "time_shift", "beta"} <= set(problem.names)
+    import diffrax
+    import jax
+
+    best = int(np.argmin(answers.cost))
+    theta = jax.numpy.asarray(answers.theta[best])
+    whole = jax.jit(jax.jacfwd(lambda th: gf.residuals(th, problem, diffrax.ForwardMode())))
+    expected = np.asarray(whole(theta))
+    np.testing.assert_allclose(answers.jacobian[best], expected, rtol=1e-8, atol=1e-10)
+    assert np.abs(expected[:, list(problem.names).index("camera_log_focal")]).max() > 1.0
     x0 = shot.truth[0]
     assert result.fitted["delta_dot"] == pytest.approx(x0[7], rel=0.01)
     assert abs(math.degrees(result.fitted["beta"] - x0[1])) <= 0.3

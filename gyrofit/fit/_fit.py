@@ -32,10 +32,9 @@ from .._params import GyroParams, load_params
 from ..camera import Camera
 from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import friction_evidence, initial_guess
-from ._levenberg_marquardt import residuals_and_jacobian
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
 from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, parse_fit_names
-from ._residuals import fitted_camera, model_residuals, residuals, simulated
+from ._residuals import fitted_camera, jacobian_by_parts, model_residuals, residuals, simulated
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 
@@ -50,6 +49,7 @@ FIT_MAX_STEPS = 20_000
 SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
 CONTINUATION_SPAN = 8.0  # s: longer records are fitted over windows doubling up to the whole
 FIRST_WINDOW = 2.0  # s: the first window of a continuation
+SCREEN_WINDOW = 2.0  # s: the starts are screened on the record's first seconds, at most this
 MIN_VALID_FRAMES = 10
 
 
@@ -352,7 +352,9 @@ def _refine(thetas, problem: FitProblem, solver, batched: bool, budget=None) -> 
         with respect to SYSTEMATIC_NAMES, from one simulation (no solve of their own)."""
         sim = simulated(theta, problem, adjoint)
         r, angles = model_residuals(theta, sim, problem)
+        return r, (angles, systematic_of(theta, sim))
 
+    def systematic_of(theta, sim):
         def moved(change):
             # the shutter time stretches each exposure's instants; the timestamps shift them
             dt = sim.after_release * (change[0] * sim.fractions + change[1])
@@ -361,8 +363,13 @@ def _refine(thetas, problem: FitProblem, solver, batched: bool, budget=None) -> 
                 body = problem.pixels.body + change[2:].reshape(problem.pixels.body.shape)
             return model_residuals(theta, sim, problem, dt, body)[0]
 
-        systematic = jax.jacfwd(moved)(jnp.zeros(extra, r.dtype))
-        return r, (angles, systematic)
+        return jax.jacfwd(moved)(jnp.zeros(extra, theta.dtype))
+
+    def evaluated_by_parts(theta):
+        """:func:`evaluate` with the residuals' Jacobian (:func:`jacobian_by_parts`); the
+        derivatives in SYSTEMATIC_NAMES are taken from its simulation, not differentiated."""
+        jacobian, r, (angles, sim) = jacobian_by_parts(theta, problem, diffrax.ForwardMode())
+        return jacobian, r, (angles, systematic_of(theta, sim))
 
     # what evaluate returns, known without tracing it again
     m = problem.residual_frames().shape[0]
@@ -377,15 +384,17 @@ def _refine(thetas, problem: FitProblem, solver, batched: bool, budget=None) -> 
     minimise = solver.minimise_starts if batched else solver.minimise
     if budget is not None:
         minimise = functools.partial(minimise, budget=budget)
+
     if solver.keeps_evaluation:
-        outcomes = minimise(evaluate, thetas, has_aux=True, like=like)
+        outcomes = minimise(
+            evaluate, thetas, has_aux=True, like=like, jacobian_fn=evaluated_by_parts
+        )
     else:  # the plain residuals (under reverse mode, the aux would be differentiated too)
         outcomes = minimise(lambda th: residuals(th, problem, solver.adjoint), thetas)
 
     def finish(outcome):
         if outcome.evaluation is None:  # a solver that keeps none: one more evaluation
-            forward = functools.partial(evaluate, adjoint=diffrax.ForwardMode())
-            jacobian, r, aux = residuals_and_jacobian(forward, outcome.theta, has_aux=True)
+            jacobian, r, aux = evaluated_by_parts(outcome.theta)
         else:
             jacobian, r, aux = outcome.evaluation
         angles, systematic = aux
@@ -740,7 +749,8 @@ def fit_model(
         held_scale[names.index(TIME_SHIFT)] = 0.0
         first = dataclasses.replace(problem, scale=jax.device_put(held_scale))
         candidates[:, names.index(TIME_SHIFT)] = 0.0
-    screened = screen_costs(candidates, first.windowed(windows[0]), solver)
+    # the starts' basins differ within the first seconds: screened there, at that length's cost
+    screened = screen_costs(candidates, first.windowed(min(windows[0], SCREEN_WINDOW)), solver)
     order = choose_starts(screened, min(refine, starts))
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)

@@ -54,6 +54,7 @@ def levenberg_marquardt(
     has_aux: bool = False,
     like=None,
     batched: bool = False,
+    jacobian_fn: Callable | None = None,
 ) -> LMResult:
     """Minimise ``1/2 |residual_fn(theta)|^2``.
 
@@ -69,6 +70,10 @@ def levenberg_marquardt(
             start has stopped, whose evaluations are batched (``jax.vmap``). The same as
             ``jax.vmap`` of the whole, and cheaper to trace: vmap of a loop re-traces its body
             (here a differentiated ODE solve) until the batched parts settle.
+        jacobian_fn: ``theta -> (jacobian, residuals, aux)`` (``aux`` None without
+            ``has_aux``), computed together, for a problem that knows a cheaper way than one
+            ``jax.jacfwd`` of ``residual_fn`` over every unknown; default that jacfwd
+            (:func:`residuals_and_jacobian`). ``residual_fn`` then gives the shapes alone.
         max_iterations: Jacobian evaluations allowed (the start's included); may be a traced
             integer, so that one compiled program serves every budget (1: the start's
             evaluation alone, its cost and Jacobian).
@@ -83,6 +88,8 @@ def levenberg_marquardt(
     """
 
     def value_and_jacobian(theta):
+        if jacobian_fn is not None:
+            return jacobian_fn(theta)
         return residuals_and_jacobian(residual_fn, theta, has_aux)
 
     class State(NamedTuple):

@@ -145,11 +145,21 @@ class FitProblem(eqx.Module):
         return (values - self.start) / self.scale
 
     def windowed(self, limit_s) -> FitProblem:
-        """The same problem seeing only the frames up to ``limit_s`` after the first."""
+        """The same problem seeing only the frames up to ``limit_s`` after the first.
+
+        The later frames are masked out, and their times held at the last frame inside (as the
+        padding frames repeat the last one), so that the simulations end there: a window's
+        solves cost its own length, not the record's. A window holding the whole record is
+        the problem itself, to the bit.
+        """
         # on the host: an eager JAX operation would compile a program of its own
-        inside = np.asarray(self.t_rel) <= limit_s + 1e-9
+        t_rel = np.asarray(self.t_rel)
+        inside = t_rel <= limit_s + 1e-9
+        last = t_rel[inside].max() if inside.any() else t_rel[0]
         mask = on_device(np.asarray(self.mask) & inside[None, :])
-        out = eqx.tree_at(lambda p: p.mask, self, mask)
+        out = eqx.tree_at(
+            lambda p: (p.mask, p.t_rel), self, (mask, on_device(np.minimum(t_rel, last)))
+        )
         if self.pixels is not None:
             pixel_mask = on_device(np.asarray(self.pixels.mask) & inside[None, :])
             out = eqx.tree_at(lambda p: p.pixels.mask, out, pixel_mask)

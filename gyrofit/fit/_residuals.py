@@ -30,6 +30,7 @@ import numpy as np
 from jaxtyping import Array, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
+from .._constants import PARAMETER_NAMES, STATE_NAMES
 from .._rotation import array_namespace, body_rates, quat_multiply, quat_to_matrix, rot_x, rot_y
 from .._simulate import simulate_held
 from ..camera import Camera, project_points
@@ -69,25 +70,31 @@ class Simulated(NamedTuple):
     after_release: jax.Array
 
 
-def simulated(theta, problem: FitProblem, adjoint=None) -> Simulated:
-    """The simulation at every frame's exposure instants for scaled unknowns ``theta``."""
+def simulated(theta, problem: FitProblem, adjoint=None, trajectory=None) -> Simulated:
+    """The simulation at every frame's exposure instants for scaled unknowns ``theta``
+    (``trajectory``: that simulation, already made at these instants: taken as it is, with no
+    derivatives through it)."""
     x0, params, t_offset = assemble(
         problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
     )
     ts = _instants(theta, t_offset, problem)
     held = jax.lax.stop_gradient(ts)
-    # (simulate's checks would refuse the padding frames' repeated instants in an eager call)
-    trajectory = simulate_held(
-        x0,
-        held,
-        params,
-        t0=jnp.zeros((), ts.dtype),
-        rtol=problem.rtol,
-        atol=problem.atol,
-        max_steps=problem.max_steps,
-        solver=problem.ode_solver,
-        adjoint=adjoint,
-    )
+    if trajectory is None:
+        # (simulate's checks would refuse the padding frames' repeated instants in an eager
+        # call)
+        trajectory = simulate_held(
+            x0,
+            held,
+            params,
+            t0=jnp.zeros((), ts.dtype),
+            rtol=problem.rtol,
+            atol=problem.atol,
+            max_steps=problem.max_steps,
+            solver=problem.ode_solver,
+            adjoint=adjoint,
+        )
+    else:
+        trajectory = jax.lax.stop_gradient(trajectory)
     n = problem.t_rel.shape[0]
     return Simulated(
         trajectory=trajectory,
@@ -95,6 +102,59 @@ def simulated(theta, problem: FitProblem, adjoint=None) -> Simulated:
         fractions=jnp.tile(problem.exposure_fractions, n),
         after_release=held > 0,
     )
+
+
+def moves_simulation(name: str) -> bool:
+    """Whether an unknown moves the simulation itself: the initial state, the toy's parameters.
+    The others (the camera's, the release time, the frames' time shift) move only where the
+    toy is seen from, or when: the simulation's instants, each followed along its own rate."""
+    return name in STATE_NAMES or name in PARAMETER_NAMES
+
+
+def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
+    """The residuals and their Jacobian at scaled unknowns ``theta``, with the simulation they
+    came from: the derivatives through the ODE solve taken for the unknowns that move the
+    simulation alone (:func:`moves_simulation`), the others' beside it with the simulation held.
+
+    One ``jax.jacfwd`` over every unknown carries a tangent through the solve for each: in a
+    pixel fit seven of its twelve (the camera's six and the time shift) are zeros that it
+    integrates all the same. The two parts give the same Jacobian (forward mode, exact) at
+    less than half the cost of the solve's derivatives.
+
+    Arguments:
+        theta: scaled unknowns.
+        problem: the data (its ``names`` decide the parts).
+        adjoint: as for :func:`simulated` (``diffrax.ForwardMode()``).
+
+    Returns:
+        ``(jacobian, residuals, (angles, simulation))``: the Jacobian ``(m, k)`` in ``theta``'s
+        order, the residuals ``(m,)``, the frames' simulated angles ``(3, n)`` and the
+        :class:`Simulated` itself (values only: what else the caller derives from it is not
+        differentiated again).
+    """
+    moving = np.array([moves_simulation(n) for n in problem.names], bool)
+    through, beside = np.flatnonzero(moving), np.flatnonzero(~moving)
+    if through.size == 0 or beside.size == 0:  # one part: one jacfwd over every unknown
+        through, beside = np.arange(theta.shape[0]), through[:0]
+
+    def through_solve(part):
+        full = theta.at[through].set(part)
+        sim = simulated(full, problem, adjoint)
+        r, angles = model_residuals(full, sim, problem)
+        return r, (r, angles, sim)
+
+    J, (r, angles, sim) = jax.jacfwd(through_solve, has_aux=True)(theta[through])
+    if beside.size:
+
+        def beside_solve(part):
+            full = theta.at[beside].set(part)
+            held = simulated(full, problem, adjoint, trajectory=sim.trajectory)
+            return model_residuals(full, held, problem)[0]
+
+        J_beside = jax.jacfwd(beside_solve)(theta[beside])
+        order = np.argsort(np.concatenate([through, beside]))
+        J = jnp.concatenate([J, J_beside], axis=1)[:, order]
+    return J, r, (angles, sim)
 
 
 def _at_moved_instants(sim: Simulated, dt):

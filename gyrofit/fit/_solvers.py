@@ -88,21 +88,40 @@ class LevenbergMarquardt(eqx.Module):
         return diffrax.ForwardMode()
 
     def minimise(
-        self, residual_fn: Callable, theta0, has_aux: bool = False, like=None, budget=None
+        self,
+        residual_fn: Callable,
+        theta0,
+        has_aux: bool = False,
+        like=None,
+        budget=None,
+        jacobian_fn: Callable | None = None,
     ) -> Outcome:
         """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
         returns ``(residuals, aux)``; ``like``: its output's shapes, if known; ``budget``: a
-        traced integer, Jacobian evaluations allowed within ``max_iterations``)."""
-        return self._minimise(residual_fn, theta0, has_aux, like, batched=False, budget=budget)
+        traced integer, Jacobian evaluations allowed within ``max_iterations``;
+        ``jacobian_fn``: the residuals with their Jacobian, as :func:`levenberg_marquardt`
+        takes it)."""
+        return self._minimise(
+            residual_fn, theta0, has_aux, like, False, budget=budget, jacobian_fn=jacobian_fn
+        )
 
     def minimise_starts(
-        self, residual_fn: Callable, thetas, has_aux: bool = False, like=None
+        self,
+        residual_fn: Callable,
+        thetas,
+        has_aux: bool = False,
+        like=None,
+        jacobian_fn: Callable | None = None,
     ) -> Outcome:
         """:meth:`minimise` from every row of ``thetas`` (as ``jax.vmap`` of it, but one loop:
         cheaper to trace)."""
-        return self._minimise(residual_fn, thetas, has_aux, like, batched=True)
+        return self._minimise(
+            residual_fn, thetas, has_aux, like, batched=True, jacobian_fn=jacobian_fn
+        )
 
-    def _minimise(self, residual_fn, theta0, has_aux, like, batched, budget=None) -> Outcome:
+    def _minimise(
+        self, residual_fn, theta0, has_aux, like, batched, budget=None, jacobian_fn=None
+    ) -> Outcome:
         limit = self.max_iterations
         out = levenberg_marquardt(
             residual_fn,
@@ -114,6 +133,7 @@ class LevenbergMarquardt(eqx.Module):
             has_aux=has_aux,
             like=like,
             batched=batched,
+            jacobian_fn=jacobian_fn,
         )
         code = jax.vmap(_lm_result) if batched else _lm_result
         result = code(out.converged, out.stalled)
