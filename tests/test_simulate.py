@@ -51,6 +51,30 @@ def test_default_tolerance_accuracy(params):
     assert error < 1e-6
 
 
+def test_a_release_turned_about_the_vertical_moves_the_same_turned(params):
+    # Gravity is vertical and friction acts on body rates: alpha0 + a gives the same motion
+    # turned by a (alpha + a, the quaternion left-multiplied by the turn), friction on too. The
+    # fit's Jacobian takes alpha0's derivative from this instead of through the solve.
+    import dataclasses
+
+    from gyrofit._rotation import quat_multiply
+
+    rubbing = dataclasses.replace(
+        params, pivot_damping=jnp.asarray(2e-4), bearing_damping=jnp.asarray(1e-6)
+    )
+    x0 = np.asarray(gyrofit.preset("ccw_iso"))
+    turn = 0.7
+    ts = grid(2.0)
+    base = gyrofit.simulate(x0, ts, rubbing, **TIGHT)
+    turned = gyrofit.simulate(x0 + turn * np.eye(8)[0], ts, rubbing, **TIGHT)
+    np.testing.assert_allclose(turned.ys[:, 0], base.ys[:, 0] + turn, atol=1e-9)
+    np.testing.assert_allclose(turned.ys[:, 1:], base.ys[:, 1:], rtol=1e-9, atol=1e-9)
+    about_z = np.array([np.cos(turn / 2), 0.0, 0.0, np.sin(turn / 2)])
+    np.testing.assert_allclose(
+        turned.quaternion, quat_multiply(about_z, np.asarray(base.quaternion)), atol=1e-9
+    )
+
+
 def test_fast_top_precession_rate(params):
     # Fast top: Omega = m g L / (I3 omega3), I3 omega3 the axial angular momentum.
     spin = 1500.0

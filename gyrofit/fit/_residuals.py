@@ -62,18 +62,25 @@ class Simulated(NamedTuple):
         moved: zero-valued, carrying the instants' derivatives: ``ts - stop_gradient(ts)``.
         fractions: each instant's place in its frame's exposure (a fraction of it).
         after_release: where an instant lies after the release (before it the toy is held).
+        turn: zero-valued, carrying alpha0's derivative where the trajectory is held (see
+            :func:`simulated`): the whole motion turned about the vertical.
     """
 
     trajectory: Any
     moved: jax.Array
     fractions: jax.Array
     after_release: jax.Array
+    turn: jax.Array
 
 
 def simulated(theta, problem: FitProblem, adjoint=None, trajectory=None) -> Simulated:
-    """The simulation at every frame's exposure instants for scaled unknowns ``theta``
-    (``trajectory``: that simulation, already made at these instants: taken as it is, with no
-    derivatives through it)."""
+    """The simulation at every frame's exposure instants for scaled unknowns ``theta``.
+
+    ``trajectory``: that simulation, already made at these instants, taken as it is: no
+    derivatives through the solve, but alpha0's, exactly. Gravity is vertical and the friction
+    acts on body rates, so a release turned about the vertical by ``a`` moves as the same
+    motion turned by ``a`` (alpha + a; the attitude's quaternion left-multiplied by the turn).
+    """
     x0, params, t_offset = assemble(
         problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
     )
@@ -93,22 +100,26 @@ def simulated(theta, problem: FitProblem, adjoint=None, trajectory=None) -> Simu
             solver=problem.ode_solver,
             adjoint=adjoint,
         )
+        turn = jnp.zeros((), ts.dtype)
     else:
         trajectory = jax.lax.stop_gradient(trajectory)
+        turn = x0[0] - jax.lax.stop_gradient(x0[0])
     n = problem.t_rel.shape[0]
     return Simulated(
         trajectory=trajectory,
         moved=ts - held,
         fractions=jnp.tile(problem.exposure_fractions, n),
         after_release=held > 0,
+        turn=turn,
     )
 
 
 def moves_simulation(name: str) -> bool:
-    """Whether an unknown moves the simulation itself: the initial state, the toy's parameters.
-    The others (the camera's, the release time, the frames' time shift) move only where the
-    toy is seen from, or when: the simulation's instants, each followed along its own rate."""
-    return name in STATE_NAMES or name in PARAMETER_NAMES
+    """Whether an unknown changes the solve itself: the initial state but alpha0, the toy's
+    parameters. alpha0 turns the whole motion about the vertical (:func:`simulated`); the
+    others (the camera's, the release time, the frames' time shift) move only where the toy is
+    seen from, or when: the simulation's instants, each followed along its own rate."""
+    return (name in STATE_NAMES and name != "alpha") or name in PARAMETER_NAMES
 
 
 def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
@@ -117,9 +128,9 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     simulation alone (:func:`moves_simulation`), the others' beside it with the simulation held.
 
     One ``jax.jacfwd`` over every unknown carries a tangent through the solve for each: in a
-    pixel fit seven of its twelve (the camera's six and the time shift) are zeros that it
-    integrates all the same. The two parts give the same Jacobian (forward mode, exact) at
-    less than half the cost of the solve's derivatives.
+    pixel fit eight of its twelve (the camera's six, the time shift, alpha0) need none, and it
+    integrates them all the same. The two parts give the same Jacobian (forward mode, exact)
+    at less than half the cost of the solve's derivatives.
 
     Arguments:
         theta: scaled unknowns.
@@ -166,7 +177,13 @@ def _at_moved_instants(sim: Simulated, dt):
     omega = body_rates(traj.ys[:, 1], traj.ys[:, 2], traj.ys[:, 4], traj.ys[:, 5], traj.ys[:, 6])
     spin = jnp.concatenate([jnp.zeros_like(omega[:, :1]), omega], axis=1)
     quaternion = traj.quaternion + dt[:, None] * 0.5 * quat_multiply(traj.quaternion, spin)
+    # the turn about the vertical (zero-valued: first order is exact for its derivative)
+    angles = angles.at[:, 0].add(sim.turn)
+    quaternion = quaternion + sim.turn * 0.5 * quat_multiply(_VERTICAL, quaternion)
     return angles, quaternion
+
+
+_VERTICAL = np.array([0.0, 0.0, 0.0, 1.0])  # the pure quaternion of z0 (w, x, y, z)
 
 
 def _frame_means(values, problem: FitProblem):
