@@ -321,9 +321,9 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
 
     refined = []
 
-    def refine(thetas, problem, windows, solver):  # (spied on: the problem before windows)
+    def refine(thetas, problem, *rest):  # (spied on: the problem before windows)
         refined.append(problem)
-        return refine_over_windows(thetas, problem, windows, solver)
+        return refine_over_windows(thetas, problem, *rest)
 
     screen_costs, refine_over_windows = _fit.screen_costs, _fit.refine_over_windows
     monkeypatch.setattr(_fit, "screen_costs", screen)
@@ -356,9 +356,9 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
     # one start at a time
     lm = gf.LevenbergMarquardt()
     batch = gf.refine_starts(jnp.asarray(thetas[:2]), problem, lm)
-    whole = jnp.int32(lm.max_iterations)
+    whole, own = jnp.int32(lm.max_iterations), jnp.asarray(_fit.solver_tolerances(lm))
     for i, theta in enumerate(thetas[:2]):
-        alone = gf.refine_start(jnp.asarray(theta), problem, lm, whole)
+        alone = gf.refine_start(jnp.asarray(theta), problem, lm, whole, own)
         np.testing.assert_allclose(batch.theta[i], alone.theta, rtol=1e-7, atol=1e-10)
         np.testing.assert_allclose(batch.cost[i], alone.cost, rtol=1e-9)
         assert int(batch.iterations[i]) == int(alone.iterations)
@@ -412,6 +412,23 @@ def test_levenberg_marquardt_budget_may_be_traced():
     whole, plain = traced(jnp.int32(40)), levenberg_marquardt(decay_residual, start)
     assert bool(whole.converged) and int(whole.iterations) == int(plain.iterations)
     np.testing.assert_allclose(whole.theta, plain.theta, rtol=1e-14)
+
+
+def test_levenberg_marquardt_tolerances_may_be_traced():
+    # One compiled program for a stage fitted loosely and the last, fitted tightly: the loose
+    # one stops sooner, near the same minimum; the tight one is the static tolerances' answer
+    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+
+    start = jnp.array([1.0, 1.0, 0.0])
+    traced = jax.jit(
+        lambda tol: levenberg_marquardt(decay_residual, start, ftol=tol[0], xtol=tol[1])
+    )
+    loose, tight = traced(jnp.array([1e-2, 1e-2])), traced(jnp.array([1e-8, 1e-8]))
+    plain = levenberg_marquardt(decay_residual, start)
+    assert bool(loose.converged) and int(loose.iterations) < int(tight.iterations)
+    assert int(tight.iterations) == int(plain.iterations)
+    np.testing.assert_allclose(tight.theta, plain.theta, rtol=1e-14)
+    np.testing.assert_allclose(loose.theta, plain.theta, rtol=0.05)
 
 
 def test_a_start_that_fails_has_no_cost():

@@ -93,8 +93,8 @@ def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monk
 
     refined, refine = [], _fit.refine_over_windows
 
-    def spied(thetas, problem, windows, solver):  # (each stage's problem and answers)
-        refined.append((problem, refine(thetas, problem, windows, solver)))
+    def spied(thetas, problem, *rest):  # (each stage's problem and answers)
+        refined.append((problem, refine(thetas, problem, *rest)))
         return refined[-1][1]
 
     monkeypatch.setattr(_fit, "refine_over_windows", spied)

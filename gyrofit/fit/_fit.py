@@ -50,6 +50,10 @@ SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the be
 CONTINUATION_SPAN = 8.0  # s: longer records are fitted over windows doubling up to the whole
 FIRST_WINDOW = 2.0  # s: the first window of a continuation
 SCREEN_WINDOW = 2.0  # s: the starts are screened on the record's first seconds, at most this
+# (ftol, xtol) of a stage that only leads the next one's start (a continuation window, the stage
+# with the frames' times held): the MuJoCo clip's held stage took 6 iterations instead of 11,
+# and every fitted value moved by < 1e-6 of its standard error
+LEADING = np.array([1e-4, 1e-4])
 MIN_VALID_FRAMES = 10
 
 
@@ -306,9 +310,19 @@ def screen_costs(thetas, problem: FitProblem, solver=None) -> np.ndarray:
     """
     lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
     first_only = jax.device_put(np.int32(1))
-    answers = refine_start.map((jax.device_put(theta), problem, lm, first_only) for theta in thetas)
+    own = jax.device_put(solver_tolerances(lm))  # (unused at one evaluation: the same program)
+    answers = refine_start.map(
+        (jax.device_put(theta), problem, lm, first_only, own) for theta in thetas
+    )
     costs = np.array([np.asarray(answer.cost) for answer in answers], dtype=float)
     return np.where(np.isfinite(costs), costs, np.inf)
+
+
+def solver_tolerances(solver) -> np.ndarray:
+    """``(ftol, xtol)`` of gyrofit's Levenberg–Marquardt (its defaults for another solver, for
+    which :data:`refine_start` ignores them)."""
+    lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
+    return np.array([lm.ftol, lm.xtol])
 
 
 def choose_starts(screened: np.ndarray, refine: int) -> np.ndarray:
@@ -338,11 +352,13 @@ class Refined(eqx.Module):
     systematic: jax.Array
 
 
-def _refine(thetas, problem: FitProblem, solver, batched: bool, budget=None) -> tuple:
+def _refine(
+    thetas, problem: FitProblem, solver, batched: bool, budget=None, tolerances=None
+) -> tuple:
     """Starts refined by ``solver`` with what the answer needs, as one program (the fields of
     :class:`Refined`, in order): every row of ``thetas`` together (:meth:`minimise_starts`)
     when ``batched``, else the one start ``thetas``, within ``budget`` Jacobian evaluations
-    (a traced integer; gyrofit's Levenberg–Marquardt only; None: the solver's own limit).
+    to ``tolerances`` (traced; gyrofit's Levenberg–Marquardt only; None: the solver's own).
     gyrofit's Levenberg–Marquardt hands back the evaluation of its answer, so the program holds
     one differentiated ODE solve; other solvers' answers are evaluated once more."""
     extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
@@ -384,6 +400,8 @@ def _refine(thetas, problem: FitProblem, solver, batched: bool, budget=None) -> 
     minimise = solver.minimise_starts if batched else solver.minimise
     if budget is not None:
         minimise = functools.partial(minimise, budget=budget)
+    if tolerances is not None:
+        minimise = functools.partial(minimise, tolerances=tolerances)
 
     if solver.keeps_evaluation:
         outcomes = minimise(
@@ -420,7 +438,7 @@ def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
     return _refine(thetas, problem, solver, batched=True)
 
 
-def _refine_start(theta, problem: FitProblem, solver, budget=None) -> tuple:
+def _refine_start(theta, problem: FitProblem, solver, budget=None, tolerances=None) -> tuple:
     """One start ``theta`` refined by ``solver``: a :class:`Refined` (through the kernel).
 
     Arguments:
@@ -431,9 +449,13 @@ def _refine_start(theta, problem: FitProblem, solver, budget=None) -> tuple:
             Levenberg–Marquardt within its ``max_iterations`` (1: the start's evaluation alone,
             as :func:`screen_costs` asks); traced, so one program serves every budget. None
             (default): ``max_iterations``. Other solvers run to their own limit.
+        tolerances: an array ``(ftol, xtol)`` for gyrofit's Levenberg–Marquardt instead of its
+            own (looser for a stage that only leads the next one's start: :data:`LEADING`);
+            traced, like ``budget``. None (default): the solver's own.
     """
-    lm = isinstance(solver, LevenbergMarquardt)
-    return _refine(theta, problem, solver, batched=False, budget=budget if lm else None)
+    if not isinstance(solver, LevenbergMarquardt):
+        budget = tolerances = None
+    return _refine(theta, problem, solver, batched=False, budget=budget, tolerances=tolerances)
 
 
 # Every start of a batch together (one loop, batched evaluations), and one start alone: the fit
@@ -443,22 +465,27 @@ refine_starts = Kernel("fit-refine", _refine_starts, rebuild=lambda out: Refined
 refine_start = Kernel("fit-refine-one", _refine_start, rebuild=lambda out: Refined(*out))
 
 
-def refine_over_windows(thetas, problem: FitProblem, windows, solver) -> Refined:
+def refine_over_windows(thetas, problem: FitProblem, windows, solver, last=True) -> Refined:
     """The continuation (stage 4): each window starts every start where the last window's best
     answer ended; the last window is the whole record. Each distinct start is refined once, on
     its own (:data:`refine_start`), beside the others on the processors: a start repeated
     (:func:`choose_starts`) shares its answer.
+
+    A window that only leads the next one's start is fitted to the :data:`LEADING` tolerances,
+    the last to the solver's own, unless ``last`` is False (another stage follows: all lead).
 
     Returns:
         :class:`Refined` of host arrays, a row for each row of ``thetas``.
     """
     thetas = np.asarray(thetas)
     whole = jax.device_put(np.int32(getattr(solver, "max_iterations", 0)))  # (its own limit)
+    leading, own = (jax.device_put(t) for t in (LEADING, solver_tolerances(solver)))
     for stage, limit in enumerate(windows):
         distinct, row_of = np.unique(thetas, axis=0, return_inverse=True)
         windowed = problem.windowed(limit)
+        tolerances = own if last and stage + 1 == len(windows) else leading
         answers = refine_start.map(
-            (jax.device_put(theta), windowed, solver, whole) for theta in distinct
+            (jax.device_put(theta), windowed, solver, whole, tolerances) for theta in distinct
         )
         refined = _rows(answers, row_of.ravel())
         if stage + 1 < len(windows):
@@ -754,7 +781,7 @@ def fit_model(
     order = choose_starts(screened, min(refine, starts))
     bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)
-    refined = refine_over_windows(candidates[order], first, windows, solver)
+    refined = refine_over_windows(candidates[order], first, windows, solver, first is problem)
     if first is not problem:  # freed, from where the held stage ended (its shift still 0)
         refined = refine_over_windows(np.asarray(refined.theta), problem, windows[-1:], solver)
     refined = jax.tree.map(np.asarray, refined)

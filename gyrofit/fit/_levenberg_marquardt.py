@@ -47,8 +47,8 @@ def levenberg_marquardt(
     theta0: jnp.ndarray,
     *,
     max_iterations: int | jax.Array = 40,
-    ftol: float = 1e-8,
-    xtol: float = 1e-8,
+    ftol: float | jax.Array = 1e-8,
+    xtol: float | jax.Array = 1e-8,
     gtol: float = 1e-8,
     damping0: float = 1e-3,
     has_aux: bool = False,
@@ -78,7 +78,8 @@ def levenberg_marquardt(
             integer, so that one compiled program serves every budget (1: the start's
             evaluation alone, its cost and Jacobian).
         ftol: stop when an accepted step lowers the cost by less than ``ftol * cost``.
-        xtol: stop when an accepted step is below ``xtol * (|theta| + xtol)``.
+        xtol: stop when an accepted step is below ``xtol * (|theta| + xtol)``. Both may be
+            traced.
         gtol: stop when every Jacobian column is orthogonal to the residual to within ``gtol``
             (the cosine, as in MINPACK: free of the unknowns' units).
 

@@ -95,14 +95,23 @@ class LevenbergMarquardt(eqx.Module):
         like=None,
         budget=None,
         jacobian_fn: Callable | None = None,
+        tolerances=None,
     ) -> Outcome:
         """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
         returns ``(residuals, aux)``; ``like``: its output's shapes, if known; ``budget``: a
         traced integer, Jacobian evaluations allowed within ``max_iterations``;
         ``jacobian_fn``: the residuals with their Jacobian, as :func:`levenberg_marquardt`
-        takes it)."""
+        takes it; ``tolerances``: ``(ftol, xtol)`` instead of the solver's own, may be traced:
+        one compiled program for a stage fitted loosely and the last, fitted tightly)."""
         return self._minimise(
-            residual_fn, theta0, has_aux, like, False, budget=budget, jacobian_fn=jacobian_fn
+            residual_fn,
+            theta0,
+            has_aux,
+            like,
+            False,
+            budget=budget,
+            jacobian_fn=jacobian_fn,
+            tolerances=tolerances,
         )
 
     def minimise_starts(
@@ -120,15 +129,24 @@ class LevenbergMarquardt(eqx.Module):
         )
 
     def _minimise(
-        self, residual_fn, theta0, has_aux, like, batched, budget=None, jacobian_fn=None
+        self,
+        residual_fn,
+        theta0,
+        has_aux,
+        like,
+        batched,
+        budget=None,
+        jacobian_fn=None,
+        tolerances=None,
     ) -> Outcome:
         limit = self.max_iterations
+        ftol, xtol = (self.ftol, self.xtol) if tolerances is None else tolerances
         out = levenberg_marquardt(
             residual_fn,
             theta0,
             max_iterations=limit if budget is None else jnp.minimum(budget, limit),
-            ftol=self.ftol,
-            xtol=self.xtol,
+            ftol=ftol,
+            xtol=xtol,
             gtol=self.gtol,
             has_aux=has_aux,
             like=like,
