@@ -207,23 +207,57 @@ class Tracks:
 
     def residuals(self, camera: Camera | Pinhole, attitudes, used):
         """``(..., n, 4)``: tip and ring reprojection errors, px (zero where not used or not
-        seen), for attitudes ``(..., n, 3, 3)``."""
-        tip = project_points(camera, attitudes @ self.p_tip) - self.tip_seen
-        ring = project_points(camera, attitudes @ self.p_ring) - self.ring_seen
+        seen), for attitudes ``(..., n, 3, 3)``; a :class:`Pinhole` of stacked cameras (see
+        :func:`project_stacked`) gives them for each camera, ``(cameras, ..., n, 4)``."""
+        tip = _project(camera, attitudes @ self.p_tip) - self.tip_seen
+        ring = _project(camera, attitudes @ self.p_ring) - self.ring_seen
         weights = np.stack([used, used, used & self.has_ring, used & self.has_ring], 1)
         r = np.concatenate([tip, ring], axis=-1) * weights
         return np.where(np.isfinite(r), r, 1e3)
 
     def camera_differences(self, model: CameraModel, c, attitudes, used, step, r):
         """``(n, 4, k)``: forward differences of :meth:`residuals` in each of the camera vector
-        ``c``'s ``k`` unknowns (by ``step``), the attitudes held; ``r``: the residuals at ``c``."""
-        columns = []
-        for j in range(len(c)):
-            shifted = np.array(c, float)
-            shifted[j] += step[j]
-            moved = self.residuals(model.pinhole(shifted), attitudes, used)
-            columns.append((moved - r) / step[j])
-        return np.stack(columns, axis=-1)
+        ``c``'s ``k`` unknowns (by ``step``), the attitudes held; ``r``: the residuals at ``c``.
+        The ``k`` moved cameras are projected together: NumPy's calls, not their arithmetic,
+        are most of a projection's cost here."""
+        shifted = np.asarray(c, float) + np.diag(step)  # row j: the unknown j moved
+        cameras = [model.pinhole(row) for row in shifted]
+        moved = self.residuals(Pinhole(*map(np.stack, zip(*cameras))), attitudes, used)
+        return np.moveaxis((moved - r) / np.reshape(step, (-1, 1, 1)), 0, -1)
+
+
+def project_stacked(camera: Pinhole, points) -> np.ndarray:
+    """:func:`~gyrofit.camera.project_points` for cameras stacked along a first axis (``K``,
+    ``R`` ``(c, 3, 3)``, ``t`` ``(c, 3)``, ``dist`` ``(c, 5)``): ``(c, ..., 2)`` pixels of
+    points ``(..., 3)``, the same arithmetic."""
+    K, R, t, dist = (np.asarray(a, float) for a in camera)
+    lead = (len(K),) + (1,) * (np.ndim(points) - 1)  # each camera's arrays against the points
+
+    def each(values):  # a per-camera value, broadcast over the points
+        return values.reshape(lead)
+
+    cam = np.einsum("...j,cij->c...i", points, R) + t.reshape(*lead, 3)
+    z = cam[..., 2]
+    x = cam[..., 0] / np.where(z > 0, z, np.nan)
+    y = cam[..., 1] / np.where(z > 0, z, np.nan)
+    if np.any(dist != 0):
+        k1, k2, p1, p2, k3 = (each(dist[:, i]) for i in range(5))
+        r2 = x * x + y * y
+        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        x, y = (
+            x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
+            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
+        )
+    u = each(K[:, 0, 0]) * x + each(K[:, 0, 1]) * y + each(K[:, 0, 2])
+    v = each(K[:, 1, 1]) * y + each(K[:, 1, 2])
+    return np.stack([u, v], axis=-1)
+
+
+def _project(camera: Camera | Pinhole, points) -> np.ndarray:
+    """One camera's pixels of ``points``, or each stacked camera's (:func:`project_stacked`)."""
+    if np.ndim(camera.K) == 3:
+        return project_stacked(camera, points)
+    return project_points(camera, points)
 
 
 def _tip_ellipse(tracks: Tracks):
