@@ -116,7 +116,8 @@ def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
     """Write :func:`fit_figure` as a PNG, atomically."""
     fig = fit_figure(result)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
+        # zlib's level 3, not PIL's 6: a tenth of the plot's time for 10% more bytes
+        fig.savefig(tmp, dpi=110, format="png", pil_kwargs={"compress_level": 3})
 
 
 def write_fit_outputs(result: FitResult, out_dir: str | os.PathLike) -> dict[str, pathlib.Path]:
