@@ -116,7 +116,7 @@ def extractor_inputs(path: pathlib.Path):
     width, height = reader.info.width, reader.info.height
     calibration = sidecar_calibration(side)
     colors, automatic = _marker_colors(None, calibration.markers)
-    tracks, _, motion, mean_frame = _track_markers(
+    tracks, _, motion, mean_frame, _ = _track_markers(
         reader, colors, automatic, _NoBar(), _outline_pivot(calibration)
     )
     static = _static_mask(motion, tracks, width, height)

@@ -233,6 +233,29 @@ def test_blank_frames_cost_only_themselves(clips, tmp_path):
     assert a_blank <= ALPHA_LIMIT["front"] and a_blank <= a_plain + 0.1, (a_blank, a_plain)
 
 
+def test_the_registration_reuses_the_first_pass_grey_frames(clips, extracted, monkeypatch):
+    # The camera-shake pass registers the grey frames the marker pass kept, decoding nothing
+    # again; a recording too large to keep is decoded again, to the same answer
+    from gyrofit.vision import _extract
+    from gyrofit.vision._video_reader import VideoReader
+
+    passes, frames = [], VideoReader.frames
+
+    def counted(self, *args, **kwargs):
+        passes.append(None)
+        return frames(self, *args, **kwargs)
+
+    monkeypatch.setattr(VideoReader, "frames", counted)
+    kept = gv.extract(clips["top_ccw"], progress=False)
+    assert kept.metadata["stabilized"] and len(passes) == 1
+    monkeypatch.setattr(_extract, "KEEP_GRAY_BYTES", 0)
+    decoded = gv.extract(clips["top_ccw"], progress=False)
+    assert len(passes) == 3
+    for got in (kept, decoded):
+        for name in ("alpha", "beta", "gamma"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(extracted["top_ccw"], name))
+
+
 # --- outputs and the command line ---
 
 

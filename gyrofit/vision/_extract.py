@@ -60,6 +60,7 @@ MARKER_MASK_RADII = (
 )
 MIN_STATIC_FRACTION = 0.05
 SIDE_VIEW_DEG = 70.0
+KEEP_GRAY_BYTES = 256 * 2**20  # a recording's grey frames up to this are kept between passes
 SPIN_NAMES = {"ccw": 1, "cw": -1, "auto": None, None: None, 1: 1, -1: -1}
 
 
@@ -256,7 +257,7 @@ def extract(
     )
     try:
         outlined = _outline_pivot(calibration) is not None
-        tracks, tracked_colors, motion, mean_frame = _track_markers(
+        tracks, tracked_colors, motion, mean_frame, grays = _track_markers(
             reader, colors, automatic, bar, _outline_pivot(calibration)
         )
         n = len(reader.times)
@@ -273,8 +274,9 @@ def extract(
         stab = no_stabilization(n, width, height)
         if stabilize:
             stab = _stabilization(
-                reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar
+                reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar, grays
             )
+        grays = None  # (freed)
         steady = {name: stab.steady(tr.xy) for name, tr in tracks.items()}
         if calibration is None:
 
@@ -359,6 +361,8 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
     trackers: dict[str, MarkerTracker] = {}
     buffer = []
     mean_frame = MeanFrame()
+    # the grey frames, kept for the registration's pass (no second decoding) where they fit
+    grays: list | None = []
 
     def feed(k, frame, gray):
         hsv = None
@@ -374,6 +378,10 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
         }
     for k, _, frame in reader.frames():
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if grays is not None:
+            grays.append(gray)
+            if len(grays) * gray.size > KEEP_GRAY_BYTES:  # too many: the registration decodes
+                grays = None
         if motion.update(gray):  # a blank or flashed frame stays out of the mean
             mean_frame.update(gray)
         if automatic and not trackers:
@@ -396,7 +404,7 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
             feed(kb, fb, None)
     tracks = {name: tr.track() for name, tr in trackers.items()}
     colors = {name: tr.color for name, tr in trackers.items()}
-    return tracks, colors, motion, mean_frame.image
+    return tracks, colors, motion, mean_frame.image, grays
 
 
 def _track_tip_outline(reader: VideoReader, color: MarkerColor, pivot_px, bar) -> MarkerTrack:
@@ -416,7 +424,9 @@ def _auto_trackers(buffer, size, outline_pivot):
     return {c.name: MarkerTracker(c, size, outline_away_from=outline_pivot) for c in found}
 
 
-def _stabilization(reader: VideoReader, reference, static, n: int, bar):
+def _stabilization(reader: VideoReader, reference, static, n: int, bar, grays=None):
+    """Every frame registered to ``reference`` on the ``static`` background: the grey frames
+    of the first pass (``grays``, when it kept them all), else the video decoded again."""
     width, height = reader.info.width, reader.info.height
     if static.mean() < MIN_STATIC_FRACTION:
         bar.update(n)
@@ -428,7 +438,12 @@ def _stabilization(reader: VideoReader, reference, static, n: int, bar):
     raw = np.full((n, 3), np.nan)
     resid = np.full(n, np.nan)
     prev = None
-    for k, _, frame in reader.frames():
+    frames = (
+        enumerate(grays)
+        if grays is not None and len(grays) == n
+        else ((k, frame) for k, _, frame in reader.frames())
+    )
+    for k, frame in frames:
         q, r = reg.register(frame, prev)
         raw[k], resid[k] = q, r
         if np.all(np.isfinite(q)):
