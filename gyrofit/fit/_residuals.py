@@ -130,7 +130,8 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     One ``jax.jacfwd`` over every unknown carries a tangent through the solve for each: in a
     pixel fit eight of its twelve (the camera's six, the time shift, alpha0) need none, and it
     integrates them all the same. The two parts give the same Jacobian (forward mode, exact)
-    at less than half the cost of the solve's derivatives.
+    in 0.6-0.7x the time (the MuJoCo clip: 18 against 28 ms an evaluation, five tangents
+    through the solve against twelve).
 
     Arguments:
         theta: scaled unknowns.
