@@ -34,7 +34,7 @@ from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import friction_evidence, initial_guess
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
 from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, parse_fit_names
-from ._residuals import fitted_camera, jacobian_by_parts, model_residuals, residuals, simulated
+from ._residuals import fitted_camera, jacobian_by_parts, model_residuals, residuals
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 
@@ -310,7 +310,7 @@ def screen_costs(thetas, problem: FitProblem, solver=None) -> np.ndarray:
     """
     lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
     first_only = jax.device_put(np.int32(1))
-    own = jax.device_put(solver_tolerances(lm))  # (unused at one evaluation: the same program)
+    own = jax.device_put(solver_tolerances(solver))  # (unused at one evaluation: one program)
     answers = refine_start.map(
         (jax.device_put(theta), problem, lm, first_only, own) for theta in thetas
     )
@@ -363,14 +363,10 @@ def _refine(
     one differentiated ODE solve; other solvers' answers are evaluated once more."""
     extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
 
-    def evaluate(theta, adjoint=solver.adjoint):
-        """The residuals, and beside them the fitted angles and the residuals' derivatives
-        with respect to SYSTEMATIC_NAMES, from one simulation (no solve of their own)."""
-        sim = simulated(theta, problem, adjoint)
-        r, angles = model_residuals(theta, sim, problem)
-        return r, (angles, systematic_of(theta, sim))
-
     def systematic_of(theta, sim):
+        """The residuals' derivatives with respect to SYSTEMATIC_NAMES, from a simulation (no
+        solve of their own)."""
+
         def moved(change):
             # the shutter time stretches each exposure's instants; the timestamps shift them
             dt = sim.after_release * (change[0] * sim.fractions + change[1])
@@ -382,10 +378,17 @@ def _refine(
         return jax.jacfwd(moved)(jnp.zeros(extra, theta.dtype))
 
     def evaluated_by_parts(theta):
-        """:func:`evaluate` with the residuals' Jacobian (:func:`jacobian_by_parts`); the
-        derivatives in SYSTEMATIC_NAMES are taken from its simulation, not differentiated."""
+        """The residuals' Jacobian (:func:`jacobian_by_parts`), the residuals, and beside them
+        the fitted angles and the derivatives in SYSTEMATIC_NAMES, taken from its simulation,
+        not differentiated."""
         jacobian, r, (angles, sim) = jacobian_by_parts(theta, problem, diffrax.ForwardMode())
         return jacobian, r, (angles, systematic_of(theta, sim))
+
+    def evaluate(theta):
+        # What the solver minimises, residuals and aux. It is handed them with their Jacobian
+        # (evaluated_by_parts) and their shapes (like), so this is never traced on its own.
+        _, r, aux = evaluated_by_parts(theta)
+        return r, aux
 
     # what evaluate returns, known without tracing it again
     m = problem.residual_frames().shape[0]

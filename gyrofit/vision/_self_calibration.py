@@ -47,7 +47,7 @@ import numpy as np
 from .._errors import InputError
 from .._least_squares import least_squares
 from .._rotation import axis_angles, frame_matrix, rot_x, rot_y
-from ..camera import Camera, intrinsics, project_points
+from ..camera import Camera, distort, intrinsics, project_points
 from ..markers import Marker, tip_length
 from ._geometry import unwrap_valid
 
@@ -237,17 +237,11 @@ def project_stacked(camera: Pinhole, points) -> np.ndarray:
         return values.reshape(lead)
 
     cam = np.einsum("...j,cij->c...i", points, R) + t.reshape(*lead, 3)
-    z = cam[..., 2]
-    x = cam[..., 0] / np.where(z > 0, z, np.nan)
-    y = cam[..., 1] / np.where(z > 0, z, np.nan)
+    z = cam[..., 2:3]
+    xy = cam[..., :2] / np.where(z > 0, z, np.nan)  # behind a camera: no pixel (NaN)
     if np.any(dist != 0):
-        k1, k2, p1, p2, k3 = (each(dist[:, i]) for i in range(5))
-        r2 = x * x + y * y
-        radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        x, y = (
-            x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x),
-            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y,
-        )
+        xy = distort([each(dist[:, i]) for i in range(5)], xy)
+    x, y = xy[..., 0], xy[..., 1]
     u = each(K[:, 0, 0]) * x + each(K[:, 0, 1]) * y + each(K[:, 0, 2])
     v = each(K[:, 1, 1]) * y + each(K[:, 1, 2])
     return np.stack([u, v], axis=-1)
