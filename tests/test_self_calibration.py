@@ -113,6 +113,26 @@ def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monk
     expected = np.asarray(whole(theta))
     np.testing.assert_allclose(answers.jacobian[best], expected, rtol=1e-8, atol=1e-10)
     assert np.abs(expected[:, list(problem.names).index("camera_log_focal")]).max() > 1.0
+    # The error bars' columns, taken in the same jacfwd as the camera's: a shift of the frames'
+    # times is the time shift's column (released before the first frame), per unit of it; a
+    # marker moved on the toy, central differences of the residuals.
+    import equinox as eqx
+
+    shift = list(problem.names).index("time_shift")
+    per_second = jax.jacfwd(problem.values)(theta)[shift, shift]
+    np.testing.assert_allclose(
+        answers.systematic[best][:, 1] * per_second, expected[:, shift], rtol=1e-9, atol=1e-9
+    )
+    step = np.zeros(problem.pixels.body.shape)
+    step[0, 2] = 1e-6  # 1 um along the tip's axis
+    moved = [
+        eqx.tree_at(lambda p: p.pixels.body, problem, problem.pixels.body + sign * step)
+        for sign in (1, -1)
+    ]
+    central = (gf.residuals(theta, moved[0]) - gf.residuals(theta, moved[1])) / 2e-6
+    column = 2 + 2  # (shutter, timestamps, tip x, y, z)
+    assert np.abs(central).max() > 1.0
+    np.testing.assert_allclose(answers.systematic[best][:, column], central, rtol=1e-5, atol=1e-4)
     x0 = shot.truth[0]
     assert result.fitted["delta_dot"] == pytest.approx(x0[7], rel=0.01)
     assert abs(math.degrees(result.fitted["beta"] - x0[1])) <= 0.3

@@ -19,7 +19,6 @@ from typing import Any
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
@@ -34,7 +33,7 @@ from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import friction_evidence, initial_guess
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
 from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, parse_fit_names
-from ._residuals import fitted_camera, jacobian_by_parts, model_residuals, residuals
+from ._residuals import fitted_camera, held_changes, jacobian_by_parts, residuals
 from ._solvers import SOLVERS, LevenbergMarquardt, result_message
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 
@@ -361,28 +360,12 @@ def _refine(
     to ``tolerances`` (traced; gyrofit's Levenberg–Marquardt only; None: the solver's own).
     gyrofit's Levenberg–Marquardt hands back the evaluation of its answer, so the program holds
     one differentiated ODE solve; other solvers' answers are evaluated once more."""
-    extra = len(SYSTEMATIC_NAMES["pixels" if problem.kind == "pixels" else "angles"])
-
-    def systematic_of(theta, sim):
-        """The residuals' derivatives with respect to SYSTEMATIC_NAMES, from a simulation (no
-        solve of their own)."""
-
-        def moved(change):
-            # the shutter time stretches each exposure's instants; the timestamps shift them
-            dt = sim.after_release * (change[0] * sim.fractions + change[1])
-            body = None
-            if problem.kind == "pixels":
-                body = problem.pixels.body + change[2:].reshape(problem.pixels.body.shape)
-            return model_residuals(theta, sim, problem, dt, body)[0]
-
-        return jax.jacfwd(moved)(jnp.zeros(extra, theta.dtype))
+    extra = held_changes(problem)  # (SYSTEMATIC_NAMES' columns)
 
     def evaluated_by_parts(theta):
-        """The residuals' Jacobian (:func:`jacobian_by_parts`), the residuals, and beside them
-        the fitted angles and the derivatives in SYSTEMATIC_NAMES, taken from its simulation,
-        not differentiated."""
-        jacobian, r, (angles, sim) = jacobian_by_parts(theta, problem, diffrax.ForwardMode())
-        return jacobian, r, (angles, systematic_of(theta, sim))
+        """The residuals' Jacobian, the residuals, and beside them the fitted angles and the
+        derivatives in SYSTEMATIC_NAMES (:func:`jacobian_by_parts`)."""
+        return jacobian_by_parts(theta, problem, diffrax.ForwardMode())
 
     def evaluate(theta):
         # What the solver minimises, residuals and aux. It is handed them with their Jacobian

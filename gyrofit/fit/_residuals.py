@@ -50,8 +50,12 @@ def _instants(theta, t_offset, problem: FitProblem):
     instants = (frames[:, None] + problem.exposure_offsets[None, :]).reshape(-1)
     ts = jnp.maximum(instants + t_offset, 0.0)
     # Padding frames (masked) repeat the last frame's time; their exposure instants would step
-    # back in time, so every instant is held at the latest before it.
-    return jax.lax.cummax(ts)
+    # back in time, so every instant is held at the latest before it. The running maximum is of
+    # the values alone: differentiated (forward mode, under vmap) it traced into 1200 of the
+    # fit program's 6900 operations. An instant that is its own running maximum keeps its
+    # derivatives; one held back (a masked frame's) has none.
+    latest = jax.lax.cummax(jax.lax.stop_gradient(ts))
+    return jnp.where(jax.lax.stop_gradient(ts) < latest, latest, ts)
 
 
 class Simulated(NamedTuple):
@@ -122,16 +126,36 @@ def moves_simulation(name: str) -> bool:
     return (name in STATE_NAMES and name != "alpha") or name in PARAMETER_NAMES
 
 
+def held_changes(problem: FitProblem) -> int:
+    """How many changes of what the fit holds :func:`jacobian_by_parts` differentiates in: the
+    shutter time, a shift of the frames' times, and in a pixel fit every marker's position on
+    the toy (``x, y, z`` each): the columns of its ``held`` derivatives, in this order."""
+    return 2 + (problem.pixels.body.size if problem.kind == "pixels" else 0)
+
+
+def _changed(sim: Simulated, problem: FitProblem, change):
+    """The instants' change of time and the markers' body positions for the changes ``change``
+    (:func:`held_changes`): the shutter time stretches each exposure's instants, the timestamps
+    shift them; neither moves the toy before its release."""
+    dt = sim.after_release * (change[0] * sim.fractions + change[1])
+    body = None
+    if problem.kind == "pixels":
+        body = problem.pixels.body + change[2:].reshape(problem.pixels.body.shape)
+    return dt, body
+
+
 def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     """The residuals and their Jacobian at scaled unknowns ``theta``, with the simulation they
     came from: the derivatives through the ODE solve taken for the unknowns that move the
-    simulation alone (:func:`moves_simulation`), the others' beside it with the simulation held.
+    simulation alone (:func:`moves_simulation`), the others' beside it with the simulation held,
+    and with them the residuals' derivatives in what the fit holds (:func:`held_changes`).
 
     One ``jax.jacfwd`` over every unknown carries a tangent through the solve for each: in a
     pixel fit eight of its twelve (the camera's six, the time shift, alpha0) need none, and it
     integrates them all the same. The two parts give the same Jacobian (forward mode, exact)
     in 0.6-0.7x the time (the MuJoCo clip: 18 against 28 ms an evaluation, five tangents
-    through the solve against twelve).
+    through the solve against twelve). The held unknowns and the held changes share one
+    ``jacfwd`` of the residuals: one copy of them in the program, not two.
 
     Arguments:
         theta: scaled unknowns.
@@ -139,15 +163,14 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
         adjoint: as for :func:`simulated` (``diffrax.ForwardMode()``).
 
     Returns:
-        ``(jacobian, residuals, (angles, simulation))``: the Jacobian ``(m, k)`` in ``theta``'s
+        ``(jacobian, residuals, (angles, held))``: the Jacobian ``(m, k)`` in ``theta``'s
         order, the residuals ``(m,)``, the frames' simulated angles ``(3, n)`` and the
-        :class:`Simulated` itself (values only: what else the caller derives from it is not
-        differentiated again).
+        residuals' derivatives in the held changes ``(m, held_changes(problem))``.
     """
     moving = np.array([moves_simulation(n) for n in problem.names], bool)
     through, beside = np.flatnonzero(moving), np.flatnonzero(~moving)
-    if through.size == 0 or beside.size == 0:  # one part: one jacfwd over every unknown
-        through, beside = np.arange(theta.shape[0]), through[:0]
+    if through.size == 0:  # nothing moves the solve: every unknown beside it
+        through, beside = through, np.arange(theta.shape[0])
 
     def through_solve(part):
         full = theta.at[through].set(part)
@@ -155,18 +178,28 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
         r, angles = model_residuals(full, sim, problem)
         return r, (r, angles, sim)
 
-    J, (r, angles, sim) = jax.jacfwd(through_solve, has_aux=True)(theta[through])
-    if beside.size:
+    if through.size:
+        J, (r, angles, sim) = jax.jacfwd(through_solve, has_aux=True)(theta[through])
+        trajectory = sim.trajectory
+    else:
+        J = jnp.zeros((problem.residual_frames().shape[0], 0), theta.dtype)
+        trajectory = simulated(theta, problem, adjoint).trajectory
+    changes = held_changes(problem)
 
-        def beside_solve(part):
-            full = theta.at[beside].set(part)
-            held = simulated(full, problem, adjoint, trajectory=sim.trajectory)
-            return model_residuals(full, held, problem)[0]
+    def held_solve(part):
+        full = theta.at[beside].set(part[: beside.size])
+        held = simulated(full, problem, adjoint, trajectory=trajectory)
+        dt, body = _changed(held, problem, part[beside.size :])
+        r, angles = model_residuals(full, held, problem, dt, body)
+        return r, (r, angles)
 
-        J_beside = jax.jacfwd(beside_solve)(theta[beside])
-        order = np.argsort(np.concatenate([through, beside]))
-        J = jnp.concatenate([J, J_beside], axis=1)[:, order]
-    return J, r, (angles, sim)
+    start = jnp.concatenate([theta[beside], jnp.zeros(changes, theta.dtype)])
+    J_held, (r_held, angles_held) = jax.jacfwd(held_solve, has_aux=True)(start)
+    if not through.size:
+        r, angles = r_held, angles_held
+    order = np.argsort(np.concatenate([through, beside]))
+    J = jnp.concatenate([J, J_held[:, : beside.size]], axis=1)[:, order]
+    return J, r, (angles, J_held[:, beside.size :])
 
 
 def _at_moved_instants(sim: Simulated, dt):
