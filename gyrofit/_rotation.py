@@ -112,8 +112,6 @@ def quat_multiply(
 ) -> Float[Array, "*batch 4"]:
     """Hamilton product ``p q``."""
     xp = array_namespace(p, q)
-    if xp is jnp:  # one table of products and one signed sum of it (see _HAMILTON)
-        return jnp.einsum("...jk,ijk->...i", p[..., :, None] * q[..., None, :], _HAMILTON)
     pw, px, py, pz = (p[..., i] for i in range(4))
     qw, qx, qy, qz = (q[..., i] for i in range(4))
     return xp.stack(
@@ -125,44 +123,6 @@ def quat_multiply(
         ],
         axis=-1,
     )
-
-
-def _signs(entries) -> np.ndarray:
-    """A constant ``(out, 4, 4)`` table from ``{out: [(sign, j, k), ...]}``."""
-    table = np.zeros((len(entries), 4, 4))
-    for out, terms in entries.items():
-        for sign, j, k in terms:
-            table[out, j, k] = sign
-    return table
-
-
-# JAX's forms of the quaternion products: the fit's program traces them under forward mode and
-# vmap, where each of the explicit form's thirty operations becomes several (quat_multiply and
-# quat_to_matrix were 2000 of its 6900 operations). A product table and one contraction with
-# these constants are a handful, with the same values (the same products and sums; a term of
-# zero adds nothing).
-_HAMILTON = _signs(
-    {
-        0: [(1, 0, 0), (-1, 1, 1), (-1, 2, 2), (-1, 3, 3)],
-        1: [(1, 0, 1), (1, 1, 0), (1, 2, 3), (-1, 3, 2)],
-        2: [(1, 0, 2), (-1, 1, 3), (1, 2, 0), (1, 3, 1)],
-        3: [(1, 0, 3), (1, 1, 2), (-1, 2, 1), (1, 3, 0)],
-    }
-)
-# quat_to_matrix's entries, row by row, less the identity and halved: x y - w z and the like
-_ROTATION = _signs(
-    {
-        0: [(-1, 2, 2), (-1, 3, 3)],
-        1: [(1, 1, 2), (-1, 0, 3)],
-        2: [(1, 1, 3), (1, 0, 2)],
-        3: [(1, 1, 2), (1, 0, 3)],
-        4: [(-1, 1, 1), (-1, 3, 3)],
-        5: [(1, 2, 3), (-1, 0, 1)],
-        6: [(1, 1, 3), (-1, 0, 2)],
-        7: [(1, 2, 3), (1, 0, 1)],
-        8: [(-1, 1, 1), (-1, 2, 2)],
-    }
-).reshape(3, 3, 4, 4)
 
 
 def quat_from_euler(alpha, beta, gamma) -> Float[Array, "*batch 4"]:
@@ -183,10 +143,6 @@ def quat_to_matrix(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
     """Rotation matrix of a quaternion; normalises first, so a slightly drifted norm is harmless."""
     xp = array_namespace(q)
     q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
-    if xp is jnp:  # (see _ROTATION)
-        return np.eye(3) + 2 * jnp.einsum(
-            "...kl,ijkl->...ij", q[..., :, None] * q[..., None, :], _ROTATION
-        )
     w, x, y, z = (q[..., i] for i in range(4))
     return _matrix(
         xp,

@@ -41,15 +41,6 @@ def test_rotations_agree_in_numpy_and_jax():
     np.testing.assert_allclose(rot.quat_to_matrix(q), np_matrix, atol=1e-13)
     np.testing.assert_allclose(rot.quat_vertical(q), np_matrix[:, 2, :], atol=1e-13)
     np.testing.assert_allclose(rot.quat_axis(q), np_matrix[:, :, 2], atol=1e-13)
-    # JAX's quaternion products (a table and one contraction) are NumPy's written out, to the
-    # bit for the Hamilton product, broadcasting a single quaternion against a batch.
-    p, q_jax = rng.normal(size=(7, 4)), jnp.asarray(q)
-    for left, right in ((p, q), (p[0], q), (p, q[0])):
-        np.testing.assert_array_equal(
-            rot.quat_multiply(left, right), rot.quat_multiply(jnp.asarray(left), jnp.asarray(right))
-        )
-    np.testing.assert_allclose(rot.quat_to_matrix(q_jax), np_matrix, atol=1e-13)
-    np.testing.assert_allclose(rot.quat_to_matrix(2.5 * p), rot.quat_to_matrix(jnp.asarray(p)))
     # The axis and its angles are inverses (beta in (0, pi)).
     alpha, beta = rot.axis_angles(rot.axis_direction(a, np.abs(b)))
     np.testing.assert_allclose(rot.wrap_angle(alpha - a), 0.0, atol=1e-12)
