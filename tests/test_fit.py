@@ -260,6 +260,13 @@ def test_fit_report_leaves_matplotlib_alone(params, tmp_path):
     assert len(axes) == sum(data.observed(n) for n in ("alpha", "beta", "gamma"))
     shown = [[ax.xaxis.get_tick_params()["labelbottom"] for ax in row] for row in axes]
     assert shown == [[False, False]] * (len(axes) - 1) + [[True, True]]
+    # a few round ticks an axis (each costs the plot its own lines and text)
+    figure = gf.fit_figure(result)
+    for ax in figure.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            low, high = axis.get_view_interval()
+            ticks = [t for t in axis.get_majorticklocs() if low <= t <= high]
+            assert 2 <= len(ticks) <= 6, ticks
 
 
 def test_mirror_tilt_is_reported_as_the_same_motion():

@@ -29,6 +29,7 @@ def fit_figure(result: FitResult, figure=None):
         The figure.
     """
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     obs = result.observations
     t = obs.t
@@ -69,6 +70,11 @@ def fit_figure(result: FitResult, figure=None):
             seen = observed[mask]
             rising = seen.size > 1 and seen[-1] > seen[0]
             ax.legend(loc="upper left" if rising else "upper right", fontsize=8)
+    for ax in axes.ravel():
+        # four to six ticks an axis: enough to read the values off, and each tick matplotlib
+        # draws costs its own lines and text (a fifth of the plot's time at the default)
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=ROUND_STEPS))
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=4, steps=ROUND_STEPS))
     for ax in axes[-1]:
         ax.set_xlabel("t (s)")
     for ax in axes[:-1].ravel():
@@ -89,6 +95,7 @@ def fit_figure(result: FitResult, figure=None):
 
 
 TITLE_LINE_IN = 0.17  # a 9 pt title line, inches
+ROUND_STEPS = [1, 2, 5, 10]  # tick spacings: 0.5 s, 200 deg, 0.05 deg, not 1.5 s or 0.8 deg
 
 
 def _title_lines(result: FitResult) -> list[str]:
