@@ -368,10 +368,6 @@ class Kernel:
         leaves, treedef, static = _split(args)
         program = self._program(leaves, treedef, static)
         if program is None:
-            if any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
-                # traced into the caller's program as it is: a jit of its own there would be
-                # traced, then transformed again as a whole (forward mode, then vmap)
-                return self.rebuild(_as_tuple(self.fn(*args)))
             return self.rebuild(_as_tuple(self._jitted(*args)))
         return self.rebuild(tuple(program(*leaves)))
 
