@@ -368,7 +368,12 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
         alone = gf.refine_start(jnp.asarray(theta), problem, lm, whole, own)
         np.testing.assert_allclose(batch.theta[i], alone.theta, rtol=1e-7, atol=1e-10)
         np.testing.assert_allclose(batch.cost[i], alone.cost, rtol=1e-9)
-        assert int(batch.iterations[i]) == int(alone.iterations)
+        # both stop by the tolerances, not the budget; how many steps the last crawl down a flat
+        # valley takes depends on rounding (the two are different programs: XLA's flags alone
+        # turned 10 and 10 into 14 and 11), so the counts themselves are not compared
+        for refined in (alone, jax.tree.map(lambda leaf, i=i: leaf[i], batch)):
+            assert bool(refined.succeeded) and not bool(refined.out_of_budget)
+            assert 1 <= int(refined.iterations) < lm.max_iterations
     assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     assert abs(math.degrees(result.fitted["beta"] - truth[1])) < 0.3
 
