@@ -125,11 +125,16 @@ def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monk
     )
     step = np.zeros(problem.pixels.body.shape)
     step[0, 2] = 1e-6  # 1 um along the tip's axis
-    moved = [
-        eqx.tree_at(lambda p: p.pixels.body, problem, problem.pixels.body + sign * step)
-        for sign in (1, -1)
-    ]
-    central = (gf.residuals(theta, moved[0]) - gf.residuals(theta, moved[1])) / 2e-6
+
+    @jax.jit
+    @jax.vmap
+    def with_body(body):  # (one program: the solve does not depend on the markers)
+        return gf.residuals(theta, eqx.tree_at(lambda p: p.pixels.body, problem, body))
+
+    plus, minus = with_body(
+        jax.numpy.stack([problem.pixels.body + step, problem.pixels.body - step])
+    )
+    central = (plus - minus) / 2e-6
     column = 2 + 2  # (shutter, timestamps, tip x, y, z)
     assert np.abs(central).max() > 1.0
     np.testing.assert_allclose(answers.systematic[best][:, column], central, rtol=1e-5, atol=1e-4)
