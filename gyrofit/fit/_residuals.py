@@ -54,8 +54,9 @@ def _instants(theta, t_offset, problem: FitProblem):
     # the values alone: differentiated (forward mode, under vmap) it traced into 1200 of the
     # fit program's 6900 operations. An instant that is its own running maximum keeps its
     # derivatives; one held back (a masked frame's) has none.
-    latest = jax.lax.cummax(jax.lax.stop_gradient(ts))
-    return jnp.where(jax.lax.stop_gradient(ts) < latest, latest, ts)
+    values = jax.lax.stop_gradient(ts)
+    latest = jax.lax.cummax(values)
+    return jnp.where(values < latest, latest, ts)
 
 
 class Simulated(NamedTuple):
@@ -169,8 +170,6 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     """
     moving = np.array([moves_simulation(n) for n in problem.names], bool)
     through, beside = np.flatnonzero(moving), np.flatnonzero(~moving)
-    if through.size == 0:  # nothing moves the solve: every unknown beside it
-        through, beside = through, np.arange(theta.shape[0])
 
     def through_solve(part):
         full = theta.at[through].set(part)
