@@ -21,16 +21,18 @@ attitude; :func:`euler_rhs` maps it to the study's Euler-angle state (singular a
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import body_rates, frame_matrix, rot_z
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 # NumPy, not jnp: importing gyrofit must not start a JAX backend (jax.distributed needs that).
 E_Z = np.array([0.0, 0.0, 1.0])

@@ -21,13 +21,17 @@ reference it is held to.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax.numpy as jnp
-from jaxtyping import Array, Float
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import quat_multiply
 from ._rotation import quat_vertical as up_in_body
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 
 def closed_form_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Array, "10"]:

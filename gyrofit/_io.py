@@ -106,7 +106,7 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format:
 
 def plain(obj: Any) -> Any:
     """``obj`` with NumPy arrays and scalars (nested in dicts, lists, tuples) turned into Python
-    lists and numbers: JSON-ready, and safe in an equinox module's static fields."""
+    lists and numbers: JSON-ready, and safe in a module's static fields (:mod:`gyrofit._module`)."""
     if isinstance(obj, dict):
         return {k: plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -48,12 +48,12 @@ import threading
 import time
 from collections.abc import Callable
 
-import equinox as eqx
 import jax
 import numpy as np
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._io import forget_least_recent, mark_used
+from ._module import combine, partition
 
 _FOLDER: list[pathlib.Path | None] = [None]
 LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "optax", "lineax")
@@ -351,7 +351,8 @@ class Kernel:
         rebuild: turns that tuple (an array alone becomes a 1-tuple) into what callers expect
             (default: the tuple itself).
 
-    Calling a kernel runs ``fn`` on the arguments (``equinox.filter_jit`` semantics). Called
+    Calling a kernel runs ``fn`` on the arguments (``equinox.filter_jit`` semantics; equinox
+    is imported only where a kernel runs through it, not to load a kept program). Called
     inside a transformation (its arguments are tracers) it is ``fn`` traced into that program.
     """
 
@@ -359,7 +360,7 @@ class Kernel:
         self.name = name
         self.fn = fn
         self.rebuild = rebuild
-        self._jitted = eqx.filter_jit(fn)
+        self._jitted = None  # equinox.filter_jit(fn), made on first use (importing equinox)
         self._programs: dict[str, Callable] = {}
         self._mapped: set[str] = set()  # plain-jit programs map() has traced and compiled
         functools.update_wrapper(self, fn)
@@ -368,6 +369,10 @@ class Kernel:
         leaves, treedef, static = _split(args)
         program = self._program(leaves, treedef, static)
         if program is None:
+            if self._jitted is None:
+                import equinox
+
+                self._jitted = equinox.filter_jit(self.fn)
             return self.rebuild(_as_tuple(self._jitted(*args)))
         return self.rebuild(tuple(program(*leaves)))
 
@@ -448,7 +453,7 @@ class Kernel:
 
             def flat(*flat_leaves):
                 return _as_tuple(
-                    self.fn(*eqx.combine(jax.tree.unflatten(treedef, flat_leaves), static))
+                    self.fn(*combine(jax.tree.unflatten(treedef, flat_leaves), static))
                 )
 
             exported = _export(jax.jit(flat), specs)
@@ -462,8 +467,8 @@ _DESCRIBED: dict = {}
 
 def _described(treedef, static) -> tuple[str, str]:
     """``(str(treedef), str(static))`` for a kernel's key, each pair written once per process:
-    equinox prints a module through a pretty-printer, 7 ms for the fit's problem, on every call
-    of the kernel (twenty in a fit). Static parts that cannot be hashed are printed each time."""
+    a module's static half printed (its repr) on every call of the kernel would repeat work
+    (twenty calls in a fit; equinox's pretty-printer took 7 ms a call). Static parts that cannot be hashed are printed each time."""
     try:
         known = _DESCRIBED.get((treedef, static))
     except TypeError:  # (an unhashable static value)
@@ -475,7 +480,7 @@ def _described(treedef, static) -> tuple[str, str]:
 
 def _split(args) -> tuple:
     """A kernel's arguments as ``(array leaves, their tree, the static rest)``."""
-    dynamic, static = eqx.partition(args, eqx.is_array)
+    dynamic, static = partition(args)
     leaves, treedef = jax.tree.flatten(dynamic)
     return leaves, treedef, static
 

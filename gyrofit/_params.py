@@ -13,15 +13,17 @@ import dataclasses
 import math
 import pathlib
 import tomllib
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Array, Float
 
 from ._data import data_path
 from ._errors import ParamsError
 from ._jax import float64  # (float64 on before any array)
+from ._module import Module
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 MEASURED_KEYS = (
     "m_rotor_g",
@@ -42,7 +44,7 @@ DISSIPATION_KEYS = ("bearing_damping_Nms", "pivot_damping_Nms")
 STANDARD_GRAVITY = 9.81  # the study's value, m/s^2
 
 
-class Geometry(eqx.Module):
+class Geometry(Module):
     """Dimensions of the toy in metres (Table 1), used for drawing and marker positions."""
 
     r_rot: Float[Array, ""]
@@ -57,7 +59,7 @@ class Geometry(eqx.Module):
     R_min_H_tor: Float[Array, ""]
 
 
-class GyroParams(eqx.Module):
+class GyroParams(Module):
     """Everything the equations of motion need, in SI units; a pytree (jit/vmap/grad-friendly).
 
     Attributes:

@@ -5,12 +5,14 @@ from __future__ import annotations
 import functools
 import math
 import tomllib
-
-from jaxtyping import Array, Float
+from typing import TYPE_CHECKING
 
 from ._data import data_path
 from ._errors import InputError
 from ._jax import float64  # (float64 on before any array)
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 
 @functools.cache

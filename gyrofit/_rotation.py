@@ -17,12 +17,16 @@ Quaternions are ``(w, x, y, z)``, unit, and rotate {3} components into {0}.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
 from . import _jax  # noqa: F401  (float64 before any array)
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 
 def array_namespace(*values):

@@ -10,13 +10,11 @@ read off at the output times and unwrapped against the previous output.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
 
 from ._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
 from ._dynamics import newton_euler
@@ -26,6 +24,7 @@ from ._invariants import invariants_body
 from ._jax import float64  # (float64 on before any array)
 from ._kernels import Kernel
 from ._lazy import lazy_module
+from ._module import Module
 from ._params import GyroParams, load_params
 from ._rotation import (
     body_rates,
@@ -35,6 +34,9 @@ from ._rotation import (
     quat_vertical,
     wrap_angle,
 )
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Bool, Float, Int
 
 # imported on first use: a run whose programs are exported never needs it
 diffrax = lazy_module("diffrax")
@@ -46,7 +48,7 @@ UNWRAP_SPACING = 0.01
 _VERTICAL_SIN2 = 1e-24  # sin(beta)^2 below this: the axis is vertical and alpha is undefined
 
 
-class Trajectory(eqx.Module):
+class Trajectory(Module):
     """A simulated trajectory in the study's coordinates.
 
     Attributes:

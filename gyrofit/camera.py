@@ -23,22 +23,25 @@ from __future__ import annotations
 
 import math
 import os
+from typing import TYPE_CHECKING
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Array, Float
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._io import read_json
+from ._module import Module, field
 from ._rotation import array_namespace, rot_z
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 MAX_IMAGE_SIDE = 8192
 ROTATION_TOLERANCE = 1e-4
 
 
-class Camera(eqx.Module):
+class Camera(Module):
     """A pinhole camera: intrinsics ``K``, pose ``R``, ``t`` (``x_cam = R x_world + t``), lens.
 
     Attributes:
@@ -54,9 +57,9 @@ class Camera(eqx.Module):
     R: Float[np.ndarray, "3 3"]
     t: Float[np.ndarray, "3"]
     dist: Float[np.ndarray, "5"]
-    width: int = eqx.field(static=True)
-    height: int = eqx.field(static=True)
-    view: str = eqx.field(static=True, default="custom")
+    width: int = field(static=True)
+    height: int = field(static=True)
+    view: str = field(static=True, default="custom")
 
     @property
     def center(self) -> Float[np.ndarray, "3"]:

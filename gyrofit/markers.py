@@ -19,23 +19,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Array, Float
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import MARKER_COLORS as MARKER_COLORS
 from ._constants import check_bgr as check_bgr
 from ._errors import InputError
+from ._module import Module, field
 from ._params import GyroParams
 from ._rotation import array_namespace, frame_matrix, rot_z
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 MARKER_BODIES = ("frame", "rotor")
 AXIS_TOLERANCE = 1e-3  # the tip marker's distance from the axis, relative to its height
 
 
-class Marker(eqx.Module):
+class Marker(Module):
     """A ball-shaped marker fixed to the frame or the rotor.
 
     Attributes:
@@ -46,11 +49,11 @@ class Marker(eqx.Module):
         bgr: colour, three integers 0..255.
     """
 
-    name: str = eqx.field(static=True)
-    body: str = eqx.field(static=True)
+    name: str = field(static=True)
+    body: str = field(static=True)
     position_m: Float[np.ndarray, "3"]
-    radius_m: float = eqx.field(static=True)
-    bgr: tuple = eqx.field(static=True)
+    radius_m: float = field(static=True)
+    bgr: tuple = field(static=True)
 
     def __check_init__(self):
         if self.body not in MARKER_BODIES:

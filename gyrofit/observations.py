@@ -17,17 +17,19 @@ pixels, radians; see :func:`shake_unwarp`), so that the pixels the mean camera w
 from __future__ import annotations
 
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Bool, Float
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._errors import InputError
 from ._io import read_csv, write_csv
+from ._module import Module, field
 from ._rotation import array_namespace, wrap_angle
 from .camera import Camera
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Bool, Float
 
 ANGLE_NAMES = ("alpha", "beta", "gamma")
 # alpha and gamma are turns (compared modulo 2 pi); beta is a tilt in [0, pi].
@@ -67,7 +69,7 @@ def shake_unwarp(points, shake, center):
     )
 
 
-class Observations(eqx.Module):
+class Observations(Module):
     """Angles and marker pixels measured in a recording.
 
     Attributes:
@@ -96,13 +98,13 @@ class Observations(eqx.Module):
     valid_gamma: Bool[np.ndarray, " n"]
     pixels: dict
     shake: Float[np.ndarray, "n 3"]
-    image_size: tuple | None = eqx.field(static=True, default=None)
+    image_size: tuple | None = field(static=True, default=None)
     camera: Camera | None = None
     markers: dict | None = None
-    view: str = eqx.field(static=True, default="unknown")
-    exposure_s: float | None = eqx.field(static=True, default=None)
-    source: str = eqx.field(static=True, default="")
-    metadata: dict = eqx.field(static=True, default_factory=dict)
+    view: str = field(static=True, default="unknown")
+    exposure_s: float | None = field(static=True, default=None)
+    source: str = field(static=True, default="")
+    metadata: dict = field(static=True, default_factory=dict)
 
     def __check_init__(self):
         where = self.source or "observations"

@@ -26,18 +26,20 @@ from __future__ import annotations
 import os
 import pathlib
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Float
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._io import read_json, write_json
+from ._module import Module, field
 from .camera import Camera, camera_from_dict
 from .markers import Marker, marker_from_dict
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float
 
 SIDECAR_SUFFIX = ".json"
 
@@ -50,7 +52,7 @@ def sidecar_path(video: str | os.PathLike) -> pathlib.Path:
     return path.parent / (path.name + SIDECAR_SUFFIX)
 
 
-class Sidecar(eqx.Module):
+class Sidecar(Module):
     """A recording's sidecar, validated (see the module docstring for the keys).
 
     Attributes:
@@ -65,16 +67,16 @@ class Sidecar(eqx.Module):
         document: the whole document as read (other keys: params, source, recording, ...).
     """
 
-    fps: float = eqx.field(static=True)
-    n_frames: int = eqx.field(static=True)
-    width: int = eqx.field(static=True)
-    height: int = eqx.field(static=True)
-    view: str = eqx.field(static=True)
+    fps: float = field(static=True)
+    n_frames: int = field(static=True)
+    width: int = field(static=True)
+    height: int = field(static=True)
+    view: str = field(static=True)
     camera: Camera
     markers: dict
-    exposure_s: float | None = eqx.field(static=True)
+    exposure_s: float | None = field(static=True)
     truth: Float[np.ndarray, "n 8"] | None
-    document: dict = eqx.field(static=True)
+    document: dict = field(static=True)
 
     @property
     def shake(self) -> Float[np.ndarray, "n 3"] | None:

@@ -227,7 +227,7 @@ exit_now = os._exit
 
 
 def report_and_exit(code):
-    names = ("diffrax", "optimistix", "optax")
+    names = ("diffrax", "optimistix", "optax", "equinox", "jaxtyping")
     loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
     print("imported:", ",".join(loaded), flush=True)
     exit_now(code)
@@ -240,7 +240,8 @@ run_command()
 
 def test_second_run_reuses_the_exported_program(tmp_path):
     """The command exports its traced programs beside the compilation cache; a second process
-    loads them instead of tracing, gets the same numbers, and never imports diffrax."""
+    loads them instead of tracing, gets the same numbers, and never imports diffrax (nor
+    equinox and jaxtyping, which tracing brings with it: gyrofit's types are its own modules)."""
     env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
     tables, imported = [], []
     for run in range(2):
@@ -261,7 +262,7 @@ def test_second_run_reuses_the_exported_program(tmp_path):
             written = kernels[0].stat().st_ino  # (its time is touched when used)
     assert kernels[0].stat().st_ino == written  # loaded, not exported again (a new file)
     assert tables[0] == tables[1]
-    assert "diffrax" in imported[0]  # traced
+    assert "diffrax" in imported[0] and "equinox" in imported[0]  # traced
     assert imported[1] == "imported: "  # loaded: no library of tracing imported
 
 

@@ -17,7 +17,6 @@ import math
 import time
 from typing import Any
 
-import equinox as eqx
 import jax
 import numpy as np
 from tqdm.auto import tqdm
@@ -27,6 +26,7 @@ from .._constants import DEFAULT_FIT, RESIDUAL_KINDS, STATE_NAMES
 from .._errors import InputError
 from .._kernels import Kernel, program_seconds
 from .._lazy import lazy_module
+from .._module import Module, field, is_array
 from .._params import GyroParams, load_params
 from ..camera import Camera
 from ..observations import ANGLE_NAMES, Observations, angle_difference
@@ -166,15 +166,15 @@ class FitResult:
         }
 
 
-class FitRequest(eqx.Module):
+class FitRequest(Module):
     """A validated request: the unknowns (asked for, then nuisance), the fixed values, weights,
     and what is compared (``pixels`` or ``angles``)."""
 
-    requested: tuple[str, ...] = eqx.field(static=True)
-    nuisance: tuple[str, ...] = eqx.field(static=True)
-    fixed: dict = eqx.field(static=True)
-    sigma_deg: dict = eqx.field(static=True)
-    kind: str = eqx.field(static=True, default="angles")
+    requested: tuple[str, ...] = field(static=True)
+    nuisance: tuple[str, ...] = field(static=True)
+    fixed: dict = field(static=True)
+    sigma_deg: dict = field(static=True)
+    kind: str = field(static=True, default="angles")
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -334,7 +334,7 @@ def choose_starts(screened: np.ndarray, refine: int) -> np.ndarray:
     return np.where(far, order[0], order)
 
 
-class Refined(eqx.Module):
+class Refined(Module):
     """Each refined start's answer, result, cost, Jacobian, residuals and predicted angles, and
     the residuals' derivatives with respect to what is held at assumed values
     (``systematic``, :data:`SYSTEMATIC_NAMES`: the shutter time and a shift of the frames'
@@ -777,7 +777,7 @@ def fit_model(
     costs = np.where(np.isfinite(costs), costs, np.inf)
     best = int(np.argmin(costs))
     theta = refined.theta[best]
-    host = jax.tree.map(lambda leaf: np.asarray(leaf) if eqx.is_array(leaf) else leaf, problem)
+    host = jax.tree.map(lambda leaf: np.asarray(leaf) if is_array(leaf) else leaf, problem)
     values = host.values(theta)
     jacobian = refined.jacobian[best]
     uncertainty = fit_uncertainty(

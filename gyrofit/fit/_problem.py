@@ -8,16 +8,16 @@ recording whose length falls in the same bucket: the frames are padded to a few 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import TYPE_CHECKING
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Array, Bool, Float
 
 from .._constants import STATE_NAMES
 from .._errors import InputError
 from .._jax import on_device  # (float64 on before any array)
+from .._module import Module, field
 from .._params import GyroParams
 from ..camera import Camera
 from ..markers import default_markers
@@ -26,6 +26,7 @@ from ._quantities import scale_of
 
 if TYPE_CHECKING:  # annotations only: the solver is made where a program is traced
     import diffrax
+    from jaxtyping import Array, Bool, Float
 
 
 EXPOSURE_SAMPLES = 5  # instants averaged over an open shutter
@@ -57,7 +58,7 @@ def _pad(values, length: int, fill, axis: int = -1) -> np.ndarray:
     return np.pad(values, widths, constant_values=fill)
 
 
-class PixelData(eqx.Module):
+class PixelData(Module):
     """The markers' pixels a pixel-space fit compares with the model's.
 
     Attributes:
@@ -76,7 +77,7 @@ class PixelData(eqx.Module):
     camera: Camera
 
 
-class FitProblem(eqx.Module):
+class FitProblem(Module):
     """The unknowns, the data and everything held fixed.
 
     The optimiser works on scaled unknowns ``theta``: ``value = start + scale * theta`` for each
@@ -107,7 +108,7 @@ class FitProblem(eqx.Module):
         kind: ``pixels`` (the markers' pixels are compared) or ``angles``.
     """
 
-    names: tuple[str, ...] = eqx.field(static=True)
+    names: tuple[str, ...] = field(static=True)
     start: Float[Array, " k"]
     scale: Float[Array, " k"]
     x0: Float[Array, "8"]
@@ -122,10 +123,10 @@ class FitProblem(eqx.Module):
     sigma: Float[Array, "3"]
     rtol: Float[Array, ""]
     atol: Float[Array, ""]
-    max_steps: int = eqx.field(static=True)
-    ode_solver: diffrax.AbstractSolver | None = eqx.field(static=True, default=None)
+    max_steps: int = field(static=True)
+    ode_solver: diffrax.AbstractSolver | None = field(static=True, default=None)
     pixels: PixelData | None = None
-    kind: str = eqx.field(static=True, default="angles")
+    kind: str = field(static=True, default="angles")
 
     @property
     def exposure_offsets(self):
@@ -157,13 +158,13 @@ class FitProblem(eqx.Module):
         inside = t_rel <= limit_s + 1e-9
         last = t_rel[inside].max() if inside.any() else t_rel[0]
         mask = on_device(np.asarray(self.mask) & inside[None, :])
-        out = eqx.tree_at(
-            lambda p: (p.mask, p.t_rel), self, (mask, on_device(np.minimum(t_rel, last)))
+        pixels = self.pixels
+        if pixels is not None:
+            pixel_mask = on_device(np.asarray(pixels.mask) & inside[None, :])
+            pixels = dataclasses.replace(pixels, mask=pixel_mask)
+        return dataclasses.replace(
+            self, mask=mask, t_rel=on_device(np.minimum(t_rel, last)), pixels=pixels
         )
-        if self.pixels is not None:
-            pixel_mask = on_device(np.asarray(self.pixels.mask) & inside[None, :])
-            out = eqx.tree_at(lambda p: p.pixels.mask, out, pixel_mask)
-        return out
 
     def residual_frames(self) -> np.ndarray:
         """The frame each entry of the residual vector belongs to (see

@@ -22,12 +22,11 @@ compile.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import PARAMETER_NAMES, STATE_NAMES
@@ -37,6 +36,9 @@ from ..camera import Camera, project_points
 from ..observations import ANGLE_NAMES, angle_difference
 from ._problem import FitProblem
 from ._quantities import TIME_SHIFT, assemble, camera_offsets
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 
 def _instants(theta, t_offset, problem: FitProblem):

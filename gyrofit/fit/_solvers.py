@@ -21,13 +21,13 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, NamedTuple
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import SOLVER_NAMES
 from .._lazy import lazy_module
+from .._module import Module, field
 from ._levenberg_marquardt import levenberg_marquardt
 
 # imported on first use: a run whose programs are exported never needs them
@@ -66,7 +66,7 @@ def result_message(succeeded: bool, out_of_budget: bool) -> str:
     return "no step lowered the cost any further before the stopping test passed"
 
 
-class LevenbergMarquardt(eqx.Module):
+class LevenbergMarquardt(Module):
     """gyrofit's Levenberg–Marquardt (:func:`levenberg_marquardt`), forward-mode Jacobians.
 
     Attributes:
@@ -74,10 +74,10 @@ class LevenbergMarquardt(eqx.Module):
         ftol, xtol, gtol: the stopping tests on the cost, the step and the gradient.
     """
 
-    max_iterations: int = eqx.field(static=True, default=40)
-    ftol: float = eqx.field(static=True, default=1e-8)
-    xtol: float = eqx.field(static=True, default=1e-8)
-    gtol: float = eqx.field(static=True, default=1e-8)
+    max_iterations: int = field(static=True, default=40)
+    ftol: float = field(static=True, default=1e-8)
+    xtol: float = field(static=True, default=1e-8)
+    gtol: float = field(static=True, default=1e-8)
 
     name = "lm"
     keeps_evaluation = True  # Outcome.evaluation: the answer's Jacobian, residuals and aux
@@ -178,7 +178,7 @@ class _EachStart:
         return jax.vmap(lambda theta: self.minimise(residual_fn, theta))(thetas)
 
 
-class OptimistixLevenbergMarquardt(_EachStart, eqx.Module):
+class OptimistixLevenbergMarquardt(_EachStart, Module):
     """Levenberg–Marquardt (optimistix) with forward-mode Jacobians.
 
     Attributes:
@@ -186,10 +186,10 @@ class OptimistixLevenbergMarquardt(_EachStart, eqx.Module):
         rtol, atol: optimistix's Cauchy test on the scaled unknowns and the cost.
     """
 
-    max_iterations: int = eqx.field(static=True, default=40)
+    max_iterations: int = field(static=True, default=40)
     # On the scaled unknowns (O(1)) and the cost (chi^2, O(n)): far below one standard error.
-    rtol: float = eqx.field(static=True, default=1e-4)
-    atol: float = eqx.field(static=True, default=1e-4)
+    rtol: float = field(static=True, default=1e-4)
+    atol: float = field(static=True, default=1e-4)
 
     name = "optimistix-lm"
 
@@ -212,7 +212,7 @@ class OptimistixLevenbergMarquardt(_EachStart, eqx.Module):
         return Outcome(solution.value, solution.stats["num_steps"], solution.result)
 
 
-class LBFGS(_EachStart, eqx.Module):
+class LBFGS(_EachStart, Module):
     """optax's L-BFGS on the cost, reverse-mode gradients.
 
     Attributes:
@@ -221,9 +221,9 @@ class LBFGS(_EachStart, eqx.Module):
         ftol: or when the cost changes by less than ``ftol`` of itself in one iteration.
     """
 
-    max_iterations: int = eqx.field(static=True, default=60)
-    gtol: float = eqx.field(static=True, default=1e-6)
-    ftol: float = eqx.field(static=True, default=1e-12)
+    max_iterations: int = field(static=True, default=60)
+    gtol: float = field(static=True, default=1e-6)
+    ftol: float = field(static=True, default=1e-12)
 
     name = "lbfgs"
 

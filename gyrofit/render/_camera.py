@@ -23,12 +23,16 @@ Camera presets place it so (positions in units of the toy's height h_rod, world 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from jaxtyping import Float
 
 from .._constants import CAMERA_PRESET_NAMES, VIEW_NAMES
 from .._errors import InputError
 from ..camera import Camera, check_image_size, look_at, orbit_camera
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float
 
 # Default framing per view, for the study's toy: (azimuth deg, elevation deg, distance in units of
 # the toy's height h_rod, height of the aim point in units of h_rod). The focal length defaults to

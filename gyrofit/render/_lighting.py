@@ -12,16 +12,20 @@ colour cast multiplies the whole picture (a tungsten lamp is warm: more red, les
 
 from __future__ import annotations
 
-import equinox as eqx
+from typing import TYPE_CHECKING
+
 import numpy as np
-from jaxtyping import Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import LIGHTING_NAMES
 from .._errors import InputError
+from .._module import Module, field
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float
 
 
-class Lighting(eqx.Module):
+class Lighting(Module):
     """Lights, colour cast and the floor's and backdrop's tones.
 
     Attributes:
@@ -35,10 +39,10 @@ class Lighting(eqx.Module):
 
     key: Float[np.ndarray, "3"]
     fill: Float[np.ndarray, "3"]
-    fill_strength: float = eqx.field(static=True)
-    gain: tuple = eqx.field(static=True)
-    floor_bgr: tuple = eqx.field(static=True)
-    backdrop_bgr: tuple = eqx.field(static=True)
+    fill_strength: float = field(static=True)
+    gain: tuple = field(static=True)
+    floor_bgr: tuple = field(static=True)
+    backdrop_bgr: tuple = field(static=True)
 
     def __check_init__(self):
         for name in ("key", "fill"):

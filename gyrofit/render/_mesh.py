@@ -15,14 +15,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Float, Int
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
+from .._module import Module, field
 from .._params import GyroParams
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float, Int
 
 BODY_NAMES = ("world", "frame", "rotor")
 
@@ -37,7 +40,7 @@ MATERIALS = {
 }
 
 
-class Part(eqx.Module):
+class Part(Module):
     """One closed surface in its body's coordinates.
 
     Attributes:
@@ -50,16 +53,16 @@ class Part(eqx.Module):
         ambient, diffuse, specular, shininess: Phong coefficients.
     """
 
-    name: str = eqx.field(static=True)
-    body: str = eqx.field(static=True)
+    name: str = field(static=True)
+    body: str = field(static=True)
     vertices: Float[np.ndarray, "n 3"]
     quads: Int[np.ndarray, "m 4"]
     normals: Float[np.ndarray, "m 3"]
-    bgr: tuple = eqx.field(static=True)
-    ambient: float = eqx.field(static=True)
-    diffuse: float = eqx.field(static=True)
-    specular: float = eqx.field(static=True)
-    shininess: float = eqx.field(static=True)
+    bgr: tuple = field(static=True)
+    ambient: float = field(static=True)
+    diffuse: float = field(static=True)
+    specular: float = field(static=True)
+    shininess: float = field(static=True)
 
 
 def _grid_quads(n_u: int, n_v: int, wrap_v: bool) -> Int[np.ndarray, "m 4"]:

@@ -16,26 +16,29 @@ from __future__ import annotations
 
 import math
 import os
+from typing import TYPE_CHECKING
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import STATE_NAMES
 from .._dynamics import euler_rhs
 from .._errors import InputError
 from .._io import read_csv
+from .._module import Module
 from .._params import GyroParams
 from .._rotation import frame_matrix, quat_to_matrix, rot_z
 from .._simulate import simulate
 
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float
+
 _MIN_SIN_BETA = 1e-3
 
 
-class Motion(eqx.Module):
+class Motion(Module):
     """States and orientations at increasing times.
 
     Attributes:

@@ -13,16 +13,20 @@ starts from.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
-import equinox as eqx
 import numpy as np
-from jaxtyping import Float, Int, UInt8
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
+from .._module import Module, field
 from ..camera import Camera, to_camera
 from ._lighting import LIGHTINGS, Lighting
 from ._mesh import BODY_NAMES, Part
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float, Int, UInt8
 
 STUDIO = LIGHTINGS["studio"]
 
@@ -33,7 +37,7 @@ FLOOR_TILE_M = 0.05
 FLOOR_HALF_SIZE_M = 1.5
 
 
-class Scene(eqx.Module):
+class Scene(Module):
     """All parts in one set of arrays, grouped by body (``world``, ``frame``, ``rotor``).
 
     Attributes:
@@ -56,10 +60,10 @@ class Scene(eqx.Module):
     specular: Float[np.ndarray, " m"]
     shininess: Float[np.ndarray, " m"]
     face_part: Int[np.ndarray, " m"]
-    part_names: tuple = eqx.field(static=True)
-    vertex_ranges: tuple = eqx.field(static=True)
-    face_ranges: tuple = eqx.field(static=True)
-    floor_z: float = eqx.field(static=True)
+    part_names: tuple = field(static=True)
+    vertex_ranges: tuple = field(static=True)
+    face_ranges: tuple = field(static=True)
+    floor_z: float = field(static=True)
 
     @property
     def n_faces(self) -> int:
@@ -220,7 +224,7 @@ def _cast(image, gain) -> np.ndarray:
     return np.clip(np.rint(cast), 0, 255).astype(np.uint8)
 
 
-class Rasterizer(eqx.Module):
+class Rasterizer(Module):
     """Draws a :class:`Scene` through one camera, pose by pose.
 
     Attributes:
@@ -233,7 +237,7 @@ class Rasterizer(eqx.Module):
 
     scene: Scene
     camera: Camera
-    supersample: int = eqx.field(static=True)
+    supersample: int = field(static=True)
     lighting: Lighting
     background: UInt8[np.ndarray, "h w 3"]
     _render_camera: Camera

@@ -29,20 +29,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import cv2
-import equinox as eqx
 import numpy as np
-from jaxtyping import Float, UInt8
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
+from .._module import Module
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float, UInt8
 
 JITTER_TIME_CONSTANT_S = 0.4  # the shake wanders smoothly, like a hand-held camera
 FLICKER_PERIOD_S = (1.5, 4.0)  # slow auto-exposure drift: a period drawn in this range
 
 
-class RecordingSettings(eqx.Module):
+class RecordingSettings(Module):
     """Camera realism settings (see the module docstring for each field's meaning)."""
 
     exposure: float = 0.0

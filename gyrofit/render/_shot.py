@@ -9,16 +9,16 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING
 
 import cv2
-import equinox as eqx
 import numpy as np
-from jaxtyping import Float
 from tqdm.auto import tqdm
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import STATE_NAMES
 from .._errors import InputError
+from .._module import Module
 from .._params import GyroParams, load_params
 from ..camera import Camera, project_points, to_camera
 from ..markers import Marker, default_markers
@@ -32,13 +32,16 @@ from ._raster import NEAR_PLANE_M, Rasterizer, build_scene
 from ._recording import PLAIN, CameraEffects, RecordingSettings, subframe_count, subframe_offsets
 from ._video import write_clip
 
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float
+
 DEFAULT_SIZE = (640, 480)
 DEFAULT_FPS = 30.0
 DEFAULT_T_END = 7.0
 DEFAULT_SUPERSAMPLE = 2
 
 
-class Shot(eqx.Module):
+class Shot(Module):
     """Everything needed to draw a clip.
 
     Attributes:

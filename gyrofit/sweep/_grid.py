@@ -26,15 +26,18 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import TYPE_CHECKING
 
 import jax
 import numpy as np
-from jaxtyping import Array, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import AXIS_NAMES, PARAM_AXES, STATE_NAMES, split_axis_spec
 from .._errors import InputError, ParamsError
 from .._params import GyroParams, check_inertia
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Float
 
 ANGLE_NAMES = STATE_NAMES[:4]
 _UNITS = {

@@ -22,21 +22,25 @@ Memory per point is a few kB whatever the span or the step count.
 
 from __future__ import annotations
 
-import equinox as eqx
+from typing import TYPE_CHECKING
+
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float, Int
 
 from .._field import closed_form_vector_field
 from .._jax import float64  # (float64 on before any array)
 from .._kernels import Kernel
 from .._lazy import lazy_module
+from .._module import Module, field
 from .._params import GyroParams
 from .._rotation import quat_axis as axis_in_world
 from .._rotation import quat_vertical as up_in_body
 from .._rotation import wrap_angle
 from .._simulate import body_state
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Array, Bool, Float, Int
 
 # imported on first use: a sweep whose program is exported never needs them
 diffrax = lazy_module("diffrax")
@@ -50,7 +54,7 @@ DEFAULT_MAX_STEPS = 50_000
 _VERTICAL_SIN2 = 1e-20  # sin(beta)^2 below this: alpha is undefined, the step is not counted
 
 
-class SolveSettings(eqx.Module):
+class SolveSettings(Module):
     """Everything but the points: tolerances and times as arrays (no recompiles per value).
 
     Attributes:
@@ -64,7 +68,7 @@ class SolveSettings(eqx.Module):
     cos_fall: Float[Array, ""]
     rtol: Float[Array, ""]
     atol: Float[Array, ""]
-    max_steps: int = eqx.field(static=True)
+    max_steps: int = field(static=True)
 
 
 def make_settings(
@@ -86,7 +90,7 @@ def make_settings(
     )
 
 
-class PointSummary(eqx.Module):
+class PointSummary(Module):
     """Summaries of one point (or, batched, of many: every leaf gains a leading axis).
 
     Attributes:

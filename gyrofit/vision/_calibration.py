@@ -17,15 +17,15 @@ The tip marker must lie on the axis; ``ell_tip`` is its distance from O.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import equinox as eqx
 import numpy as np
-from jaxtyping import Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import VIEW_NAMES
 from .._io import plain
 from .._least_squares import least_squares
+from .._module import Module, field
 from .._params import GyroParams, load_params
 from ..camera import Camera, pixel_rays, read_camera
 from ..markers import Marker, default_markers, tip_length
@@ -33,10 +33,13 @@ from ..recording import Sidecar
 from ._geometry import choose_branches, fit_circle, ray_sphere
 from ._self_calibration import self_calibrate
 
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float
+
 VIEWS = VIEW_NAMES
 
 
-class Calibration(eqx.Module):
+class Calibration(Module):
     """A camera plus the marker geometry: everything that turns pixels into angles.
 
     Attributes:
@@ -50,10 +53,10 @@ class Calibration(eqx.Module):
 
     camera: Camera
     markers: dict
-    ell_tip: float = eqx.field(static=True)
-    view: str = eqx.field(static=True)
-    source: str = eqx.field(static=True)
-    details: dict = eqx.field(static=True, default_factory=dict)
+    ell_tip: float = field(static=True)
+    view: str = field(static=True)
+    source: str = field(static=True)
+    details: dict = field(static=True, default_factory=dict)
 
     @property
     def pivot_px(self) -> Float[np.ndarray, "2"]:

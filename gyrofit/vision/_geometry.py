@@ -30,16 +30,19 @@ recording; the same rate unwraps gamma across frames where the ring was not seen
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
-from jaxtyping import Bool, Float
 
 from .._errors import InputError
 from .._least_squares import least_squares
 from .._rotation import axis_angles, frame_matrix, unwrap_by_steps
 from .._rotation import wrap_angle as wrap  # angles to (-pi, pi]
 from ..camera import project_points
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Bool, Float
 
 # A ray missing the sphere by less than this fraction of its radius is taken at its closest point.
 LIMB_TOLERANCE = 0.02

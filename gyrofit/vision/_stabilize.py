@@ -19,13 +19,17 @@ pass over the video) and a disc about each marker track, both dilated.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import cv2
-import equinox as eqx
 import numpy as np
-from jaxtyping import Bool, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
+from .._module import Module, field
 from ..observations import shake_unwarp
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Bool, Float
 
 # Reference and frames are averaged over 3x3 pixels: less noise, smoother gradients.
 MAX_POINTS = 6000
@@ -231,7 +235,7 @@ class BackgroundRegistration:
         return q[:3].copy(), float(np.sqrt(np.mean(r * r)))
 
 
-class Stabilization(eqx.Module):
+class Stabilization(Module):
     """Each frame's estimated camera motion and how to undo it.
 
     Attributes:
@@ -246,8 +250,8 @@ class Stabilization(eqx.Module):
     shake: Float[np.ndarray, "n 3"]
     center: Float[np.ndarray, "2"]
     registered: Bool[np.ndarray, " n"]
-    enabled: bool = eqx.field(static=True)
-    precision_px: float = eqx.field(static=True)
+    enabled: bool = field(static=True)
+    precision_px: float = field(static=True)
 
     def steady(self, xy: Float[np.ndarray, "n 2"]) -> Float[np.ndarray, "n 2"]:
         """Marker pixels moved from each frame to the mean camera (NaN stays NaN)."""

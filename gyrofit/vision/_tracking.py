@@ -15,17 +15,19 @@ keeps NaN coordinates.
 from __future__ import annotations
 
 import statistics
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import cv2
-import equinox as eqx
 import numpy as np
-from jaxtyping import Bool, Float
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
+from .._module import Module, field
 from ._colors import MIN_AREA_PX, MarkerColor
 from ._geometry import fit_circle
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Bool, Float
 
 # A blob this much smaller / larger than the marker's recent median size is not trusted.
 AREA_LOW, AREA_HIGH = 0.45, 2.5
@@ -151,7 +153,7 @@ def outline_centre(
     return centre
 
 
-class MarkerTrack(eqx.Module):
+class MarkerTrack(Module):
     """One marker's detections over a recording.
 
     Attributes:
@@ -161,7 +163,7 @@ class MarkerTrack(eqx.Module):
         valid: found and trusted in that frame.
     """
 
-    name: str = eqx.field(static=True)
+    name: str = field(static=True)
     xy: Float[np.ndarray, "n 2"]
     area: Float[np.ndarray, " n"]
     valid: Bool[np.ndarray, " n"]

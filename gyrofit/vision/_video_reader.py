@@ -19,14 +19,17 @@ import pathlib
 import queue
 import threading
 from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import cv2
-import equinox as eqx
 import numpy as np
-from jaxtyping import Float, UInt8
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
+from .._module import Module, field
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Float, UInt8
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".webp")
 # Timestamps within this fraction of a frame interval of k / fps count as constant frame rate.
@@ -65,7 +68,7 @@ def _set_opencv_quiet() -> None:
         pass
 
 
-class VideoInfo(eqx.Module):
+class VideoInfo(Module):
     """What the container says about a recording.
 
     Attributes:
@@ -76,12 +79,12 @@ class VideoInfo(eqx.Module):
         kind: ``video`` (a file OpenCV decodes) or ``frames`` (a folder of images).
     """
 
-    path: str = eqx.field(static=True)
-    width: int = eqx.field(static=True)
-    height: int = eqx.field(static=True)
-    fps: float = eqx.field(static=True)
-    n_frames: int = eqx.field(static=True)
-    kind: str = eqx.field(static=True)
+    path: str = field(static=True)
+    width: int = field(static=True)
+    height: int = field(static=True)
+    fps: float = field(static=True)
+    n_frames: int = field(static=True)
+    kind: str = field(static=True)
 
 
 def _frame_files(folder: pathlib.Path) -> list[pathlib.Path]:
