@@ -468,7 +468,8 @@ _DESCRIBED: dict = {}
 def _described(treedef, static) -> tuple[str, str]:
     """``(str(treedef), str(static))`` for a kernel's key, each pair written once per process:
     a module's static half printed (its repr) on every call of the kernel would repeat work
-    (twenty calls in a fit; equinox's pretty-printer took 7 ms a call). Static parts that cannot be hashed are printed each time."""
+    (twenty calls in a fit; equinox's pretty-printer took 7 ms a call). Static parts that
+    cannot be hashed are printed each time."""
     try:
         known = _DESCRIBED.get((treedef, static))
     except TypeError:  # (an unhashable static value)
