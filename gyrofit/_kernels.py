@@ -31,6 +31,7 @@ cannot be exported. Elsewhere a kernel is plain ``equinox.filter_jit``.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import functools
 import hashlib
 import importlib.machinery
@@ -76,6 +77,8 @@ KEEP = 40
 # kernel files this process ran from its folder (in order), and those being made ready ahead
 _RAN: dict[str, None] = {}
 _AHEAD: dict[pathlib.Path, concurrent.futures.Future] = {}
+# called with a kernel's name before its program is made anew (announcing_new_programs)
+_ANNOUNCERS: list[Callable[[str], None]] = []
 
 
 # compilation-cache hits on this thread: an executable loaded from that cache cannot be serialised
@@ -298,6 +301,19 @@ def _read_executable(path: pathlib.Path) -> Callable | None:
     return program
 
 
+@contextlib.contextmanager
+def announcing_new_programs(callback: Callable[[str], None]):
+    """Within this context, ``callback(name)`` runs before a kept kernel's program is made anew
+    (traced and compiled, or compiled from its exported form): a first run's wait of seconds,
+    which a progress bar can name. A program loaded ready, or already made in this process, is
+    not announced."""
+    _ANNOUNCERS.append(callback)
+    try:
+        yield
+    finally:
+        _ANNOUNCERS.remove(callback)
+
+
 def remember_programs(command: str) -> None:
     """Record which exported programs this process ran, for :func:`prepare_programs` in the
     next run of ``command`` (``<kernels>/last-<command>.json``)."""
@@ -447,6 +463,8 @@ class Kernel:
             program = _read_executable(path)
         if program is not None:
             return program  # compiled by an earlier process
+        for announce in list(_ANNOUNCERS):
+            announce(self.name)
         specs = [_spec(leaf) for leaf in leaves]
         exported = _read_exported(path)
         if exported is None:  # export it anew

@@ -13,7 +13,13 @@ import pytest
 from conftest import fresh_env
 
 from gyrofit import _kernels
-from gyrofit._kernels import Kernel, prepare_programs, remember_programs, set_kernel_folder
+from gyrofit._kernels import (
+    Kernel,
+    announcing_new_programs,
+    prepare_programs,
+    remember_programs,
+    set_kernel_folder,
+)
 
 
 @pytest.fixture
@@ -50,6 +56,24 @@ def test_a_rerun_finds_its_programs_ready(kernel_folder):
     np.testing.assert_array_equal(again(x, 4 * factor)[0], [0.0, 10.0, 20.0])
     assert _kernels._AHEAD == {}  # taken, not made a second time
     assert list(_kernels._RAN) == [exported.name]
+
+
+def test_a_program_made_anew_is_announced_once(kernel_folder):
+    """A progress bar is told when a program is traced and compiled (a first run's wait), not
+    when it is loaded ready by a later process, nor called again; outside the context, never."""
+    x, factor = jnp.arange(2.0), jnp.asarray(3.0)
+    made = []
+    with announcing_new_programs(made.append):
+        first = Kernel("test-announced", _scaled)
+        first(x, factor)
+        first(x, 2 * factor)  # the same program, in memory
+        assert made == ["test-announced"]
+        Kernel("test-announced", _scaled)(x, factor)  # as a later process: loaded from the folder
+        assert made == ["test-announced"]
+        first(jnp.arange(4.0), factor)  # another shape: another program
+        assert made == ["test-announced"] * 2
+    Kernel("test-announced", _scaled)(jnp.arange(5.0), factor)  # made, but no one listens
+    assert made == ["test-announced"] * 2 and _kernels._ANNOUNCERS == []
 
 
 def test_a_bad_record_prepares_nothing(kernel_folder):

@@ -24,7 +24,7 @@ from tqdm.auto import tqdm
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import DEFAULT_FIT, RESIDUAL_KINDS, STATE_NAMES
 from .._errors import InputError
-from .._kernels import Kernel, program_seconds
+from .._kernels import Kernel, announcing_new_programs, program_seconds
 from .._lazy import lazy_module
 from .._module import Module, field, is_array
 from .._params import GyroParams, load_params
@@ -48,6 +48,8 @@ FIT_MAX_STEPS = 20_000
 SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
 CONTINUATION_SPAN = 8.0  # s: longer records are fitted over windows doubling up to the whole
 FIRST_WINDOW = 2.0  # s: the first window of a continuation
+# the progress bar while a first run makes the fit's program (tracing and compiling, seconds)
+PREPARING = "compiling the fit (a first run only: kept for the next)"
 SCREEN_WINDOW = 2.0  # s: the starts are screened on the record's first seconds, at most this
 # (ftol, xtol) of a stage that only leads the next one's start (a continuation window, the stage
 # with the frames' times held): the MuJoCo clip's held stage took 6 iterations instead of 11,
@@ -762,14 +764,18 @@ def fit_model(
         held_scale[names.index(TIME_SHIFT)] = 0.0
         first = dataclasses.replace(problem, scale=jax.device_put(held_scale))
         candidates[:, names.index(TIME_SHIFT)] = 0.0
-    # the starts' basins differ within the first seconds: screened there, at that length's cost
-    screened = screen_costs(candidates, first.windowed(min(windows[0], SCREEN_WINDOW)), solver)
-    order = choose_starts(screened, min(refine, starts))
-    bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
-    bar.update(1)
-    refined = refine_over_windows(candidates[order], first, windows, solver, first is problem)
-    if first is not problem:  # freed, from where the held stage ended (its shift still 0)
-        refined = refine_over_windows(np.asarray(refined.theta), problem, windows[-1:], solver)
+    # (the seconds a first run waits are named: the program is made once, then kept)
+    with announcing_new_programs(lambda _: bar.set_postfix_str(PREPARING)):
+        # the starts' basins differ within the first seconds: screened there, at that cost
+        window = first.windowed(min(windows[0], SCREEN_WINDOW))
+        screened = screen_costs(candidates, window, solver)
+        order = choose_starts(screened, min(refine, starts))
+        bar.set_postfix_str(f"{starts} starts screened, {len(order)} refined by {solver.name}")
+        bar.update(1)
+        refined = refine_over_windows(candidates[order], first, windows, solver, first is problem)
+        if first is not problem:  # freed, from where the held stage ended (its shift still 0)
+            last = windows[-1:]
+            refined = refine_over_windows(np.asarray(refined.theta), problem, last, solver)
     refined = jax.tree.map(np.asarray, refined)
     bar.update(1)
 
