@@ -14,11 +14,17 @@ import sys as _sys
 from ._constants import PRESET_NAMES, STATE_NAMES
 from ._errors import GyrofitError, InputError, ParamsError, SimulationError
 
-# The `gyrofit` command keeps a persistent compilation cache; equinox's runtime errors (host
-# callbacks) would keep programs out of it, so the command turns them into NaNs, which gyrofit
-# checks for itself. Library users keep equinox's default.
-if _os.path.basename(_sys.argv[0]) in ("gyrofit", "gyrofit.exe"):
+
+def _command_settings() -> None:
+    """The settings of the ``gyrofit`` command (the console script, and ``python -m gyrofit``),
+    made before anything imports equinox: the command keeps its compiled programs, which
+    equinox's runtime errors (host callbacks) would keep out, so it turns them into NaNs, which
+    gyrofit checks for itself. Library users keep equinox's default."""
     _os.environ.setdefault("EQX_ON_ERROR", "nan")
+
+
+if _os.path.basename(_sys.argv[0]) in ("gyrofit", "gyrofit.exe"):
+    _command_settings()
 
 __version__ = "0.1.0"
 

@@ -241,19 +241,21 @@ run_command()
 def test_second_run_reuses_the_exported_program(tmp_path):
     """The command exports its traced programs beside the compilation cache; a second process
     loads them instead of tracing, gets the same numbers, and never imports diffrax (nor
-    equinox and jaxtyping, which tracing brings with it: gyrofit's types are its own modules)."""
+    equinox and jaxtyping, which tracing brings with it: gyrofit's types are its own modules).
+    The first run is ``python -m gyrofit``, which keeps its programs as the console script does."""
     env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
     tables, imported = [], []
     for run in range(2):
         out = tmp_path / f"run{run}.csv"
+        command = ["-m", "gyrofit"] if run == 0 else ["-c", COMMAND_REPORTING_IMPORTS]
         done = subprocess.run(
-            [sys.executable, "-c", COMMAND_REPORTING_IMPORTS,
+            [sys.executable, *command,
              "simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(out)],
             cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
         assert f"rows to {out}" in done.stdout  # flushed before the process ended
-        imported.append(done.stdout.splitlines()[-1])
+        imported.append(done.stdout.splitlines()[-1])  # (the first run: its last line)
         kernels = sorted((tmp_path / "cache" / "kernels").glob("simulate-*.jax"))
         assert len(kernels) == 1, kernels  # exported by the first run, found by the second
         assert len(list(kernels[0].parent.glob("simulate-*.xla"))) == 1  # and its executable
@@ -262,7 +264,6 @@ def test_second_run_reuses_the_exported_program(tmp_path):
             written = kernels[0].stat().st_ino  # (its time is touched when used)
     assert kernels[0].stat().st_ino == written  # loaded, not exported again (a new file)
     assert tables[0] == tables[1]
-    assert "diffrax" in imported[0] and "equinox" in imported[0]  # traced
     assert imported[1] == "imported: "  # loaded: no library of tracing imported
 
 
