@@ -229,6 +229,29 @@ def test_sweep_agrees_with_heavy_top_boundary(symmetric_map):
     assert disagree.mean() <= 0.03
 
 
+def test_heatmap_layout_keeps_its_parts_apart(symmetric_map):
+    """The 2-D figure's panels, colorbars, title and legend, each with its labels, lie inside
+    the figure and apart (its margins are set by hand: no layout engine checks them)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from gyrofit.sweep._plot import sweep_figure
+
+    _, result = symmetric_map
+    fig = sweep_figure(result)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw_without_rendering()
+    boxes = [ax.get_tightbbox(renderer) for ax in fig.axes]  # 4 panels, then 4 colorbars
+    assert len(boxes) == 8
+    boxes += [fig._suptitle.get_window_extent(renderer)]
+    boxes += [legend.get_window_extent(renderer) for legend in fig.legends]
+    width, height = fig.bbox.width, fig.bbox.height
+    for box in boxes:
+        assert box.x0 >= 0 and box.y0 >= 0 and box.x1 <= width and box.y1 <= height, box
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1 :]:
+            assert not a.overlaps(b), (a, b)
+
+
 def test_fall_time_and_turning_points_match_analytic(symmetric_map):
     grid, result = symmetric_map
     top = result.analytic

@@ -23,6 +23,7 @@ from ._result import SweepResult
 from ._sweep import analytic_note
 
 FINE_POINTS = 240  # analytic curve resolution per axis
+TITLE_LINE_IN = 0.22  # a line of the title (12 pt), inches
 STAYED_UP_COLOR = "#2c7fb8"
 FELL_COLOR = "#d9d9d9"
 
@@ -113,7 +114,8 @@ def plot_sweep(result: SweepResult, path) -> pathlib.Path:
     fig = sweep_figure(result)
     path = pathlib.Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
+        # zlib's level 3, not PIL's 6 (as fit.png): less time for a few per cent more bytes
+        fig.savefig(tmp, format="png", dpi=110, pil_kwargs={"compress_level": 3})
     return path
 
 
@@ -147,15 +149,27 @@ def _plot_2d(result: SweepResult, fine, fields, note):
     grid = result.grid
     xe, ye = _edges(grid.x.spec_values), _edges(grid.y.spec_values)
     fell = result["fell"]
-    fig = Figure(figsize=(13, 9.5), layout="constrained")
+    title = _title(result, note if fine is not None else "")
+    fig = Figure(figsize=(13, 9.5))
     axes = fig.subplots(2, 2)
+    # Margins in inches, room for the title's lines and the legend's row: matplotlib's
+    # constrained layout found much the same and took half the figure's drawing time.
+    inches = fig.get_figwidth(), fig.get_figheight()
+    fig.subplots_adjust(
+        left=0.75 / inches[0],
+        right=1.0 - 0.75 / inches[0],  # the right colorbar's ticks and label
+        bottom=1.05 / inches[1],
+        top=1.0 - (0.45 + TITLE_LINE_IN * (1 + title.count("\n"))) / inches[1],
+        hspace=0.3,
+        wspace=0.3,
+    )
     legend: dict = {}
 
     def panel(ax, values, title, cmap, norm=None, mask=None, bad=FELL_COLOR, unit=""):
         data = np.ma.masked_invalid(np.where(mask, np.nan, values) if mask is not None else values)
         cmap = matplotlib.colormaps[cmap].with_extremes(bad=bad)
         mesh = ax.pcolormesh(xe, ye, data, cmap=cmap, norm=norm, shading="flat")
-        fig.colorbar(mesh, ax=ax, label=unit)
+        fig.colorbar(mesh, ax=ax, label=unit, fraction=0.08, pad=0.03)
         ax.set_title(title)
         ax.set_xlabel(grid.x.label)
         ax.set_ylabel(grid.y.label)
@@ -205,12 +219,13 @@ def _plot_2d(result: SweepResult, fine, fields, note):
         handles.append(Patch(color="none", label=f"no analytic curve: {note}"))
     fig.legend(
         handles=handles,
-        loc="outside lower center",
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.08 / inches[1]),
         ncol=min(4, len(handles)),
         facecolor="#bdbdbd",
         framealpha=0.9,
     )
-    fig.suptitle(_title(result, note if fine is not None else ""))
+    fig.suptitle(title, y=1.0 - 0.08 / inches[1], va="top")
     return fig
 
 
