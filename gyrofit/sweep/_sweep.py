@@ -12,6 +12,7 @@ from tqdm.auto import tqdm
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
+from .._kernels import announcing_new_programs
 from .._params import GyroParams, load_params
 from ._analytic import (
     axial_momentum,
@@ -33,6 +34,9 @@ from ._solve import (
 )
 
 DEFAULT_MEMORY_LIMIT_MB = 1024.0  # device memory one chunk may use, all devices together
+# the progress bar while a first run makes the sweep's program (as the fit's)
+COMPILING = "compiling the sweep (a first run only: kept for the next)"
+
 # Points per device and chunk: enough to fill the vector units; more only delays the progress bar.
 _PER_DEVICE_CHUNK = {"cpu": 512, "gpu": 16384, "tpu": 16384}
 # Device memory of one point in a chunk, generously: XLA's memory analysis of the CPU program gives
@@ -195,7 +199,13 @@ def run_sweep(
         disable=not progress or jax.process_index() != 0,
         dynamic_ncols=True,
     )
-    with bar:
+    made = []  # a first run's wait named while the program is made (traced, compiled), once
+
+    def compiling(_name):
+        made.append(True)
+        bar.set_postfix_str(COMPILING)
+
+    with bar, announcing_new_programs(compiling):
         for start in range(0, grid.size, chunk):
             indices = order[start : start + chunk]
             values = all_values[indices]
@@ -209,6 +219,9 @@ def run_sweep(
                     flat[name] = np.empty(grid.size, dtype=part.dtype)
                 flat[name][indices] = part
             bar.update(real)
+            if made:
+                bar.set_postfix_str("")
+                made.clear()
     elapsed = time.perf_counter() - started
     metrics = {name: values.reshape(grid.shape) for name, values in flat.items()}
 
