@@ -111,22 +111,22 @@ def body_rates(beta, gamma, alpha_dot, beta_dot, gamma_dot) -> Float[Array, "*ba
     )
 
 
+# The Hamilton product's entry i is the sum over j of SIGN[i, j] p_j q_Q[i, j]: written as one
+# gather, two products and a sum, it is a dozen operations in a traced program instead of fifty
+# (the fit traces it many times over, under forward-mode derivatives), with the same terms
+# summed in the same order.
+_HAMILTON_Q = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_HAMILTON_SIGN = np.array(
+    [[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0], [1.0, 1.0, -1.0, 1.0]]
+)
+
+
 def quat_multiply(
     p: Float[Array, "*batch 4"], q: Float[Array, "*batch 4"]
 ) -> Float[Array, "*batch 4"]:
     """Hamilton product ``p q``."""
-    xp = array_namespace(p, q)
-    pw, px, py, pz = (p[..., i] for i in range(4))
-    qw, qx, qy, qz = (q[..., i] for i in range(4))
-    return xp.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
+    terms = p[..., None, :] * q[..., _HAMILTON_Q] * _HAMILTON_SIGN
+    return ((terms[..., 0] + terms[..., 1]) + terms[..., 2]) + terms[..., 3]
 
 
 def quat_from_euler(alpha, beta, gamma) -> Float[Array, "*batch 4"]:
@@ -143,35 +143,53 @@ def quat_from_euler(alpha, beta, gamma) -> Float[Array, "*batch 4"]:
     return quat_multiply(quat_multiply(turn(alpha, 2), turn(beta, 0)), turn(gamma, 2))
 
 
-def quat_to_matrix(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
-    """Rotation matrix of a quaternion; normalises first, so a slightly drifted norm is harmless."""
+# Entry k of a rotation matrix (row by row) from its unit quaternion (w, x, y, z), as
+# ONE[k] + TWICE[k] (q_A q_B + SIGN[k] q_C q_D): 1 - 2 (y y + z z) on the diagonal,
+# 2 (x y - w z) and the like off it. Gathered so, a matrix is a dozen traced operations, not
+# sixty, and each entry is the same arithmetic as written out.
+def _entry_table():
+    names = "wxyz"
+    written = [
+        "1-yy-zz", "2+xy-wz", "2+xz+wy",
+        "2+xy+wz", "1-xx-zz", "2+yz-wx",
+        "2+xz-wy", "2+yz+wx", "1-xx-yy",
+    ]  # fmt: skip
+    one = np.array([float(e[0] == "1") for e in written])
+    twice = np.array([-2.0 if e[0] == "1" else 2.0 for e in written])
+    first = [(names.index(e[2]), names.index(e[3])) for e in written]
+    second = [(names.index(e[5]), names.index(e[6])) for e in written]
+    # on the diagonal both squares are subtracted: -2 (a + b), so the sign inside is +
+    sign = np.array([1.0 if e[0] == "1" or e[4] == "+" else -1.0 for e in written])
+    index = np.array([[a for a, _ in first], [b for _, b in first]])
+    index2 = np.array([[a for a, _ in second], [b for _, b in second]])
+    return one, twice, np.concatenate([index, index2]), sign
+
+
+_ENTRY_ONE, _ENTRY_TWICE, _ENTRY_INDEX, _ENTRY_SIGN = _entry_table()
+
+
+def _rotation_entries(q, entries) -> Float[Array, "*batch k"]:
+    """Entries ``entries`` (row by row, 0-8) of the rotation matrix of ``q``, normalised first."""
     xp = array_namespace(q)
     q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
-    w, x, y, z = (q[..., i] for i in range(4))
-    return _matrix(
-        xp,
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ],
-    )
+    gathered = q[..., _ENTRY_INDEX[:, entries]]  # (..., 4, k): q_A, q_B, q_C, q_D
+    a, b, c, d = (gathered[..., i, :] for i in range(4))
+    return _ENTRY_ONE[entries] + _ENTRY_TWICE[entries] * (a * b + _ENTRY_SIGN[entries] * c * d)
+
+
+def quat_to_matrix(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
+    """Rotation matrix of a quaternion; normalises first, so a slightly drifted norm is harmless."""
+    return _rotation_entries(q, np.arange(9)).reshape(*q.shape[:-1], 3, 3)
 
 
 def quat_vertical(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
     """The vertical z0 in {3} components: the third row of :func:`quat_to_matrix` (only it)."""
-    xp = array_namespace(q)
-    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
-    w, x, y, z = (q[..., i] for i in range(4))
-    return xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+    return _rotation_entries(q, np.array([6, 7, 8]))
 
 
 def quat_axis(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
     """The axis z3 in {0}: the third column of :func:`quat_to_matrix` (only it)."""
-    xp = array_namespace(q)
-    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
-    w, x, y, z = (q[..., i] for i in range(4))
-    return xp.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
+    return _rotation_entries(q, np.array([2, 5, 8]))
 
 
 def wrap_angle(angle):
