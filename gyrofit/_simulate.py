@@ -20,7 +20,7 @@ from ._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
 from ._dynamics import newton_euler
 from ._errors import InputError, SimulationError
 from ._field import closed_form_vector_field
-from ._invariants import invariants_body
+from ._invariants import Invariants, invariants_body
 from ._jax import float64  # (float64 on before any array)
 from ._kernels import Kernel
 from ._lazy import lazy_module
@@ -142,7 +142,7 @@ def _refine(ts, substeps: int):
     return jnp.concatenate([inner.reshape(-1), ts[-1:]])
 
 
-def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint):
+def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint, invariants):
     # The initial time leads the grid (it may repeat ts[0]; diffrax allows equal save times), so
     # the unwrapping also covers the gap from t0 to the first output; its output is dropped.
     fine_ts = _refine(jnp.concatenate([t0[None], ts]), substeps)
@@ -168,7 +168,11 @@ def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adj
     _, (xs, Rs) = jax.lax.scan(_study_state, x0[0], sol.ys)
     keep = slice(substeps, None, substeps)
     xs, Rs, ys_body = xs[keep], Rs[keep], sol.ys[keep]
-    inv = jax.vmap(lambda R, y: invariants_body(params, R, y[4:7], y[7], y[8]))(Rs, ys_body)
+    if invariants:
+        inv = jax.vmap(lambda R, y: invariants_body(params, R, y[4:7], y[7], y[8]))(Rs, ys_body)
+    else:  # (a caller that reads none of them: the fit, whose program is smaller without them)
+        nan = jnp.full(ts.shape, jnp.nan, ts.dtype)
+        inv = Invariants(energy=nan, angular_momentum_z=nan, rotor_spin=nan)
     q = ys_body[:, 0:4] / jnp.linalg.norm(ys_body[:, 0:4], axis=1, keepdims=True)
     success = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(xs))
     traj = Trajectory(
@@ -271,6 +275,7 @@ def simulate(
         max_steps,
         solver,
         adjoint,
+        True,
     )
     if _is_concrete(x0, params, traj.success) and not bool(traj.success):
         raise _failure(traj, bool(hit_max_steps), max_steps)
@@ -284,8 +289,9 @@ def simulate_held(
     ``ts`` need only not decrease (repeats allowed), nothing is checked, a failure raises
     nothing (``Trajectory.success`` says), and no output substeps are added (the caller's outputs
     lie close enough to unwrap the angles). The same program eagerly and under a transformation.
+    Its invariants (``energy``, ``angular_momentum_z``, ``rotor_spin``) are not computed: NaN.
     """
-    traj, _ = _solve(params, x0, t0, ts, rtol, atol, 1, max_steps, solver, adjoint)
+    traj, _ = _solve(params, x0, t0, ts, rtol, atol, 1, max_steps, solver, adjoint, False)
     return traj
 
 

@@ -22,6 +22,7 @@ compile.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
@@ -84,7 +85,8 @@ def simulated(theta, problem: FitProblem, adjoint=None, trajectory=None) -> Simu
     """The simulation at every frame's exposure instants for scaled unknowns ``theta``.
 
     ``trajectory``: that simulation, already made at these instants, taken as it is: no
-    derivatives through the solve, but alpha0's, exactly. Gravity is vertical and the friction
+    derivatives through the solve (but those it carries: :func:`jacobian_by_parts` hands it
+    linearised), and alpha0's, exactly. Gravity is vertical and the friction
     acts on body rates, so a release turned about the vertical by ``a`` moves as the same
     motion turned by ``a`` (alpha + a; the attitude's quaternion left-multiplied by the turn).
     """
@@ -109,7 +111,6 @@ def simulated(theta, problem: FitProblem, adjoint=None, trajectory=None) -> Simu
         )
         turn = jnp.zeros((), ts.dtype)
     else:
-        trajectory = jax.lax.stop_gradient(trajectory)
         turn = x0[0] - jax.lax.stop_gradient(x0[0])
     n = problem.t_rel.shape[0]
     return Simulated(
@@ -173,34 +174,37 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     moving = np.array([moves_simulation(n) for n in problem.names], bool)
     through, beside = np.flatnonzero(moving), np.flatnonzero(~moving)
 
-    def through_solve(part):
-        full = theta.at[through].set(part)
-        sim = simulated(full, problem, adjoint)
-        r, angles = model_residuals(full, sim, problem)
-        return r, (r, angles, sim)
+    def solve(part):
+        trajectory = simulated(theta.at[through].set(part), problem, adjoint).trajectory
+        return (trajectory.ys, trajectory.quaternion), trajectory
 
     if through.size:
-        J, (r, angles, sim) = jax.jacfwd(through_solve, has_aux=True)(theta[through])
-        trajectory = sim.trajectory
+        (d_ys, d_quaternion), trajectory = jax.jacfwd(solve, has_aux=True)(theta[through])
     else:
-        J = jnp.zeros((problem.residual_frames().shape[0], 0), theta.dtype)
-        trajectory = simulated(theta, problem, adjoint).trajectory
+        trajectory = solve(theta[through])[1]
     changes = held_changes(problem)
 
     def held_solve(part):
         full = theta.at[beside].set(part[: beside.size])
-        held = simulated(full, problem, adjoint, trajectory=trajectory)
-        dt, body = _changed(held, problem, part[beside.size :])
+        moved = part[beside.size + changes :]  # (zero-valued: the solve's derivatives)
+        linearised = trajectory
+        if through.size:
+            linearised = dataclasses.replace(
+                trajectory,
+                ys=trajectory.ys + d_ys @ moved,
+                quaternion=trajectory.quaternion + d_quaternion @ moved,
+            )
+        held = simulated(full, problem, adjoint, trajectory=linearised)
+        dt, body = _changed(held, problem, part[beside.size : beside.size + changes])
         r, angles = model_residuals(full, held, problem, dt, body)
         return r, (r, angles)
 
-    start = jnp.concatenate([theta[beside], jnp.zeros(changes, theta.dtype)])
-    J_held, (r_held, angles_held) = jax.jacfwd(held_solve, has_aux=True)(start)
-    if not through.size:
-        r, angles = r_held, angles_held
+    start = jnp.concatenate([theta[beside], jnp.zeros(changes + through.size, theta.dtype)])
+    J_all, (r, angles) = jax.jacfwd(held_solve, has_aux=True)(start)
+    J_beside, J_changes = J_all[:, : beside.size], J_all[:, beside.size : beside.size + changes]
     order = np.argsort(np.concatenate([through, beside]))
-    J = jnp.concatenate([J, J_held[:, : beside.size]], axis=1)[:, order]
-    return J, r, (angles, J_held[:, beside.size :])
+    J = jnp.concatenate([J_all[:, beside.size + changes :], J_beside], axis=1)[:, order]
+    return J, r, (angles, J_changes)
 
 
 def _at_moved_instants(sim: Simulated, dt):
