@@ -158,8 +158,11 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     pixel fit eight of its twelve (the camera's six, the time shift, alpha0) need none, and it
     integrates them all the same. The two parts give the same Jacobian (forward mode, exact)
     in 0.6-0.7x the time (the MuJoCo clip: 18 against 28 ms an evaluation, five tangents
-    through the solve against twelve). The held unknowns and the held changes share one
-    ``jacfwd`` of the residuals: one copy of them in the program, not two.
+    through the solve against twelve). The residuals are differentiated once: one ``jacfwd``
+    over the held unknowns, the held changes and the solve's derivatives, which enter as a
+    linearised trajectory (zero-valued steps along them). One copy of the residuals in the
+    program instead of two, and no invariants in its solves (the fit reads none), took the
+    fit's program from 4265 to 3481 operations.
 
     Arguments:
         theta: scaled unknowns.
