@@ -142,6 +142,14 @@ def _refine(ts, substeps: int):
     return jnp.concatenate([inner.reshape(-1), ts[-1:]])
 
 
+def _in_fractions(tau, y, args):
+    """The vector field in the span's fraction ``tau`` (``args``: the gyroscope, the start and
+    the length of the span)."""
+    params, start, span = args
+    # = body_vector_field, to rounding
+    return span * closed_form_vector_field(start + span * tau, y, params)
+
+
 def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint, invariants):
     # The initial time leads the grid (it may repeat ts[0]; diffrax allows equal save times), so
     # the unwrapping also covers the gap from t0 to the first output; its output is dropped.
@@ -151,15 +159,21 @@ def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adj
     # from a file needs no diffrax at all
     solver = diffrax.Dopri8() if solver is None else solver
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
+    # Integrated in the fraction tau = (t - t0) / (t1 - t0) of the span, from 0 to 1: with
+    # constant ends XLA folds what diffrax derives from t1 (a hundred nextafter steps, which
+    # took 0.6 s of every compile of a solve) and the steps are the same (the controller
+    # sees the same errors; the span is in the vector field).
+    start, span = fine_ts[0], fine_ts[-1] - fine_ts[0]
+    span = jnp.where(span > 0, span, 1.0)  # (every output at t0: the solve's span is idle)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(closed_form_vector_field),  # = body_vector_field, to rounding
+        diffrax.ODETerm(_in_fractions),
         solver,
-        t0=fine_ts[0],
-        t1=fine_ts[-1],
+        t0=0.0,
+        t1=1.0,
         dt0=None,
         y0=y0,
-        args=params,
-        saveat=diffrax.SaveAt(ts=fine_ts),
+        args=(params, start, span),
+        saveat=diffrax.SaveAt(ts=(fine_ts - start) / span),
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
         max_steps=max_steps,
         adjoint=adjoint,

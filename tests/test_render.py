@@ -529,9 +529,10 @@ def test_cli_render_preset_and_traj(tmp_path, capsys, params):
     np.testing.assert_allclose(truth[:, :4], reference[:, :4], atol=2e-4)
     np.testing.assert_allclose(truth[:, 4:7], reference[:, 4:7], atol=0.3)
     np.testing.assert_allclose(truth[:, 7], reference[:, 7], rtol=1e-6)
-    np.testing.assert_allclose(
-        truth[::9], reference[::9], atol=1e-9
-    )  # exact at the rows (t = 0, 0.3, ...)
+    # exact at the file's rows (frames 0, 9, ... at t = 0, 0.3, ...: rows 0, 10, ...)
+    rows = gr.read_trajectory(traj)
+    written = np.stack([rows[name] for name in gyrofit.STATE_NAMES], axis=1)
+    np.testing.assert_allclose(truth[::9], written[::10][: len(truth[::9])], rtol=1e-12, atol=1e-12)
 
 
 @pytest.mark.parametrize(
