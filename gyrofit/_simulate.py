@@ -40,6 +40,7 @@ if TYPE_CHECKING:  # array shapes in annotations only
 
 # imported on first use: a run whose programs are exported never needs it
 diffrax = lazy_module("diffrax")
+optimistix = lazy_module("optimistix")  # (its rms_norm: the controller's own norm)
 
 DEFAULT_MAX_STEPS = 100_000
 # Outputs are unwrapped against the previous output; keep them this close internally (s) so that
@@ -142,64 +143,177 @@ def _refine(ts, substeps: int):
     return jnp.concatenate([inner.reshape(-1), ts[-1:]])
 
 
-def _in_fractions(tau, y, args):
-    """The vector field in the span's fraction ``tau`` (``args``: the gyroscope, the start and
-    the length of the span)."""
-    params, start, span = args
-    # = body_vector_field, to rounding
-    return span * closed_form_vector_field(start + span * tau, y, params)
+def _diffeqsolve(field, y0, fine_ts, args, rtol, atol, max_steps, solver, adjoint, norm=None):
+    """diffrax's solve of ``dy/dt = field(t, y, args)`` from ``fine_ts[0]``, saved at
+    ``fine_ts``; ``norm`` (default the controller's own) measures the step's error.
 
-
-def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint, invariants):
-    # The initial time leads the grid (it may repeat ts[0]; diffrax allows equal save times), so
-    # the unwrapping also covers the gap from t0 to the first output; its output is dropped.
-    fine_ts = _refine(jnp.concatenate([t0[None], ts]), substeps)
-    y0 = body_state(x0)
+    Integrated in the fraction tau = (t - t0) / (t1 - t0) of the span, from 0 to 1: with
+    constant ends XLA folds what diffrax derives from t1 (a hundred nextafter steps, which took
+    0.6 s of every compile of a solve); the controller sees the same errors, the span being in
+    the vector field, though two spans' steps differ by rounding (runs of different lengths
+    agree at shared times to within the tolerances, not to the bit)."""
     # the defaults are made here, where the program is traced: a run that loads the program
     # from a file needs no diffrax at all
     solver = diffrax.Dopri8() if solver is None else solver
     adjoint = diffrax.RecursiveCheckpointAdjoint() if adjoint is None else adjoint
-    # Integrated in the fraction tau = (t - t0) / (t1 - t0) of the span, from 0 to 1: with
-    # constant ends XLA folds what diffrax derives from t1 (a hundred nextafter steps, which
-    # took 0.6 s of every compile of a solve) and the steps are the same (the controller
-    # sees the same errors; the span is in the vector field).
     start, span = fine_ts[0], fine_ts[-1] - fine_ts[0]
     span = jnp.where(span > 0, span, 1.0)  # (every output at t0: the solve's span is idle)
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_in_fractions),
+
+    def in_fractions(tau, y, args):
+        return jax.tree.map(lambda rate: span * rate, field(start + span * tau, y, args))
+
+    controller = diffrax.PIDController(rtol=rtol, atol=atol)
+    if norm is not None:
+        controller = diffrax.PIDController(rtol=rtol, atol=atol, norm=norm)
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(in_fractions),
         solver,
         t0=0.0,
         t1=1.0,
         dt0=None,
         y0=y0,
-        args=(params, start, span),
+        args=args,
         saveat=diffrax.SaveAt(ts=(fine_ts - start) / span),
-        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol),
+        stepsize_controller=controller,
         max_steps=max_steps,
         adjoint=adjoint,
         throw=False,
     )
-    _, (xs, Rs) = jax.lax.scan(_study_state, x0[0], sol.ys)
+
+
+def trajectory_from_body(
+    params: GyroParams, x0, ts, body_ys, solved, num_steps, substeps: int = 1, invariants=True
+) -> Trajectory:
+    """The :class:`Trajectory` at ``ts`` from the solver's states ``body_ys`` on the refined
+    grid (``t0`` first, then ``substeps`` per output); ``solved``: whether the solver reached
+    the end. Without ``invariants`` (for a caller that reads none of them: the fit, whose
+    program is smaller without them) they are NaN."""
+    _, (xs, Rs) = jax.lax.scan(_study_state, x0[0], body_ys)
     keep = slice(substeps, None, substeps)
-    xs, Rs, ys_body = xs[keep], Rs[keep], sol.ys[keep]
+    xs, Rs, ys_body = xs[keep], Rs[keep], body_ys[keep]
     if invariants:
         inv = jax.vmap(lambda R, y: invariants_body(params, R, y[4:7], y[7], y[8]))(Rs, ys_body)
-    else:  # (a caller that reads none of them: the fit, whose program is smaller without them)
+    else:
         nan = jnp.full(ts.shape, jnp.nan, ts.dtype)
         inv = Invariants(energy=nan, angular_momentum_z=nan, rotor_spin=nan)
     q = ys_body[:, 0:4] / jnp.linalg.norm(ys_body[:, 0:4], axis=1, keepdims=True)
-    success = (sol.result == diffrax.RESULTS.successful) & jnp.all(jnp.isfinite(xs))
-    traj = Trajectory(
+    return Trajectory(
         ts=ts,
         ys=xs,
         quaternion=q,
         energy=inv.energy,
         angular_momentum_z=inv.angular_momentum_z,
         rotor_spin=inv.rotor_spin,
-        success=success,
-        num_steps=sol.stats["num_steps"],
+        success=solved & jnp.all(jnp.isfinite(xs)),
+        num_steps=num_steps,
+    )
+
+
+def _solve_impl(params, x0, t0, ts, rtol, atol, substeps, max_steps, solver, adjoint, invariants):
+    # The initial time leads the grid (it may repeat ts[0]; diffrax allows equal save times), so
+    # the unwrapping also covers the gap from t0 to the first output; its output is dropped.
+    fine_ts = _refine(jnp.concatenate([t0[None], ts]), substeps)
+    sol = _diffeqsolve(
+        closed_form_vector_field,  # = body_vector_field, to rounding
+        body_state(x0),
+        fine_ts,
+        params,
+        rtol,
+        atol,
+        max_steps,
+        solver,
+        adjoint,
+    )
+    solved = sol.result == diffrax.RESULTS.successful
+    traj = trajectory_from_body(
+        params, x0, ts, sol.ys, solved, sol.stats["num_steps"], substeps, invariants
     )
     return (*jax.tree.leaves(traj), sol.result == diffrax.RESULTS.max_steps_reached)
+
+
+class Sensitivities(Module):
+    """Solver states and their derivatives in some unknowns (:func:`solve_sensitivities`).
+
+    Attributes:
+        ys: the solver's states ``(q, omega, delta, delta_dot, alpha + gamma)`` at ``t0`` and
+            then at each output time.
+        tangents: their derivatives in the unknowns, ``d ys / d unknowns``.
+        solved: whether the solver reached the last time.
+        num_steps: accepted plus rejected solver steps.
+    """
+
+    ys: Float[Array, "n 10"]
+    tangents: Float[Array, "n 10 k"]
+    solved: Bool[Array, ""]
+    num_steps: Int[Array, ""]
+
+    def linearised(self, unknowns: Float[Array, " k"]) -> Float[Array, "n 10"]:
+        """The states, equal to ``ys``, whose derivatives in ``unknowns`` are ``tangents``:
+        for forward-mode derivatives of what is computed from them."""
+        change = unknowns - jax.lax.stop_gradient(unknowns)
+        return jax.lax.stop_gradient(self.ys) + self.tangents @ change
+
+
+def solve_sensitivities(
+    release, unknowns, ts, *, t0, rtol, atol, max_steps: int, solver=None
+) -> Sensitivities:
+    """The solver's states at ``t0`` and ``ts``, with their derivatives in ``unknowns``: forward
+    sensitivities, the variational equations integrated beside the motion in one solve.
+
+    The step-size controller measures the motion alone, so the steps are the plain solve's and
+    the derivatives are those of its discrete solution: what ``jax.jacfwd`` through the solve
+    (``diffrax.ForwardMode``, whose controller holds its error estimates) gives, to rounding.
+    The program is cheaper to make: ``jax.jacfwd`` transforms diffrax's whole loop twice
+    (forward mode, then a batch of tangents), where this traces the loop once and
+    differentiates only the vector field.
+
+    Arguments:
+        release: ``unknowns -> (x0, params)``, the study state at ``t0`` and the gyroscope.
+        unknowns: ``(k,)``.
+        ts: output times, not decreasing (repeats allowed), none before ``t0``.
+        t0, rtol, atol, max_steps, solver: as for :func:`simulate`.
+
+    Returns:
+        :class:`Sensitivities`; nothing is checked and a failure raises nothing (``solved``).
+    """
+    directions = jnp.eye(unknowns.shape[0], dtype=unknowns.dtype)
+
+    def start(direction):
+        return jax.jvp(lambda u: body_state(release(u)[0]), (unknowns,), (direction,))
+
+    y0, tangents0 = jax.vmap(start, out_axes=(None, 1))(directions)
+
+    def field(t, state, at):
+        y, tangents = state
+
+        def along(tangent, direction):
+            return jax.jvp(
+                lambda y, u: closed_form_vector_field(t, y, release(u)[1]),
+                (y, at),
+                (tangent, direction),
+            )
+
+        return jax.vmap(along, in_axes=(1, 0), out_axes=(None, 1))(tangents, directions)
+
+    sol = _diffeqsolve(
+        field,
+        (y0, tangents0),
+        jnp.concatenate([t0[None], ts]),
+        unknowns,
+        rtol,
+        atol,
+        max_steps,
+        solver,
+        diffrax.ForwardMode(),  # (a plain loop: nothing differentiates this solve)
+        norm=lambda state: optimistix.rms_norm(state[0]),
+    )
+    ys, tangents = sol.ys
+    return Sensitivities(
+        ys=ys,
+        tangents=tangents,
+        solved=sol.result == diffrax.RESULTS.successful,
+        num_steps=sol.stats["num_steps"],
+    )
 
 
 # One program per output grid and settings, kept across processes by the gyrofit command.

@@ -208,6 +208,47 @@ def test_jit_vmap_grad(params):
     assert derivative < 0  # faster spin, slower precession
 
 
+def test_sensitivities_are_the_solves_derivatives(params):
+    # The fit's Jacobian integrates the variational equations beside the motion
+    # (solve_sensitivities) instead of differentiating through diffrax: the same steps, so the
+    # same derivatives to rounding, in initial states and in a parameter (the pivot's friction).
+    import diffrax
+
+    from gyrofit._simulate import body_state, simulate_held, solve_sensitivities
+
+    ts = jnp.asarray(grid(0.4)[1:])
+    x0 = gyrofit.preset("ccw_top")
+    settings = dict(t0=jnp.zeros(()), rtol=1e-8, atol=1e-8, max_steps=10_000)
+
+    def release(unknowns):  # beta0, delta_dot0 and the pivot's damping
+        x = x0.at[1].set(unknowns[0]).at[7].set(unknowns[1])
+        return x, params.replace(pivot_damping=unknowns[2])
+
+    unknowns = jnp.array([x0[1], x0[7], 2e-4])
+
+    @jax.jit
+    def both(unknowns):
+        def states(u):  # the solver's states at t0 and ts, through diffrax
+            x, p = release(u)
+            traj = simulate_held(x, ts, p, adjoint=diffrax.ForwardMode(), **settings)
+            return jnp.concatenate([body_state(x)[None, :4], traj.quaternion])
+
+        sensitivities = solve_sensitivities(release, unknowns, ts, **settings)
+        return jax.jacfwd(states)(unknowns), states(unknowns), sensitivities
+
+    through, values, sensitivities = both(unknowns)
+    assert bool(sensitivities.solved)
+    quaternion = sensitivities.ys[:, :4]
+    norm = jnp.linalg.norm(quaternion, axis=1, keepdims=True)
+    np.testing.assert_allclose(quaternion / norm, values, rtol=0, atol=1e-12)
+    # d(q / |q|) from the quaternion's tangents (|q| = 1 to the solver's accuracy)
+    tangents = sensitivities.tangents[:, :4]
+    radial = jnp.einsum("ni,nik->nk", quaternion, tangents)[:, None, :]
+    normalised = (tangents - quaternion[..., None] * radial) / norm[..., None]
+    assert np.abs(through).max() > 1e-3  # (every unknown moves the attitude)
+    np.testing.assert_allclose(normalised, through, rtol=1e-7, atol=1e-10)
+
+
 def test_solver_failure_names_time(params):
     with pytest.raises(gyrofit.SimulationError, match=r"reached t = .* s of 7 s: the step budget"):
         gyrofit.simulate(gyrofit.preset("ccw_top"), grid(7.0), params, max_steps=50)

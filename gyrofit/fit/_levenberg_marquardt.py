@@ -1,6 +1,7 @@
 """Levenberg–Marquardt on a residual vector, as one jit-able, vmap-able ``lax.while_loop``.
 
-The Jacobian comes from forward-mode autodiff through the ODE solve (``diffrax.ForwardMode``):
+The Jacobian comes from forward mode (``jax.jacfwd``; through the ODE solve,
+``diffrax.ForwardMode``, or the fit's forward sensitivities beside it):
 with a handful of unknowns that is far cheaper than reverse mode, and Gauss–Newton steps
 converge in a few iterations near the optimum. Marquardt's diagonal scaling makes the steps
 invariant to the units of the unknowns. One ``jax.jacfwd`` gives the residuals and the Jacobian

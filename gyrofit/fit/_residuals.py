@@ -32,7 +32,7 @@ import numpy as np
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import PARAMETER_NAMES, STATE_NAMES
 from .._rotation import array_namespace, body_rates, quat_multiply, quat_to_matrix, rot_x, rot_y
-from .._simulate import simulate_held
+from .._simulate import simulate_held, solve_sensitivities, trajectory_from_body
 from ..camera import Camera, project_points
 from ..observations import ANGLE_NAMES, angle_difference
 from ._problem import FitProblem
@@ -81,7 +81,9 @@ class Simulated(NamedTuple):
     turn: jax.Array
 
 
-def simulated(theta, problem: FitProblem, adjoint=None, trajectory=None) -> Simulated:
+def simulated(
+    theta, problem: FitProblem, adjoint=None, trajectory=None, sensitivities=None
+) -> Simulated:
     """The simulation at every frame's exposure instants for scaled unknowns ``theta``.
 
     ``trajectory``: that simulation, already made at these instants, taken as it is: no
@@ -89,13 +91,24 @@ def simulated(theta, problem: FitProblem, adjoint=None, trajectory=None) -> Simu
     linearised), and alpha0's, exactly. Gravity is vertical and the friction
     acts on body rates, so a release turned about the vertical by ``a`` moves as the same
     motion turned by ``a`` (alpha + a; the attitude's quaternion left-multiplied by the turn).
+
+    ``sensitivities``: ``(states, through)``, the solve made at ``theta`` with its derivatives
+    in ``theta[through]`` (:func:`solve_through`): the simulation is read off it, with those
+    derivatives, and nothing is solved here.
     """
     x0, params, t_offset = assemble(
         problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
     )
     ts = _instants(theta, t_offset, problem)
     held = jax.lax.stop_gradient(ts)
-    if trajectory is None:
+    if sensitivities is not None:
+        states, through = sensitivities
+        body = states.linearised(theta[through])
+        trajectory = trajectory_from_body(
+            params, x0, held, body, states.solved, states.num_steps, invariants=False
+        )
+        turn = jnp.zeros((), ts.dtype)
+    elif trajectory is None:
         # (simulate's checks would refuse the padding frames' repeated instants in an eager
         # call)
         trajectory = simulate_held(
@@ -148,6 +161,32 @@ def _changed(sim: Simulated, problem: FitProblem, change):
     return dt, body
 
 
+def solve_through(theta, through, problem: FitProblem):
+    """The simulation's solve at scaled unknowns ``theta`` with its derivatives in
+    ``theta[through]``, at the held instants: forward sensitivities
+    (:func:`gyrofit._simulate.solve_sensitivities`), for :func:`simulated`."""
+
+    def release(part):
+        values = problem.values(theta.at[through].set(part))
+        x0, params, _ = assemble(problem.names, values, problem.x0, problem.params, 0.0)
+        return x0, params
+
+    _, _, t_offset = assemble(
+        problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
+    )
+    held = jax.lax.stop_gradient(_instants(theta, t_offset, problem))
+    return solve_sensitivities(
+        release,
+        theta[through],
+        held,
+        t0=jnp.zeros((), held.dtype),
+        rtol=problem.rtol,
+        atol=problem.atol,
+        max_steps=problem.max_steps,
+        solver=problem.ode_solver,
+    )
+
+
 def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     """The residuals and their Jacobian at scaled unknowns ``theta``, with the simulation they
     came from: the derivatives through the ODE solve taken for the unknowns that move the
@@ -162,7 +201,10 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     over the held unknowns, the held changes and the solve's derivatives, which enter as a
     linearised trajectory (zero-valued steps along them). One copy of the residuals in the
     program instead of two, and no invariants in its solves (the fit reads none), took the
-    fit's program from 4265 to 3481 operations.
+    fit's program from 4265 to 3481 operations. The solve's derivatives are its forward
+    sensitivities (:func:`solve_through`), integrated beside it: the same numbers to rounding
+    as ``jax.jacfwd`` through diffrax, from a program that JAX traces and lowers in 0.8x the
+    time (the solve's loop is traced once, not transformed twice).
 
     Arguments:
         theta: scaled unknowns.
@@ -177,14 +219,18 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     moving = np.array([moves_simulation(n) for n in problem.names], bool)
     through, beside = np.flatnonzero(moving), np.flatnonzero(~moving)
 
-    def solve(part):
-        trajectory = simulated(theta.at[through].set(part), problem, adjoint).trajectory
-        return (trajectory.ys, trajectory.quaternion), trajectory
-
     if through.size:
+        sensitivities = (solve_through(theta, through, problem), through)
+
+        def solve(part):
+            full = theta.at[through].set(part)
+            trajectory = simulated(full, problem, sensitivities=sensitivities).trajectory
+            return (trajectory.ys, trajectory.quaternion), trajectory
+
+        # (through what is read off the solve's states: the solve is not differentiated)
         (d_ys, d_quaternion), trajectory = jax.jacfwd(solve, has_aux=True)(theta[through])
     else:
-        trajectory = solve(theta[through])[1]
+        trajectory = simulated(theta, problem, adjoint).trajectory
     changes = held_changes(problem)
 
     def held_solve(part):
