@@ -79,6 +79,8 @@ _RAN: dict[str, None] = {}
 _AHEAD: dict[pathlib.Path, concurrent.futures.Future] = {}
 # called with a kernel's name before its program is made anew (announcing_new_programs)
 _ANNOUNCERS: list[Callable[[str], None]] = []
+# called once before XLA's first work within their context (before_xla)
+_BEFORE_XLA: list[Callable[[], None]] = []
 
 
 # compilation-cache hits on this thread: an executable loaded from that cache cannot be serialised
@@ -127,28 +129,34 @@ def _net(spent: dict[str, float]) -> dict[str, float]:
     return spent
 
 
-def prepare_programs(command: str) -> None:
+def prepare_programs(command: str) -> bool:
     """Start loading, on a background thread, the compiled programs that the last run of
     ``command`` ran (see :func:`remember_programs`), while this process does other work (its
     imports, reading a video), so that a rerun finds them ready. A program that is not wanted
     this time only cost the other core a few tenths of a second; one whose compiled form was not
     kept is made the usual way when it is called (never compiled here: a stale record would
-    cost the other core a whole compilation)."""
+    cost the other core a whole compilation).
+
+    Returns:
+        Whether the last run's programs are all kept compiled, so that a rerun will likely make
+        none (False on a first run: its programs will be traced and compiled).
+    """
     folder = kernel_folder()
     if folder is None:
-        return
+        return False
     try:
         names = json.loads((folder / f"last-{command}.json").read_text())["kernels"]
         paths = [folder / pathlib.PurePath(name).name for name in names]
     except (OSError, ValueError, KeyError, TypeError):
-        return  # no record yet, or an unreadable one: nothing to prepare
+        return False  # no record yet, or an unreadable one: nothing to prepare
+    kept = bool(paths) and all(_executable_path(path).is_file() for path in paths)
     queued = []
     for path in paths:
         if path not in _AHEAD:  # (not already being made ready by an earlier call)
             _AHEAD[path] = concurrent.futures.Future()
             queued.append((path, _AHEAD[path]))
     if not queued:
-        return
+        return kept
 
     def work():
         # from the last-used end: a caller reaching a program this thread has not begun loads
@@ -162,6 +170,7 @@ def prepare_programs(command: str) -> None:
                 future.set_result(None)
 
     threading.Thread(target=work, name=_AHEAD_THREAD, daemon=True).start()
+    return kept
 
 
 def _read_exported(path: pathlib.Path):
@@ -189,7 +198,9 @@ def _compile(path: pathlib.Path, exported, specs) -> Callable:
     # the compilation cache under an older program's entry, which could not be kept
     program.__name__ = path.stem.replace("-", "_")
     hits = getattr(_THREAD, "cache_hits", 0)
-    compiled = jax.jit(program).lower(*specs).compile()
+    lowered = jax.jit(program).lower(*specs)
+    _xla_begins()
+    compiled = lowered.compile()
     if getattr(_THREAD, "cache_hits", 0) == hits:
         _write_executable(path, exported, compiled)
     return compiled
@@ -314,6 +325,32 @@ def announcing_new_programs(callback: Callable[[str], None]):
         _ANNOUNCERS.remove(callback)
 
 
+@contextlib.contextmanager
+def before_xla(callback: Callable[[], None]):
+    """Within this context, ``callback()`` runs once, just before XLA's first work in it:
+    compiling a kept kernel's program, or running one (loaded ready, or plain). XLA then holds
+    the GIL no more for seconds, where JAX's tracing before it held it throughout; a thread
+    started then (the command's import of its plots' library) takes no time from the tracing.
+    """
+    called = threading.Event()
+
+    def once():
+        if not called.is_set():
+            called.set()
+            callback()
+
+    _BEFORE_XLA.append(once)
+    try:
+        yield
+    finally:
+        _BEFORE_XLA.remove(once)
+
+
+def _xla_begins() -> None:
+    for callback in list(_BEFORE_XLA):
+        callback()
+
+
 def remember_programs(command: str) -> None:
     """Record which exported programs this process ran, for :func:`prepare_programs` in the
     next run of ``command`` (``<kernels>/last-<command>.json``)."""
@@ -389,7 +426,10 @@ class Kernel:
                 import equinox
 
                 self._jitted = equinox.filter_jit(self.fn)
+            if not any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+                _xla_begins()  # (traced, compiled and run by the one call)
             return self.rebuild(_as_tuple(self._jitted(*args)))
+        _xla_begins()
         return self.rebuild(tuple(program(*leaves)))
 
     def _program(self, leaves, treedef, static) -> Callable | None:

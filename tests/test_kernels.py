@@ -16,6 +16,7 @@ from gyrofit import _kernels
 from gyrofit._kernels import (
     Kernel,
     announcing_new_programs,
+    before_xla,
     prepare_programs,
     remember_programs,
     set_kernel_folder,
@@ -74,6 +75,34 @@ def test_a_program_made_anew_is_announced_once(kernel_folder):
         assert made == ["test-announced"] * 2
     Kernel("test-announced", _scaled)(jnp.arange(5.0), factor)  # made, but no one listens
     assert made == ["test-announced"] * 2 and _kernels._ANNOUNCERS == []
+
+
+def test_before_xla_runs_once_after_tracing(kernel_folder, monkeypatch):
+    """The command imports its plots' library once XLA's work begins: a first run's after the
+    tracing (before XLA compiles), a rerun's before its loaded program runs; once per context.
+    prepare_programs tells the command which it will be."""
+    x, factor = jnp.arange(2.0), jnp.asarray(3.0)
+    events = []
+    original = _kernels._compile
+
+    def compile_seen(*args):
+        events.append("exported")  # (the exported program's compile: tracing is done)
+        return original(*args)
+
+    monkeypatch.setattr(_kernels, "_compile", compile_seen)
+    assert prepare_programs("test") is False  # no record: this run makes its programs
+    with before_xla(lambda: events.append("xla")):
+        first = Kernel("test-xla", _scaled)
+        first(x, factor)
+        first(x, 2 * factor)
+    assert events == ["exported", "xla"]
+    remember_programs("test")
+    _kernels._RAN.clear()
+    assert prepare_programs("test") is True  # kept compiled: a rerun loads them
+    with before_xla(lambda: events.append("rerun")):
+        Kernel("test-xla", _scaled)(x, factor)  # loaded ready, as a later process
+        Kernel("test-xla", _scaled)(x, factor)
+    assert events == ["exported", "xla", "rerun"] and _kernels._BEFORE_XLA == []
 
 
 def test_a_bad_record_prepares_nothing(kernel_folder):

@@ -203,11 +203,16 @@ def camera_document(result) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
-    from .._kernels import prepare_programs, program_seconds_ahead, remember_programs
+    from .._kernels import (
+        before_xla,
+        prepare_programs,
+        program_seconds_ahead,
+        remember_programs,
+    )
 
     # a rerun's programs are made ready on the other core while the rest loads and the video
     # is read
-    prepare_programs("fit")
+    ready = prepare_programs("fit")
     from ..fit import SOLVERS, fit, write_fit_outputs
     from ..fit._quantities import describe
 
@@ -221,24 +226,36 @@ def run(args: argparse.Namespace) -> int:
     observations = load_input(args, params, out_dir)
     extracted = time.perf_counter()
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
-    # the plots' library loads while the fit computes (XLA releases the GIL)
-    plotting = import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
-    try:
-        result = fit(
-            observations,
-            params,
-            fit_names=args.fit,
-            fixed=fixed,
-            starts=args.starts,
-            solver=SOLVERS[args.method](),
-            exposure_s=exposure_s,
-            timestamps=args.timestamps,
-            friction=args.friction,
-            residuals=args.residuals,
-            progress=True,
+    # The plots' library loads beside the fit, while XLA computes or compiles it (holding no
+    # GIL): from the start where its programs are kept ready, else from XLA's first work, not
+    # while a first run's tracing holds the GIL (0.8 s of tracing, measured)
+    plotting = []
+
+    def import_plotting():
+        plotting.append(
+            import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
         )
+
+    if ready:
+        import_plotting()
+    try:
+        with before_xla(import_plotting if not ready else lambda: None):
+            result = fit(
+                observations,
+                params,
+                fit_names=args.fit,
+                fixed=fixed,
+                starts=args.starts,
+                solver=SOLVERS[args.method](),
+                exposure_s=exposure_s,
+                timestamps=args.timestamps,
+                friction=args.friction,
+                residuals=args.residuals,
+                progress=True,
+            )
     finally:
-        plotting.join()
+        for thread in plotting:
+            thread.join()
     remember_programs("fit")
     # where a run's seconds went, for fit.json: before the command ran (Python, argument
     # parsing), importing JAX and the rest, reading or extracting the data, then the fit's own
