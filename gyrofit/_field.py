@@ -27,7 +27,7 @@ import jax.numpy as jnp
 
 from . import _jax  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
-from ._rotation import quat_multiply
+from ._rotation import quat_rate
 from ._rotation import quat_vertical as up_in_body
 
 if TYPE_CHECKING:  # array shapes in annotations only
@@ -70,7 +70,7 @@ def closed_form_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Fl
     wdot_z = (M_z - (ay - ax) * wx * wy - bearing) / az
     delta_ddot = (bearing - (wx * h_y - wy * h_x)) / Iz - wdot_z
     omega = y[4:7]
-    q_dot = 0.5 * quat_multiply(q, jnp.concatenate([jnp.zeros(1, y.dtype), omega]))
+    q_dot = quat_rate(q, omega)
     # d(alpha + gamma)/dt, regular at beta = 0 (as in the core).
     sum_rate = wz + (wx * up[0] + wy * up[1]) / (1.0 + up[2])
     return jnp.concatenate(

@@ -129,6 +129,28 @@ def quat_multiply(
     return ((terms[..., 0] + terms[..., 1]) + terms[..., 2]) + terms[..., 3]
 
 
+def quat_rate(
+    q: Float[Array, "*batch 4"], omega: Float[Array, "*batch 3"]
+) -> Float[Array, "*batch 4"]:
+    """``dq/dt = q (0, omega) / 2`` for body rates ``omega``: the Hamilton product with a pure
+    quaternion, written out (the same arithmetic as :func:`quat_multiply`, without its zero
+    terms). Elementwise, it is what the ODE's vector field runs thousands of times a solve:
+    gathered as :func:`quat_multiply` is, the fit's evaluation took 1.4x as long."""
+    xp = array_namespace(q, omega)
+    w, x, y, z = (q[..., i] for i in range(4))
+    a, b, c = (omega[..., i] for i in range(3))
+    product = xp.stack(
+        [
+            -x * a - y * b - z * c,
+            w * a + y * c - z * b,
+            w * b - x * c + z * a,
+            w * c + x * b - y * a,
+        ],
+        axis=-1,
+    )
+    return 0.5 * product
+
+
 def quat_from_euler(alpha, beta, gamma) -> Float[Array, "*batch 4"]:
     """Unit quaternion of ``frame_matrix(alpha, beta, gamma)``."""
     xp = array_namespace(alpha, beta, gamma)

@@ -29,7 +29,7 @@ from ._params import GyroParams, load_params
 from ._rotation import (
     body_rates,
     quat_from_euler,
-    quat_multiply,
+    quat_rate,
     quat_to_matrix,
     quat_vertical,
     wrap_angle,
@@ -102,7 +102,7 @@ def body_vector_field(t, y: Float[Array, "10"], params: GyroParams) -> Float[Arr
     q, omega, delta, delta_dot = y[0:4], y[4:7], y[7], y[8]
     up = quat_vertical(q)
     sol = newton_euler(params, up, omega, delta, delta_dot)
-    q_dot = 0.5 * quat_multiply(q, jnp.concatenate([jnp.zeros(1, y.dtype), omega]))
+    q_dot = quat_rate(q, omega)
     return jnp.concatenate(
         [q_dot, sol.omega_dot, jnp.stack([delta_dot, sol.delta_ddot, _sum_rate(omega, up)])]
     )

@@ -41,6 +41,17 @@ def test_rotations_agree_in_numpy_and_jax():
     np.testing.assert_allclose(rot.quat_to_matrix(q), np_matrix, atol=1e-13)
     np.testing.assert_allclose(rot.quat_vertical(q), np_matrix[:, 2, :], atol=1e-13)
     np.testing.assert_allclose(rot.quat_axis(q), np_matrix[:, :, 2], atol=1e-13)
+    # Products: composing quaternions composes matrices; the rate q (0, w) / 2 is that product.
+    p = rot.quat_from_euler(g, a, b)
+    np.testing.assert_allclose(
+        rot.quat_to_matrix(rot.quat_multiply(q, p)), np_matrix @ rot.quat_to_matrix(p), atol=1e-13
+    )
+    omega = rng.normal(size=(7, 3))
+    pure = np.concatenate([np.zeros((7, 1)), omega], axis=1)
+    np.testing.assert_array_equal(rot.quat_rate(q, omega), 0.5 * rot.quat_multiply(q, pure))
+    np.testing.assert_array_equal(
+        np.asarray(rot.quat_rate(jnp.asarray(q), jnp.asarray(omega))), rot.quat_rate(q, omega)
+    )
     # The axis and its angles are inverses (beta in (0, pi)).
     alpha, beta = rot.axis_angles(rot.axis_direction(a, np.abs(b)))
     np.testing.assert_allclose(rot.wrap_angle(alpha - a), 0.0, atol=1e-12)

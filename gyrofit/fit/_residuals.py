@@ -31,7 +31,15 @@ import numpy as np
 
 from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import PARAMETER_NAMES, STATE_NAMES
-from .._rotation import array_namespace, body_rates, quat_multiply, quat_to_matrix, rot_x, rot_y
+from .._rotation import (
+    array_namespace,
+    body_rates,
+    quat_multiply,
+    quat_rate,
+    quat_to_matrix,
+    rot_x,
+    rot_y,
+)
 from .._simulate import simulate_held, solve_sensitivities, trajectory_from_body
 from ..camera import Camera, project_points
 from ..observations import ANGLE_NAMES, angle_difference
@@ -263,8 +271,7 @@ def _at_moved_instants(sim: Simulated, dt):
     dt = sim.moved + dt
     angles = traj.ys[:, :3] + dt[:, None] * traj.ys[:, 4:7]
     omega = body_rates(traj.ys[:, 1], traj.ys[:, 2], traj.ys[:, 4], traj.ys[:, 5], traj.ys[:, 6])
-    spin = jnp.concatenate([jnp.zeros_like(omega[:, :1]), omega], axis=1)
-    quaternion = traj.quaternion + dt[:, None] * 0.5 * quat_multiply(traj.quaternion, spin)
+    quaternion = traj.quaternion + dt[:, None] * quat_rate(traj.quaternion, omega)
     # the turn about the vertical (zero-valued: first order is exact for its derivative)
     angles = angles.at[:, 0].add(sim.turn)
     quaternion = quaternion + sim.turn * 0.5 * quat_multiply(_VERTICAL, quaternion)
