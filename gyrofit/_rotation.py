@@ -205,8 +205,12 @@ def quat_to_matrix(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
 
 
 def quat_vertical(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
-    """The vertical z0 in {3} components: the third row of :func:`quat_to_matrix` (only it)."""
-    return _rotation_entries(q, np.array([6, 7, 8]))
+    """The vertical z0 in {3} components: the third row of :func:`quat_to_matrix` (only it).
+    Written out elementwise: the ODE's vector field runs it (gathered, it ran slower)."""
+    xp = array_namespace(q)
+    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
+    w, x, y, z = (q[..., i] for i in range(4))
+    return xp.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=-1)
 
 
 def quat_axis(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
