@@ -361,7 +361,8 @@ def simulate(
         ts: increasing output times, s.
         params: the gyroscope; default :func:`load_params` ().
         rtol, atol: the step-size controller's tolerances (the defaults keep every angle within
-            1e-6 rad over 7 s for the study's presets).
+            1e-6 rad over 7 s for the study's presets). Runs over different spans take steps
+            that differ by rounding: they agree at shared times to within these, not to the bit.
         max_steps: solver step budget.
         solver: a diffrax solver; default ``diffrax.Dopri8()``.
         adjoint: a diffrax adjoint; default ``RecursiveCheckpointAdjoint`` (reverse mode). Use
