@@ -119,17 +119,7 @@ def simulated(
     elif trajectory is None:
         # (simulate's checks would refuse the padding frames' repeated instants in an eager
         # call)
-        trajectory = simulate_held(
-            x0,
-            held,
-            params,
-            t0=jnp.zeros((), ts.dtype),
-            rtol=problem.rtol,
-            atol=problem.atol,
-            max_steps=problem.max_steps,
-            solver=problem.ode_solver,
-            adjoint=adjoint,
-        )
+        trajectory = simulate_held(x0, held, params, adjoint=adjoint, **_solving(problem))
         turn = jnp.zeros((), ts.dtype)
     else:
         turn = x0[0] - jax.lax.stop_gradient(x0[0])
@@ -183,11 +173,13 @@ def solve_through(theta, through, problem: FitProblem):
         problem.names, problem.values(theta), problem.x0, problem.params, problem.t_offset
     )
     held = jax.lax.stop_gradient(_instants(theta, t_offset, problem))
-    return solve_sensitivities(
-        release,
-        theta[through],
-        held,
-        t0=jnp.zeros((), held.dtype),
+    return solve_sensitivities(release, theta[through], held, **_solving(problem))
+
+
+def _solving(problem: FitProblem) -> dict:
+    """The fit's ODE settings, for its solves (released at time 0)."""
+    return dict(
+        t0=jnp.zeros((), problem.rtol.dtype),
         rtol=problem.rtol,
         atol=problem.atol,
         max_steps=problem.max_steps,
