@@ -190,23 +190,20 @@ def _entry_table():
 _ENTRY_ONE, _ENTRY_TWICE, _ENTRY_INDEX, _ENTRY_SIGN = _entry_table()
 
 
-def _rotation_entries(q, entries) -> Float[Array, "*batch k"]:
-    """Entries ``entries`` (row by row, 0-8) of the rotation matrix of ``q``, normalised first."""
-    xp = array_namespace(q)
-    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
-    gathered = q[..., _ENTRY_INDEX[:, entries]]  # (..., 4, k): q_A, q_B, q_C, q_D
-    a, b, c, d = (gathered[..., i, :] for i in range(4))
-    return _ENTRY_ONE[entries] + _ENTRY_TWICE[entries] * (a * b + _ENTRY_SIGN[entries] * c * d)
-
-
 def quat_to_matrix(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
     """Rotation matrix of a quaternion; normalises first, so a slightly drifted norm is harmless."""
-    return _rotation_entries(q, np.arange(9)).reshape(*q.shape[:-1], 3, 3)
+    xp = array_namespace(q)
+    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
+    gathered = q[..., _ENTRY_INDEX]  # (..., 4, 9): q_A, q_B, q_C, q_D of each entry
+    a, b, c, d = (gathered[..., i, :] for i in range(4))
+    entries = _ENTRY_ONE + _ENTRY_TWICE * (a * b + _ENTRY_SIGN * c * d)
+    return entries.reshape(*q.shape[:-1], 3, 3)
 
 
 def quat_vertical(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
     """The vertical z0 in {3} components: the third row of :func:`quat_to_matrix` (only it).
-    Written out elementwise: the ODE's vector field runs it (gathered, it ran slower)."""
+    Written out elementwise, as :func:`quat_axis` is: the ODE's vector field runs it (gathered,
+    it ran slower)."""
     xp = array_namespace(q)
     q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
     w, x, y, z = (q[..., i] for i in range(4))
@@ -214,8 +211,12 @@ def quat_vertical(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
 
 
 def quat_axis(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
-    """The axis z3 in {0}: the third column of :func:`quat_to_matrix` (only it)."""
-    return _rotation_entries(q, np.array([2, 5, 8]))
+    """The axis z3 in {0}: the third column of :func:`quat_to_matrix` (only it); elementwise,
+    for the sweep's every step."""
+    xp = array_namespace(q)
+    q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
+    w, x, y, z = (q[..., i] for i in range(4))
+    return xp.stack([2 * (x * z + w * y), 2 * (y * z - w * x), 1 - 2 * (x * x + y * y)], axis=-1)
 
 
 def wrap_angle(angle):
