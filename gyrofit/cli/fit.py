@@ -232,14 +232,15 @@ def run(args: argparse.Namespace) -> int:
     plotting = []
 
     def import_plotting():
-        plotting.append(
-            import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
-        )
+        if not plotting:
+            plotting.append(
+                import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
+            )
 
     if ready:
         import_plotting()
     try:
-        with before_xla(import_plotting if not ready else lambda: None):
+        with before_xla(import_plotting):
             result = fit(
                 observations,
                 params,
