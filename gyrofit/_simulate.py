@@ -40,7 +40,7 @@ if TYPE_CHECKING:  # array shapes in annotations only
 
 # imported on first use: a run whose programs are exported never needs it
 diffrax = lazy_module("diffrax")
-optimistix = lazy_module("optimistix")  # (its rms_norm: the controller's own norm)
+optimistix = lazy_module("optimistix")  # (its rms_norm: the step controller's norm)
 
 DEFAULT_MAX_STEPS = 100_000
 # Outputs are unwrapped against the previous output; keep them this close internally (s) so that
@@ -145,7 +145,8 @@ def _refine(ts, substeps: int):
 
 def _diffeqsolve(field, y0, fine_ts, args, rtol, atol, max_steps, solver, adjoint, norm=None):
     """diffrax's solve of ``dy/dt = field(t, y, args)`` from ``fine_ts[0]``, saved at
-    ``fine_ts``; ``norm`` (default the controller's own) measures the step's error.
+    ``fine_ts``; ``norm`` (default the controller's own, ``optimistix.rms_norm``) measures the
+    step's error.
 
     Integrated in the fraction tau = (t - t0) / (t1 - t0) of the span, from 0 to 1: with
     constant ends XLA folds what diffrax derives from t1 (a hundred nextafter steps, which took
@@ -162,9 +163,8 @@ def _diffeqsolve(field, y0, fine_ts, args, rtol, atol, max_steps, solver, adjoin
     def in_fractions(tau, y, args):
         return jax.tree.map(lambda rate: span * rate, field(start + span * tau, y, args))
 
-    controller = diffrax.PIDController(rtol=rtol, atol=atol)
-    if norm is not None:
-        controller = diffrax.PIDController(rtol=rtol, atol=atol, norm=norm)
+    norm = optimistix.rms_norm if norm is None else norm
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, norm=norm)
     return diffrax.diffeqsolve(
         diffrax.ODETerm(in_fractions),
         solver,

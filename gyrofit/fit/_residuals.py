@@ -209,7 +209,8 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     Arguments:
         theta: scaled unknowns.
         problem: the data (its ``names`` decide the parts).
-        adjoint: as for :func:`simulated` (``diffrax.ForwardMode()``).
+        adjoint: the plain solve's, where no unknown moves the simulation (as for
+            :func:`simulated`; ``diffrax.ForwardMode()``).
 
     Returns:
         ``(jacobian, residuals, (angles, held))``: the Jacobian ``(m, k)`` in ``theta``'s
@@ -243,7 +244,7 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
                 ys=trajectory.ys + d_ys @ moved,
                 quaternion=trajectory.quaternion + d_quaternion @ moved,
             )
-        held = simulated(full, problem, adjoint, trajectory=linearised)
+        held = simulated(full, problem, trajectory=linearised)
         dt, body = _changed(held, problem, part[beside.size : beside.size + changes])
         r, angles = model_residuals(full, held, problem, dt, body)
         return r, (r, angles)
