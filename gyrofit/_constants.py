@@ -35,6 +35,10 @@ MARKER_COLORS = {"tip": (255, 0, 255), "ring": (0, 255, 0), "rim": (0, 255, 255)
 
 # The fit: what it adjusts by default, what it can adjust, how, and what it compares.
 DEFAULT_FIT = ("beta", "gamma_dot", "delta_dot")  # the study's hand-tuned quantities
+# The study tuned alpha_dot as well as beta, gamma_dot and delta_dot (its cw_top row starts at
+# alpha_dot = 2 rad/s), so `gyrofit demo` fits it too; see the README on why it trades off with
+# gamma_dot.
+DEMO_FIT = ("beta", "alpha_dot", "gamma_dot", "delta_dot")
 PARAMETER_NAMES = ("L", "bearing_damping", "pivot_damping")  # GyroParams fields of those names
 FITTABLE = STATE_NAMES + ("t_offset",) + PARAMETER_NAMES
 SOLVER_NAMES = ("lm", "optimistix-lm", "lbfgs")

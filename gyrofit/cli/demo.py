@@ -13,13 +13,10 @@ import sys
 
 import numpy as np
 
-from .._constants import PRESET_NAMES
+from .._constants import DEMO_FIT, PRESET_NAMES
 from .._data import data_path
 from .._errors import InputError
 
-# The study tuned alpha_dot as well as beta, gamma_dot and delta_dot (its cw_top row starts at
-# alpha_dot = 2 rad/s), so the demo fits it too; see the README on why it trades off with gamma_dot.
-DEMO_FIT = ("beta", "alpha_dot", "gamma_dot", "delta_dot")
 ROWS = (
     ("beta", "beta (deg)", math.degrees),
     ("alpha_dot", "alpha_dot (rad/s)", float),
