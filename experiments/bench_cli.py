@@ -7,8 +7,12 @@ with its own empty cache folder for the first run; the second run reuses it. ``g
 also run on a copy of the recording under a new name each time: its programs are shared, but
 its extraction is not (a rerun of the same recording reads its extraction back). ``gyrofit
 fit`` writes where its seconds went into ``fit.json`` (``timings_s``: start-up, imports,
-extraction, the fit's tracing, lowering, compiling, cache loading and computing, and drawing
-``fit.png``); the rest of the wall time is the other files and the process's exit.
+extraction, the fit's tracing, lowering, compiling, cache loading, unpacking an installed
+program and computing, and drawing ``fit.png``); the rest of the wall time is the other files
+and the process's exit. A first run finds the fit's program among those installed with gyrofit
+(``gyrofit/_programs``, compiled without tracing) where the recording is of a kind and length
+they cover; the last ``fit`` row turns them off (``GYROFIT_SHIPPED_PROGRAMS=0``), as for a
+recording they do not cover.
 
     python experiments/bench_cli.py [--video data/videos/cw_top.mp4] [--repeats 3]
 """
@@ -102,6 +106,9 @@ def main():
         "": (True, None),  # the same command again
         " (compilation cache only)": (False, None),
     }
+    # a first run whose programs are not among those installed with gyrofit (gyrofit/_programs):
+    # it traces them, as every first run did before they were
+    untraced = {"GYROFIT_SHIPPED_PROGRAMS": "0"}
     # The machine's speed drifts within minutes: every run is paired with a floor timed just
     # before it, and the ratios are of those pairs.
     rows, timings, floors = {}, {}, []
@@ -111,11 +118,14 @@ def main():
         runs = dict(variants)
         if name == "fit":  # and each second run on a recording it has not read yet
             runs[" (another recording each run)"] = (True, copy_of_video)
+            runs[" (no installed programs, another recording each run)"] = (True, copy_of_video)
         for suffix, (kernels, recording) in runs.items():
             cache = pathlib.Path(work) / f"cache-{name}-{len(rows)}"
             env = {**base_env, "GYROFIT_CACHE_DIR": str(cache)}
             if not kernels:
                 env["GYROFIT_KERNEL_DIR"] = ""  # the compilation cache only
+            if "no installed programs" in suffix:
+                env.update(untraced)
 
             def command(i, job=job, recording=recording):
                 argv = job(i)

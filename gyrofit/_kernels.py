@@ -18,6 +18,12 @@ calls LAPACK needs jaxlib's LAPACK table filled first (lowering does that; loadi
 the call would crash), so it is filled before such an executable is loaded; one that calls any
 other foreign function is not kept.
 
+A first run can skip tracing too: the fit's programs for the recordings most first runs see are
+installed with gyrofit (:data:`SHIPPED`, made by experiments/ship_programs.py), exported and
+compressed, and keyed as a kept program is but by the source files loaded when they were made.
+Where those and the libraries' versions are this installation's, a kernel with no kept program
+compiles the installed one (and keeps it, as it would its own).
+
 A command's rerun finds its programs ready sooner: :func:`remember_programs` records which
 programs a run used, and :func:`prepare_programs` loads their executables on a background thread
 at the start of the next run, while the rest of it loads and the video is read.
@@ -38,6 +44,7 @@ import importlib.machinery
 import importlib.metadata
 import importlib.util
 import json
+import lzma
 import os
 import pathlib
 import pickle
@@ -66,8 +73,9 @@ _EVENTS = {
     "/jax/compilation_cache/cache_retrieval_time_sec": "cache_loading",
 }
 # and "loading": a compiled executable kept from an earlier process; "waiting": for a program
-# still being made ready on the other thread
-_SPENT = dict.fromkeys([*_EVENTS.values(), "loading", "waiting"], 0.0)
+# still being made ready on the other thread; "unpacking": an exported program installed with
+# gyrofit (SHIPPED), read and decompressed
+_SPENT = dict.fromkeys([*_EVENTS.values(), "loading", "waiting", "unpacking"], 0.0)
 # the same, spent on the thread that makes programs ready ahead of their use (it never waits)
 _SPENT_AHEAD = dict.fromkeys([*_EVENTS.values(), "loading"], 0.0)
 _AHEAD_THREAD = "gyrofit-programs"
@@ -110,8 +118,9 @@ jax.monitoring.register_event_listener(_on_event)
 def program_seconds() -> dict[str, float]:
     """Seconds this process has spent so far making programs: ``tracing``, ``lowering`` (to
     StableHLO), ``compiling`` (XLA), ``cache_loading`` (from the compilation cache),
-    ``loading`` (an executable kept by an earlier process) and ``waiting`` (for one being made
-    ready ahead, :func:`prepare_programs`). The difference of two readings is what a piece of
+    ``loading`` (an executable kept by an earlier process), ``waiting`` (for one being made
+    ready ahead, :func:`prepare_programs`) and ``unpacking`` (an exported program installed with
+    gyrofit, :data:`SHIPPED`). The difference of two readings is what a piece of
     work spent."""
     return _net(_SPENT)
 
@@ -175,14 +184,24 @@ def prepare_programs(command: str) -> bool:
 
 def _read_exported(path: pathlib.Path):
     """The exported program in ``path``, or None (not there yet, or unreadable)."""
+    try:
+        serialized = path.read_bytes()
+    except OSError:
+        return None
+    exported = _deserialize(serialized)
+    if exported is not None:
+        mark_used(path)
+    return exported
+
+
+def _deserialize(serialized: bytes):
+    """The exported program ``serialized``, or None (not one this JAX can read)."""
     from jax import export
 
     try:
-        exported = export.deserialize(bytearray(path.read_bytes()))
-    except (OSError, ValueError):
+        return export.deserialize(bytearray(serialized))
+    except ValueError:
         return None
-    mark_used(path)
-    return exported
 
 
 def _compile(path: pathlib.Path, exported, specs) -> Callable:
@@ -374,23 +393,45 @@ def kernel_folder() -> pathlib.Path | None:
     return pathlib.Path(folder)
 
 
+PACKAGE = pathlib.Path(__file__).resolve().parent
+
+
 @functools.cache
 def code_fingerprint() -> str:
     """gyrofit's source and the traced libraries' versions, hashed (once per process)."""
+    return source_fingerprint(
+        str(path.relative_to(PACKAGE)) for path in sorted(PACKAGE.rglob("*.py"))
+    )
+
+
+def source_fingerprint(files) -> str:
+    """gyrofit's source files ``files`` (paths relative to the package; one missing counts as
+    such), the traced libraries' versions, the backend and the precision, hashed."""
     digest = hashlib.sha256()
-    package = pathlib.Path(__file__).resolve().parent
-    for path in sorted(package.rglob("*.py")):
-        digest.update(str(path.relative_to(package)).encode())
-        digest.update(path.read_bytes())
-    for name in LIBRARIES:
+    for name in sorted(files):
+        digest.update(name.encode())
+        digest.update(b"\0")
         try:
-            version = importlib.metadata.version(name)
-        except importlib.metadata.PackageNotFoundError:
-            version = "-"
+            digest.update((PACKAGE / name).read_bytes())
+        except OSError:
+            digest.update(b"(missing)")
+        digest.update(b"\0")
+    for name, version in library_versions().items():
         digest.update(f"{name}={version};".encode())
     digest.update(jax.default_backend().encode())
     digest.update(str(jax.config.jax_enable_x64).encode())
     return digest.hexdigest()
+
+
+def library_versions() -> dict[str, str]:
+    """The installed versions of the libraries a kernel is traced through ('-': not installed)."""
+    versions = {}
+    for name in LIBRARIES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = "-"
+    return versions
 
 
 class Kernel:
@@ -484,13 +525,7 @@ class Kernel:
             return [*done, *pool.map(run, argument_lists[len(done) :])]
 
     def _key(self, treedef, static, leaves) -> str:
-        digest = hashlib.sha256()
-        for part in (self.name, code_fingerprint(), *_described(treedef, static)):
-            digest.update(part.encode())
-            digest.update(b"\0")
-        for leaf in leaves:
-            digest.update(f"{leaf.shape}{leaf.dtype}{_placement(leaf)};".encode())
-        return digest.hexdigest()
+        return _program_key(self.name, code_fingerprint(), _described(treedef, static), leaves)
 
     def _load_or_export(self, path: pathlib.Path, leaves, treedef, static) -> Callable:
         _RAN[path.name] = None
@@ -503,24 +538,154 @@ class Kernel:
             program = _read_executable(path)
         if program is not None:
             return program  # compiled by an earlier process
+        if _STOPPING:
+            raise NewProgram(self, leaves, treedef, static)
         for announce in list(_ANNOUNCERS):
             announce(self.name)
         specs = [_spec(leaf) for leaf in leaves]
         exported = _read_exported(path)
-        if exported is None:  # export it anew
-
-            def flat(*flat_leaves):
-                return _as_tuple(
-                    self.fn(*combine(jax.tree.unflatten(treedef, flat_leaves), static))
-                )
-
-            exported = _export(jax.jit(flat), specs)
-            _write_atomic(path, exported.serialize())
+        if exported is None:  # installed with gyrofit, else exported anew
+            serialized = _shipped_program(self.name, _described(treedef, static), specs)
+            if serialized is not None:
+                exported = _deserialize(serialized)
+            if exported is None:
+                exported = _export(jax.jit(self._flat(treedef, static)), specs)
+                serialized = exported.serialize()
+            _write_atomic(path, serialized)
             forget_least_recent(path.parent, "*.jax", KEEP)
         return _compile(path, exported, specs)
 
+    def _flat(self, treedef, static) -> Callable:
+        """``fn`` as a function of the arguments' array leaves alone, returning a tuple."""
+
+        def flat(*flat_leaves):
+            return _as_tuple(self.fn(*combine(jax.tree.unflatten(treedef, flat_leaves), static)))
+
+        return flat
+
 
 _DESCRIBED: dict = {}
+
+
+def _program_key(name: str, fingerprint: str, described: tuple[str, str], leaves) -> str:
+    """A program's key: the kernel's ``name``, the ``fingerprint`` of the code it is traced
+    from, its arguments' structure and static parts (``described``, :func:`_described`'s) and
+    each array leaf's shape, dtype and placement."""
+    digest = hashlib.sha256()
+    for part in (name, fingerprint, *described):
+        digest.update(part.encode())
+        digest.update(b"\0")
+    for leaf in leaves:
+        digest.update(f"{leaf.shape}{leaf.dtype}{_placement(leaf)};".encode())
+    return digest.hexdigest()
+
+
+# Programs made before the first run and installed with gyrofit: the fit's, for the recordings
+# most first runs see (experiments/ship_programs.py makes them, the manifest says which). A first
+# run then compiles its program without tracing and lowering it first (3-4 s of a 12 s fit on
+# this project's machine). Each is keyed as a kept program is, but by a fingerprint of the
+# source files loaded when it was made, not of every file: a change elsewhere in gyrofit (its
+# command, vision, renderer) leaves them usable.
+SHIPPED = PACKAGE / "_programs"
+SHIPPED_MANIFEST = "manifest.json"
+
+
+@functools.cache
+def shipped_manifest() -> dict | None:
+    """The manifest of the programs installed with gyrofit (:data:`SHIPPED`), where they serve
+    this installation: the source files they were made from are this installation's, and so
+    are the libraries' versions. None otherwise, and where ``GYROFIT_SHIPPED_PROGRAMS=0``."""
+    if os.environ.get("GYROFIT_SHIPPED_PROGRAMS", "1") == "0":
+        return None
+    try:
+        manifest = json.loads((SHIPPED / SHIPPED_MANIFEST).read_text())
+        current = source_fingerprint(manifest["files"]) == manifest["fingerprint"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return manifest if current else None
+
+
+def shipped_file_name(name: str, fingerprint: str, described: tuple[str, str], leaves) -> str:
+    """The file name of an installed program: as :func:`_program_key`'s arguments."""
+    return f"{name}-{_program_key(name, fingerprint, described, leaves)[:32]}.jax.xz"
+
+
+def _shipped_program(name: str, described: tuple[str, str], leaves) -> bytes | None:
+    """The serialised program installed with gyrofit for these arguments, or None (none is,
+    or the installed ones do not serve this installation)."""
+    manifest = shipped_manifest()
+    if manifest is None:
+        return None
+    path = SHIPPED / shipped_file_name(name, manifest["fingerprint"], described, leaves)
+    started = time.perf_counter()
+    try:
+        return lzma.decompress(path.read_bytes())
+    except (OSError, lzma.LZMAError):
+        return None
+    finally:
+        _tally("unpacking", time.perf_counter() - started)
+
+
+def loaded_sources() -> list[str]:
+    """The gyrofit source files (relative to the package) of the modules this process has
+    loaded: what a program traced now can depend on."""
+    sources = set()
+    for module in list(sys.modules.values()):
+        file = getattr(module, "__file__", None)
+        if file and file.endswith(".py"):
+            path = pathlib.Path(file).resolve()
+            if path.is_relative_to(PACKAGE):
+                sources.add(str(path.relative_to(PACKAGE)))
+    return sorted(sources)
+
+
+_STOPPING: list[bool] = []
+
+
+class NewProgram(Exception):
+    """Raised, within :func:`stopping_at_new_programs`, where a kernel would make a program
+    (nothing kept for its arguments): what it would make, and whether one is installed.
+
+    Attributes:
+        kernel: the kernel's name.
+        described: its arguments' structure and static parts, for the program's key.
+        specs: its array arguments' shapes and dtypes.
+        installed: whether a program for them is installed with gyrofit and serves this
+            installation (:func:`shipped_manifest`).
+    """
+
+    def __init__(self, kernel: Kernel, leaves, treedef, static):
+        self.kernel = kernel.name
+        self.described = _described(treedef, static)
+        self.specs = [_spec(leaf) for leaf in leaves]
+        self._flat = kernel._flat(treedef, static)
+        manifest = shipped_manifest()
+        self.installed = (
+            manifest is not None
+            and (
+                SHIPPED
+                / shipped_file_name(
+                    self.kernel, manifest["fingerprint"], self.described, self.specs
+                )
+            ).is_file()
+        )
+        super().__init__(f"kernel {self.kernel!r} needs a program for {len(self.specs)} arrays")
+
+    def export(self):
+        """The program exported (traced and lowered, not compiled): a ``jax.export.Exported``."""
+        return _export(jax.jit(self._flat), self.specs)
+
+
+@contextlib.contextmanager
+def stopping_at_new_programs():
+    """Within this context a kernel raises :class:`NewProgram` where it would make a program,
+    instead of making it (nothing traced, lowered or compiled): how experiments/ship_programs.py
+    collects the programs a fit needs, and how a test checks that they are installed."""
+    _STOPPING.append(True)
+    try:
+        yield
+    finally:
+        _STOPPING.pop()
 
 
 def _described(treedef, static) -> tuple[str, str]:
