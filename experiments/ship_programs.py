@@ -146,9 +146,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     programs = {}
     for key, needed in made.items():
-        name = _kernels.shipped_file_name(
-            needed.kernel, fingerprint, needed.described, needed.specs
-        )
+        name = _kernels.shipped_file_name(needed.kernel, needed.described, needed.specs)
         write(out / name, lzma.compress(exported[key], preset=9))
         programs[name] = labels[key]
     manifest = {

@@ -400,13 +400,14 @@ PACKAGE = pathlib.Path(__file__).resolve().parent
 def code_fingerprint() -> str:
     """gyrofit's source and the traced libraries' versions, hashed (once per process)."""
     return source_fingerprint(
-        str(path.relative_to(PACKAGE)) for path in sorted(PACKAGE.rglob("*.py"))
+        path.relative_to(PACKAGE).as_posix() for path in PACKAGE.rglob("*.py")
     )
 
 
 def source_fingerprint(files) -> str:
-    """gyrofit's source files ``files`` (paths relative to the package; one missing counts as
-    such), the traced libraries' versions, the backend and the precision, hashed."""
+    """gyrofit's source files ``files`` (paths relative to the package, with forward slashes;
+    one missing counts as such), the traced libraries' versions, the backend and the precision,
+    hashed."""
     digest = hashlib.sha256()
     for name in sorted(files):
         digest.update(name.encode())
@@ -583,8 +584,8 @@ def _program_key(name: str, fingerprint: str, described: tuple[str, str], leaves
 # Programs made before the first run and installed with gyrofit: the fit's, for the recordings
 # most first runs see (experiments/ship_programs.py makes them, the manifest says which). A first
 # run then compiles its program without tracing and lowering it first (3-4 s of a 12 s fit on
-# this project's machine). Each is keyed as a kept program is, but by a fingerprint of the
-# source files loaded when it was made, not of every file: a change elsewhere in gyrofit (its
+# this project's machine). They are keyed as a kept program is, but by a fingerprint of the
+# source files loaded when they were made, not of every file: a change elsewhere in gyrofit (its
 # command, vision, renderer) leaves them usable.
 SHIPPED = PACKAGE / "_programs"
 SHIPPED_MANIFEST = "manifest.json"
@@ -605,21 +606,29 @@ def shipped_manifest() -> dict | None:
     return manifest if current else None
 
 
-def shipped_file_name(name: str, fingerprint: str, described: tuple[str, str], leaves) -> str:
-    """The file name of an installed program: as :func:`_program_key`'s arguments."""
-    return f"{name}-{_program_key(name, fingerprint, described, leaves)[:32]}.jax.xz"
+def shipped_file_name(name: str, described: tuple[str, str], leaves) -> str:
+    """The file name of an installed program: :func:`_program_key`'s without the code's
+    fingerprint, which the manifest holds for them all (:func:`shipped_manifest`), so that
+    programs made again unchanged are the same files."""
+    return f"{name}-{_program_key(name, 'installed', described, leaves)[:32]}.jax.xz"
 
 
-def _shipped_program(name: str, described: tuple[str, str], leaves) -> bytes | None:
-    """The serialised program installed with gyrofit for these arguments, or None (none is,
-    or the installed ones do not serve this installation)."""
+def _shipped_path(name: str, described: tuple[str, str], leaves) -> pathlib.Path | None:
+    """Where the program installed with gyrofit for these arguments is, or None (none is, or
+    the installed ones do not serve this installation)."""
     manifest = shipped_manifest()
     if manifest is None:
         return None
-    path = SHIPPED / shipped_file_name(name, manifest["fingerprint"], described, leaves)
+    file_name = shipped_file_name(name, described, leaves)
+    return SHIPPED / file_name if file_name in manifest.get("programs", {}) else None
+
+
+def _shipped_program(name: str, described: tuple[str, str], leaves) -> bytes | None:
+    """The serialised program installed with gyrofit for these arguments, or None."""
     started = time.perf_counter()
     try:
-        return lzma.decompress(path.read_bytes())
+        path = _shipped_path(name, described, leaves)
+        return None if path is None else lzma.decompress(path.read_bytes())
     except (OSError, lzma.LZMAError):
         return None
     finally:
@@ -635,7 +644,7 @@ def loaded_sources() -> list[str]:
         if file and file.endswith(".py"):
             path = pathlib.Path(file).resolve()
             if path.is_relative_to(PACKAGE):
-                sources.add(str(path.relative_to(PACKAGE)))
+                sources.add(path.relative_to(PACKAGE).as_posix())
     return sorted(sources)
 
 
@@ -659,16 +668,8 @@ class NewProgram(Exception):
         self.described = _described(treedef, static)
         self.specs = [_spec(leaf) for leaf in leaves]
         self._flat = kernel._flat(treedef, static)
-        manifest = shipped_manifest()
-        self.installed = (
-            manifest is not None
-            and (
-                SHIPPED
-                / shipped_file_name(
-                    self.kernel, manifest["fingerprint"], self.described, self.specs
-                )
-            ).is_file()
-        )
+        path = _shipped_path(self.kernel, self.described, self.specs)
+        self.installed = path is not None and path.is_file()
         super().__init__(f"kernel {self.kernel!r} needs a program for {len(self.specs)} arrays")
 
     def export(self):

@@ -101,10 +101,14 @@ def _ship(monkeypatch, tmp_path, kernel, *args, fingerprint=None):
     files = _kernels.loaded_sources()
     made_for = _kernels.source_fingerprint(files)
     name = _kernels.shipped_file_name(
-        needed.value.kernel, made_for, needed.value.described, needed.value.specs
+        needed.value.kernel, needed.value.described, needed.value.specs
     )
     (shipped / name).write_bytes(lzma.compress(needed.value.export().serialize()))
-    manifest = {"fingerprint": fingerprint or made_for, "files": dict.fromkeys(files, "")}
+    manifest = {
+        "fingerprint": fingerprint or made_for,
+        "files": dict.fromkeys(files, ""),
+        "programs": {name: ["test"]},
+    }
     (shipped / _kernels.SHIPPED_MANIFEST).write_text(json.dumps(manifest))
     _kernels.shipped_manifest.cache_clear()
     return shipped / name
@@ -140,6 +144,20 @@ def test_installed_programs_can_be_turned_off(kernel_folder, tmp_path, monkeypat
     monkeypatch.setenv("GYROFIT_SHIPPED_PROGRAMS", "0")
     _kernels.shipped_manifest.cache_clear()
     assert _kernels.shipped_manifest() is None
+    traced = _doubled.traced
+    Kernel("test-doubled", _doubled)(x)
+    assert _doubled.traced == traced + 1
+
+
+def test_an_installed_file_the_manifest_does_not_list_is_not_used(
+    kernel_folder, tmp_path, monkeypatch
+):
+    x = jnp.arange(7.0)
+    shipped = _ship(monkeypatch, tmp_path, Kernel("test-doubled", _doubled), x)
+    manifest_path = shipped.parent / _kernels.SHIPPED_MANIFEST
+    manifest = json.loads(manifest_path.read_text())
+    manifest_path.write_text(json.dumps({**manifest, "programs": {}}))  # (a leftover file)
+    _kernels.shipped_manifest.cache_clear()
     traced = _doubled.traced
     Kernel("test-doubled", _doubled)(x)
     assert _doubled.traced == traced + 1
