@@ -14,7 +14,7 @@ and the process's exit. A first run finds the fit's program among those installe
 they cover; the last ``fit`` row turns them off (``GYROFIT_SHIPPED_PROGRAMS=0``), as for a
 recording they do not cover.
 
-    python experiments/bench_cli.py [--video data/videos/cw_top.mp4] [--repeats 3]
+    python experiments/bench_cli.py [--video data/videos/cw_top.mp4] [--repeats 3] [--first-runs 1]
 """
 
 from __future__ import annotations
@@ -49,6 +49,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--video", default=str(REPO / "data" / "videos" / "cw_top.mp4"))
     parser.add_argument("--repeats", type=int, default=3, help="second runs (median reported)")
+    parser.add_argument(
+        "--first-runs",
+        type=int,
+        default=1,
+        help="first runs, each with a fresh cache (the median of their ratios reported)",
+    )
     parser.add_argument(
         "--only",
         choices=("fit", "simulate", "sweep", "sweep-sharded"),
@@ -134,9 +140,12 @@ def main():
                 return [recording(i) if a == str(video) else a for a in argv]
 
             label = name + suffix
-            floors.append(floor_s())
-            first = timed(command(0), env, work)
-            first_ratio = first / floors[-1]
+            firsts, first_ratios = [], []
+            for _ in range(args.first_runs):  # (the last one's cache serves the second runs)
+                shutil.rmtree(cache, ignore_errors=True)
+                floors.append(floor_s())
+                firsts.append(timed(command(0), env, work))
+                first_ratios.append(firsts[-1] / floors[-1])
             if name == "fit":
                 timings[f"{label} first"] = fit_timings(work)
             seconds, ratios = [], []
@@ -147,13 +156,14 @@ def main():
             if name == "fit":
                 timings[f"{label} second"] = fit_timings(work)
             rows[label] = {
-                "first_s": first,
-                "first_ratio": first_ratio,
+                "first_s": statistics.median(firsts),
+                "first_ratio": statistics.median(first_ratios),
+                "first_ratios": first_ratios,
                 "second_s": statistics.median(seconds),
                 "second_ratio": statistics.median(ratios),
             }
             shutil.rmtree(cache, ignore_errors=True)
-            print(label, {k: round(v, 2) for k, v in rows[label].items()}, flush=True)
+            print(label, json.dumps(rows[label]), flush=True)
     floor = statistics.median(floors)
     result = {
         "floor_import_jax_diffrax_s": floor,
