@@ -21,13 +21,17 @@ import json
 import pathlib
 import time
 
-import diffrax
-import numpy as np
+from gyrofit._xla_flags import enable_quick_compiles
 
-import gyrofit
-import gyrofit.vision as gv
-from gyrofit import fit as gf
-from gyrofit._io import write_json
+enable_quick_compiles()  # as the command compiles (before JAX starts its backend)
+
+import diffrax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import gyrofit  # noqa: E402
+import gyrofit.vision as gv  # noqa: E402
+from gyrofit import fit as gf  # noqa: E402
+from gyrofit._io import write_json  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SETTINGS = {
@@ -35,8 +39,11 @@ SETTINGS = {
     "dopri8 1e-8 (old default)": (diffrax.Dopri8(), 1e-8),
     "dopri8 1e-6": (diffrax.Dopri8(), 1e-6),
     "tsit5 1e-8": (diffrax.Tsit5(), 1e-8),
+    "tsit5 1e-7": (diffrax.Tsit5(), 1e-7),
     "tsit5 1e-6": (diffrax.Tsit5(), 1e-6),
     "tsit5 1e-5": (diffrax.Tsit5(), 1e-5),
+    "dopri5 1e-7": (diffrax.Dopri5(), 1e-7),
+    "dopri5 1e-6": (diffrax.Dopri5(), 1e-6),
 }
 
 
