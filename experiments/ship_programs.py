@@ -123,7 +123,7 @@ def main() -> None:
                 )
             )
 
-    made, labels = {}, {}  # what each distinct program needs; the fits that need it
+    made = {}  # program file name -> (what the program needs, the fits that need it)
     with tempfile.TemporaryDirectory() as kept:
         _kernels.set_kernel_folder(kept)  # empty: every program is new
         for label, observations, options in tqdm(jobs, desc="programs", unit="fit"):
@@ -131,24 +131,17 @@ def main() -> None:
                 with _kernels.stopping_at_new_programs():
                     fit(observations, progress=False, **options)
             except _kernels.NewProgram as needed:
-                key = (needed.kernel, needed.described, tuple(map(str, needed.specs)))
-                made.setdefault(key, needed)
-                labels.setdefault(key, []).append(label)
+                name = _kernels.shipped_file_name(needed.kernel, needed.described, needed.specs)
+                made.setdefault(name, (needed, []))[1].append(label)
             else:
                 raise SystemExit(f"{label}: the fit made no program")
-    exported = {
-        key: needed.export().serialize()
-        for key, needed in tqdm(made.items(), desc="exporting", unit="program")
-    }
+    out.mkdir(parents=True, exist_ok=True)
+    for name, (needed, _) in tqdm(made.items(), desc="exporting", unit="program"):
+        write(out / name, lzma.compress(needed.export().serialize(), preset=9))
     # every source file loaded now, the programs' tracing's included: what they can depend on
     files = _kernels.loaded_sources()
     fingerprint = _kernels.source_fingerprint(files)
-    out.mkdir(parents=True, exist_ok=True)
-    programs = {}
-    for key, needed in made.items():
-        name = _kernels.shipped_file_name(needed.kernel, needed.described, needed.specs)
-        write(out / name, lzma.compress(exported[key], preset=9))
-        programs[name] = labels[key]
+    programs = {name: fits for name, (_, fits) in made.items()}
     manifest = {
         "made_by": "experiments/ship_programs.py",
         "fingerprint": fingerprint,
