@@ -108,13 +108,11 @@ def main():
             "--out", "sweep-out",
         ],
     }  # fmt: skip
+    # each variant: the environment it adds and the recording of each run (None: the same)
     variants = {
-        "": (True, None),  # the same command again
-        " (compilation cache only)": (False, None),
+        "": ({}, None),  # the same command again
+        " (compilation cache only)": ({"GYROFIT_KERNEL_DIR": ""}, None),
     }
-    # a first run whose programs are not among those installed with gyrofit (gyrofit/_programs):
-    # it traces them, as every first run did before they were
-    untraced = {"GYROFIT_SHIPPED_PROGRAMS": "0"}
     # The machine's speed drifts within minutes: every run is paired with a floor timed just
     # before it, and the ratios are of those pairs.
     rows, timings, floors = {}, {}, []
@@ -123,15 +121,14 @@ def main():
             continue
         runs = dict(variants)
         if name == "fit":  # and each second run on a recording it has not read yet
-            runs[" (another recording each run)"] = (True, copy_of_video)
-            runs[" (no installed programs, another recording each run)"] = (True, copy_of_video)
-        for suffix, (kernels, recording) in runs.items():
+            runs[" (another recording each run)"] = ({}, copy_of_video)
+            # a first run whose programs are not among those installed with gyrofit
+            # (gyrofit/_programs): it traces them, as every first run did before they were
+            untraced = {"GYROFIT_SHIPPED_PROGRAMS": "0"}
+            runs[" (no installed programs, another recording each run)"] = (untraced, copy_of_video)
+        for suffix, (settings, recording) in runs.items():
             cache = pathlib.Path(work) / f"cache-{name}-{len(rows)}"
-            env = {**base_env, "GYROFIT_CACHE_DIR": str(cache)}
-            if not kernels:
-                env["GYROFIT_KERNEL_DIR"] = ""  # the compilation cache only
-            if "no installed programs" in suffix:
-                env.update(untraced)
+            env = {**base_env, "GYROFIT_CACHE_DIR": str(cache), **settings}
 
             def command(i, job=job, recording=recording):
                 argv = job(i)
