@@ -28,7 +28,7 @@ from bench_simulate import numpy_rhs_factory  # noqa: E402
 
 import gyrofit  # noqa: E402
 from gyrofit import fit as gf  # noqa: E402
-from gyrofit._simulate import body_state  # noqa: E402
+from gyrofit.model._simulate import body_state  # noqa: E402
 from gyrofit.observations import observations_from_arrays  # noqa: E402
 
 TRUTH = np.array([0.7, math.radians(5.0), 0.4, 0.0, 0.0, 0.0, -5.0, 420.0])

@@ -174,7 +174,7 @@ def main():
     x0 = gyrofit.preset("ccw_iso")
     ts_np = np.round(np.arange(0, 7.0 + 1e-9, 0.03), 10)
     ts = jnp.asarray(ts_np)
-    y0 = np.asarray(gyrofit._simulate.body_state(x0))
+    y0 = np.asarray(gyrofit.model._simulate.body_state(x0))
 
     start = time.perf_counter()
     traj = gyrofit.simulate(x0, ts, params)
@@ -186,7 +186,7 @@ def main():
     rows = [
         (
             "gyrofit (diffrax Dopri8, jit)",
-            f"rtol=atol={gyrofit._simulate.DEFAULT_RTOL:g}",
+            f"rtol=atol={gyrofit.model._simulate.DEFAULT_RTOL:g}",
             gyro_err,
             gyro_s,
         )

@@ -58,7 +58,7 @@ import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import gyrofit  # noqa: E402
-from gyrofit._simulate import body_state  # noqa: E402
+from gyrofit.model._simulate import body_state  # noqa: E402
 from gyrofit.sweep import SweepGrid, batch_inputs, make_axis, parse_axis, plan_chunk, run_sweep  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

@@ -43,7 +43,7 @@ import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
 from gyrofit import fit as gf
-from gyrofit._io import write_json
+from gyrofit._runtime.io import write_json
 from gyrofit.camera import camera_from_dict
 from gyrofit.fit._uncertainty import t_quantile
 

@@ -35,7 +35,7 @@ import numpy as np
 import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
-from gyrofit._rotation import wrap_angle
+from gyrofit.model._rotation import wrap_angle
 from gyrofit.observations import Observations
 from gyrofit.recording import sidecar_path
 from gyrofit.vision._degrade import degrade_video

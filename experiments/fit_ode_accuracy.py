@@ -21,7 +21,7 @@ import json
 import pathlib
 import time
 
-from gyrofit._xla_flags import enable_quick_compiles
+from gyrofit._runtime.xla_flags import enable_quick_compiles
 
 enable_quick_compiles()  # as the command compiles (before JAX starts its backend)
 
@@ -31,7 +31,7 @@ import numpy as np  # noqa: E402
 import gyrofit  # noqa: E402
 import gyrofit.vision as gv  # noqa: E402
 from gyrofit import fit as gf  # noqa: E402
-from gyrofit._io import write_json  # noqa: E402
+from gyrofit._runtime.io import write_json  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 SETTINGS = {

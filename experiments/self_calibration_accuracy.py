@@ -40,9 +40,9 @@ import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
 from gyrofit import fit as gf
-from gyrofit._io import write_json
-from gyrofit._rotation import wrap_angle
+from gyrofit._runtime.io import write_json
 from gyrofit.camera import camera_from_dict
+from gyrofit.model._rotation import wrap_angle
 from gyrofit.vision import degrade_video
 
 REPO = pathlib.Path(__file__).resolve().parent.parent

@@ -27,12 +27,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import VIEW_NAMES
 from ._errors import InputError
-from ._io import read_json
-from ._module import Module, field
-from ._rotation import array_namespace, rot_z
+from ._runtime import arrays  # noqa: F401  (float64 before any array)
+from ._runtime.io import read_json
+from ._runtime.module import Module, field
+from .model._rotation import array_namespace, rot_z
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float

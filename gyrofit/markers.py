@@ -23,13 +23,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import MARKER_COLORS as MARKER_COLORS
 from ._constants import check_bgr as check_bgr
 from ._errors import InputError
-from ._module import Module, field
-from ._params import GyroParams
-from ._rotation import array_namespace, frame_matrix, rot_z
+from ._runtime import arrays  # noqa: F401  (float64 before any array)
+from ._runtime.module import Module, field
+from .model._params import GyroParams
+from .model._rotation import array_namespace, frame_matrix, rot_z
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float

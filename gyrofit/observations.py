@@ -21,12 +21,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64 before any array)
 from ._errors import InputError
-from ._io import read_csv, write_csv
-from ._module import Module, field
-from ._rotation import array_namespace, wrap_angle
+from ._runtime import arrays  # noqa: F401  (float64 before any array)
+from ._runtime.io import read_csv, write_csv
+from ._runtime.module import Module, field
 from .camera import Camera
+from .model._rotation import array_namespace, wrap_angle
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Bool, Float

@@ -30,11 +30,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64 before any array)
 from ._constants import VIEW_NAMES
 from ._errors import InputError
-from ._io import read_json, write_json
-from ._module import Module, field
+from ._runtime import arrays  # noqa: F401  (float64 before any array)
+from ._runtime.io import read_json, write_json
+from ._runtime.module import Module, field
 from .camera import Camera, camera_from_dict
 from .markers import Marker, marker_from_dict
 

@@ -1,7 +1,7 @@
 import os
 import pathlib
 
-from gyrofit._xla_flags import enable_quick_compiles
+from gyrofit._runtime.xla_flags import enable_quick_compiles
 
 enable_quick_compiles()  # as the command does, before JAX starts (its processes inherit it)
 

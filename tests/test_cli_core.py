@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from conftest import fresh_env
 
-from gyrofit._io import read_csv
+from gyrofit._runtime.io import read_csv
 from gyrofit.cli import main
 
 HEADER = "t,alpha,beta,gamma,delta,alpha_dot,beta_dot,gamma_dot,delta_dot"
@@ -217,7 +217,7 @@ def test_negative_numbers_parse_as_written(tmp_path):
 
 # The installed command's own entry point (run_command: main, then os._exit once the streams are
 # flushed), reporting on its way out which of the libraries that only tracing needs were really
-# imported (gyrofit imports them lazily: see gyrofit._lazy.lazy_module).
+# imported (gyrofit imports them lazily: see gyrofit._runtime.lazy.lazy_module).
 COMMAND_REPORTING_IMPORTS = """
 import os
 import sys
@@ -268,11 +268,11 @@ def test_second_run_reuses_the_exported_program(tmp_path):
 
 
 def test_lazy_module_imports_on_first_use():
-    """gyrofit._lazy.lazy_module: the module is imported at its first attribute, is the same
+    """gyrofit._runtime.lazy.lazy_module: the module is imported at its first attribute, is the same
     object as a plain import's, and a missing one is an ImportError at once."""
     check = """
 import sys
-from gyrofit._lazy import lazy_module
+from gyrofit._runtime.lazy import lazy_module
 colorsys = lazy_module("colorsys")
 before = type(sys.modules["colorsys"]).__name__
 value = colorsys.rgb_to_hsv(1.0, 0.0, 0.0)
@@ -306,8 +306,9 @@ cli.run_command()
 
 
 def test_quicker_compiles_give_the_same_numbers(tmp_path):
-    """The command compiles with XLA's CPU loop emitters (gyrofit._xla_flags): a simulation's
-    table is XLA's default fusion emitters' to rounding (1e-12), far inside the solver's 1e-9."""
+    """The command compiles with XLA's CPU loop emitters (gyrofit._runtime.xla_flags): a
+    simulation's table is XLA's default fusion emitters' to rounding (1e-12), far inside the
+    solver's 1e-9."""
     tables = []
     for flags in ("--xla_cpu_use_fusion_emitters=true", ""):  # XLA's default; the command's
         env = fresh_env(GYROFIT_CACHE_DIR="", XLA_FLAGS=flags)

@@ -9,8 +9,8 @@ from test_fit import CASES, N_FRAMES, observe
 
 import gyrofit.render as gr
 from gyrofit import fit as gf
-from gyrofit._data import data_path
-from gyrofit._io import write_csv
+from gyrofit._runtime.data import data_path
+from gyrofit._runtime.io import write_csv
 from gyrofit.cli import main
 
 

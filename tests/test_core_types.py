@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import gyrofit
-from gyrofit import _rotation as rot
 from gyrofit.camera import (
     Camera,
     camera_from_dict,
@@ -25,6 +24,7 @@ from gyrofit.camera import (
     read_camera,
 )
 from gyrofit.markers import default_markers, marker_position, tip_length
+from gyrofit.model import _rotation as rot
 from gyrofit.recording import read_sidecar, sidecar_from_dict, sidecar_path
 
 
@@ -147,7 +147,7 @@ def test_markers_and_their_positions(params):
 
 
 def test_sidecar_is_read_and_checked(tmp_path):
-    from gyrofit._data import data_path
+    from gyrofit._runtime.data import data_path
 
     side = read_sidecar(sidecar_path(data_path("videos/ccw_top.mp4")))
     assert side.view == "top" and side.camera.width == 640 and set(side.markers) >= {"tip", "ring"}

@@ -17,10 +17,10 @@ import pytest
 import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
-from gyrofit._rotation import axis_angles, wrap_angle
 from gyrofit.camera import pixel_rays, project_points
 from gyrofit.cli import main
 from gyrofit.markers import MARKER_COLORS
+from gyrofit.model._rotation import axis_angles, wrap_angle
 from gyrofit.observations import Observations, read_observations
 from gyrofit.recording import read_sidecar, sidecar_path
 from gyrofit.vision._degrade import hide_markers

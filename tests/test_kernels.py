@@ -1,4 +1,5 @@
-"""gyrofit._kernels: exported programs, and a rerun's programs made ready ahead of their use."""
+"""gyrofit._runtime.programs: exported programs, and a rerun's programs made ready ahead of
+their use."""
 
 import concurrent.futures
 import json
@@ -12,8 +13,8 @@ import numpy as np
 import pytest
 from conftest import fresh_env
 
-from gyrofit import _kernels
-from gyrofit._kernels import (
+from gyrofit._runtime import programs as _kernels
+from gyrofit._runtime.programs import (
     Kernel,
     announcing_new_programs,
     before_xla,
@@ -125,7 +126,7 @@ import json, os, pathlib, sys
 os.environ["EQX_ON_ERROR"] = "nan"
 import jax.numpy as jnp
 import numpy as np
-from gyrofit._kernels import Kernel, program_seconds, set_kernel_folder
+from gyrofit._runtime.programs import Kernel, program_seconds, set_kernel_folder
 
 set_kernel_folder(sys.argv[1])
 kernel = Kernel("test-solve", lambda a, b: jnp.linalg.solve(a, b))

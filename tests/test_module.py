@@ -1,4 +1,4 @@
-"""gyrofit._module: the immutable pytree modules gyrofit's types are made of."""
+"""gyrofit._runtime.module: the immutable pytree modules gyrofit's types are made of."""
 
 import dataclasses
 
@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gyrofit._module import Module, combine, field, is_array, partition
+from gyrofit._runtime.module import Module, combine, field, is_array, partition
 
 
 class Point(Module):

@@ -8,7 +8,7 @@ import pytest
 
 import gyrofit
 from gyrofit import ParamsError
-from gyrofit._data import data_path
+from gyrofit._runtime.data import data_path
 
 STUDY_FILE = data_path("gyroscope.toml")
 
@@ -42,7 +42,9 @@ def test_masses_add_up():
 def test_torus_volume_against_pappus():
     # 2 pi^2 R r^2 is Pappus: circumference of the centre circle times the tube's cross-section.
     R, r = 0.0265, 0.00325
-    assert gyrofit._params.torus_volume(R, r) == pytest.approx(2 * math.pi * R * math.pi * r**2)
+    assert gyrofit.model._params.torus_volume(R, r) == pytest.approx(
+        2 * math.pi * R * math.pi * r**2
+    )
 
 
 def test_derived_overrides():
@@ -122,13 +124,14 @@ def test_presets_in_si():
 
 
 def test_float64_needs_no_program_for_a_host_value(monkeypatch):
-    # gyrofit._jax.float64 puts a host value on the device as it is: jnp.asarray(v, dtype=...)
-    # lowered and compiled a conversion program for each, at every command's start
+    # gyrofit._runtime.arrays.float64 puts a host value on the device as it is:
+    # jnp.asarray(v, dtype=...) lowered and compiled a conversion program for each, at every
+    # command's start
     import jax
     import jax.numpy as jnp
     from jax._src.interpreters import mlir
 
-    from gyrofit._jax import float64
+    from gyrofit._runtime.arrays import float64
 
     lowered = []
     lower = mlir.lower_jaxpr_to_module

@@ -11,10 +11,10 @@ import pytest
 
 import gyrofit
 import gyrofit.render as gr
-from gyrofit._rotation import rot_z
 from gyrofit.camera import project_points, to_camera
 from gyrofit.cli import main
 from gyrofit.markers import MARKER_COLORS, Marker, default_markers
+from gyrofit.model._rotation import rot_z
 
 SIZE = (320, 240)  # small frames keep the suite quick; the geometry scales with the width
 T_END = 1.0
@@ -605,7 +605,7 @@ def test_cli_render_unwritable(tmp_path, capsys, target, message):
 def test_shipped_recordings(params):
     """data/videos: the study's four rows in their views, 7 s at 30 fps, recording preset,
     <= 2 MB."""
-    from gyrofit._data import data_path
+    from gyrofit._runtime.data import data_path
 
     ts = np.arange(210) / 30.0
     for name in gyrofit.PRESET_NAMES:

@@ -12,9 +12,9 @@ import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
 from gyrofit import fit as gf
-from gyrofit._rotation import wrap_angle
 from gyrofit.camera import camera_from_dict
 from gyrofit.cli import main
+from gyrofit.model._rotation import wrap_angle
 
 DATA = pathlib.Path(__file__).resolve().parent / "data"
 # An independent recording: MuJoCo's physics and OpenGL renderer (experiments/
@@ -172,11 +172,11 @@ def test_bundle_adjustment_jacobian_is_the_derivative_of_the_resolved_pixels():
     # Kaufman's variable-projection Jacobian (the camera's columns with the attitudes held,
     # their attitude part projected out) against central differences of the residuals with
     # every attitude solved again, tightly, at each camera: an oblique view, a nutating top.
-    from gyrofit._least_squares import least_squares
-    from gyrofit._rotation import frame_matrix
     from gyrofit.camera import look_at, project_points
+    from gyrofit.model._rotation import frame_matrix
     from gyrofit.vision import _self_calibration as sc
     from gyrofit.vision._calibration import layout_from_params
+    from gyrofit.vision._least_squares import least_squares
 
     markers = layout_from_params(None)
     camera = look_at([0.25, -0.35, 0.3], [0.0, 0.0, 0.03], 900.0, 640, 480)

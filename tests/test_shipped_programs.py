@@ -10,9 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gyrofit import _kernels
-from gyrofit._data import data_path
-from gyrofit._kernels import Kernel, NewProgram, program_seconds, stopping_at_new_programs
+from gyrofit._runtime import programs as _kernels
+from gyrofit._runtime.data import data_path
+from gyrofit._runtime.programs import Kernel, NewProgram, program_seconds, stopping_at_new_programs
 from gyrofit.cli import main
 
 MUJOCO_CLIP = pathlib.Path(__file__).resolve().parent / "data" / "mujoco_top_tilted.mp4"

@@ -57,7 +57,7 @@ def test_a_release_turned_about_the_vertical_moves_the_same_turned(params):
     # fit's Jacobian takes alpha0's derivative from this instead of through the solve.
     import dataclasses
 
-    from gyrofit._rotation import quat_multiply
+    from gyrofit.model._rotation import quat_multiply
 
     rubbing = dataclasses.replace(
         params, pivot_damping=jnp.asarray(2e-4), bearing_damping=jnp.asarray(1e-6)
@@ -214,7 +214,7 @@ def test_sensitivities_are_the_solves_derivatives(params):
     # same derivatives to rounding, in initial states and in a parameter (the pivot's friction).
     import diffrax
 
-    from gyrofit._simulate import body_state, simulate_held, solve_sensitivities
+    from gyrofit.model._simulate import body_state, simulate_held, solve_sensitivities
 
     ts = jnp.asarray(grid(0.4)[1:])
     x0 = gyrofit.preset("ccw_top")

@@ -18,7 +18,7 @@ import pytest
 
 import gyrofit
 from gyrofit._errors import InputError, ParamsError
-from gyrofit._io import read_csv
+from gyrofit._runtime.io import read_csv
 from gyrofit.cli import main
 from gyrofit.sweep import (
     SweepGrid,
@@ -350,7 +350,7 @@ SHARD_SCRIPT = textwrap.dedent(
     import numpy as np
     import jax
     import gyrofit
-    from gyrofit._kernels import program_seconds, set_kernel_folder
+    from gyrofit._runtime.programs import program_seconds, set_kernel_folder
     from gyrofit.sweep import SweepGrid, parse_axis, run_sweep
     assert len(jax.devices()) == 4, jax.devices()
     set_kernel_folder(sys.argv[1])

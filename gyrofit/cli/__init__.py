@@ -12,7 +12,7 @@ import sys
 import traceback
 
 from .._errors import GyrofitError
-from .._xla_flags import enable_quick_compiles
+from .._runtime.xla_flags import enable_quick_compiles
 from ._common import ArgumentParser, enable_compilation_cache
 
 # Subcommand modules, in the order --help lists them.
@@ -62,7 +62,7 @@ def run_command() -> None:
     exit would still do is tear down XLA's client and every loaded module: 0.35 s of each run
     on this project's machine. Only the standard streams need flushing first. An unexpected
     error ends the same way, after its traceback: Python's own shutdown aborts the process
-    while a background thread is still inside XLA (gyrofit._kernels.prepare_programs).
+    while a background thread is still inside XLA (gyrofit._runtime.programs.prepare_programs).
     """
     try:
         code = main()

@@ -88,7 +88,7 @@ def enable_compilation_cache() -> None:
     # every program, however quick to compile: a second run would compile twenty small ones
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    # and the traced programs themselves (gyrofit._kernels), so a second run skips tracing too
+    # and the traced programs themselves (gyrofit._runtime.programs): a second run skips tracing
     os.environ.setdefault("GYROFIT_KERNEL_DIR", str(pathlib.Path(folder) / "kernels"))
     if "jax" in sys.modules:  # already loaded (a command called from Python): set it directly
         import jax
@@ -203,7 +203,7 @@ def parse_ic(values, degrees: bool):
     values = list(ic_values(values) if isinstance(values, str) else values)
     if degrees:
         values[:4] = [math.radians(v) for v in values[:4]]
-    from .._jax import float64
+    from .._runtime.arrays import float64
 
     return float64(values)
 
@@ -213,7 +213,7 @@ def initial_state(args: argparse.Namespace):
     if getattr(args, "preset", None):
         if args.degrees:
             raise InputError("--degrees applies to --ic only, not to --preset")
-        from .._presets import preset
+        from ..model._presets import preset
 
         return preset(args.preset), args.preset
     return parse_ic(args.ic, args.degrees), "ic"
@@ -221,7 +221,7 @@ def initial_state(args: argparse.Namespace):
 
 def params_from_args(args: argparse.Namespace):
     """The gyroscope from ``--params`` (default the study's toy)."""
-    from .._params import load_params
+    from ..model._params import load_params
 
     return load_params(getattr(args, "params", None))
 
@@ -241,6 +241,6 @@ def output_times(t_end: float, dt: float):
         ts.append(t_end)
     else:
         ts[-1] = t_end
-    from .._jax import float64
+    from .._runtime.arrays import float64
 
     return float64(ts)

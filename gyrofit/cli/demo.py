@@ -14,8 +14,8 @@ import sys
 import numpy as np
 
 from .._constants import DEMO_FIT, PRESET_NAMES
-from .._data import data_path
 from .._errors import InputError
+from .._runtime.data import data_path
 
 ROWS = (
     ("beta", "beta (deg)", math.degrees),
@@ -45,9 +45,9 @@ def add_parser(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .._params import load_params
-    from .._presets import preset
     from ..fit import fit_video, write_fit_outputs
+    from ..model._params import load_params
+    from ..model._presets import preset
     from ..recording import read_sidecar, sidecar_path
 
     out = pathlib.Path(args.out)

@@ -10,7 +10,7 @@ import numpy as np
 
 from .._constants import VIEW_NAMES
 from .._errors import InputError
-from .._io import atomic_path, check_writable, write_json
+from .._runtime.io import atomic_path, check_writable, write_json
 from ._common import add_params_argument, params_from_args, positive_float
 
 DESCRIPTION = """\

@@ -12,7 +12,7 @@ import numpy as np
 
 from .._constants import DEFAULT_FIT, FITTABLE, SOLVER_NAMES, parse_fixed_item
 from .._errors import InputError
-from .._io import write_json
+from .._runtime.io import write_json
 from ._common import (
     PROCESS_STARTED,
     add_params_argument,
@@ -203,7 +203,7 @@ def camera_document(result) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
-    from .._kernels import (
+    from .._runtime.programs import (
         before_xla,
         prepare_programs,
         program_seconds_ahead,

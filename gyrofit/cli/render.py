@@ -244,8 +244,8 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.traj and not pathlib.Path(args.traj).is_file():
         raise InputError(f"cannot read trajectory {args.traj!r}: no such file")
-    from .._presets import preset_view
     from ..markers import default_markers
+    from ..model._presets import preset_view
     from ..render import RECORDING, make_shot
     from ..render._video import check_output
 

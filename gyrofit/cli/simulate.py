@@ -8,7 +8,7 @@ import numpy as np
 
 from .._constants import DEFAULT_ATOL, DEFAULT_RTOL
 from .._errors import InputError
-from .._io import check_writable, write_csv
+from .._runtime.io import check_writable, write_csv
 from ._common import (
     add_state_arguments,
     check_output_times,
@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("--degrees applies to --ic only, not to --preset")
     check_output_times(args.t_end, args.dt)
     check_writable(args.out)  # before the work, so a bad path fails fast and writes nothing
-    from .._simulate import simulate, summarize, trajectory_dict
+    from ..model._simulate import simulate, summarize, trajectory_dict
 
     x0, label = initial_state(args)
     params = params_from_args(args)

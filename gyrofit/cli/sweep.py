@@ -170,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
     initialize_distributed()
     import jax
 
-    from .._io import check_writable
+    from .._runtime.io import check_writable
     from ..sweep import SweepGrid, parse_axis, run_sweep, write_result_files
     from ..sweep._plot import plot_sweep
 

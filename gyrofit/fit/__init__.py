@@ -9,7 +9,7 @@ Quick use::
     gf.fit(obs, fit_names=("beta", "delta_dot"), solver=gf.LBFGS())
 """
 
-from .._lazy import lazy_names
+from .._runtime.lazy import lazy_names
 
 # Public name -> the module that defines it (loaded on first use).
 _NAMES = {

@@ -21,14 +21,14 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import DEFAULT_FIT, RESIDUAL_KINDS, STATE_NAMES
 from .._errors import InputError
-from .._kernels import Kernel, announcing_new_programs, program_seconds
-from .._lazy import lazy_module
-from .._module import Module, field, is_array
-from .._params import GyroParams, load_params
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.lazy import lazy_module
+from .._runtime.module import Module, field, is_array
+from .._runtime.programs import Kernel, announcing_new_programs, program_seconds
 from ..camera import Camera
+from ..model._params import GyroParams, load_params
 from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import friction_evidence, initial_guess
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
@@ -295,10 +295,11 @@ def continuation_windows(span_s: float) -> list[float]:
 def screen_costs(thetas, problem: FitProblem, solver=None) -> np.ndarray:
     """The cost at every start (stage 3), each from the refine program (:data:`refine_start`,
     gyrofit's Levenberg–Marquardt) allowed its start's evaluation alone, the starts side by side
-    on the processors (:meth:`~gyrofit._kernels.Kernel.map`). One compiled program then serves
-    both stages. The screen's own program (one batched forward solve) cost a first run 4-5 s
-    more to trace and compile, and a second run 0.14 s of CPU to load, against the 0.1-0.15 s
-    that eight differentiated evaluations add to computing (the MuJoCo clip, 2 processors).
+    on the processors (:meth:`~gyrofit._runtime.programs.Kernel.map`). One compiled program
+    then serves both stages. The screen's own program (one batched forward solve) cost a first
+    run 4-5 s more to trace and compile, and a second run 0.14 s of CPU to load, against the
+    0.1-0.15 s that eight differentiated evaluations add to computing (the MuJoCo clip, 2
+    processors).
 
     Arguments:
         thetas: ``(n, k)`` scaled starts.
@@ -928,7 +929,7 @@ def fit(
             ``off``: never. Naming a damping in ``fit_names`` or ``fixed`` decides it.
         starts: number of starts; each one's cost is screened (:func:`screen_costs`) and the
             best ``refine`` of them are optimised, each alone, side by side on the processors
-            (:meth:`gyrofit._kernels.Kernel.map`).
+            (:meth:`gyrofit._runtime.programs.Kernel.map`).
         refine: how many screened starts to optimise.
         solver: :class:`LevenbergMarquardt` (default), :class:`OptimistixLevenbergMarquardt` or
             :class:`LBFGS`.

@@ -11,8 +11,8 @@ import jax
 import numpy as np
 
 from .._errors import InputError
-from .._params import GyroParams
-from .._rotation import unwrap_by_steps, wrap_angle
+from ..model._params import GyroParams
+from ..model._rotation import unwrap_by_steps, wrap_angle
 from ..observations import Observations
 
 

@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .. import _jax  # noqa: F401  (float64 before any array)
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
 
 
 class LMResult(NamedTuple):

@@ -16,11 +16,11 @@ import numpy as np
 
 from .._constants import STATE_NAMES
 from .._errors import InputError
-from .._jax import on_device  # (float64 on before any array)
-from .._module import Module, field
-from .._params import GyroParams
+from .._runtime.arrays import on_device  # (float64 on before any array)
+from .._runtime.module import Module, field
 from ..camera import Camera
 from ..markers import default_markers
+from ..model._params import GyroParams
 from ..observations import ANGLE_NAMES, Observations
 from ._quantities import scale_of
 

@@ -10,8 +10,8 @@ import numpy as np
 
 from .._constants import FITTABLE, PARAMETER_NAMES, STATE_NAMES, parse_fixed_item
 from .._errors import InputError
-from .._params import GyroParams
-from .._rotation import array_namespace
+from ..model._params import GyroParams
+from ..model._rotation import array_namespace
 
 # The camera's unknowns in a pixel-space fit, about its start: the focal length's logarithm, the
 # world's tilt about x0 and y0 (its turn about z0 only offsets alpha), O's offset in camera

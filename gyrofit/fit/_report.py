@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from .._io import atomic_path, write_json
+from .._runtime.io import atomic_path, write_json
 from ..observations import ANGLE_NAMES, angle_difference
 from ._fit import FitResult
 from ._quantities import ANGLE_QUANTITIES, UNITS

@@ -29,9 +29,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import PARAMETER_NAMES, STATE_NAMES
-from .._rotation import (
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from ..camera import Camera, project_points
+from ..model._rotation import (
     array_namespace,
     body_rates,
     quat_multiply,
@@ -40,8 +41,7 @@ from .._rotation import (
     rot_x,
     rot_y,
 )
-from .._simulate import simulate_held, solve_sensitivities, trajectory_from_body
-from ..camera import Camera, project_points
+from ..model._simulate import simulate_held, solve_sensitivities, trajectory_from_body
 from ..observations import ANGLE_NAMES, angle_difference
 from ._problem import FitProblem
 from ._quantities import TIME_SHIFT, assemble, camera_offsets
@@ -162,7 +162,7 @@ def _changed(sim: Simulated, problem: FitProblem, change):
 def solve_through(theta, through, problem: FitProblem):
     """The simulation's solve at scaled unknowns ``theta`` with its derivatives in
     ``theta[through]``, at the held instants: forward sensitivities
-    (:func:`gyrofit._simulate.solve_sensitivities`), for :func:`simulated`."""
+    (:func:`gyrofit.model._simulate.solve_sensitivities`), for :func:`simulated`."""
 
     def release(part):
         values = problem.values(theta.at[through].set(part))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from .._constants import DEFAULT_FIT
-from .._params import GyroParams, load_params
+from ..model._params import GyroParams, load_params
 from ..observations import Observations
 from ._fit import FitResult, fit
 

@@ -18,7 +18,7 @@ recording preset did (shutter, noise, shake). The markers are matte balls of the
 grey, the floor neutral.
 """
 
-from .._lazy import lazy_names
+from .._runtime.lazy import lazy_names
 
 # Public name -> the module that defines it (loaded on first use).
 _NAMES = {

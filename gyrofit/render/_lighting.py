@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import LIGHTING_NAMES
 from .._errors import InputError
-from .._module import Module, field
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.module import Module, field
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Float

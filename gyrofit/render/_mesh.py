@@ -19,10 +19,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
-from .._module import Module, field
-from .._params import GyroParams
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.module import Module, field
+from ..model._params import GyroParams
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Float, Int

@@ -22,15 +22,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import STATE_NAMES
-from .._dynamics import euler_rhs
 from .._errors import InputError
-from .._io import read_csv
-from .._module import Module
-from .._params import GyroParams
-from .._rotation import frame_matrix, quat_to_matrix, rot_z
-from .._simulate import simulate
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.io import read_csv
+from .._runtime.module import Module
+from ..model._dynamics import euler_rhs
+from ..model._params import GyroParams
+from ..model._rotation import frame_matrix, quat_to_matrix, rot_z
+from ..model._simulate import simulate
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Float

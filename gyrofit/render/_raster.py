@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
-from .._module import Module, field
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.module import Module, field
 from ..camera import Camera, to_camera
 from ._lighting import LIGHTINGS, Lighting
 from ._mesh import BODY_NAMES, Part

@@ -34,9 +34,9 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
-from .._module import Module
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.module import Module
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Float, UInt8

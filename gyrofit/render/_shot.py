@@ -15,13 +15,13 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import STATE_NAMES
 from .._errors import InputError
-from .._module import Module
-from .._params import GyroParams, load_params
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.module import Module
 from ..camera import Camera, project_points, to_camera
 from ..markers import Marker, default_markers
+from ..model._params import GyroParams, load_params
 from ..recording import sidecar_document
 from ._camera import preset_camera, view_camera
 from ._lighting import Lighting, lighting_preset

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from .._errors import InputError
-from .._io import atomic_path, check_writable, write_json
+from .._runtime.io import atomic_path, check_writable, write_json
 from ..recording import sidecar_path
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")

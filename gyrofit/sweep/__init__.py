@@ -1,6 +1,6 @@
 """Stability maps by batched simulation: which spins and tilts keep the gyroscope up."""
 
-from .._lazy import lazy_names
+from .._runtime.lazy import lazy_names
 
 # Public name -> the module that defines it (loaded on first use).
 _NAMES = {

@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .._params import GyroParams
+from ..model._params import GyroParams
 
 
 class HeavyTop(NamedTuple):

@@ -31,10 +31,10 @@ from typing import TYPE_CHECKING
 import jax
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import AXIS_NAMES, PARAM_AXES, STATE_NAMES, split_axis_spec
 from .._errors import InputError, ParamsError
-from .._params import GyroParams, check_inertia
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from ..model._params import GyroParams, check_inertia
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float

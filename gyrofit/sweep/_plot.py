@@ -16,7 +16,7 @@ import textwrap
 
 import numpy as np
 
-from .._io import atomic_path
+from .._runtime.io import atomic_path
 from ._analytic import heavy_top, sleeping_top_margin
 from ._grid import SweepAxis, SweepGrid, batch_inputs, make_axis
 from ._result import SweepResult

@@ -21,9 +21,9 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import GyrofitError, InputError
-from .._kernels import Kernel
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.programs import Kernel
 from ._solve import PointSummary, SolveSettings, solve_points_leaves
 
 BATCH_AXIS = "batch"
@@ -143,8 +143,8 @@ def sharded_solver(mesh: Mesh):
     """``solve(x0s, params, settings) -> PointSummary``, the batch split over ``mesh``.
 
     The batch length must be a multiple of the mesh size. The program is a
-    :class:`gyrofit._kernels.Kernel`: exported, and compiled once, for these devices (traced in
-    every process where the mesh spans several).
+    :class:`gyrofit._runtime.programs.Kernel`: exported, and compiled once, for these devices
+    (traced in every process where the mesh spans several).
     """
     spec = PartitionSpec(BATCH_AXIS)
     mapped = jax.shard_map(

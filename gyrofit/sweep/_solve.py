@@ -28,16 +28,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._field import closed_form_vector_field
-from .._jax import float64  # (float64 on before any array)
-from .._kernels import Kernel
-from .._lazy import lazy_module
-from .._module import Module, field
-from .._params import GyroParams
-from .._rotation import quat_axis as axis_in_world
-from .._rotation import quat_vertical as up_in_body
-from .._rotation import wrap_angle
-from .._simulate import body_state
+from .._runtime.arrays import float64  # (float64 on before any array)
+from .._runtime.lazy import lazy_module
+from .._runtime.module import Module, field
+from .._runtime.programs import Kernel
+from ..model._field import closed_form_vector_field
+from ..model._params import GyroParams
+from ..model._rotation import quat_axis as axis_in_world
+from ..model._rotation import quat_vertical as up_in_body
+from ..model._rotation import wrap_angle
+from ..model._simulate import body_state
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Bool, Float, Int
@@ -252,9 +252,9 @@ def solve_points_leaves(x0s, params: GyroParams, settings: SolveSettings) -> tup
     return tuple(jax.tree.leaves(solve_points(x0s, params, settings)))
 
 
-# One device's sweep program, exported beside the compilation cache (gyrofit._kernels) so that a
-# second sweep of the same chunk size skips tracing and compiling (the sharded program, over
-# several devices: gyrofit.sweep._shard).
+# One device's sweep program, exported beside the compilation cache (gyrofit._runtime.programs)
+# so that a second sweep of the same chunk size skips tracing and compiling (the sharded
+# program, over several devices: gyrofit.sweep._shard).
 solve_points_kernel = Kernel(
     "sweep", solve_points_leaves, rebuild=lambda leaves: PointSummary(*leaves)
 )

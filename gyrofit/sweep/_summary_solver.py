@@ -1,8 +1,8 @@
 """The sweep's solver: a diffrax solver that folds every accepted step into running summaries.
 
 Apart from :mod:`._solve` because defining it imports diffrax, which a sweep whose program is
-exported (``gyrofit._kernels``) never needs; :func:`._solve.solve_point` imports it when it is
-traced.
+exported (``gyrofit._runtime.programs``) never needs; :func:`._solve.solve_point` imports it
+when it is traced.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import diffrax
 import jax
 import jax.numpy as jnp
 
-from .. import _jax  # noqa: F401  (float64 before any array)
-from .._rotation import wrap_angle
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from ..model._rotation import wrap_angle
 from ._solve import _SUBSTEPS, _alpha_of, _cos_beta_and_rate, _cos_beta_extremes, initial_summary
 
 

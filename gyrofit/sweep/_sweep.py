@@ -10,10 +10,10 @@ import jax
 import numpy as np
 from tqdm.auto import tqdm
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._errors import InputError
-from .._kernels import announcing_new_programs
-from .._params import GyroParams, load_params
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.programs import announcing_new_programs
+from ..model._params import GyroParams, load_params
 from ._analytic import (
     axial_momentum,
     axisymmetry_defect,

@@ -14,7 +14,7 @@ Nothing here needs the renderer: cameras, markers and sidecars are the core's
 (:mod:`gyrofit.camera`, :mod:`gyrofit.markers`, :mod:`gyrofit.recording`).
 """
 
-from .._lazy import lazy_names
+from .._runtime.lazy import lazy_names
 
 # Public name -> the module that defines it (loaded on first use).
 _NAMES = {

@@ -21,16 +21,16 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .. import _jax  # noqa: F401  (float64 before any array)
 from .._constants import VIEW_NAMES
-from .._io import plain
-from .._least_squares import least_squares
-from .._module import Module, field
-from .._params import GyroParams, load_params
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
+from .._runtime.io import plain
+from .._runtime.module import Module, field
 from ..camera import Camera, pixel_rays, read_camera
 from ..markers import Marker, default_markers, tip_length
+from ..model._params import GyroParams, load_params
 from ..recording import Sidecar
 from ._geometry import choose_branches, fit_circle, ray_sphere
+from ._least_squares import least_squares
 from ._self_calibration import self_calibrate
 
 if TYPE_CHECKING:  # array shapes in annotations only

@@ -16,7 +16,7 @@ import numpy as np
 
 from .._constants import MARKER_COLORS
 from .._errors import InputError
-from .._io import atomic_path, read_json, write_json
+from .._runtime.io import atomic_path, read_json, write_json
 from ..recording import sidecar_path
 from ._colors import marker_color_from_bgr
 from ._video_reader import VideoReader

@@ -24,11 +24,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .._errors import InputError
-from .._io import plain
-from .._params import GyroParams, load_params
-from .._rotation import axis_angles
+from .._runtime.io import plain
 from ..camera import Camera, camera_from_dict
 from ..markers import tip_length
+from ..model._params import GyroParams, load_params
+from ..model._rotation import axis_angles
 from ..observations import Observations
 from ..recording import Sidecar, find_sidecar
 from ._calibration import (

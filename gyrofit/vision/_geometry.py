@@ -36,10 +36,10 @@ import cv2
 import numpy as np
 
 from .._errors import InputError
-from .._least_squares import least_squares
-from .._rotation import axis_angles, frame_matrix, unwrap_by_steps
-from .._rotation import wrap_angle as wrap  # angles to (-pi, pi]
 from ..camera import project_points
+from ..model._rotation import axis_angles, frame_matrix, unwrap_by_steps
+from ..model._rotation import wrap_angle as wrap  # angles to (-pi, pi]
+from ._least_squares import least_squares
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Bool, Float

@@ -26,11 +26,11 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .._errors import InputError
-from .._io import atomic_path, check_writable
-from .._params import GyroParams, load_params
-from .._rotation import frame_matrix
+from .._runtime.io import atomic_path, check_writable
 from ..camera import project_points
 from ..markers import marker_position
+from ..model._params import GyroParams, load_params
+from ..model._rotation import frame_matrix
 from ..observations import Observations, shake_warp
 from ._video_reader import VideoReader
 

@@ -25,7 +25,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .._io import atomic_path, forget_least_recent, mark_used
+from .._runtime.io import atomic_path, forget_least_recent, mark_used
 from ..camera import Camera
 from ..observations import Observations
 from ..recording import sidecar_path
@@ -42,7 +42,7 @@ def extraction_key(video_path: str | os.PathLike, options: Mapping, params=None)
         options: the keyword arguments of :func:`gyrofit.vision.extract` (``progress`` aside).
         params: the toy, if given (None: the study's, part of gyrofit's source).
     """
-    from .._kernels import code_fingerprint
+    from .._runtime.programs import code_fingerprint
 
     digest = hashlib.sha256()
 

@@ -45,11 +45,11 @@ import cv2
 import numpy as np
 
 from .._errors import InputError
-from .._least_squares import least_squares
-from .._rotation import axis_angles, frame_matrix, rot_x, rot_y
 from ..camera import Camera, distort, intrinsics, project_points
 from ..markers import Marker, tip_length
+from ..model._rotation import axis_angles, frame_matrix, rot_x, rot_y
 from ._geometry import unwrap_valid
+from ._least_squares import least_squares
 
 FOCAL_CANDIDATES = (0.8, 1.2, 1.8, 2.7)  # times the image width
 MIN_FRAMES = 30  # frames with both markers

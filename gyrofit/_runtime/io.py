@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import InputError
+from .._errors import InputError
 
 
 def check_writable(path: str | os.PathLike) -> pathlib.Path:
@@ -106,7 +106,7 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format:
 
 def plain(obj: Any) -> Any:
     """``obj`` with NumPy arrays and scalars (nested in dicts, lists, tuples) turned into Python
-    lists and numbers: JSON-ready, and safe in a module's static fields (:mod:`gyrofit._module`)."""
+    lists and numbers: JSON-ready, and safe in a module's static fields."""
     if isinstance(obj, dict):
         return {k: plain(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64 before any array)
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float

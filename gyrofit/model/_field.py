@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 
-from . import _jax  # noqa: F401  (float64 before any array)
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import quat_rate
 from ._rotation import quat_vertical as up_in_body

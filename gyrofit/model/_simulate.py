@@ -16,15 +16,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
+from .._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
+from .._errors import InputError, SimulationError
+from .._runtime.arrays import float64  # (float64 on before any array)
+from .._runtime.lazy import lazy_module
+from .._runtime.module import Module
+from .._runtime.programs import Kernel
 from ._dynamics import newton_euler
-from ._errors import InputError, SimulationError
 from ._field import closed_form_vector_field
 from ._invariants import Invariants, invariants_body
-from ._jax import float64  # (float64 on before any array)
-from ._kernels import Kernel
-from ._lazy import lazy_module
-from ._module import Module
 from ._params import GyroParams, load_params
 from ._rotation import (
     body_rates,

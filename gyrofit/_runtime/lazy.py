@@ -32,7 +32,7 @@ def lazy_names(package: str, names: dict[str, str], submodules=()):
 def lazy_module(name: str) -> types.ModuleType:
     """The module ``name``, imported when one of its attributes is first used.
 
-    A fit whose programs are exported (``gyrofit._kernels``) never traces them again, so it
+    A fit whose programs are exported (``gyrofit._runtime.programs``) never traces them again, so it
     needs diffrax, optimistix and optax only to build a program anew; importing them took 0.8 s
     of every run. Python's own :class:`importlib.util.LazyLoader` defers the import; the module
     is the same object everywhere (it sits in ``sys.modules``), so an ``import diffrax``

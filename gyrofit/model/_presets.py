@@ -7,9 +7,9 @@ import math
 import tomllib
 from typing import TYPE_CHECKING
 
-from ._data import data_path
-from ._errors import InputError
-from ._jax import float64  # (float64 on before any array)
+from .._errors import InputError
+from .._runtime.arrays import float64  # (float64 on before any array)
+from .._runtime.data import data_path
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float

@@ -59,9 +59,9 @@ from collections.abc import Callable
 import jax
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64 before any array)
-from ._io import forget_least_recent, mark_used
-from ._module import combine, partition
+from . import arrays  # noqa: F401  (float64 before any array)
+from .io import forget_least_recent, mark_used
+from .module import combine, partition
 
 _FOLDER: list[pathlib.Path | None] = [None]
 LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "optax", "lineax")
@@ -393,7 +393,7 @@ def kernel_folder() -> pathlib.Path | None:
     return pathlib.Path(folder)
 
 
-PACKAGE = pathlib.Path(__file__).resolve().parent
+PACKAGE = pathlib.Path(__file__).resolve().parent.parent
 
 
 @functools.cache

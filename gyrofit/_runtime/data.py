@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pathlib
 
-_PACKAGE_DIR = pathlib.Path(__file__).resolve().parent
+_PACKAGE_DIR = pathlib.Path(__file__).resolve().parent.parent
 
 
 def data_dir() -> pathlib.Path:

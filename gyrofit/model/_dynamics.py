@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64 before any array)
+from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import body_rates, frame_matrix, rot_z
 
