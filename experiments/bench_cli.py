@@ -111,7 +111,7 @@ def main():
     # each variant: the environment it adds and the recording of each run (None: the same)
     variants = {
         "": ({}, None),  # the same command again
-        " (compilation cache only)": ({"GYROFIT_KERNEL_DIR": ""}, None),
+        " (compilation cache only)": ({"GYROFIT_PROGRAM_DIR": ""}, None),
     }
     # The machine's speed drifts within minutes: every run is paired with a floor timed just
     # before it, and the ratios are of those pairs.
@@ -122,10 +122,6 @@ def main():
         runs = dict(variants)
         if name == "fit":  # and each second run on a recording it has not read yet
             runs[" (another recording each run)"] = ({}, copy_of_video)
-            # a first run whose programs are not among those installed with gyrofit
-            # (gyrofit/_programs): it traces them, as every first run did before they were
-            untraced = {"GYROFIT_SHIPPED_PROGRAMS": "0"}
-            runs[" (no installed programs, another recording each run)"] = (untraced, copy_of_video)
         for suffix, (settings, recording) in runs.items():
             cache = pathlib.Path(work) / f"cache-{name}-{len(rows)}"
             env = {**base_env, "GYROFIT_CACHE_DIR": str(cache), **settings}

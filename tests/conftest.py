@@ -1,5 +1,7 @@
 import os
 import pathlib
+import shutil
+import sys
 
 from gyrofit._runtime.xla_flags import enable_quick_compiles
 
@@ -11,6 +13,26 @@ import pytest  # noqa: E402
 import gyrofit  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
+# the installed console script, as a user runs it (beside this Python)
+GYROFIT = shutil.which("gyrofit", path=str(pathlib.Path(sys.executable).parent)) or "gyrofit"
+# the settings through which a run finds a cache folder (the command's, JAX's, gyrofit's)
+CACHE_SETTINGS = ("GYROFIT_CACHE_DIR", "GYROFIT_PROGRAM_DIR", "JAX_COMPILATION_CACHE_DIR")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def suite_cache(tmp_path_factory):
+    """The suite's own cache folder, empty when it starts: every command the tests run, in
+    this process or another, keeps its programs here, never in the user's ``~/.cache/gyrofit``
+    (nor wherever the user's environment points). A test about kept programs makes a folder
+    of its own."""
+    folder = tmp_path_factory.mktemp("cache")
+    saved = {name: os.environ.pop(name, None) for name in CACHE_SETTINGS}
+    os.environ["GYROFIT_CACHE_DIR"] = str(folder)
+    yield folder
+    for name, value in saved.items():
+        os.environ.pop(name, None)
+        if value is not None:
+            os.environ[name] = value
 
 
 @pytest.fixture(scope="session")
@@ -30,6 +52,7 @@ def grid(t_end: float):
 
 def fresh_env(**settings: str) -> dict[str, str]:
     """This process's environment without its gyrofit, JAX and equinox settings (a subprocess
-    then starts as a user's would), plus ``settings``."""
+    then starts as a user's would), but for the suite's cache folder, plus ``settings``."""
     prefixes = ("GYROFIT_", "JAX_", "EQX_")
-    return {**{k: v for k, v in os.environ.items() if not k.startswith(prefixes)}, **settings}
+    kept = {k: v for k, v in os.environ.items() if not k.startswith(prefixes)}
+    return {**kept, "GYROFIT_CACHE_DIR": os.environ["GYROFIT_CACHE_DIR"], **settings}

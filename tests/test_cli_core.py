@@ -1,12 +1,14 @@
 """The `gyrofit simulate` and `gyrofit demo` commands: outputs and every error path."""
 
 import os
+import pathlib
 import subprocess
 import sys
+import tempfile
 
 import numpy as np
 import pytest
-from conftest import fresh_env
+from conftest import GYROFIT, fresh_env
 
 from gyrofit._runtime.io import read_csv
 from gyrofit.cli import main
@@ -227,7 +229,7 @@ exit_now = os._exit
 
 
 def report_and_exit(code):
-    names = ("diffrax", "optimistix", "optax", "equinox", "jaxtyping")
+    names = ("diffrax", "optimistix", "optax", "lineax", "equinox")
     loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
     print("imported:", ",".join(loaded), flush=True)
     exit_now(code)
@@ -239,12 +241,12 @@ run_command()
 
 
 def test_second_run_reuses_the_exported_program(tmp_path):
-    """The command exports its traced programs beside the compilation cache; a second process
-    loads them instead of tracing, gets the same numbers, and never imports diffrax (nor
-    equinox and jaxtyping, which tracing brings with it: gyrofit's types are its own modules).
-    The first run is ``python -m gyrofit``, which keeps its programs as the console script does."""
+    """The command exports its traced programs into its cache folder; a second process loads
+    them instead of tracing, gets the same numbers, and never imports diffrax, optimistix nor
+    optax (what tracing needs). The first run is ``python -m gyrofit``, which keeps its
+    programs as the console script does."""
     env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
-    tables, imported = [], []
+    tables, made, imported = [], [], []
     for run in range(2):
         out = tmp_path / f"run{run}.csv"
         command = ["-m", "gyrofit"] if run == 0 else ["-c", COMMAND_REPORTING_IMPORTS]
@@ -255,16 +257,15 @@ def test_second_run_reuses_the_exported_program(tmp_path):
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
         assert f"rows to {out}" in done.stdout  # flushed before the process ended
-        imported.append(done.stdout.splitlines()[-1])  # (the first run: its last line)
-        kernels = sorted((tmp_path / "cache" / "kernels").glob("simulate-*.jax"))
-        assert len(kernels) == 1, kernels  # exported by the first run, found by the second
-        assert len(list(kernels[0].parent.glob("simulate-*.xla"))) == 1  # and its executable
+        programs = sorted((tmp_path / "cache" / "programs").glob("simulate-*.jax"))
+        assert len(programs) == 1, programs  # exported by the first run, found by the second
+        made.append(programs[0].stat().st_ino)  # (its time is touched when used)
         tables.append(out.read_bytes())
-        if run == 0:
-            written = kernels[0].stat().st_ino  # (its time is touched when used)
-    assert kernels[0].stat().st_ino == written  # loaded, not exported again (a new file)
+        imported.append(done.stdout.splitlines()[-1])  # (the first run: its last line)
+    assert made[0] == made[1]  # loaded, not exported again (a new file)
+    assert list((tmp_path / "cache" / "xla").iterdir())  # and its compilation kept by JAX
     assert tables[0] == tables[1]
-    assert imported[1] == "imported: "  # loaded: no library of tracing imported
+    assert imported[1] == "imported: equinox"  # loaded: no library of tracing imported
 
 
 def test_lazy_module_imports_on_first_use():
@@ -324,3 +325,25 @@ def test_quicker_compiles_give_the_same_numbers(tmp_path):
     assert default.dtype.names == quick.dtype.names and default.shape == quick.shape
     for name in default.dtype.names:
         np.testing.assert_allclose(quick[name], default[name], rtol=1e-11, atol=1e-11)
+
+
+def test_the_suite_keeps_to_a_cache_of_its_own(suite_cache, tmp_path):
+    """A command the suite runs keeps its programs in the suite's own folder and leaves the
+    user's cache as it was. Were the suite to use the user's ``~/.cache/gyrofit`` (warm after
+    ``gyrofit demo``), the run would load its program from there (and mark it used), or add
+    one there, and leave none here."""
+    user_cache = pathlib.Path.home() / ".cache" / "gyrofit"
+
+    def state():
+        return sorted((str(p), p.stat().st_mtime_ns) for p in user_cache.rglob("*"))
+
+    before = state()
+    out = tmp_path / "traj.csv"
+    done = subprocess.run(
+        [GYROFIT, "simulate", "--preset", "cw_top", "--t-end", "0.3", "--out", str(out)],
+        env=fresh_env(), capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert state() == before
+    assert suite_cache.is_relative_to(tempfile.gettempdir())
+    assert list((suite_cache / "programs").glob("simulate-*.jax"))

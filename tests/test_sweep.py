@@ -346,14 +346,14 @@ def test_tolerances_justified_by_the_core(params):
 SHARD_SCRIPT = textwrap.dedent(
     """
     import json, math, os, sys
-    os.environ["EQX_ON_ERROR"] = "nan"  # (as the command sets it: kernels persist)
+    os.environ["EQX_ON_ERROR"] = "nan"  # (as the command sets it: programs persist)
     import numpy as np
     import jax
     import gyrofit
-    from gyrofit._runtime.programs import program_seconds, set_kernel_folder
+    from gyrofit._runtime.programs import program_seconds, set_program_folder
     from gyrofit.sweep import SweepGrid, parse_axis, run_sweep
     assert len(jax.devices()) == 4, jax.devices()
-    set_kernel_folder(sys.argv[1])
+    set_program_folder(sys.argv[1])
     grid = SweepGrid(parse_axis("delta_dot:60:600:6"), parse_axis("beta:0:63:4"))
     x0 = gyrofit.preset("ccw_top")
     kw = dict(t_end=0.6, chunk_size=8, progress=False, analytic=False)
@@ -369,7 +369,8 @@ SHARD_SCRIPT = textwrap.dedent(
 
 def test_sharded_run_equals_unsharded(tmp_path):
     """Four devices against one, the same numbers; a second process loads both programs, the
-    sharded one's compiled for the four devices and the other's for the one (no tracing)."""
+    sharded one's exported for the four devices and the other's for the one, traces neither,
+    and gets the same numbers."""
     env = dict(
         os.environ,
         XLA_FLAGS=f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4",
@@ -388,10 +389,10 @@ def test_sharded_run_equals_unsharded(tmp_path):
     assert first["devices"] == 4 and first["chunk"] == 8
     assert 0 < first["fell"] < 24
     assert all(first["same"].values()), first["same"]
-    assert len(list(tmp_path.glob("sweep-sharded-*.xla"))) == 1
-    assert len(list(tmp_path.glob("sweep-*.xla"))) == 2  # and the one-device program
+    assert len(list(tmp_path.glob("sweep-sharded-*.jax"))) == 1
+    assert len(list(tmp_path.glob("sweep-*.jax"))) == 2  # and the one-device program
     assert made[1] == made[0]  # loaded, not made again
-    assert second["spent"]["loading"] > 0
+    assert second["spent"]["tracing"] < 0.2 * first["spent"]["tracing"]
     assert second["metrics"] == first["metrics"] and all(second["same"].values())
 
 

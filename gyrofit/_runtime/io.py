@@ -77,6 +77,22 @@ def forget_least_recent(folder: str | os.PathLike, pattern: str, keep: int) -> N
             path.unlink()
 
 
+def keep_file(path: str | os.PathLike, data: bytes) -> None:
+    """Write a cache's file whole, through a temporary name, or not at all: a cache folder that
+    cannot be written only means that the next process makes the file again."""
+    path = pathlib.Path(path)
+    temporary = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path.parent, delete=False, suffix=".tmp") as f:
+            temporary = f.name
+            f.write(data)
+        os.replace(temporary, path)
+    except OSError:
+        if temporary is not None:
+            pathlib.Path(temporary).unlink(missing_ok=True)
+
+
 def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format: str = "%.12g"):
     """Write equal-length columns as a CSV with a header row, atomically.
 

@@ -61,8 +61,7 @@ def run_command() -> None:
     Every output is written and closed by then (through temporary files), so what Python's
     exit would still do is tear down XLA's client and every loaded module: 0.35 s of each run
     on this project's machine. Only the standard streams need flushing first. An unexpected
-    error ends the same way, after its traceback: Python's own shutdown aborts the process
-    while a background thread is still inside XLA (gyrofit._runtime.programs.prepare_programs).
+    error ends the same way, after its traceback.
     """
     try:
         code = main()

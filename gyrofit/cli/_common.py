@@ -76,24 +76,24 @@ def cache_root() -> pathlib.Path | None:
 
 
 def enable_compilation_cache() -> None:
-    """Persistent XLA cache and exported kernels so that a second CLI run skips compilation and
-    tracing (GYROFIT_CACHE_DIR='' disables both)."""
+    """The command's caches in :func:`cache_root`: JAX's persistent compilation cache
+    (``xla/``) and the exported programs (``programs/``, :mod:`gyrofit._runtime.programs`), so
+    that a second run skips tracing and compiling (``GYROFIT_CACHE_DIR=''``: neither)."""
     root = cache_root()
     if root is None:
         return
-    folder = str(root)
+    xla = str(root / "xla")
     # Through JAX's own environment variables: JAX reads them when a command first imports it,
     # so a command that fails on its arguments never loads JAX at all.
-    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", folder)
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", xla)
     # every program, however quick to compile: a second run would compile twenty small ones
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    # and the traced programs themselves (gyrofit._runtime.programs): a second run skips tracing
-    os.environ.setdefault("GYROFIT_KERNEL_DIR", str(pathlib.Path(folder) / "kernels"))
+    os.environ.setdefault("GYROFIT_PROGRAM_DIR", str(root / "programs"))
     if "jax" in sys.modules:  # already loaded (a command called from Python): set it directly
         import jax
 
-        jax.config.update("jax_compilation_cache_dir", folder)
+        jax.config.update("jax_compilation_cache_dir", xla)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 

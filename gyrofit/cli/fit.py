@@ -203,16 +203,6 @@ def camera_document(result) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
-    from .._runtime.programs import (
-        before_xla,
-        prepare_programs,
-        program_seconds_ahead,
-        remember_programs,
-    )
-
-    # a rerun's programs are made ready on the other core while the rest loads and the video
-    # is read
-    ready = prepare_programs("fit")
     from ..fit import SOLVERS, fit, write_fit_outputs
     from ..fit._quantities import describe
 
@@ -226,38 +216,24 @@ def run(args: argparse.Namespace) -> int:
     observations = load_input(args, params, out_dir)
     extracted = time.perf_counter()
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
-    # The plots' library loads beside the fit, while XLA computes or compiles it (holding no
-    # GIL): from the start where its programs are kept ready, else from XLA's first work, not
-    # while a first run's tracing holds the GIL (0.8 s of tracing, measured)
-    plotting = []
-
-    def import_plotting():
-        if not plotting:
-            plotting.append(
-                import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
-            )
-
-    if ready:
-        import_plotting()
+    # the plots' library loads on the other core while the fit runs (XLA holds no GIL)
+    plotting = import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
     try:
-        with before_xla(import_plotting):
-            result = fit(
-                observations,
-                params,
-                fit_names=args.fit,
-                fixed=fixed,
-                starts=args.starts,
-                solver=SOLVERS[args.method](),
-                exposure_s=exposure_s,
-                timestamps=args.timestamps,
-                friction=args.friction,
-                residuals=args.residuals,
-                progress=True,
-            )
+        result = fit(
+            observations,
+            params,
+            fit_names=args.fit,
+            fixed=fixed,
+            starts=args.starts,
+            solver=SOLVERS[args.method](),
+            exposure_s=exposure_s,
+            timestamps=args.timestamps,
+            friction=args.friction,
+            residuals=args.residuals,
+            progress=True,
+        )
     finally:
-        for thread in plotting:
-            thread.join()
-    remember_programs("fit")
+        plotting.join()
     # where a run's seconds went, for fit.json: before the command ran (Python, argument
     # parsing), importing JAX and the rest, reading or extracting the data, then the fit's own
     timings = {
@@ -265,9 +241,6 @@ def run(args: argparse.Namespace) -> int:
         "import": imported - started,
         "extraction": extracted - imported,
         **{f"fit_{k}": v for k, v in result.timings.items()},
-        # beside the imports and the extraction, on the other core: the kept programs loaded
-        # for the fit (that thread only loads: it never traces, lowers or compiles)
-        "ahead_loading": program_seconds_ahead()["loading"],
     }
     result = dataclasses.replace(result, timings=timings)
     paths = write_fit_outputs(result, out_dir)

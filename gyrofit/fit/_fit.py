@@ -26,7 +26,7 @@ from .._errors import InputError
 from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from .._runtime.lazy import lazy_module
 from .._runtime.module import Module, field, is_array
-from .._runtime.programs import Kernel, announcing_new_programs, program_seconds
+from .._runtime.programs import Program, announcing_new_programs, program_seconds
 from ..camera import Camera
 from ..model._params import GyroParams, load_params
 from ..observations import ANGLE_NAMES, Observations, angle_difference
@@ -295,7 +295,7 @@ def continuation_windows(span_s: float) -> list[float]:
 def screen_costs(thetas, problem: FitProblem, solver=None) -> np.ndarray:
     """The cost at every start (stage 3), each from the refine program (:data:`refine_start`,
     gyrofit's Levenberg–Marquardt) allowed its start's evaluation alone, the starts side by side
-    on the processors (:meth:`~gyrofit._runtime.programs.Kernel.map`). One compiled program
+    on the processors (:meth:`~gyrofit._runtime.programs.Program.map`). One compiled program
     then serves both stages. The screen's own program (one batched forward solve) cost a first
     run 4-5 s more to trace and compile, and a second run 0.14 s of CPU to load, against the
     0.1-0.15 s that eight differentiated evaluations add to computing (the MuJoCo clip, 2
@@ -450,8 +450,8 @@ def _refine_start(theta, problem: FitProblem, solver, budget=None, tolerances=No
 # Every start of a batch together (one loop, batched evaluations), and one start alone: the fit
 # refines each distinct start alone, which traces in 0.6x the time and compiles in 0.85x
 # (no batching of diffrax's loops) and computes a start in 0.7x a batch of two's time.
-refine_starts = Kernel("fit-refine", _refine_starts, rebuild=lambda out: Refined(*out))
-refine_start = Kernel("fit-refine-one", _refine_start, rebuild=lambda out: Refined(*out))
+refine_starts = Program("fit-refine", _refine_starts, rebuild=lambda out: Refined(*out))
+refine_start = Program("fit-refine-one", _refine_start, rebuild=lambda out: Refined(*out))
 
 
 def refine_over_windows(thetas, problem: FitProblem, windows, solver, last=True) -> Refined:
@@ -929,7 +929,7 @@ def fit(
             ``off``: never. Naming a damping in ``fit_names`` or ``fixed`` decides it.
         starts: number of starts; each one's cost is screened (:func:`screen_costs`) and the
             best ``refine`` of them are optimised, each alone, side by side on the processors
-            (:meth:`gyrofit._runtime.programs.Kernel.map`).
+            (:meth:`gyrofit._runtime.programs.Program.map`).
         refine: how many screened starts to optimise.
         solver: :class:`LevenbergMarquardt` (default), :class:`OptimistixLevenbergMarquardt` or
             :class:`LBFGS`.

@@ -21,7 +21,7 @@ from .._errors import InputError, SimulationError
 from .._runtime.arrays import float64  # (float64 on before any array)
 from .._runtime.lazy import lazy_module
 from .._runtime.module import Module
-from .._runtime.programs import Kernel
+from .._runtime.programs import Program
 from ._dynamics import newton_euler
 from ._field import closed_form_vector_field
 from ._invariants import Invariants, invariants_body
@@ -317,7 +317,7 @@ def solve_sensitivities(
 
 
 # One program per output grid and settings, kept across processes by the gyrofit command.
-_solve = Kernel("simulate", _solve_impl, rebuild=lambda out: (Trajectory(*out[:-1]), out[-1]))
+_solve = Program("simulate", _solve_impl, rebuild=lambda out: (Trajectory(*out[:-1]), out[-1]))
 
 
 def _is_concrete(*values) -> bool:

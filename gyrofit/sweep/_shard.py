@@ -23,7 +23,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .._errors import GyrofitError, InputError
 from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.programs import Kernel
+from .._runtime.programs import Program
 from ._solve import PointSummary, SolveSettings, solve_points_leaves
 
 BATCH_AXIS = "batch"
@@ -143,7 +143,7 @@ def sharded_solver(mesh: Mesh):
     """``solve(x0s, params, settings) -> PointSummary``, the batch split over ``mesh``.
 
     The batch length must be a multiple of the mesh size. The program is a
-    :class:`gyrofit._runtime.programs.Kernel`: exported, and compiled once, for these devices
+    :class:`gyrofit._runtime.programs.Program`: exported, and compiled once, for these devices
     (traced in every process where the mesh spans several).
     """
     spec = PartitionSpec(BATCH_AXIS)
@@ -154,7 +154,7 @@ def sharded_solver(mesh: Mesh):
         out_specs=spec,
         check_vma=False,  # diffrax's while-loops carry unannotated state
     )
-    return Kernel("sweep-sharded", mapped, rebuild=lambda leaves: PointSummary(*leaves))
+    return Program("sweep-sharded", mapped, rebuild=lambda leaves: PointSummary(*leaves))
 
 
 def solve_sharded(solver, x0s, params, settings: SolveSettings, mesh: Mesh) -> PointSummary:

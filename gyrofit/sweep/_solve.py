@@ -31,7 +31,7 @@ import numpy as np
 from .._runtime.arrays import float64  # (float64 on before any array)
 from .._runtime.lazy import lazy_module
 from .._runtime.module import Module, field
-from .._runtime.programs import Kernel
+from .._runtime.programs import Program
 from ..model._field import closed_form_vector_field
 from ..model._params import GyroParams
 from ..model._rotation import quat_axis as axis_in_world
@@ -255,6 +255,6 @@ def solve_points_leaves(x0s, params: GyroParams, settings: SolveSettings) -> tup
 # One device's sweep program, exported beside the compilation cache (gyrofit._runtime.programs)
 # so that a second sweep of the same chunk size skips tracing and compiling (the sharded
 # program, over several devices: gyrofit.sweep._shard).
-solve_points_kernel = Kernel(
+solve_points_program = Program(
     "sweep", solve_points_leaves, rebuild=lambda leaves: PointSummary(*leaves)
 )

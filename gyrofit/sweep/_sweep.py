@@ -30,7 +30,7 @@ from ._solve import (
     DEFAULT_RTOL,
     METRIC_NAMES,
     make_settings,
-    solve_points_kernel,
+    solve_points_program,
 )
 
 DEFAULT_MEMORY_LIMIT_MB = 1024.0  # device memory one chunk may use, all devices together
@@ -182,7 +182,7 @@ def run_sweep(
 
         def solve(x0s, batch):
             x0s, batch = jax.device_put((x0s, batch), device)  # (host arrays)
-            return gather(solve_points_kernel(x0s, batch, settings))
+            return gather(solve_points_program(x0s, batch, settings))
 
     # A vmapped adaptive solve runs until its slowest member is done: batch points of similar
     # cost together (cost ~ fastest frequency x time until the fall), then put results back.

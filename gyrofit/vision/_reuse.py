@@ -9,7 +9,8 @@ key made of everything that result depends on:
   observations' ``source``), and its sidecar's bytes where one is used,
 - every option of :func:`gyrofit.vision.extract` (a camera file by its bytes),
 - the toy's parameters (the markers' layout), by value,
-- gyrofit's source and the versions of the libraries it runs on (OpenCV and NumPy included).
+- gyrofit's installation and the versions of the libraries it runs on (OpenCV and NumPy
+  included).
 
 A change to any of them is another key: never a stale result. A kept result is a pickle in the
 user's own cache folder, read back only under its own key.
@@ -42,7 +43,7 @@ def extraction_key(video_path: str | os.PathLike, options: Mapping, params=None)
         options: the keyword arguments of :func:`gyrofit.vision.extract` (``progress`` aside).
         params: the toy, if given (None: the study's, part of gyrofit's source).
     """
-    from .._runtime.programs import code_fingerprint
+    from .._runtime.programs import installation_key
 
     digest = hashlib.sha256()
 
@@ -69,7 +70,7 @@ def extraction_key(video_path: str | os.PathLike, options: Mapping, params=None)
         else:
             add(name, repr(value).encode())
     add("params", b"study" if params is None else _values(params))
-    add("code", f"{code_fingerprint()};cv2={_opencv_version()};numpy={np.__version__}".encode())
+    add("code", f"{installation_key()};cv2={_opencv_version()};numpy={np.__version__}".encode())
     return digest.hexdigest()
 
 
