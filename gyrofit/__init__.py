@@ -3,8 +3,9 @@
 Data flows one way: parameters -> dynamics -> simulate -> (render | extract) -> fit / sweep.
 
 Importing ``gyrofit`` is cheap: its names load on first use (``gyrofit.simulate`` imports JAX,
-``gyrofit.vision`` OpenCV), so the command line answers ``--help`` at once. The first use of JAX
-through gyrofit turns on float64 for the whole process (``jax_enable_x64``).
+``gyrofit.vision`` OpenCV), so the command line answers ``--help`` at once. Importing it turns
+on JAX's float64 for the whole process (``jax_enable_x64``), whether JAX is imported before or
+after it: the model's tolerances (1e-9) and the fits need it.
 """
 
 import importlib as _importlib
@@ -23,8 +24,18 @@ def _command_settings() -> None:
     _os.environ.setdefault("EQX_ON_ERROR", "nan")
 
 
+def _float64() -> None:
+    """JAX's float64 on: set directly where JAX is imported already, else through JAX's own
+    setting, ``JAX_ENABLE_X64``, which JAX reads when it is imported."""
+    if "jax" in _sys.modules:
+        _sys.modules["jax"].config.update("jax_enable_x64", True)
+    else:
+        _os.environ["JAX_ENABLE_X64"] = "1"
+
+
 if _os.path.basename(_sys.argv[0]) in ("gyrofit", "gyrofit.exe"):
     _command_settings()
+_float64()
 
 __version__ = "0.1.0"
 

@@ -26,12 +26,11 @@ import os
 from typing import TYPE_CHECKING
 
 import numpy as np
+from equinox import Module, field
 
 from ._constants import VIEW_NAMES
 from ._errors import InputError
-from ._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._runtime.io import read_json
-from ._runtime.module import Module, field
 from .model._rotation import array_namespace, rot_z
 
 if TYPE_CHECKING:  # array shapes in annotations only

@@ -22,12 +22,11 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
+from equinox import Module, field
 
 from ._constants import MARKER_COLORS as MARKER_COLORS
 from ._constants import check_bgr as check_bgr
 from ._errors import InputError
-from ._runtime import arrays  # noqa: F401  (float64 before any array)
-from ._runtime.module import Module, field
 from .model._params import GyroParams
 from .model._rotation import array_namespace, frame_matrix, rot_z
 

@@ -20,11 +20,10 @@ import os
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from equinox import Module, field
 
 from ._errors import InputError
-from ._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._runtime.io import read_csv, write_csv
-from ._runtime.module import Module, field
 from .camera import Camera
 from .model._rotation import array_namespace, wrap_angle
 

@@ -29,12 +29,11 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from equinox import Module, field
 
 from ._constants import VIEW_NAMES
 from ._errors import InputError
-from ._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._runtime.io import read_json, write_json
-from ._runtime.module import Module, field
 from .camera import Camera, camera_from_dict
 from .markers import Marker, marker_from_dict
 

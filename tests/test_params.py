@@ -1,10 +1,13 @@
 """Parameters: the study's derived values, the file format and its errors."""
 
 import math
+import subprocess
+import sys
 import tomllib
 
 import numpy as np
 import pytest
+from conftest import fresh_env
 
 import gyrofit
 from gyrofit import ParamsError
@@ -152,3 +155,29 @@ def test_float64_needs_no_program_for_a_host_value(monkeypatch):
     # a traced value converts inside its trace
     doubled = jax.jit(lambda n: 2 * float64(n))(jnp.int32(4))
     assert doubled.dtype == jnp.float64 and float(doubled) == 8.0
+
+
+# A fresh process: the dtype a plain JAX array gets, with gyrofit imported before JAX or after.
+FLOAT64_CHECK = """
+import sys
+if sys.argv[1] == "jax first":
+    import jax.numpy as jnp
+    import gyrofit
+else:
+    import gyrofit
+    assert "jax" not in sys.modules  # (importing gyrofit loads no JAX)
+    import jax.numpy as jnp
+print(jnp.ones(3).dtype, jnp.asarray(0.1).dtype)
+"""
+
+
+@pytest.mark.parametrize("order", ["gyrofit first", "jax first"])
+def test_importing_gyrofit_turns_float64_on(order):
+    """Importing gyrofit turns on float64 at once, not at its first call: a notebook's own
+    arrays do not change dtype mid-session."""
+    done = subprocess.run(
+        [sys.executable, "-c", FLOAT64_CHECK, order],
+        env=fresh_env(), capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["float64", "float64"]

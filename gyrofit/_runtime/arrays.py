@@ -1,12 +1,9 @@
-"""JAX as gyrofit needs it: float64 on for the whole process (the model's tolerances, 1e-9, and
-the fits need it). Every module that uses JAX imports this first, so that importing ``gyrofit``
-itself imports no JAX until something needs it."""
+"""Host values as float64 JAX arrays, without a compiled program for each (``import gyrofit``
+has turned float64 on)."""
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-
-jax.config.update("jax_enable_x64", True)
 
 
 def on_device(values, dtype=None) -> jax.Array:

@@ -39,7 +39,6 @@ import jax
 import numpy as np
 
 from .. import __version__
-from . import arrays  # noqa: F401  (float64 before any array)
 from .io import forget_least_recent, keep_file, mark_used
 
 KEEP = 40  # programs kept (up to 2 MB each); the least recently used go first

@@ -19,13 +19,12 @@ from typing import Any
 
 import jax
 import numpy as np
+from equinox import Module, field, is_array
 from tqdm.auto import tqdm
 
 from .._constants import DEFAULT_FIT, RESIDUAL_KINDS, STATE_NAMES
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from .._runtime.lazy import lazy_module
-from .._runtime.module import Module, field, is_array
 from .._runtime.programs import Program, announcing_new_programs, program_seconds
 from ..camera import Camera
 from ..model._params import GyroParams, load_params

@@ -17,8 +17,6 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-
 
 class LMResult(NamedTuple):
     theta: jnp.ndarray

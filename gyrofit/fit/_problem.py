@@ -13,11 +13,11 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from equinox import Module, field
 
 from .._constants import STATE_NAMES
 from .._errors import InputError
-from .._runtime.arrays import on_device  # (float64 on before any array)
-from .._runtime.module import Module, field
+from .._runtime.arrays import on_device
 from ..camera import Camera
 from ..markers import default_markers
 from ..model._params import GyroParams

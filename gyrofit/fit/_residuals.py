@@ -30,7 +30,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._constants import PARAMETER_NAMES, STATE_NAMES
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ..camera import Camera, project_points
 from ..model._rotation import (
     array_namespace,

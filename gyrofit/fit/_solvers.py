@@ -23,11 +23,10 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
+from equinox import Module, field
 
 from .._constants import SOLVER_NAMES
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from .._runtime.lazy import lazy_module
-from .._runtime.module import Module, field
 from ._levenberg_marquardt import levenberg_marquardt
 
 # imported on first use: a run whose programs are exported never needs them

@@ -27,7 +27,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import body_rates, frame_matrix, rot_z
 

@@ -25,7 +25,6 @@ from typing import TYPE_CHECKING
 
 import jax.numpy as jnp
 
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import quat_rate
 from ._rotation import quat_vertical as up_in_body

@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import jax.numpy as jnp
 
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ._params import GyroParams
 from ._rotation import body_rates, frame_matrix, rot_z
 

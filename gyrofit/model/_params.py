@@ -16,11 +16,11 @@ import tomllib
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from equinox import Module
 
 from .._errors import ParamsError
-from .._runtime.arrays import float64  # (float64 on before any array)
+from .._runtime.arrays import float64
 from .._runtime.data import data_path
-from .._runtime.module import Module
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float

@@ -8,7 +8,7 @@ import tomllib
 from typing import TYPE_CHECKING
 
 from .._errors import InputError
-from .._runtime.arrays import float64  # (float64 on before any array)
+from .._runtime.arrays import float64
 from .._runtime.data import data_path
 
 if TYPE_CHECKING:  # array shapes in annotations only

@@ -23,8 +23,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
 

@@ -15,12 +15,12 @@ from typing import TYPE_CHECKING, Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from equinox import Module
 
 from .._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
 from .._errors import InputError, SimulationError
-from .._runtime.arrays import float64  # (float64 on before any array)
+from .._runtime.arrays import float64
 from .._runtime.lazy import lazy_module
-from .._runtime.module import Module
 from .._runtime.programs import Program
 from ._dynamics import newton_euler
 from ._field import closed_form_vector_field

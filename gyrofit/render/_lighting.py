@@ -15,11 +15,10 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 import numpy as np
+from equinox import Module, field
 
 from .._constants import LIGHTING_NAMES
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.module import Module, field
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Float

@@ -18,10 +18,9 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+from equinox import Module, field
 
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.module import Module, field
 from ..model._params import GyroParams
 
 if TYPE_CHECKING:  # array shapes in annotations only

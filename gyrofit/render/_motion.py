@@ -21,12 +21,11 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 import numpy as np
+from equinox import Module
 
 from .._constants import STATE_NAMES
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from .._runtime.io import read_csv
-from .._runtime.module import Module
 from ..model._dynamics import euler_rhs
 from ..model._params import GyroParams
 from ..model._rotation import frame_matrix, quat_to_matrix, rot_z

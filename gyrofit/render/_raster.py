@@ -17,10 +17,9 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+from equinox import Module, field
 
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.module import Module, field
 from ..camera import Camera, to_camera
 from ._lighting import LIGHTINGS, Lighting
 from ._mesh import BODY_NAMES, Part

@@ -13,12 +13,11 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+from equinox import Module
 from tqdm.auto import tqdm
 
 from .._constants import STATE_NAMES
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.module import Module
 from ..camera import Camera, project_points, to_camera
 from ..markers import Marker, default_markers
 from ..model._params import GyroParams, load_params

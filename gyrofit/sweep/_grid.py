@@ -33,7 +33,6 @@ import numpy as np
 
 from .._constants import AXIS_NAMES, PARAM_AXES, STATE_NAMES, split_axis_spec
 from .._errors import InputError, ParamsError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ..model._params import GyroParams, check_inertia
 
 if TYPE_CHECKING:  # array shapes in annotations only

@@ -22,7 +22,6 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from .._errors import GyrofitError, InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from .._runtime.programs import Program
 from ._solve import PointSummary, SolveSettings, solve_points_leaves
 

@@ -27,10 +27,10 @@ from typing import TYPE_CHECKING
 import jax
 import jax.numpy as jnp
 import numpy as np
+from equinox import Module, field
 
-from .._runtime.arrays import float64  # (float64 on before any array)
+from .._runtime.arrays import float64
 from .._runtime.lazy import lazy_module
-from .._runtime.module import Module, field
 from .._runtime.programs import Program
 from ..model._field import closed_form_vector_field
 from ..model._params import GyroParams

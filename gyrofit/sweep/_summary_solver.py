@@ -11,7 +11,6 @@ import diffrax
 import jax
 import jax.numpy as jnp
 
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from ..model._rotation import wrap_angle
 from ._solve import _SUBSTEPS, _alpha_of, _cos_beta_and_rate, _cos_beta_extremes, initial_summary
 

@@ -11,7 +11,6 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from .._runtime.programs import announcing_new_programs
 from ..model._params import GyroParams, load_params
 from ._analytic import (

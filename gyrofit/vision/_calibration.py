@@ -20,11 +20,10 @@ import math
 from typing import TYPE_CHECKING
 
 import numpy as np
+from equinox import Module, field
 
 from .._constants import VIEW_NAMES
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
 from .._runtime.io import plain
-from .._runtime.module import Module, field
 from ..camera import Camera, pixel_rays, read_camera
 from ..markers import Marker, default_markers, tip_length
 from ..model._params import GyroParams, load_params

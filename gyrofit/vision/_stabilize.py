@@ -23,9 +23,8 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+from equinox import Module, field
 
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.module import Module, field
 from ..observations import shake_unwarp
 
 if TYPE_CHECKING:  # array shapes in annotations only

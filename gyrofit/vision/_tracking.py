@@ -19,10 +19,9 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import cv2
 import numpy as np
+from equinox import Module, field
 
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.module import Module, field
 from ._colors import MIN_AREA_PX, MarkerColor
 from ._geometry import fit_circle
 

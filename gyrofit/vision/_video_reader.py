@@ -23,10 +23,9 @@ from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+from equinox import Module, field
 
 from .._errors import InputError
-from .._runtime import arrays  # noqa: F401  (float64 before any array)
-from .._runtime.module import Module, field
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Float, UInt8
