@@ -12,7 +12,7 @@ around ``Dopri8``), which folds every accepted step into them from that step's d
 interpolant:
 
 - the extremes of ``cos(beta)`` over the step, from the cubic Hermite interpolant of its values
-  and rates at ``_SUBSTEPS + 1`` points of the step (error ~(h/4)^4): ``max_beta``, ``min_beta``
+  and rates at ``SUBSTEPS + 1`` points of the step (error ~(h/4)^4): ``max_beta``, ``min_beta``
   and ``nutation_amplitude`` (half their difference),
 - the precession angle alpha, unwrapped step by step from the axis direction (defined wherever
   the axis is not vertical, unlike the Euler rates): ``mean_precession_rate``.
@@ -34,10 +34,10 @@ from .._runtime.lazy import lazy_module
 from .._runtime.programs import Program
 from ..model._field import closed_form_vector_field
 from ..model._params import GyroParams
-from ..model._rotation import quat_axis as axis_in_world
 from ..model._rotation import quat_vertical as up_in_body
 from ..model._rotation import wrap_angle
 from ..model._simulate import body_state
+from ._summaries import alpha_of
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Bool, Float, Int
@@ -51,7 +51,6 @@ sweep_vector_field = closed_form_vector_field  # gyrofit.sweep's name for it, ke
 DEFAULT_RTOL = 1e-7
 DEFAULT_ATOL = 1e-7
 DEFAULT_MAX_STEPS = 50_000
-_VERTICAL_SIN2 = 1e-20  # sin(beta)^2 below this: alpha is undefined, the step is not counted
 
 
 class SolveSettings(Module):
@@ -117,54 +116,6 @@ class PointSummary(Module):
 METRIC_NAMES = tuple(f for f in PointSummary.__dataclass_fields__)
 
 
-_N_SUMMARY = 5  # cos_min, cos_max, precession angle so far, last alpha, last alpha usable (0/1)
-_SUBSTEPS = 4  # Hermite sub-intervals per solver step for the tilt's extremes
-
-
-def _cos_beta_and_rate(y):
-    """cos(beta) = R[2, 2] and its rate: d up/dt = up x omega in {3} (up is fixed in {0})."""
-    up = up_in_body(y[0:4])
-    return up[2], up[0] * y[5] - up[1] * y[4]
-
-
-def _alpha_of(y):
-    axis = axis_in_world(y[0:4])
-    return jnp.arctan2(axis[0], -axis[1]), axis[0] ** 2 + axis[1] ** 2 > _VERTICAL_SIN2
-
-
-def _cos_beta_extremes(times, cosb, dcos):
-    """Min and max of the cubic Hermite interpolant of ``cosb`` (values and rates at ``times``)."""
-    h = times[1:] - times[:-1]
-    ok = h > 0
-    h_safe = jnp.where(ok, h, 1.0)
-    u0, u1, m0, m1 = cosb[:-1], cosb[1:], dcos[:-1], dcos[1:]
-    slope = (u1 - u0) / h_safe
-    c2 = (3 * slope - 2 * m0 - m1) / h_safe
-    c3 = (m0 + m1 - 2 * slope) / h_safe**2
-    # p'(s) = m0 + 2 c2 s + 3 c3 s^2 = 0, roots by the stable quadratic formula.
-    qa, qb, qc = 3 * c3, 2 * c2, m0
-    disc = qb * qb - 4 * qa * qc
-    sq = jnp.sqrt(jnp.maximum(disc, 0.0))
-    big = -0.5 * (qb + jnp.where(qb >= 0, sq, -sq))
-    root1 = jnp.where(qa != 0, big / jnp.where(qa != 0, qa, 1.0), -qc / jnp.where(qb != 0, qb, 1.0))
-    root2 = jnp.where(big != 0, qc / jnp.where(big != 0, big, 1.0), root1)
-
-    def value_at(s):
-        inside = ok & (disc >= 0) & (s > 0) & (s < h)
-        s = jnp.where(inside, s, 0.0)
-        return jnp.where(inside, u0 + s * (m0 + s * (c2 + s * c3)), u0)
-
-    candidates = jnp.stack([u0, u1, value_at(root1), value_at(root2)])
-    return jnp.min(candidates), jnp.max(candidates)
-
-
-def initial_summary(y0: Float[Array, "10"]) -> Float[Array, "5"]:
-    """Running summaries before the first step."""
-    cos0, _ = _cos_beta_and_rate(y0)
-    alpha0, usable0 = _alpha_of(y0)
-    return jnp.stack([cos0, cos0, jnp.zeros_like(cos0), alpha0, usable0.astype(y0.dtype)])
-
-
 def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettings) -> PointSummary:
     """Integrate one point until the fall or t_end and reduce it to a :class:`PointSummary`."""
     cos_beta0 = jnp.cos(x0[1])
@@ -177,7 +128,8 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
     def cond_fn(t, y, args, **kwargs):
         return up_in_body(y[0:4])[2] - settings.cos_fall
 
-    from ._summary_solver import SummarySolver  # a diffrax solver: diffrax loads with it
+    # (a diffrax solver: defining it imports diffrax, which a loaded program never needs)
+    from ._summary_solver import SummarySolver
 
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(closed_form_vector_field),
@@ -207,7 +159,7 @@ def solve_point(x0: Float[Array, "8"], params: GyroParams, settings: SolveSettin
     cos_min, cos_max, precession = summary_state[0], summary_state[1], summary_state[2]
     # At an event the summaries run to the end of the step that holds it: take back the
     # precession after the event (the extremes there are beyond the fall angle, clipped below).
-    alpha_event, usable_event = _alpha_of(last)
+    alpha_event, usable_event = alpha_of(last)
     overshoot = wrap_angle(summary_state[3] - alpha_event)
     precession = precession - jnp.where(
         event & usable_event & (summary_state[4] > 0), overshoot, 0.0

@@ -1,8 +1,8 @@
 """The sweep's solver: a diffrax solver that folds every accepted step into running summaries.
 
-Apart from :mod:`._solve` because defining it imports diffrax, which a sweep whose program is
-exported (``gyrofit._runtime.programs``) never needs; :func:`._solve.solve_point` imports it
-when it is traced.
+A module of its own because defining it imports diffrax, which a sweep whose program is loaded
+(``gyrofit._runtime.programs``) never needs: :func:`._solve.solve_point` imports it when it is
+traced.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 
 from ..model._rotation import wrap_angle
-from ._solve import _SUBSTEPS, _alpha_of, _cos_beta_and_rate, _cos_beta_extremes, initial_summary
+from ._summaries import SUBSTEPS, alpha_of, cos_beta_and_rate, cos_beta_extremes, initial_summary
 
 
 class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolver):
@@ -22,7 +22,7 @@ class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolve
     step's new solver state only when it accepts the step, so rejected steps never count, and
     the state the solve ends with (``SaveAt(solver_state=True)``) holds the summaries of every
     accepted step. Per step, from its dense interpolant: the extremes of ``cos(beta)`` (cubic
-    Hermite on ``_SUBSTEPS`` sub-intervals, values and rates from the interpolant) and the change
+    Hermite on ``SUBSTEPS`` sub-intervals, values and rates from the interpolant) and the change
     of the precession angle. Memory is O(1) per point; the ODE state is the core's.
     """
 
@@ -58,13 +58,13 @@ class SummarySolver(diffrax.AbstractAdaptiveSolver, diffrax.AbstractWrappedSolve
             terms, t0, t1, y0, args, inner_state, made_jump
         )
         interpolation = self.solver.interpolation_cls(t0=t0, t1=t1, **dense_info)
-        fractions = jnp.arange(1, _SUBSTEPS) / _SUBSTEPS
+        fractions = jnp.arange(1, SUBSTEPS) / SUBSTEPS
         inner = jax.vmap(lambda f: interpolation.evaluate(t0 + f * (t1 - t0)))(fractions)
         states = jnp.concatenate([y0[None], inner, y1[None]])
         times = t0 + (t1 - t0) * jnp.concatenate([jnp.zeros(1), fractions, jnp.ones(1)])
-        cosb, dcos = jax.vmap(_cos_beta_and_rate)(states)
-        low, high = _cos_beta_extremes(times, cosb, dcos)
-        alpha1, usable1 = _alpha_of(y1)
+        cosb, dcos = jax.vmap(cos_beta_and_rate)(states)
+        low, high = cos_beta_extremes(times, cosb, dcos)
+        alpha1, usable1 = alpha_of(y1)
         turned = jnp.where((summary[4] > 0) & usable1, wrap_angle(alpha1 - summary[3]), 0.0)
         summary = jnp.stack(
             [
