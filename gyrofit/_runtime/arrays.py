@@ -17,9 +17,9 @@ def float64(value) -> jax.Array:
     """``value`` as a float64 JAX array, without an eager program for a value from the host.
 
     ``jnp.asarray(v, dtype=jnp.float64)`` of a number, a list or a NumPy array lowers and
-    compiles a conversion program of its own (5-50 ms each, the first one making MLIR's context):
-    a command's second run spent 0.1 s on them before doing anything. A host value is put on the
-    device as it is instead; a traced value converts inside its trace; a float64 array stays.
+    compiles a conversion program of its own, milliseconds each, on the way of every command.
+    A host value is put on the device as it is instead; a traced value converts inside its
+    trace; a float64 array stays.
     """
     if isinstance(value, jax.core.Tracer):
         return jnp.asarray(value, dtype=jnp.float64)

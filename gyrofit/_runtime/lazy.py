@@ -32,11 +32,12 @@ def lazy_names(package: str, names: dict[str, str], submodules=()):
 def lazy_module(name: str) -> types.ModuleType:
     """The module ``name``, imported when one of its attributes is first used.
 
-    A fit whose programs are exported (``gyrofit._runtime.programs``) never traces them again, so it
-    needs diffrax, optimistix and optax only to build a program anew; importing them took 0.8 s
-    of every run. Python's own :class:`importlib.util.LazyLoader` defers the import; the module
-    is the same object everywhere (it sits in ``sys.modules``), so an ``import diffrax``
-    elsewhere gets it too. A module already imported is returned as it is.
+    A run whose programs are loaded (``gyrofit._runtime.programs``) never traces them, so it
+    needs diffrax, optimistix and optax only to build a program anew, and their import is a
+    third of ``import jax, diffrax`` (docs/performance.md). Python's own
+    :class:`importlib.util.LazyLoader` defers the import; the module is the same object
+    everywhere (it sits in ``sys.modules``), so an ``import diffrax`` elsewhere gets it too. A
+    module already imported is returned as it is.
     """
     if name in sys.modules:
         return sys.modules[name]

@@ -59,9 +59,9 @@ def run_command() -> None:
     """The ``gyrofit`` program: :func:`main`, then the process ends at once.
 
     Every output is written and closed by then (through temporary files), so what Python's
-    exit would still do is tear down XLA's client and every loaded module: 0.35 s of each run
-    on this project's machine. Only the standard streams need flushing first. An unexpected
-    error ends the same way, after its traceback.
+    exit would still do is tear down XLA's client and every loaded module, a third of a second
+    of every run. Only the standard streams need flushing first. An unexpected error ends the
+    same way, after its traceback.
     """
     try:
         code = main()

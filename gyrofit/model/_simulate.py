@@ -149,10 +149,10 @@ def _diffeqsolve(field, y0, fine_ts, args, rtol, atol, max_steps, solver, adjoin
     step's error.
 
     Integrated in the fraction tau = (t - t0) / (t1 - t0) of the span, from 0 to 1: with
-    constant ends XLA folds what diffrax derives from t1 (a hundred nextafter steps, which took
-    0.6 s of every compile of a solve); the controller sees the same errors, the span being in
-    the vector field, though two spans' steps differ by rounding (runs of different lengths
-    agree at shared times to within the tolerances, not to the bit)."""
+    constant ends XLA folds what diffrax derives from t1 (a hundred nextafter steps) out of
+    the compiled program; the controller sees the same errors, the span being in the vector
+    field, though two spans' steps differ by rounding (runs of different lengths agree at
+    shared times to within the tolerances, not to the bit)."""
     # the defaults are made here, where the program is traced: a run that loads the program
     # from a file needs no diffrax at all
     solver = diffrax.Dopri8() if solver is None else solver
