@@ -7,18 +7,12 @@ from __future__ import annotations
 import math
 
 from ._errors import InputError
+from .quantities import AXIS_NAMES, FITTABLE, FITTED_PARAMETER_NAMES, STATE_NAMES
 
-# The study's state X: the Euler angles of the frame and the rotor's angle, then their rates.
-STATE_NAMES = (
-    "alpha",
-    "beta",
-    "gamma",
-    "delta",
-    "alpha_dot",
-    "beta_dot",
-    "gamma_dot",
-    "delta_dot",
-)
+# (until every module imports them from gyrofit.quantities)
+PARAMETER_NAMES = FITTED_PARAMETER_NAMES
+__all__ = ["FITTABLE", "PARAMETER_NAMES", "STATE_NAMES"]
+
 DEFAULT_RTOL = 1e-9
 DEFAULT_ATOL = 1e-9
 
@@ -39,29 +33,8 @@ DEFAULT_FIT = ("beta", "gamma_dot", "delta_dot")  # the study's hand-tuned quant
 # alpha_dot = 2 rad/s), so `gyrofit demo` fits it too; see the README on why it trades off with
 # gamma_dot.
 DEMO_FIT = ("beta", "alpha_dot", "gamma_dot", "delta_dot")
-PARAMETER_NAMES = ("L", "bearing_damping", "pivot_damping")  # GyroParams fields of those names
-FITTABLE = STATE_NAMES + ("t_offset",) + PARAMETER_NAMES
 SOLVER_NAMES = ("lm", "optimistix-lm", "lbfgs")
 RESIDUAL_KINDS = ("pixels", "angles")
-
-# Sweeps: the state's entries and these parameters can be swept.
-# Parameter axes: name -> (GyroParams field, index into a 3-vector or None, lower bound, bound is
-# open)
-PARAM_AXES = {
-    "L_m": ("L", None, 0.0, True),
-    "m_frame_kg": ("m_frame", None, 0.0, True),
-    "m_rotor_kg": ("m_rotor", None, 0.0, True),
-    "I_frame_xx_kgm2": ("I_frame", 0, 0.0, True),
-    "I_frame_yy_kgm2": ("I_frame", 1, 0.0, True),
-    "I_frame_zz_kgm2": ("I_frame", 2, 0.0, True),
-    "I_rotor_xx_kgm2": ("I_rotor", 0, 0.0, True),
-    "I_rotor_yy_kgm2": ("I_rotor", 1, 0.0, True),
-    "I_rotor_zz_kgm2": ("I_rotor", 2, 0.0, True),
-    "g_mps2": ("g", None, 0.0, False),
-    "bearing_damping_Nms": ("bearing_damping", None, 0.0, False),
-    "pivot_damping_Nms": ("pivot_damping", None, 0.0, False),
-}
-AXIS_NAMES = STATE_NAMES + tuple(PARAM_AXES)
 
 
 def parse_fixed_item(item: str) -> tuple[str, float]:

@@ -8,21 +8,23 @@ import pathlib
 GYROFIT = pathlib.Path(__file__).resolve().parent.parent / "gyrofit"
 
 # Each part of the package, and the parts below it that it may import.
+NAMES = {"_errors", "quantities", "_constants"}  # plain Python: names, units, errors
 BELOW = {
     "_errors": set(),
-    "_constants": {"_errors"},
-    "_runtime": {"_errors", "_constants"},
-    "model": {"_errors", "_constants", "_runtime"},
-    "camera": {"_errors", "_constants", "_runtime", "model"},
-    "markers": {"_errors", "_constants", "_runtime", "model"},
-    "observations": {"_errors", "_constants", "_runtime", "model", "camera", "markers"},
-    "recording": {"_errors", "_constants", "_runtime", "model", "camera", "markers"},
+    "quantities": set(),
+    "_constants": {"_errors", "quantities"},
+    "_runtime": NAMES,
+    "model": NAMES | {"_runtime"},
+    "camera": NAMES | {"_runtime", "model"},
+    "markers": NAMES | {"_runtime", "model"},
+    "observations": NAMES | {"_runtime", "model", "camera", "markers"},
+    "recording": NAMES | {"_runtime", "model", "camera", "markers"},
 }
-CORE = set(BELOW) | {"observations", "recording"}
+CORE = set(BELOW)
 BELOW["render"] = CORE
 BELOW["vision"] = CORE
 BELOW["fit"] = CORE | {"vision"}
-BELOW["sweep"] = {"_errors", "_constants", "_runtime", "model"}
+BELOW["sweep"] = NAMES | {"_runtime", "model"}
 BELOW["cli"] = CORE | {"render", "vision", "fit", "sweep"}
 
 

@@ -21,6 +21,7 @@ from equinox import Module
 from .._errors import ParamsError
 from .._runtime.arrays import float64
 from .._runtime.data import data_path
+from ..quantities import FRICTION_NAMES, QUANTITIES
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
@@ -39,8 +40,11 @@ MEASURED_KEYS = (
     "R_min_v_tor_mm",
     "R_min_H_tor_mm",
 )
-DERIVED_KEYS = ("m_frame_kg", "m_rotor_kg", "I_frame_kgm2", "I_rotor_kgm2", "L_m", "g_mps2")
-DISSIPATION_KEYS = ("bearing_damping_Nms", "pivot_damping_Nms")
+# The [derived] and [dissipation] tables' keys: the parameters by their fields' keys
+# (gyrofit.quantities), the dampings in a table of their own.
+_BY_KEY = {q.file_key: q for q in QUANTITIES.values() if q.kind == "parameter"}
+DISSIPATION_KEYS = tuple(_BY_KEY[f"{name}_Nms"].file_key for name in FRICTION_NAMES)
+DERIVED_KEYS = tuple(key for key in _BY_KEY if key not in DISSIPATION_KEYS)
 STANDARD_GRAVITY = 9.81  # the study's value, m/s^2
 
 
@@ -264,10 +268,10 @@ def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroPar
             values[key] = _inertia("derived", key, value, source)
             continue
         number = _number("derived", key, value, source)
-        if key == "g_mps2" and number < 0:
-            raise ParamsError(f"{source}: [derived] g_mps2 = {number} must be >= 0")
-        if key != "g_mps2" and number <= 0:
+        if _BY_KEY[key].lower_open and number <= _BY_KEY[key].lower:
             raise ParamsError(f"{source}: [derived] {key} = {number} must be positive")
+        if number < _BY_KEY[key].lower:
+            raise ParamsError(f"{source}: [derived] {key} = {number} must be >= 0")
         values[key] = number
 
     dissipation = doc.get("dissipation", {})

@@ -31,25 +31,13 @@ from typing import TYPE_CHECKING
 import jax
 import numpy as np
 
-from .._constants import AXIS_NAMES, PARAM_AXES, STATE_NAMES, split_axis_spec
+from .._constants import split_axis_spec
 from .._errors import InputError, ParamsError
 from ..model._params import GyroParams, check_inertia
+from ..quantities import AXIS_NAMES, PARAMETER_AXES, STATE_NAMES, quantity
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
-
-ANGLE_NAMES = STATE_NAMES[:4]
-_UNITS = {
-    **{n: "deg" for n in ANGLE_NAMES},
-    **{n: "rad/s" for n in STATE_NAMES[4:]},
-    "L_m": "m",
-    "m_frame_kg": "kg",
-    "m_rotor_kg": "kg",
-    "g_mps2": "m/s^2",
-    "bearing_damping_Nms": "N m s",
-    "pivot_damping_Nms": "N m s",
-    **{n: "kg m^2" for n in PARAM_AXES if n.startswith("I_")},
-}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +62,7 @@ class SweepAxis:
 
     @property
     def is_angle(self) -> bool:
-        return self.name in ANGLE_NAMES
+        return quantity(self.name).spec_unit == "deg"
 
     @property
     def label(self) -> str:
@@ -104,17 +92,18 @@ def make_axis(name: str, start: float, stop: float, n: int) -> SweepAxis:
             f"{name}: N = 1 gives a single value; set START = STOP (got {start} and {stop})"
         )
     spec_values = np.linspace(float(start), float(stop), int(n))
-    values = np.radians(spec_values) if name in ANGLE_NAMES else spec_values.copy()
-    if name in PARAM_AXES:
-        _, _, bound, strict = PARAM_AXES[name]
-        bad = values <= bound if strict else values < bound
+    swept = quantity(name)
+    values = np.radians(spec_values) if swept.spec_unit == "deg" else spec_values.copy()
+    if swept.lower is not None:
+        bound = swept.lower
+        bad = values <= bound if swept.lower_open else values < bound
         if np.any(bad):
-            relation = ">" if strict else ">="
+            relation = ">" if swept.lower_open else ">="
             raise ParamsError(
                 f"sweep over {name}: value {values[bad][0]:g} is not physical "
                 f"(must be {relation} {bound:g})"
             )
-    return SweepAxis(name=name, values=values, spec_values=spec_values, unit=_UNITS[name])
+    return SweepAxis(name=name, values=values, spec_values=spec_values, unit=swept.axis_unit)
 
 
 def parse_axis(spec: str) -> SweepAxis:
@@ -177,7 +166,11 @@ def check_grid_params(grid: SweepGrid, params: GyroParams) -> None:
         ParamsError: names the axis and the offending value.
     """
     for field in ("I_frame", "I_rotor"):
-        swept = [a for a in grid.axes if a.name in PARAM_AXES and PARAM_AXES[a.name][0] == field]
+        swept = [
+            a
+            for a in grid.axes
+            if a.name in PARAMETER_AXES and PARAMETER_AXES[a.name].field == field
+        ]
         if not swept:
             continue
         base = np.asarray(params.I_frame if field == "I_frame" else params.I_rotor, dtype=float)
@@ -188,7 +181,7 @@ def check_grid_params(grid: SweepGrid, params: GyroParams) -> None:
             where = []
             for axis_choice, pick in zip(choices, combo):
                 axis, value = axis_choice[pick]
-                moments[PARAM_AXES[axis.name][1]] = value
+                moments[PARAMETER_AXES[axis.name].index] = value
                 where.append(f"{axis.name} = {value:g}")
             check_inertia(moments, f"sweep at {', '.join(where)}: {field}")
 
@@ -225,11 +218,11 @@ def batch_inputs(
         if axis.is_state:
             x0s[:, STATE_NAMES.index(axis.name)] = values[:, column]
         else:
-            field, index, _, _ = PARAM_AXES[axis.name]
-            if index is None:
-                fields[field][:] = values[:, column]
+            swept = PARAMETER_AXES[axis.name]
+            if swept.index is None:
+                fields[swept.field][:] = values[:, column]
             else:
-                fields[field][:, index] = values[:, column]
+                fields[swept.field][:, swept.index] = values[:, column]
     # Every leaf gets the batch axis (the geometry too, though only drawing uses it), so that the
     # whole pytree can be vmapped and sharded along one axis.
     geometry = jax.tree.map(
