@@ -1,0 +1,20 @@
+"""The parts of ``experiments/mujoco_recordings.py``: the toy filmed by MuJoCo, truth kept apart.
+
+- ``toy``: the toy's numbers (from gyrofit), its stickers and outline
+- ``rotations``: quaternions and the study's Euler angles
+- ``scene``, ``wood``, ``mjcf``: what is in the room, the table's texture, the MJCF model
+- ``camera_paths``, ``camera``: where the camera is and how it moves; the pinhole camera
+- ``physics``: the motion in MuJoCo and the study's 8-state
+- ``exposure``: the frame times and their sub-frames
+- ``renderer``: one case's model and its pictures
+- ``recording``: sub-frames into frames, the video and the truth file
+- ``cases``: the named recordings
+- ``checks``: the self-checks
+
+MuJoCo renders headless with OSMesa unless ``MUJOCO_GL`` says otherwise; it is set here, before
+any part imports ``mujoco``.
+"""
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")

@@ -1,0 +1,268 @@
+"""The named recordings: each case's camera, lens, start state, friction, look and length."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .camera_paths import aim_top, orbit_camera
+
+
+@dataclasses.dataclass
+class Case:
+    name: str
+    description: str
+    view: str  # top | oblique | front
+    size: tuple  # (W, H)
+    position: tuple  # camera, m, world
+    look_at: tuple
+    roll_deg: float
+    focal_px: float
+    x0_deg: tuple  # alpha, beta, gamma, delta (deg)
+    rates: tuple  # alpha_dot, beta_dot, gamma_dot, delta_dot (rad/s)
+    up_hint_deg: float | None = None  # top views: world azimuth shown towards the image top
+    turn_deg: float | None = None
+    t_end: float = 7.0
+    fps: float = 30.0
+    damping: tuple = (0.0, 0.0)  # bearing, pivot (N m s)
+    shake_px: float = 0.0
+    glossy: bool = False
+    subframes: tuple = (4, 8)  # (fewest, most) sub-frames per frame; see choose_subframes
+    seed: int = 0
+    wood: str = "oak"
+    wall: str = "white"
+    varnish: float = 0.0  # the table's mirror reflectance (a varnished top; costs a render pass)
+    bitrate: int = 0  # 0: by resolution
+    digits: int = 12
+
+    @property
+    def x0(self):
+        return np.array([math.radians(a) for a in self.x0_deg] + list(self.rates))
+
+
+def _cases():
+    L = 0.044
+    cases = [
+        Case(
+            "top_center_ccw",
+            "straight down from 30 cm, pivot at the centre, ccw spin",
+            "top",
+            (1280, 720),
+            *aim_top(0.30, 0.0, 0.0, 0.0, 0.9 * 1280, (1280, 720), (0, 0)),
+            0.0,
+            0.9 * 1280,
+            (96, 5, 45, 0),
+            (0, 0, 4.0, 400.0),
+            up_hint_deg=90.0,
+            turn_deg=0.0,
+            seed=1,
+            wood="oak",
+        ),
+        Case(
+            "top_turned_cw",
+            "4 deg off vertical, turned 137 deg, pivot off-centre, cw spin",
+            "top",
+            (640, 480),
+            *aim_top(0.27, 4.0, 200.0, 137.0, 1.0 * 640, (640, 480), (-70, 40)),
+            0.0,
+            1.0 * 640,
+            (30, 4, 10, 0),
+            (0, 0, -5.0, -400.0),
+            up_hint_deg=90.0 + 137.0,
+            turn_deg=137.0,
+            varnish=0.08,
+            seed=2,
+            wood="walnut",
+            wall="beige",
+        ),
+        Case(
+            "top_offcenter_wide",
+            "8 deg off vertical, wide lens from 28 cm, pivot 23% of the width off-centre, shake",
+            "top",
+            (1280, 720),
+            *aim_top(0.28, 8.0, 220.0, 250.0, 0.8 * 1280, (1280, 720), (300, -20), L),
+            0.0,
+            0.8 * 1280,
+            (-120, 8, 200, 30),
+            (0, 0, 2.0, 300.0),
+            up_hint_deg=90.0 + 250.0,
+            turn_deg=250.0,
+            shake_px=0.6,
+            seed=3,
+            wood="cherry",
+        ),
+        Case(
+            "top_tele_fast",
+            "2 deg off vertical, long lens from 35 cm, fastest cw spin, glossy stickers",
+            "top",
+            (640, 480),
+            *aim_top(0.35, 2.0, 300.0, 75.0, 1.45 * 640, (640, 480), (30, 20)),
+            0.0,
+            1.45 * 640,
+            (200, 3, -30, 0),
+            (2.0, 0, 6.0, -480.0),
+            up_hint_deg=90.0 + 75.0,
+            turn_deg=75.0,
+            glossy=True,
+            seed=4,
+            wood="maple",
+            wall="grey",
+        ),
+        Case(
+            "top_tilted10",
+            "10 deg off vertical from 32 cm, turned 310 deg, beta0 10 deg",
+            "top",
+            (640, 480),
+            *aim_top(0.32, 10.0, 130.0, 310.0, 1.1 * 640, (640, 480), (40, -30), L),
+            0.0,
+            1.1 * 640,
+            (0, 10, 90, 0),
+            (0, 0, -3.0, 450.0),
+            up_hint_deg=90.0 + 310.0,
+            turn_deg=310.0,
+            seed=5,
+            wood="oak",
+            wall="bluegrey",
+        ),
+        Case(
+            "oblique_30",
+            "30 deg below horizontal from 35 cm, slight roll",
+            "oblique",
+            (1280, 720),
+            orbit_camera(0.35, 30.0, 200.0, (0.0, 0.0, L)),
+            (0.0, 0.0, L),
+            3.0,
+            1.0 * 1280,
+            (60, 6, 0, 0),
+            (0, 0, 0.0, 350.0),
+            seed=6,
+            wood="walnut",
+            wall="white",
+        ),
+        Case(
+            "oblique_45_close",
+            "45 deg below horizontal from 20 cm, wide lens, rolled -8 deg, pivot off-centre, shake",
+            "oblique",
+            (640, 480),
+            orbit_camera(0.20, 45.0, -60.0, (-0.012, 0.018, 0.05)),
+            (-0.012, 0.018, 0.05),
+            -8.0,
+            0.8 * 640,
+            (150, 9, 120, 0),
+            (0, 0, 3.0, -300.0),
+            shake_px=0.8,
+            varnish=0.08,
+            seed=7,
+            wood="cherry",
+            wall="beige",
+        ),
+        Case(
+            "oblique_58_far",
+            "58 deg below horizontal from 55 cm, long lens, beta0 12 deg, glossy stickers",
+            "oblique",
+            (640, 480),
+            orbit_camera(0.55, 58.0, 95.0, (0.0, 0.0, 0.035)),
+            (0.0, 0.0, 0.035),
+            0.0,
+            2.0 * 640,
+            (-45, 12, 300, 0),
+            (0, 0, -6.0, 480.0),
+            glossy=True,
+            seed=8,
+            wood="oak",
+            wall="grey",
+        ),
+        Case(
+            "oblique_20_rolled",
+            "20 deg below horizontal from 45 cm, rolled 12 deg, beta_dot0 != 0",
+            "oblique",
+            (640, 480),
+            orbit_camera(0.45, 20.0, 330.0, (0.01, -0.01, 0.05)),
+            (0.01, -0.01, 0.05),
+            12.0,
+            1.4 * 640,
+            (270, 7, 60, 0),
+            (0, 0.3, -2.0, -450.0),
+            seed=9,
+            wood="maple",
+            wall="bluegrey",
+        ),
+        Case(
+            "front_level",
+            "2 deg below horizontal from 40 cm, the camera near the table",
+            "front",
+            (1280, 720),
+            orbit_camera(0.40, 2.0, 250.0, (0.0, 0.0, 0.045)),
+            (0.0, 0.0, 0.045),
+            0.0,
+            1.2 * 1280,
+            (96, 4, 45, 0),
+            (0, 0, 4.0, 400.0),
+            seed=10,
+            wood="oak",
+            wall="white",
+        ),
+        Case(
+            "front_low_close",
+            "8 deg below horizontal from 18 cm, wide lens, rolled -4 deg, shake",
+            "front",
+            (640, 480),
+            orbit_camera(0.18, 8.0, 20.0, (0.0, 0.0, 0.04)),
+            (0.0, 0.0, 0.04),
+            -4.0,
+            0.8 * 640,
+            (10, 11, 250, 0),
+            (0, 0, 5.0, -350.0),
+            shake_px=0.5,
+            varnish=0.08,
+            seed=11,
+            wood="walnut",
+            wall="beige",
+        ),
+        Case(
+            "friction_oblique",
+            "40 deg below horizontal from 30 cm, bearing 2e-6 and pivot 2e-5 N m s, 10 s",
+            "oblique",
+            (640, 480),
+            orbit_camera(0.30, 40.0, 135.0, (0.0, 0.0, 0.04)),
+            (0.0, 0.0, 0.04),
+            0.0,
+            1.0 * 640,
+            (-90, 6, 0, 0),
+            (0, 0, 1.0, 420.0),
+            t_end=10.0,
+            damping=(2e-6, 2e-5),
+            seed=12,
+            wood="cherry",
+            wall="grey",
+        ),
+    ]
+    return {c.name: c for c in cases}
+
+
+def test_clip_case():
+    # 6 deg off vertical, turned 30 deg, pivot ~60 px off the image centre (640x480 at 30 fps).
+    return Case(
+        "mujoco_top_tilted",
+        "unit-test clip: top-like camera 6 deg off vertical, turned 30 deg, pivot off-centre",
+        "top",
+        (640, 480),
+        *aim_top(0.30, 6.0, 250.0, 30.0, 640.0, (640, 480), (-50, 33)),
+        0.0,
+        1.0 * 640,
+        (96, 5, 45, 0),
+        (0, 0, 4.0, 400.0),
+        up_hint_deg=90.0 + 30.0,
+        turn_deg=30.0,
+        t_end=4.0,
+        seed=21,
+        wood="oak",
+        wall="white",
+        bitrate=700_000,
+        digits=9,
+    )
+
+
+CASES = _cases()

@@ -1,0 +1,107 @@
+"""Self-checks: MuJoCo's motion against ``gyrofit.simulate``, the camera against its pictures."""
+
+from __future__ import annotations
+
+import colorsys
+from typing import TYPE_CHECKING
+
+import cv2
+import mujoco
+import numpy as np
+
+import gyrofit
+
+from .mjcf import build_model
+from .physics import initial_qpos_qvel, run_physics
+from .renderer import CaseRenderer
+from .rotations import euler_matrix
+
+if TYPE_CHECKING:
+    from .cases import Case
+    from .toy import Toy
+
+
+def check_physics(case: Case, toy: Toy, texdir, t_end=7.0) -> float:
+    """Max |angle| difference between MuJoCo's truth and gyrofit.simulate over the clip's frames.
+
+    The case's friction, if any, goes into gyrofit's parameters too (its bearing and pivot
+    damping: the same viscous torques, -c delta_dot on the rotor and -c omega on the frame).
+    """
+    model = build_model(case, toy, texdir)
+    plan, _, _, states = run_physics(case, toy, model, case.fps, t_end, case.subframes)
+    truth = states[plan.frame_index]
+    params = gyrofit.load_params().replace(
+        bearing_damping=case.damping[0], pivot_damping=case.damping[1]
+    )
+    worst = 0.0
+    for label, tol in (("default tolerances", {}), ("rtol=atol=1e-12", {"rtol": 1e-12})):
+        if tol:
+            tol["atol"] = tol["rtol"]
+        ys = np.asarray(gyrofit.simulate(case.x0, plan.frame_times, params, **tol).ys)
+        diff = np.abs(ys[:, :4] - truth[:, :4])
+        rate = np.abs(ys[:, 4:] - truth[:, 4:])
+        print(
+            f"physics check ({case.name}, damping {list(case.damping)}, {t_end:g} s, "
+            f"{len(plan.frame_times)} frames) vs gyrofit.simulate ({label}): max |angle| diff "
+            f"{diff.max():.2e} rad (alpha {diff[:, 0].max():.1e}, beta {diff[:, 1].max():.1e}, "
+            f"gamma {diff[:, 2].max():.1e}, delta {diff[:, 3].max():.1e}); "
+            f"max rate diff {rate.max():.1e} rad/s"
+        )
+        worst = max(worst, float(diff.max()))
+    return worst
+
+
+def marker_centroid(bgr, rgb_float, max_hue_diff=14):
+    hsv = cv2.cvtColor(bgr, cv2.COLOR_BGR2HSV)
+    hue = colorsys.rgb_to_hsv(*rgb_float)[0] * 180
+    dh = np.abs(((hsv[..., 0].astype(float) - hue + 90) % 180) - 90)
+    mask = ((dh < max_hue_diff) & (hsv[..., 1] > 60) & (hsv[..., 2] > 40)).astype(np.uint8)
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask)
+    if n < 2:
+        return None, 0
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    ys, xs = np.nonzero(labels == best)
+    return np.array([xs.mean(), ys.mean()]), len(xs)
+
+
+def check_camera(case: Case, toy: Toy, texdir, out_dir=None) -> dict:
+    """Render t = 0 plainly; compare the markers' HSV centroids with the truth's projections.
+
+    Two ways: the ball's silhouette from MuJoCo's segmentation render of the stickers alone
+    (unshaded, unoccluded: this checks the exported camera) and an HSV threshold of the lit
+    picture (what a tracker sees: shading thins the dark side, the rod or a ring may hide part of
+    a ball).
+    """
+    renderer = CaseRenderer(case, toy, texdir)
+    try:
+        qpos0, _ = initial_qpos_qvel(case.x0)
+        bgr = np.ascontiguousarray(renderer.render(qpos0)[..., ::-1])
+        seg = renderer.render(qpos0, segmentation=True)
+        R = euler_matrix(*case.x0[:3])
+        result = {}
+        for name, m in renderer.scene["markers"].items():
+            uv, _ = renderer.camera.project(R @ np.asarray(m["position_m"]))
+            gid = mujoco.mj_name2id(renderer.model, mujoco.mjtObj.mjOBJ_GEOM, f"marker_{name}")
+            ys, xs = np.nonzero(seg == gid)
+            sil = np.array([xs.mean(), ys.mean()]) if len(xs) else None
+            hsv, area = marker_centroid(bgr, m["rgb_float"])
+            ellipse = renderer.camera.sphere_outline_centre(
+                R @ np.asarray(m["position_m"]), m["radius_m"]
+            )
+            for kind, found, n in (("silhouette", sil, len(xs)), ("hsv", hsv, area)):
+                err = None if found is None else float(np.linalg.norm(found - uv))
+                result[(name, kind)] = (err, n)
+            if sil is not None:
+                err = float(np.linalg.norm(sil - ellipse))
+                result[(name, "silhouette vs outline ellipse")] = (err, len(xs))
+        if out_dir is not None:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(out_dir / f"{case.name}_plain.png"), bgr)
+    finally:
+        renderer.close()
+    text = "; ".join(
+        f"{name} {kind} {'not found' if e is None else f'{e:.3f} px'} ({a} px)"
+        for (name, kind), (e, a) in result.items()
+    )
+    print(f"camera check {case.name}: HSV centroid vs projection: {text}")
+    return result

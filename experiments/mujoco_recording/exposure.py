@@ -1,0 +1,69 @@
+"""When each frame is exposed, and the sub-frames whose average makes it."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .rotations import quat_to_matrix
+
+
+@dataclasses.dataclass
+class Plan:
+    frame_times: np.ndarray
+    offsets: dict  # S -> the S sub-frame offsets from the frame's time, s
+    times: np.ndarray  # sorted unique sample times
+    frame_index: np.ndarray  # (n,) into times
+    sub_index: dict  # S -> (n, S) into times
+    exposure: float
+
+
+def make_plan(fps, t_end, subframes, shutter=0.5):
+    """Sample times: every frame's time and its sub-frames for each count S in ``subframes``.
+
+    With S sub-frames, frame k averages t_k + exposure ((j + 0.5) / S - 0.5), j = 0 .. S - 1.
+    """
+    n = int(math.floor(t_end * fps + 1e-9)) + 1
+    frame_times = np.arange(n) / fps
+    exposure = shutter / fps
+    counts = range(subframes[0], subframes[1] + 1)
+    offsets = {S: exposure * ((np.arange(S) + 0.5) / S - 0.5) for S in counts}
+    every = np.concatenate(
+        [frame_times] + [(frame_times[:, None] + offsets[S][None]).ravel() for S in counts]
+    )
+    key = np.round(every * 1e12).astype(np.int64)  # merges coincident times (ps)
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    times = every[first]  # the exact times, not their rounded keys
+    times[np.abs(times) < 1e-15] = 0.0
+    sub_index, start = {}, n
+    for S in counts:
+        sub_index[S] = inverse[start : start + n * S].reshape(n, S)
+        start += n * S
+    return Plan(frame_times, offsets, times, inverse[:n], sub_index, exposure)
+
+
+SUBFRAME_SPACING_PX = 3.5
+
+
+def choose_subframes(case, toy, camera, plan, qpos):
+    """Sub-frames per frame: enough that the toy moves at most SUBFRAME_SPACING_PX between two.
+
+    The motion is the largest image displacement of the toy's outline (rings, rotor rim,
+    stickers) over the exposure; the count is clipped to ``case.subframes`` (fewest, most).
+    """
+    lo, hi = case.subframes
+    ends = plan.sub_index[hi][:, [0, -1]]  # first and last of the finest set
+    R = quat_to_matrix(qpos[ends][..., :4])  # (n, 2, 3, 3)
+    uv, _ = camera.project(np.einsum("nkij,pj->nkpi", R, toy.outline_points()))
+    motion = np.linalg.norm(uv[:, 1] - uv[:, 0], axis=-1).max(axis=1) * hi / (hi - 1)
+    return np.clip(np.ceil(motion / SUBFRAME_SPACING_PX), lo, hi).astype(int), motion
+
+
+def jitter_pattern(n):
+    """n sub-pixel offsets (px) with mean zero, spread over a pixel (an R2 low-discrepancy set)."""
+    g = 1.32471795724474602596
+    k = np.arange(n)[:, None]
+    pts = (0.5 + k * np.array([1 / g, 1 / g**2])) % 1.0 - 0.5
+    return pts - pts.mean(axis=0)
