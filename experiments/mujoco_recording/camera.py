@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .camera_paths import camera_rotation
 from .rotations import frame_rotations
 from .scene import PIVOT_HEIGHT_M
 
@@ -46,9 +45,11 @@ class Camera:
 
 
 def camera_for(case: Case) -> tuple[Camera, dict]:
+    """The case's camera at its path's pose at t = 0, and that pose as the truth file keeps it."""
     W, H = case.size
-    pos, look = np.asarray(case.position, float), np.asarray(case.look_at, float)
-    R = camera_rotation(pos, look, case.up_hint_deg, case.roll_deg)
+    at = case.camera_path(0.0)
+    pos, look = np.asarray(at.position, float), np.asarray(at.look_at, float)
+    R = at.rotation()
     z = R[2]
     t = -R @ pos
     f = float(case.focal_px)
@@ -58,7 +59,7 @@ def camera_for(case: Case) -> tuple[Camera, dict]:
     pose = {
         "position_m": pos.tolist(),
         "look_at_m": look.tolist(),
-        "roll_deg": case.roll_deg,
+        "roll_deg": at.roll_deg,
         "focal_px": f,
         "fovy_deg": math.degrees(2 * math.atan(H / 2 / f)),
         "tilt_from_vertical_deg": math.degrees(math.acos(np.clip(-z[2], -1, 1))),

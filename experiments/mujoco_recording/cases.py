@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .camera_paths import aim_top, orbit_camera
+from .camera_paths import CameraPath, Still, aim_top, orbit
 
 
 @dataclasses.dataclass
@@ -16,14 +16,11 @@ class Case:
     description: str
     view: str  # top | oblique | front
     size: tuple  # (W, H)
-    position: tuple  # camera, m, world
-    look_at: tuple
-    roll_deg: float
+    camera_path: CameraPath
     focal_px: float
     x0_deg: tuple  # alpha, beta, gamma, delta (deg)
     rates: tuple  # alpha_dot, beta_dot, gamma_dot, delta_dot (rad/s)
-    up_hint_deg: float | None = None  # top views: world azimuth shown towards the image top
-    turn_deg: float | None = None
+    turn_deg: float | None = None  # top views: the camera's turn about the vertical
     t_end: float = 7.0
     fps: float = 30.0
     damping: tuple = (0.0, 0.0)  # bearing, pivot (N m s)
@@ -50,12 +47,10 @@ def _cases():
             "straight down from 30 cm, pivot at the centre, ccw spin",
             "top",
             (1280, 720),
-            *aim_top(0.30, 0.0, 0.0, 0.0, 0.9 * 1280, (1280, 720), (0, 0)),
-            0.0,
+            Still(aim_top(0.30, 0.0, 0.0, 0.0, 0.9 * 1280, (1280, 720), (0, 0))),
             0.9 * 1280,
             (96, 5, 45, 0),
             (0, 0, 4.0, 400.0),
-            up_hint_deg=90.0,
             turn_deg=0.0,
             seed=1,
             wood="oak",
@@ -65,12 +60,10 @@ def _cases():
             "4 deg off vertical, turned 137 deg, pivot off-centre, cw spin",
             "top",
             (640, 480),
-            *aim_top(0.27, 4.0, 200.0, 137.0, 1.0 * 640, (640, 480), (-70, 40)),
-            0.0,
+            Still(aim_top(0.27, 4.0, 200.0, 137.0, 1.0 * 640, (640, 480), (-70, 40))),
             1.0 * 640,
             (30, 4, 10, 0),
             (0, 0, -5.0, -400.0),
-            up_hint_deg=90.0 + 137.0,
             turn_deg=137.0,
             varnish=0.08,
             seed=2,
@@ -82,12 +75,10 @@ def _cases():
             "8 deg off vertical, wide lens from 28 cm, pivot 23% of the width off-centre, shake",
             "top",
             (1280, 720),
-            *aim_top(0.28, 8.0, 220.0, 250.0, 0.8 * 1280, (1280, 720), (300, -20), L),
-            0.0,
+            Still(aim_top(0.28, 8.0, 220.0, 250.0, 0.8 * 1280, (1280, 720), (300, -20), L)),
             0.8 * 1280,
             (-120, 8, 200, 30),
             (0, 0, 2.0, 300.0),
-            up_hint_deg=90.0 + 250.0,
             turn_deg=250.0,
             shake_px=0.6,
             seed=3,
@@ -98,12 +89,10 @@ def _cases():
             "2 deg off vertical, long lens from 35 cm, fastest cw spin, glossy stickers",
             "top",
             (640, 480),
-            *aim_top(0.35, 2.0, 300.0, 75.0, 1.45 * 640, (640, 480), (30, 20)),
-            0.0,
+            Still(aim_top(0.35, 2.0, 300.0, 75.0, 1.45 * 640, (640, 480), (30, 20))),
             1.45 * 640,
             (200, 3, -30, 0),
             (2.0, 0, 6.0, -480.0),
-            up_hint_deg=90.0 + 75.0,
             turn_deg=75.0,
             glossy=True,
             seed=4,
@@ -115,12 +104,10 @@ def _cases():
             "10 deg off vertical from 32 cm, turned 310 deg, beta0 10 deg",
             "top",
             (640, 480),
-            *aim_top(0.32, 10.0, 130.0, 310.0, 1.1 * 640, (640, 480), (40, -30), L),
-            0.0,
+            Still(aim_top(0.32, 10.0, 130.0, 310.0, 1.1 * 640, (640, 480), (40, -30), L)),
             1.1 * 640,
             (0, 10, 90, 0),
             (0, 0, -3.0, 450.0),
-            up_hint_deg=90.0 + 310.0,
             turn_deg=310.0,
             seed=5,
             wood="oak",
@@ -131,9 +118,7 @@ def _cases():
             "30 deg below horizontal from 35 cm, slight roll",
             "oblique",
             (1280, 720),
-            orbit_camera(0.35, 30.0, 200.0, (0.0, 0.0, L)),
-            (0.0, 0.0, L),
-            3.0,
+            Still(orbit(0.35, 30.0, 200.0, (0.0, 0.0, L), roll_deg=3.0)),
             1.0 * 1280,
             (60, 6, 0, 0),
             (0, 0, 0.0, 350.0),
@@ -146,9 +131,7 @@ def _cases():
             "45 deg below horizontal from 20 cm, wide lens, rolled -8 deg, pivot off-centre, shake",
             "oblique",
             (640, 480),
-            orbit_camera(0.20, 45.0, -60.0, (-0.012, 0.018, 0.05)),
-            (-0.012, 0.018, 0.05),
-            -8.0,
+            Still(orbit(0.20, 45.0, -60.0, (-0.012, 0.018, 0.05), roll_deg=-8.0)),
             0.8 * 640,
             (150, 9, 120, 0),
             (0, 0, 3.0, -300.0),
@@ -163,9 +146,7 @@ def _cases():
             "58 deg below horizontal from 55 cm, long lens, beta0 12 deg, glossy stickers",
             "oblique",
             (640, 480),
-            orbit_camera(0.55, 58.0, 95.0, (0.0, 0.0, 0.035)),
-            (0.0, 0.0, 0.035),
-            0.0,
+            Still(orbit(0.55, 58.0, 95.0, (0.0, 0.0, 0.035))),
             2.0 * 640,
             (-45, 12, 300, 0),
             (0, 0, -6.0, 480.0),
@@ -179,9 +160,7 @@ def _cases():
             "20 deg below horizontal from 45 cm, rolled 12 deg, beta_dot0 != 0",
             "oblique",
             (640, 480),
-            orbit_camera(0.45, 20.0, 330.0, (0.01, -0.01, 0.05)),
-            (0.01, -0.01, 0.05),
-            12.0,
+            Still(orbit(0.45, 20.0, 330.0, (0.01, -0.01, 0.05), roll_deg=12.0)),
             1.4 * 640,
             (270, 7, 60, 0),
             (0, 0.3, -2.0, -450.0),
@@ -194,9 +173,7 @@ def _cases():
             "2 deg below horizontal from 40 cm, the camera near the table",
             "front",
             (1280, 720),
-            orbit_camera(0.40, 2.0, 250.0, (0.0, 0.0, 0.045)),
-            (0.0, 0.0, 0.045),
-            0.0,
+            Still(orbit(0.40, 2.0, 250.0, (0.0, 0.0, 0.045))),
             1.2 * 1280,
             (96, 4, 45, 0),
             (0, 0, 4.0, 400.0),
@@ -209,9 +186,7 @@ def _cases():
             "8 deg below horizontal from 18 cm, wide lens, rolled -4 deg, shake",
             "front",
             (640, 480),
-            orbit_camera(0.18, 8.0, 20.0, (0.0, 0.0, 0.04)),
-            (0.0, 0.0, 0.04),
-            -4.0,
+            Still(orbit(0.18, 8.0, 20.0, (0.0, 0.0, 0.04), roll_deg=-4.0)),
             0.8 * 640,
             (10, 11, 250, 0),
             (0, 0, 5.0, -350.0),
@@ -226,9 +201,7 @@ def _cases():
             "40 deg below horizontal from 30 cm, bearing 2e-6 and pivot 2e-5 N m s, 10 s",
             "oblique",
             (640, 480),
-            orbit_camera(0.30, 40.0, 135.0, (0.0, 0.0, 0.04)),
-            (0.0, 0.0, 0.04),
-            0.0,
+            Still(orbit(0.30, 40.0, 135.0, (0.0, 0.0, 0.04))),
             1.0 * 640,
             (-90, 6, 0, 0),
             (0, 0, 1.0, 420.0),
@@ -249,12 +222,10 @@ def test_clip_case():
         "unit-test clip: top-like camera 6 deg off vertical, turned 30 deg, pivot off-centre",
         "top",
         (640, 480),
-        *aim_top(0.30, 6.0, 250.0, 30.0, 640.0, (640, 480), (-50, 33)),
-        0.0,
+        Still(aim_top(0.30, 6.0, 250.0, 30.0, 640.0, (640, 480), (-50, 33))),
         1.0 * 640,
         (96, 5, 45, 0),
         (0, 0, 4.0, 400.0),
-        up_hint_deg=90.0 + 30.0,
         turn_deg=30.0,
         t_end=4.0,
         seed=21,

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from gyrofit._constants import STATE_NAMES  # (the truth file's column names)
 
 from .camera import visibility
-from .camera_paths import shake_path
+from .camera_paths import image_shake
 from .exposure import SUBFRAME_SPACING_PX, choose_subframes, jitter_pattern
 from .physics import MAX_STEP_S, run_physics
 from .renderer import CaseRenderer
@@ -80,7 +80,7 @@ def record(
         rng = np.random.default_rng(case.seed)
         W, H = case.size
         n = len(plan.frame_times)
-        shake = shake_path(rng, n, fps, case.shake_px)
+        shake = image_shake(rng, n, fps, case.shake_px)
         gain = float(rng.uniform(0.92, 1.12))
         read_sigma = float(rng.uniform(1.2, 2.4))
         shot_k = float(rng.uniform(0.15, 0.35))  # variance per DN of signal
