@@ -7,7 +7,9 @@
 - ``physics``: the motion in MuJoCo and the study's 8-state
 - ``exposure``: the frame times and their sub-frames
 - ``renderer``: one case's model and its pictures
-- ``recording``: sub-frames into frames, the video and the truth file
+- ``sensor``: a frame's sub-frames into its 8-bit picture (gain, vignetting, shake, noise)
+- ``video``, ``truth``: the mp4 file and the truth file beside it
+- ``recording``: one recording, from the physics to both files
 - ``cases``: the named recordings
 - ``checks``: the self-checks
 
