@@ -12,6 +12,8 @@ from .rotations import quat_to_matrix
 
 @dataclasses.dataclass
 class Plan:
+    """One recording's sample times: frames and sub-frames, each an index into ``times``."""
+
     frame_times: np.ndarray
     offsets: dict  # S -> the S sub-frame offsets from the frame's time, s
     times: np.ndarray  # sorted unique sample times

@@ -1,6 +1,7 @@
 """What is in the room for one case: lights, sticker colours, pedestal, rotor spokes, walls.
 
-Everything here is drawn from the case's seed; ``mjcf.py`` writes it out for MuJoCo.
+The lights, sticker colours, pedestal and spokes are drawn from the case's seed, the table's wood,
+the wall and the varnish are the case's; ``mjcf.py`` writes it all out for MuJoCo.
 """
 
 from __future__ import annotations
