@@ -1,0 +1,91 @@
+"""One recording: sub-frames averaged into frames, the video, and the truth file beside it.
+
+Frame k shows t = k / fps, the exposure (half the frame interval) centred on it: S sub-frames
+averaged in linear light, each with a mean-zero sub-pixel jitter of the principal point
+(anti-aliasing without MSAA, which software OpenGL makes slow) and translucent copies of the
+spokes spread over the rotor's turn during the sub-frame (a smooth spin blur); then the sensor
+(``sensor.py``: a slight gain, vignetting, an optional smooth handheld shake, recorded, sensor
+noise), mp4v.
+"""
+
+from __future__ import annotations
+
+import pathlib
+import time
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from .camera import visibility
+from .camera_paths import image_shake
+from .exposure import choose_subframes, jitter_pattern
+from .physics import run_physics
+from .renderer import CaseRenderer
+from .sensor import Sensor, to_linear
+from .truth import truth_document, write_truth
+from .video import CODEC, VideoFile, default_bitrate
+
+if TYPE_CHECKING:
+    from .cases import Case
+    from .toy import Toy
+
+
+def record(
+    case: Case, toy: Toy, out_dir: pathlib.Path, texdir, fps=None, t_end=None, png=(), png_dir=None
+):
+    """Render one clip and write NAME.mp4 and NAME.truth.json; returns a summary dict."""
+    png_dir = out_dir if png_dir is None else png_dir
+    start = time.perf_counter()
+    fps = case.fps if fps is None else fps
+    t_end = case.t_end if t_end is None else t_end
+    renderer = CaseRenderer(case, toy, texdir)
+    try:
+        plan, qpos, qvel, states = run_physics(
+            case, toy, renderer.model, fps, t_end, case.subframes
+        )
+        truth = states[plan.frame_index]
+        margin, near = visibility(case, toy, renderer.camera, truth)
+        if margin < 0:
+            print(f"warning: {case.name}: the toy leaves the image by {-margin:.0f} px")
+        rng = np.random.default_rng(case.seed)
+        W, H = case.size
+        n = len(plan.frame_times)
+        shake = image_shake(rng, n, fps, case.shake_px)
+        sensor = Sensor.draw(rng, case.size)
+        bitrate = case.bitrate or default_bitrate(case.size)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        video = VideoFile(out_dir / f"{case.name}.mp4", fps, (W, H), bitrate)
+        counts, motion = choose_subframes(case, toy, renderer.camera, plan, qpos)
+        cv2.setRNGSeed(case.seed)  # the sensor's noise
+        for k in tqdm(range(n), desc=case.name, unit="frame", leave=False):
+            S = int(counts[k])
+            acc = np.zeros((H, W, 3), np.float32)
+            for idx, jitter in zip(plan.sub_index[S][k], jitter_pattern(S)):
+                turn = float(qvel[idx, 3]) * plan.exposure / S
+                acc += to_linear(renderer.render(qpos[idx], jitter=jitter, spoke_turn=turn))
+            bgr = sensor.develop(acc, S, None if shake is None else shake[k])
+            video.write(bgr)
+            if k in png:
+                png_dir.mkdir(parents=True, exist_ok=True)
+                cv2.imwrite(str(png_dir / f"{case.name}_frame{k}.png"), bgr)
+        video.close()
+        doc = truth_document(case, toy, renderer, plan, truth, fps, shake, counts)
+        doc["toy_motion_px_per_exposure"] = {
+            "max": float(motion.max()),
+            "median": float(np.median(motion)),
+        }
+        doc["image"] = sensor.settings() | {"codec": CODEC, "bitrate": bitrate}
+        doc["checks"] = {"min_margin_px": margin, "nearest_toy_depth_m": near}
+        write_truth(out_dir / f"{case.name}.truth.json", doc, case.digits)
+    finally:
+        renderer.close()
+    seconds = time.perf_counter() - start
+    return {
+        "name": case.name,
+        "seconds": seconds,
+        "bytes": video.path.stat().st_size,
+        "frames": n,
+        "margin_px": margin,
+    }
