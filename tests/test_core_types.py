@@ -62,6 +62,21 @@ def test_rotations_agree_in_numpy_and_jax():
         assert np.linalg.det(m) == pytest.approx(1.0)
 
 
+def test_rotation_vectors_are_opencvs_in_numpy_and_jax():
+    rng = np.random.default_rng(1)
+    v = np.concatenate([rng.normal(size=(6, 3)), [[0.0, 0.0, 0.0], [1e-10, -2e-10, 0.0]]])
+    w = rng.normal(size=(8, 3))
+    for skew in (rot.skew(v), np.asarray(rot.skew(jnp.asarray(v)))):
+        np.testing.assert_allclose(skew @ w[..., None], np.cross(v, w)[..., None], atol=1e-15)
+    matrices = rot.rotation_vector_matrix(v)
+    assert matrices.shape == (8, 3, 3)
+    for vector, matrix in zip(v, matrices, strict=True):
+        np.testing.assert_allclose(matrix, cv2.Rodrigues(vector)[0], atol=1e-14)
+    jax_matrices = rot.rotation_vector_matrix(jnp.asarray(v))
+    assert isinstance(jax_matrices, jax.Array)
+    np.testing.assert_allclose(np.asarray(jax_matrices), matrices, atol=1e-14)
+
+
 def test_projection_equals_opencv_with_a_lens():
     camera = orbit_camera(-30.0, 35.0, 0.4, 900.0, 640, 480, target=(0.0, 0.0, 0.03))
     camera = camera.replace(dist=np.array([-0.12, 0.03, 1e-3, -5e-4, 0.01]))

@@ -173,7 +173,7 @@ def test_bundle_adjustment_jacobian_is_the_derivative_of_the_resolved_pixels():
     # their attitude part projected out) against central differences of the residuals with
     # every attitude solved again, tightly, at each camera: an oblique view, a nutating top.
     from gyrofit.camera import look_at, project_points
-    from gyrofit.model._rotation import frame_matrix
+    from gyrofit.model._rotation import frame_matrix, rotation_vector_matrix
     from gyrofit.vision import _self_calibration as sc
     from gyrofit.vision._calibration import layout_from_params
     from gyrofit.vision._least_squares import least_squares
@@ -202,11 +202,11 @@ def test_bundle_adjustment_jacobian_is_the_derivative_of_the_resolved_pixels():
         pinhole, base = model.pinhole(vector), adjustment.base
 
         def residuals(v):
-            r = tracks.residuals(pinhole, sc.rotation_vector_matrix(v) @ base, adjustment.used)
+            r = tracks.residuals(pinhole, rotation_vector_matrix(v) @ base, adjustment.used)
             return np.concatenate([r, sc.ATTITUDE_PRIOR * v], axis=1)
 
         def jacobian(v):
-            return adjustment.attitude_jacobian(pinhole, sc.rotation_vector_matrix(v) @ base)
+            return adjustment.attitude_jacobian(pinhole, rotation_vector_matrix(v) @ base)
 
         start = np.zeros((len(base), 3))
         solved = least_squares(

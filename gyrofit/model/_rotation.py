@@ -35,8 +35,7 @@ def array_namespace(*values):
 def _matrix(xp, rows):
     """Stack nine same-shaped entries, row by row, into ``(..., 3, 3)``."""
     if xp is np:
-        # Filled in place: the same values as the stacks, without their overhead, which host
-        # code (the self-calibration's least squares) pays thousands of times per recording.
+        # Filled in place: the same values as the stacks, in fewer NumPy calls.
         entries = [np.asarray(entry) for row in rows for entry in row]
         shapes = {entry.shape for entry in entries}
         shape = shapes.pop() if len(shapes) == 1 else np.broadcast_shapes(*shapes)
@@ -71,6 +70,39 @@ def rot_z(angle) -> Float[Array, "*batch 3 3"]:
     c, s = xp.cos(angle), xp.sin(angle)
     zero, one = xp.zeros_like(c), xp.ones_like(c)
     return _matrix(xp, [[c, -s, zero], [s, c, zero], [zero, zero, one]])
+
+
+def skew(v: Float[Array, "*batch 3"]) -> Float[Array, "*batch 3 3"]:
+    """The cross-product matrix ``[v]x`` of vectors ``v``: ``[v]x w = v x w``."""
+    xp = array_namespace(v)
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    if xp is np:  # filled in place, the zeros left as they are
+        out = np.zeros(v.shape + (3,))
+        out[..., 0, 1], out[..., 0, 2] = -z, y
+        out[..., 1, 0], out[..., 1, 2] = z, -x
+        out[..., 2, 0], out[..., 2, 1] = -y, x
+        return out
+    zero = xp.zeros_like(x)
+    return _matrix(xp, [[zero, -z, y], [z, zero, -x], [-y, x, zero]])
+
+
+def rotation_vector_matrix(v: Float[Array, "*batch 3"]) -> Float[Array, "*batch 3 3"]:
+    """Rodrigues' formula: the rotation ``exp([v]x)`` by ``|v|`` radians about ``v``.
+
+    Arguments:
+        v: rotation vectors (axis times angle, rad).
+
+    Returns:
+        Their rotation matrices (the identity for ``v = 0``).
+    """
+    xp = array_namespace(v)
+    theta = xp.linalg.norm(v, axis=-1, keepdims=True)[..., None]
+    vx = skew(v)
+    small = theta < 1e-8
+    safe = xp.where(small, 1.0, theta)
+    a = xp.where(small, 1.0 - theta**2 / 6.0, xp.sin(safe) / safe)
+    b = xp.where(small, 0.5 - theta**2 / 24.0, (1.0 - xp.cos(safe)) / safe**2)
+    return xp.eye(3) + a * vx + b * (vx @ vx)
 
 
 def frame_matrix(alpha, beta, gamma) -> Float[Array, "*batch 3 3"]:
@@ -109,10 +141,8 @@ def body_rates(beta, gamma, alpha_dot, beta_dot, gamma_dot) -> Float[Array, "*ba
     )
 
 
-# The Hamilton product's entry i is the sum over j of SIGN[i, j] p_j q_Q[i, j]: written as one
-# gather, two products and a sum, it is a dozen operations in a traced program instead of fifty
-# (the fit traces it many times over, under forward-mode derivatives), with the same terms
-# summed in the same order.
+# The Hamilton product's entry i is the sum over j of SIGN[i, j] p_j q_Q[i, j]: one gather, two
+# products and a sum, the terms summed in the order they are written.
 _HAMILTON_Q = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
 _HAMILTON_SIGN = np.array(
     [[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0], [1.0, 1.0, -1.0, 1.0]]
@@ -131,9 +161,8 @@ def quat_rate(
     q: Float[Array, "*batch 4"], omega: Float[Array, "*batch 3"]
 ) -> Float[Array, "*batch 4"]:
     """``dq/dt = q (0, omega) / 2`` for body rates ``omega``: the Hamilton product with a pure
-    quaternion, written out (the same arithmetic as :func:`quat_multiply`, without its zero
-    terms). Elementwise, it is what the ODE's vector field runs thousands of times a solve:
-    gathered as :func:`quat_multiply` is, the fit's evaluation took 1.4x as long."""
+    quaternion, written out elementwise (the same arithmetic as :func:`quat_multiply`, without
+    its zero terms)."""
     xp = array_namespace(q, omega)
     w, x, y, z = (q[..., i] for i in range(4))
     a, b, c = (omega[..., i] for i in range(3))
@@ -165,8 +194,7 @@ def quat_from_euler(alpha, beta, gamma) -> Float[Array, "*batch 4"]:
 
 # Entry k of a rotation matrix (row by row) from its unit quaternion (w, x, y, z), as
 # ONE[k] + TWICE[k] (q_A q_B + SIGN[k] q_C q_D): 1 - 2 (y y + z z) on the diagonal,
-# 2 (x y - w z) and the like off it. Gathered so, a matrix is a dozen traced operations, not
-# sixty, and each entry is the same arithmetic as written out.
+# 2 (x y - w z) and the like off it; gathered, each entry is the same arithmetic as written out.
 def _entry_table():
     names = "wxyz"
     written = [
@@ -199,9 +227,8 @@ def quat_to_matrix(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3 3"]:
 
 
 def quat_vertical(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
-    """The vertical z0 in {3} components: the third row of :func:`quat_to_matrix` (only it).
-    Written out elementwise, as :func:`quat_axis` is: the ODE's vector field runs it (gathered,
-    it ran slower)."""
+    """The vertical z0 in {3} components: the third row of :func:`quat_to_matrix` (only it),
+    written out elementwise."""
     xp = array_namespace(q)
     q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
     w, x, y, z = (q[..., i] for i in range(4))
@@ -209,8 +236,8 @@ def quat_vertical(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
 
 
 def quat_axis(q: Float[Array, "*batch 4"]) -> Float[Array, "*batch 3"]:
-    """The axis z3 in {0}: the third column of :func:`quat_to_matrix` (only it); elementwise,
-    for the sweep's every step."""
+    """The axis z3 in {0}: the third column of :func:`quat_to_matrix` (only it), written out
+    elementwise."""
     xp = array_namespace(q)
     q = q / xp.sqrt(xp.sum(q * q, axis=-1, keepdims=True))
     w, x, y, z = (q[..., i] for i in range(4))

@@ -47,7 +47,14 @@ import numpy as np
 from .._errors import InputError
 from ..camera import Camera, distort, intrinsics, project_points
 from ..markers import Marker, tip_length
-from ..model._rotation import axis_angles, frame_matrix, rot_x, rot_y
+from ..model._rotation import (
+    axis_angles,
+    frame_matrix,
+    rot_x,
+    rot_y,
+    rotation_vector_matrix,
+    skew,
+)
 from ._geometry import unwrap_valid
 from ._least_squares import least_squares
 
@@ -60,27 +67,6 @@ ATTITUDE_PRIOR = 1e-4  # keeps an unobserved spin (no ring marker in a frame) wh
 SUBSAMPLE_FRAMES = 70  # frames used to choose between the starts
 PRECESSION_STEP = 1e-7  # the smooth motion's forward-difference step, relative (at least that)
 CAMERA_STEP = 1e-6  # the bundle adjustment's, in the camera's unknowns
-
-
-def skew(v):
-    """``[v]x`` (``(..., 3, 3)``, ``[v]x w = v x w``) of vectors ``(..., 3)``, filled in place
-    (the least squares build thousands)."""
-    vx = np.zeros(v.shape + (3,))
-    vx[..., 0, 1], vx[..., 0, 2] = -v[..., 2], v[..., 1]
-    vx[..., 1, 0], vx[..., 1, 2] = v[..., 2], -v[..., 0]
-    vx[..., 2, 0], vx[..., 2, 1] = -v[..., 1], v[..., 0]
-    return vx
-
-
-def rotation_vector_matrix(v):
-    """Rodrigues' formula, batched: rotation matrices of rotation vectors ``(..., 3)``."""
-    theta = np.linalg.norm(v, axis=-1, keepdims=True)[..., None]
-    vx = skew(v)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * vx + b * (vx @ vx)
 
 
 def project_jacobian(camera: Camera | Pinhole, points):
