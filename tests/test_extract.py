@@ -19,7 +19,7 @@ import gyrofit.render as gr
 import gyrofit.vision as gv
 from gyrofit.camera import pixel_rays, project_points
 from gyrofit.cli import main
-from gyrofit.markers import MARKER_COLORS
+from gyrofit.markers import MARKER_COLORS, default_markers, marker_position
 from gyrofit.model._rotation import axis_angles, wrap_angle
 from gyrofit.observations import Observations, read_observations
 from gyrofit.recording import read_sidecar, sidecar_path
@@ -480,9 +480,9 @@ def test_sphere_geometry_recovers_the_angles_exactly(params):
     np.testing.assert_allclose(wrap_angle(a - alpha), 0, atol=1e-9)
     np.testing.assert_allclose(b, beta, atol=1e-9)
     # gamma from the ring given alpha and beta
-    ring = np.array([0.0, float(params.geometry.R_maj_H_tor), float(params.L)])
+    ring = default_markers(params, names=("ring",))["ring"]  # at (0, R_maj_H_tor, L) in {3}
     gamma = rng.uniform(-np.pi, np.pi, 50)
-    pix = project_points(cam, gv.body_point(alpha, beta, gamma, ring))
+    pix = project_points(cam, marker_position(ring, alpha, beta, gamma))
     g, res, ok = gv.ring_gamma(cam, pix, alpha, beta, ring, np.ones(50, bool))
     assert ok.mean() > 0.9
     np.testing.assert_allclose(wrap_angle(g[ok] - gamma[ok]), 0, atol=1e-6)

@@ -21,7 +21,6 @@ _NAMES = {
     "auto_marker_colors": "._colors",
     "BackgroundRegistration": "._stabilize",
     "Blob": "._tracking",
-    "body_point": "._geometry",
     "Calibration": "._calibration",
     "check_overlay_path": "._overlay",
     "choose_branches": "._geometry",

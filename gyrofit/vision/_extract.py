@@ -487,14 +487,13 @@ def _angles(
     ring_resid = np.full(n, np.nan)
     ring = tracks.get("ring")
     if ring is not None and "ring" in calibration.markers:
-        ring_body = np.asarray(calibration.markers["ring"].position_m, float)
         ok = ring.valid & hit
         g, ring_resid, gamma_ok = ring_gamma(
             cam,
             np.where(ok[:, None], steady["ring"], 0.0),
             np.where(hit, alpha_raw, 0.0),
             np.where(hit, beta, 0.0),
-            ring_body,
+            calibration.markers["ring"],
             ok,
         )
         gamma = g  # unwrapped by ring_gamma, across gaps by the frame's spin rate

@@ -37,7 +37,8 @@ import numpy as np
 
 from .._errors import InputError
 from ..camera import project_points
-from ..model._rotation import axis_angles, frame_matrix, unwrap_by_steps
+from ..markers import Marker, marker_position
+from ..model._rotation import axis_angles, unwrap_by_steps
 from ..model._rotation import wrap_angle as wrap  # angles to (-pi, pi]
 from ._least_squares import least_squares
 
@@ -179,11 +180,6 @@ def choose_branches(near, far, hit: Bool[np.ndarray, " n"], spin: int | None = N
     return out, int(spin)
 
 
-def body_point(alpha, beta, gamma, r_body: Float[np.ndarray, "3"]) -> Float[np.ndarray, "*n 3"]:
-    """World position of a frame-fixed point ``r_body`` ({3}) at Euler angles (a, b, g)."""
-    return frame_matrix(alpha, beta, gamma) @ np.asarray(r_body, float)
-
-
 def fit_circle(points: Float[np.ndarray, "n 2"]):
     """Least-squares circle through points: the algebraic (Kasa) fit, refined geometrically.
 
@@ -234,7 +230,7 @@ def ring_gamma(
     uv: Float[np.ndarray, "n 2"],
     alpha,
     beta,
-    r_body: Float[np.ndarray, "3"],
+    ring: Marker,
     valid: Bool[np.ndarray, " n"],
     max_residual_px: float = RING_MAX_RESIDUAL_PX,
 ):
@@ -244,7 +240,7 @@ def ring_gamma(
         camera: the camera.
         uv: the ring marker's pixels (n, 2).
         alpha, beta: the frame's angles (n,).
-        r_body: the ring marker's position in {3}, m.
+        ring: the ring marker (on the frame).
         valid: frames with a trusted ring pixel and valid alpha, beta.
         max_residual_px: a frame whose pixel lies farther than this from the predicted circle is
             dropped (the ring marker is not where the tip says the frame is).
@@ -262,13 +258,13 @@ def ring_gamma(
         return gamma, resid, np.zeros(n, bool)
     grid = np.linspace(-np.pi, np.pi, GAMMA_GRID, endpoint=False)
     a, b = np.asarray(alpha)[idx], np.asarray(beta)[idx]
-    pts = body_point(a[:, None], b[:, None], grid[None, :], r_body)  # (m, G, 3)
+    pts = marker_position(ring, a[:, None], b[:, None], grid[None, :])  # (m, G, 3)
     err = np.sum((project_points(camera, pts) - uv[idx][:, None, :]) ** 2, axis=2)  # (m, G)
     # The two deepest local minima on the circular grid.
     is_min = (err <= np.roll(err, 1, axis=1)) & (err <= np.roll(err, -1, axis=1))
     ranked = np.argsort(np.where(is_min, err, np.inf), axis=1)[:, :2]
     cands = grid[ranked]  # (m, 2)
-    cands, cand_res = _refine_gamma(camera, uv[idx], a, b, cands, r_body)
+    cands, cand_res = _refine_gamma(camera, uv[idx], a, b, cands, ring)
     cand_res = np.where(
         np.isfinite(np.take_along_axis(np.where(is_min, err, np.inf), ranked, axis=1)),
         cand_res,
@@ -370,14 +366,14 @@ def _constant_rate_path(cands, resid_px, t, resid_unit_px: float = 0.7):
     return choice, rate
 
 
-def _refine_gamma(camera, uv, a, b, cands, r_body):
+def _refine_gamma(camera, uv, a, b, cands, ring: Marker):
     """Each candidate gamma refined on the ring's reprojection: ``(gammas, pixel residuals)``."""
     m = len(uv)
     aa, bb = np.repeat(a, 2), np.repeat(b, 2)
     target = np.repeat(uv, 2, axis=0)
 
     def residuals(g):
-        return project_points(camera, body_point(aa, bb, g[:, 0], r_body)) - target
+        return project_points(camera, marker_position(ring, aa, bb, g[:, 0])) - target
 
     fitted = least_squares(residuals, cands.reshape(-1, 1), max_iterations=6, max_step=0.3)
     return fitted.x.reshape(m, 2), np.linalg.norm(fitted.residuals, axis=1).reshape(m, 2)
