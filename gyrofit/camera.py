@@ -6,7 +6,8 @@ coefficients ``dist = (k1, k2, p1, p2, k3)`` on the normalised coordinates ``(x/
 ``u = fx x' + cx``, ``v = fy y' + cy``. Pixel centres sit at integer coordinates, so the principal
 point of a ``W x H`` image is ``((W - 1)/2, (H - 1)/2)``. :func:`project_points` equals
 ``cv2.projectPoints``; like the rotations it works on NumPy and on JAX arrays (the pixel-space
-fit differentiates through it).
+fit differentiates through it), and on cameras stacked along leading axes
+(:func:`stack_cameras`), each projecting every point.
 
 Poses follow MATLAB's ``view(az, el)``, which the study's animation used: the azimuth turns the
 viewpoint counter-clockwise about z0 from the -y0 side, the elevation lifts it above the floor;
@@ -25,6 +26,7 @@ import math
 import os
 from typing import TYPE_CHECKING
 
+import jax
 import numpy as np
 from equinox import Module, field
 
@@ -43,19 +45,23 @@ ROTATION_TOLERANCE = 1e-4
 class Camera(Module):
     """A pinhole camera: intrinsics ``K``, pose ``R``, ``t`` (``x_cam = R x_world + t``), lens.
 
+    The arrays may have leading axes ``*cameras`` (:func:`stack_cameras`): several cameras of one
+    image size, which :func:`project_points` and :func:`to_camera` take together; the properties
+    and the camera file are a single camera's.
+
     Attributes:
-        K: 3x3 intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
-        R: 3x3 rotation from world {0} to camera coordinates.
+        K: intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
+        R: rotation from world {0} to camera coordinates.
         t: translation, metres (the world origin O in camera coordinates).
         dist: OpenCV distortion coefficients ``(k1, k2, p1, p2, k3)``.
         width, height: image size, pixels.
         view: a name for the view (``top``, ``front``, ``iso`` or ``custom``).
     """
 
-    K: Float[np.ndarray, "3 3"]
-    R: Float[np.ndarray, "3 3"]
-    t: Float[np.ndarray, "3"]
-    dist: Float[np.ndarray, "5"]
+    K: Float[np.ndarray, "*cameras 3 3"]
+    R: Float[np.ndarray, "*cameras 3 3"]
+    t: Float[np.ndarray, "*cameras 3"]
+    dist: Float[np.ndarray, "*cameras 5"]
     width: int = field(static=True)
     height: int = field(static=True)
     view: str = field(static=True, default="custom")
@@ -198,16 +204,49 @@ def intrinsics(focal_px: float, width: int, height: int) -> Float[np.ndarray, "3
     )
 
 
-def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*n 3"]:
-    """World points in camera coordinates, ``R x + t``."""
-    xp = array_namespace(points, camera.R, camera.t)
-    return xp.asarray(points) @ xp.asarray(camera.R).T + xp.asarray(camera.t)
+def with_arrays(camera: Camera, K, R, t, dist) -> Camera:
+    """``camera``'s image size and view with other arrays, unchecked: rebuilt as a pytree of new
+    leaves, without a constructor's call (cheap enough for a least squares' every step)."""
+    return jax.tree_util.tree_structure(camera).unflatten((K, R, t, dist))
 
 
-def distort(dist, xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
-    """OpenCV's lens model ``(k1, k2, p1, p2, k3)`` on normalised image coordinates."""
+def stack_cameras(cameras) -> Camera:
+    """Cameras of one image size and view as one, their arrays stacked along a first axis.
+
+    Arguments:
+        cameras: a sequence of ``c`` cameras.
+
+    Returns:
+        A camera with ``K``, ``R`` ``(c, 3, 3)``, ``t`` ``(c, 3)``, ``dist`` ``(c, 5)``.
+    """
+    arrays = [(c.K, c.R, c.t, c.dist) for c in cameras]
+    xp = array_namespace(*arrays[0])
+    return with_arrays(cameras[0], *(xp.stack(column) for column in zip(*arrays)))
+
+
+def _to_camera(xp, R, t, points):
+    """:func:`to_camera` of arrays: ``R`` ``(*cameras, 3, 3)``, ``t`` ``(*cameras, 3)``, each
+    camera against every point."""
+    cameras = R.shape[:-2]
+    if cameras:
+        R = R.reshape(*cameras, *(1,) * max(points.ndim - 2, 0), 3, 3)
+        t = t.reshape(*cameras, *(1,) * (points.ndim - 1), 3)
+    return points @ xp.swapaxes(R, -1, -2) + t
+
+
+def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*cameras *n 3"]:
+    """World points in camera coordinates, ``R x + t``, for each of the camera's stacked cameras
+    (none: ``(*n, 3)``)."""
+    R, t = camera.R, camera.t
+    xp = array_namespace(points, R, t)
+    return _to_camera(xp, xp.asarray(R), xp.asarray(t), xp.asarray(points))
+
+
+def distort(dist: Float[Array, "*cameras 5"], xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
+    """OpenCV's lens model ``(k1, k2, p1, p2, k3)`` on normalised image coordinates (the
+    coefficients' leading axes broadcast against the points')."""
     xp = array_namespace(dist, xy)
-    k1, k2, p1, p2, k3 = (dist[i] for i in range(5))
+    k1, k2, p1, p2, k3 = (dist[..., i] for i in range(5))
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
     radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
@@ -216,27 +255,32 @@ def distort(dist, xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
     return xp.stack([xd, yd], axis=-1)
 
 
-def project_points(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*n 2"]:
+def project_points(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*cameras *n 2"]:
     """Pixel coordinates ``(u, v)`` of world points (as ``cv2.projectPoints``).
 
     Arguments:
-        camera: the camera (its arrays may be JAX arrays: the projection is differentiable).
+        camera: the camera (its arrays may be JAX arrays: the projection is differentiable), or
+            cameras stacked along leading axes (:func:`stack_cameras`).
         points: world points, metres, in front of the camera.
 
     Returns:
-        ``(u, v)`` per point, pixels (integer values at pixel centres); NaN for a point behind
-        the camera.
+        ``(u, v)`` per point, pixels (integer values at pixel centres), for each stacked camera
+        (``(*cameras, *n, 2)``); NaN for a point behind the camera.
     """
-    xp = array_namespace(points, camera.K, camera.R, camera.t, camera.dist)
-    cam = to_camera(camera, points)
+    K, R, t, dist = camera.K, camera.R, camera.t, camera.dist
+    xp = array_namespace(points, K, R, t, dist)
+    K, R, t, dist, points = (xp.asarray(a) for a in (K, R, t, dist, points))
+    cam = _to_camera(xp, R, t, points)
+    cameras = R.shape[:-2]
+    if cameras:  # each camera's numbers against every point
+        lead = (*cameras, *(1,) * (points.ndim - 1))
+        K, dist = K.reshape(*lead, 3, 3), dist.reshape(*lead, 5)
     z = cam[..., 2:3]
     xy = cam[..., :2] / xp.where(z > 0, z, xp.nan)  # behind the camera: no pixel (NaN)
-    dist = xp.asarray(camera.dist)
     if xp is not np or np.any(dist != 0):  # JAX: always, so that the lens can be fitted
         xy = distort(dist, xy)
-    K = xp.asarray(camera.K)
-    u = K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2]
-    v = K[1, 1] * xy[..., 1] + K[1, 2]
+    u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
+    v = K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]
     return xp.stack([u, v], axis=-1)
 
 

@@ -22,6 +22,7 @@ from gyrofit.camera import (
     pixel_rays,
     project_points,
     read_camera,
+    stack_cameras,
 )
 from gyrofit.markers import default_markers, marker_position, tip_length
 from gyrofit.model import _rotation as rot
@@ -97,6 +98,35 @@ def test_projection_equals_opencv_with_a_lens():
     xy = np.random.default_rng(2).uniform(-0.3, 0.3, (20, 2))
     uv = distort(camera.dist, xy) * camera.focal_px + camera.K[:2, 2]
     np.testing.assert_allclose(normalized_coordinates(camera, uv), xy, atol=1e-10)
+
+
+def test_stacked_cameras_project_as_each_alone():
+    # The calibration's forward differences project every moved camera together
+    # (stack_cameras): the pixels of each camera alone, lens distortion and points behind it
+    rng = np.random.default_rng(3)
+    cameras = []
+    for i in range(4):
+        R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        K = np.array([[600.0 + 10 * i, 0.5, 320.0], [0.0, 610.0, 240.0], [0.0, 0.0, 1.0]])
+        dist = np.array([-0.1 * i, 0.01, 0.001, -0.002, 0.0])
+        cameras.append(
+            Camera(K=K, R=R, t=np.array([0.01, -0.02, 0.3]), dist=dist, width=640, height=480)
+        )
+    points = rng.normal(scale=0.1, size=(5, 7, 3))
+    points[0, 0] = -5.0 * cameras[0].R[2]  # 5 m behind the first camera
+    stacked = project_points(stack_cameras(cameras), points)
+    assert stacked.shape == (4, 5, 7, 2)
+    for camera, pixels in zip(cameras, stacked, strict=True):
+        np.testing.assert_allclose(pixels, project_points(camera, points), rtol=1e-12, atol=1e-9)
+    assert np.isnan(stacked).any()  # (some points lie behind some cameras: no pixel)
+    # in JAX too, and for a single point
+    jax_cameras = jax.tree_util.tree_map(jnp.asarray, stack_cameras(cameras))
+    np.testing.assert_allclose(
+        np.asarray(project_points(jax_cameras, jnp.asarray(points))), stacked, rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        project_points(stack_cameras(cameras), points[1, 2]), stacked[:, 1, 2], rtol=1e-12
+    )
 
 
 def test_look_at_puts_the_target_at_the_centre():

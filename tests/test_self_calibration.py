@@ -199,14 +199,14 @@ def test_bundle_adjustment_jacobian_is_the_derivative_of_the_resolved_pixels():
     kaufman = adjustment.jacobian(c)
 
     def resolved(vector):
-        pinhole, base = model.pinhole(vector), adjustment.base
+        cam, base = model.camera(vector), adjustment.base
 
         def residuals(v):
-            r = tracks.residuals(pinhole, rotation_vector_matrix(v) @ base, adjustment.used)
+            r = tracks.residuals(cam, rotation_vector_matrix(v) @ base, adjustment.used)
             return np.concatenate([r, sc.ATTITUDE_PRIOR * v], axis=1)
 
         def jacobian(v):
-            return adjustment.attitude_jacobian(pinhole, rotation_vector_matrix(v) @ base)
+            return adjustment.attitude_jacobian(cam, rotation_vector_matrix(v) @ base)
 
         start = np.zeros((len(base), 3))
         solved = least_squares(
@@ -241,25 +241,3 @@ def test_a_bundle_adjustment_that_does_not_converge_says_so(monkeypatch, tmp_pat
     err = capsys.readouterr().err
     assert "warning: the camera's self-calibration did not converge" in err
     assert "--camera FILE" in err
-
-
-def test_stacked_cameras_project_as_each_alone():
-    # The calibration's forward differences project every moved camera together
-    # (project_stacked): the pixels of each camera alone, lens distortion and points behind it
-    from gyrofit.camera import project_points
-    from gyrofit.vision._self_calibration import Pinhole, project_stacked
-
-    rng = np.random.default_rng(3)
-    cameras = []
-    for i in range(4):
-        R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-        K = np.array([[600.0 + 10 * i, 0.5, 320.0], [0.0, 610.0, 240.0], [0.0, 0.0, 1.0]])
-        dist = np.array([-0.1 * i, 0.01, 0.001, -0.002, 0.0])
-        cameras.append(Pinhole(K=K, R=R, t=np.array([0.01, -0.02, 0.3]), dist=dist))
-    points = rng.normal(scale=0.1, size=(5, 7, 3))
-    points[0, 0] = -5.0 * cameras[0].R[2]  # 5 m behind the first camera
-    stacked = project_stacked(Pinhole(*map(np.stack, zip(*cameras))), points)
-    assert stacked.shape == (4, 5, 7, 2)
-    for camera, pixels in zip(cameras, stacked, strict=True):
-        np.testing.assert_allclose(pixels, project_points(camera, points), rtol=1e-12, atol=1e-9)
-    assert np.isnan(stacked).any()  # (some points lie behind some cameras: no pixel)

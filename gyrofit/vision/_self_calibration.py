@@ -39,13 +39,12 @@ raises one clear error naming the override.
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import cv2
 import numpy as np
 
 from .._errors import InputError
-from ..camera import Camera, distort, intrinsics, project_points
+from ..camera import Camera, intrinsics, project_points, stack_cameras, with_arrays
 from ..markers import Marker, tip_length
 from ..model._rotation import (
     axis_angles,
@@ -69,7 +68,7 @@ PRECESSION_STEP = 1e-7  # the smooth motion's forward-difference step, relative 
 CAMERA_STEP = 1e-6  # the bundle adjustment's, in the camera's unknowns
 
 
-def project_jacobian(camera: Camera | Pinhole, points):
+def project_jacobian(camera: Camera, points):
     """``d pixel / d world point`` (``(..., 2, 3)``), the lens distortion left out."""
     R, t, f = camera.R, camera.t, camera.K[0, 0]
     cam = points @ R.T + t
@@ -80,15 +79,6 @@ def project_jacobian(camera: Camera | Pinhole, points):
         [np.stack([inv, zero, -x * inv * inv], -1), np.stack([zero, inv, -y * inv * inv], -1)], -2
     )
     return d_cam @ R
-
-
-class Pinhole(NamedTuple):
-    """A camera's arrays (as :class:`Camera`'s): what :func:`project_points` reads."""
-
-    K: np.ndarray
-    R: np.ndarray
-    t: np.ndarray
-    dist: np.ndarray
 
 
 class CameraModel:
@@ -105,6 +95,7 @@ class CameraModel:
         self, camera: Camera, with_k1: bool, pivot_px=None, scale_px_per_m=None, with_tilt=False
     ):
         self.R0, self.width, self.height = np.asarray(camera.R, float), camera.width, camera.height
+        self.template = camera.replace(view="custom")  # the cameras' size and view
         self.with_k1, self.with_tilt, self.scale = with_k1, with_tilt, scale_px_per_m
         self.ray = None
         if pivot_px is not None:
@@ -139,14 +130,6 @@ class CameraModel:
 
     def camera(self, c) -> Camera:
         """The camera of the vector ``c``."""
-        p = self.pinhole(c)
-        return Camera(
-            K=p.K, R=p.R, t=p.t, dist=p.dist, width=self.width, height=self.height, view="custom"
-        )
-
-    def pinhole(self, c) -> Pinhole:
-        """The arrays of :meth:`camera` alone, all that a projection reads: the least squares
-        build thousands of cameras, and a :class:`Camera` costs 40 times as much to make."""
         c = list(c)
         log_f = None if self.scale is not None else c.pop(0)
         depth_only = self.ray is not None
@@ -161,7 +144,7 @@ class CameraModel:
         if self.with_tilt:
             a, b = c.pop(0), c.pop(0)
             R = R @ rot_x(a) @ rot_y(b)
-        return Pinhole(K=intrinsics(f, self.width, self.height), R=R, t=t, dist=dist)
+        return with_arrays(self.template, intrinsics(f, self.width, self.height), R, t, dist)
 
 
 class Tracks:
@@ -191,12 +174,12 @@ class Tracks:
         out.has_tip, out.has_ring = self.has_tip[frames], self.has_ring[frames]
         return out
 
-    def residuals(self, camera: Camera | Pinhole, attitudes, used):
+    def residuals(self, camera: Camera, attitudes, used):
         """``(..., n, 4)``: tip and ring reprojection errors, px (zero where not used or not
-        seen), for attitudes ``(..., n, 3, 3)``; a :class:`Pinhole` of stacked cameras (see
-        :func:`project_stacked`) gives them for each camera, ``(cameras, ..., n, 4)``."""
-        tip = _project(camera, attitudes @ self.p_tip) - self.tip_seen
-        ring = _project(camera, attitudes @ self.p_ring) - self.ring_seen
+        seen), for attitudes ``(..., n, 3, 3)``; stacked cameras (:func:`stack_cameras`) give
+        them for each camera, ``(cameras, ..., n, 4)``."""
+        tip = project_points(camera, attitudes @ self.p_tip) - self.tip_seen
+        ring = project_points(camera, attitudes @ self.p_ring) - self.ring_seen
         weights = np.stack([used, used, used & self.has_ring, used & self.has_ring], 1)
         r = np.concatenate([tip, ring], axis=-1) * weights
         return np.where(np.isfinite(r), r, 1e3)
@@ -204,40 +187,11 @@ class Tracks:
     def camera_differences(self, model: CameraModel, c, attitudes, used, step, r):
         """``(n, 4, k)``: forward differences of :meth:`residuals` in each of the camera vector
         ``c``'s ``k`` unknowns (by ``step``), the attitudes held; ``r``: the residuals at ``c``.
-        The ``k`` moved cameras are projected together: NumPy's calls, not their arithmetic,
-        are most of a projection's cost here."""
+        The ``k`` moved cameras are projected together, stacked."""
         shifted = np.asarray(c, float) + np.diag(step)  # row j: the unknown j moved
-        cameras = [model.pinhole(row) for row in shifted]
-        moved = self.residuals(Pinhole(*map(np.stack, zip(*cameras))), attitudes, used)
+        cameras = stack_cameras([model.camera(row) for row in shifted])
+        moved = self.residuals(cameras, attitudes, used)
         return np.moveaxis((moved - r) / np.reshape(step, (-1, 1, 1)), 0, -1)
-
-
-def project_stacked(camera: Pinhole, points) -> np.ndarray:
-    """:func:`~gyrofit.camera.project_points` for cameras stacked along a first axis (``K``,
-    ``R`` ``(c, 3, 3)``, ``t`` ``(c, 3)``, ``dist`` ``(c, 5)``): ``(c, ..., 2)`` pixels of
-    points ``(..., 3)``, the same arithmetic."""
-    K, R, t, dist = (np.asarray(a, float) for a in camera)
-    lead = (len(K),) + (1,) * (np.ndim(points) - 1)  # each camera's arrays against the points
-
-    def each(values):  # a per-camera value, broadcast over the points
-        return values.reshape(lead)
-
-    cam = np.einsum("...j,cij->c...i", points, R) + t.reshape(*lead, 3)
-    z = cam[..., 2:3]
-    xy = cam[..., :2] / np.where(z > 0, z, np.nan)  # behind a camera: no pixel (NaN)
-    if np.any(dist != 0):
-        xy = distort([each(dist[:, i]) for i in range(5)], xy)
-    x, y = xy[..., 0], xy[..., 1]
-    u = each(K[:, 0, 0]) * x + each(K[:, 0, 1]) * y + each(K[:, 0, 2])
-    v = each(K[:, 1, 1]) * y + each(K[:, 1, 2])
-    return np.stack([u, v], axis=-1)
-
-
-def _project(camera: Camera | Pinhole, points) -> np.ndarray:
-    """One camera's pixels of ``points``, or each stacked camera's (:func:`project_stacked`)."""
-    if np.ndim(camera.K) == 3:
-        return project_stacked(camera, points)
-    return project_points(camera, points)
 
 
 def _tip_ellipse(tracks: Tracks):
@@ -457,13 +411,13 @@ def fit_precession(camera: Camera, motion, tracks: Tracks, model: CameraModel, i
 
     def residuals(x):
         attitudes = frame_matrix(*precession_angles(x[m:], tracks.t))
-        return tracks.residuals(model.pinhole(x[:m]), attitudes, used).ravel()
+        return tracks.residuals(model.camera(x[:m]), attitudes, used).ravel()
 
     def jacobian(x):
         # Forward differences, as least_squares takes them, in fewer calls: a camera unknown
         # moves no attitude, and the motion's unknowns move no camera (all of them in one batch).
         attitudes = frame_matrix(*precession_angles(x[m:], tracks.t))
-        camera = model.pinhole(x[:m])
+        camera = model.camera(x[:m])
         r = tracks.residuals(camera, attitudes, used)
         step = PRECESSION_STEP * np.maximum(np.abs(x), 1.0)
         held = tracks.camera_differences(model, x[:m], attitudes, used, step[:m], r)
@@ -511,7 +465,7 @@ class Adjustment:
         ).astype(float)
         self._last = None  # (camera vector, attitudes solved for it, their pixels' residuals)
 
-    def attitude_jacobian(self, camera: Camera | Pinhole, attitudes):
+    def attitude_jacobian(self, camera: Camera, attitudes):
         """``(n, 7, 3)``: each frame's residuals (4 pixels, 3 prior) in a small rotation of its
         attitude, ``exp([dv]x) attitudes``, at ``dv = 0``."""
         tr = self.tracks
@@ -523,7 +477,7 @@ class Adjustment:
         prior = ATTITUDE_PRIOR * np.broadcast_to(np.eye(3), (len(attitudes), 3, 3))
         return np.concatenate(blocks + [prior], axis=1)
 
-    def solve_attitudes(self, camera: Camera | Pinhole):
+    def solve_attitudes(self, camera: Camera):
         base, tr = self.base, self.tracks
 
         def residuals(v):
@@ -539,7 +493,7 @@ class Adjustment:
         return rotation_vector_matrix(fitted.x) @ base, fitted.residuals
 
     def __call__(self, c):
-        camera = self.model.pinhole(c)
+        camera = self.model.camera(c)
         attitudes, r = self.solve_attitudes(camera)
         self._last = (np.array(c, float), attitudes, r[:, :4])
         cost = float(np.sum(r * r))
@@ -556,7 +510,7 @@ class Adjustment:
         step = CAMERA_STEP * np.maximum(np.abs(c), 1.0)
         held = self.tracks.camera_differences(self.model, c, attitudes, self.used, step, r)
         held = np.concatenate([held, np.zeros((len(held), 3, len(c)))], axis=1)  # the prior's
-        blocks = self.attitude_jacobian(self.model.pinhole(c), attitudes)  # (n, 7, 3)
+        blocks = self.attitude_jacobian(self.model.camera(c), attitudes)  # (n, 7, 3)
         normal = np.einsum("nri,nrj->nij", blocks, blocks)
         coupling = np.einsum("nri,nrk->nik", blocks, held)
         projected = held - blocks @ np.linalg.solve(normal, coupling)
