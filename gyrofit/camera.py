@@ -18,6 +18,10 @@ The camera file (``--camera FILE``, written by ``gyrofit extract`` as ``NAME.cam
 held in a rendered recording's sidecar under ``camera``) is JSON with ``K`` (3x3), ``R`` (3x3),
 ``t`` (3) and optionally ``dist`` (4, 5, 8, 12 or 14 OpenCV coefficients; only the first five,
 the radial and tangential terms, are modelled), ``width``, ``height`` and ``view``.
+
+A camera's unknowns, as the fits and the self-calibration move it (:func:`moved_camera`): the
+focal length (fx and fy scaled together), the world's tilt about x0 and y0 (its turn about z0
+only offsets alpha), O's position in camera coordinates, and the lens's k1.
 """
 
 from __future__ import annotations
@@ -33,13 +37,24 @@ from equinox import Module, field
 from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._runtime.io import read_json
-from .model._rotation import array_namespace, rot_z
+from .model._rotation import array_namespace, rot_x, rot_y, rot_z
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
 
 MAX_IMAGE_SIDE = 8192
 ROTATION_TOLERANCE = 1e-4
+# The unknowns of :func:`moved_camera` by the names a fit gives them: the logarithm of the zoom,
+# the tilt about x0 and y0, and the shift of O in camera coordinates (x, y, z).
+CAMERA_NAMES = (
+    "camera_log_focal",
+    "camera_tilt_x",
+    "camera_tilt_y",
+    "camera_x",
+    "camera_y",
+    "camera_z",
+)
+_FOCAL_ENTRIES = np.diag([1.0, 1.0, 0.0])  # the entries of K a zoom scales: fx, fy
 
 
 class Camera(Module):
@@ -208,6 +223,32 @@ def with_arrays(camera: Camera, K, R, t, dist) -> Camera:
     """``camera``'s image size and view with other arrays, unchecked: rebuilt as a pytree of new
     leaves, without a constructor's call (cheap enough for a least squares' every step)."""
     return jax.tree_util.tree_structure(camera).unflatten((K, R, t, dist))
+
+
+def moved_camera(camera: Camera, zoom=None, tilt=None, shift=None, k1=None) -> Camera:
+    """The camera of its unknowns (see the module docstring), moved from ``camera``; NumPy or JAX.
+
+    Arguments:
+        camera: the start; its image size and view are kept.
+        zoom: ``fx`` and ``fy`` times this (the exponential of ``camera_log_focal``).
+        tilt: ``(a, b)``: the world turned about x0 by ``a``, then about y0 by ``b``:
+            ``R Rx(a) Ry(b)``.
+        shift: added to ``t``: O's move in camera coordinates, metres.
+        k1: the lens's first radial coefficient, in place of the start's.
+
+    Each left out (None) leaves its part of the camera as it is.
+    """
+    K, R, t, dist = camera.K, camera.R, camera.t, camera.dist
+    if zoom is not None:
+        K = K * (1.0 + (zoom - 1.0) * _FOCAL_ENTRIES)
+    if tilt is not None:
+        R = R @ rot_x(tilt[0]) @ rot_y(tilt[1])
+    if shift is not None:
+        t = t + shift
+    if k1 is not None:
+        xp = array_namespace(dist, k1)
+        dist = xp.concatenate([xp.reshape(xp.asarray(k1, dtype=float), (1,)), dist[1:]])
+    return with_arrays(camera, K, R, t, dist)
 
 
 def stack_cameras(cameras) -> Camera:

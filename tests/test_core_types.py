@@ -17,6 +17,7 @@ from gyrofit.camera import (
     distort,
     intrinsics,
     look_at,
+    moved_camera,
     normalized_coordinates,
     orbit_camera,
     pixel_rays,
@@ -127,6 +128,30 @@ def test_stacked_cameras_project_as_each_alone():
     np.testing.assert_allclose(
         project_points(stack_cameras(cameras), points[1, 2]), stacked[:, 1, 2], rtol=1e-12
     )
+
+
+def test_a_camera_moves_by_its_unknowns_in_numpy_and_jax():
+    # zoom (fx, fy), tilt of the world (R Rx(a) Ry(b)), shift of O, k1: nothing else changes
+    start = look_at([0.3, -0.4, 0.25], [0.0, 0.0, 0.03], 900.0, 640, 480, view="iso")
+    start = start.replace(K=start.K + [[0.0, 0.5, 0.0], [0.0, 3.0, 0.0], [0.0, 0.0, 0.0]])
+    moves = dict(zoom=1.1, tilt=(0.02, -0.03), shift=np.array([0.001, -0.002, 0.01]), k1=-0.05)
+    moved = moved_camera(start, **moves)
+    assert (moved.width, moved.height, moved.view) == (640, 480, "iso")
+    np.testing.assert_array_equal(moved.K[:, 2], start.K[:, 2])  # the principal point stays
+    np.testing.assert_array_equal(moved.K[0, 1], start.K[0, 1])
+    np.testing.assert_allclose(np.diag(moved.K)[:2], 1.1 * np.diag(start.K)[:2], rtol=1e-15)
+    np.testing.assert_allclose(moved.R, start.R @ rot.rot_x(0.02) @ rot.rot_y(-0.03), rtol=1e-15)
+    np.testing.assert_allclose(moved.t, start.t + moves["shift"], rtol=1e-15)
+    np.testing.assert_array_equal(moved.dist, [-0.05, 0.0, 0.0, 0.0, 0.0])
+    unmoved = moved_camera(start)  # nothing given: the start itself
+    for name in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(unmoved, name), getattr(start, name))
+    jax_start = jax.tree_util.tree_map(jnp.asarray, start)
+    jax_moves = {k: jax.tree_util.tree_map(jnp.asarray, v) for k, v in moves.items()}
+    jax_moved = moved_camera(jax_start, **jax_moves)
+    for name in ("K", "R", "t", "dist"):
+        assert isinstance(getattr(jax_moved, name), jax.Array)
+        np.testing.assert_allclose(getattr(jax_moved, name), getattr(moved, name), rtol=1e-14)
 
 
 def test_look_at_puts_the_target_at_the_centre():

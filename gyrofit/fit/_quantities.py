@@ -10,20 +10,13 @@ import numpy as np
 
 from .._constants import FITTABLE, PARAMETER_NAMES, STATE_NAMES, parse_fixed_item
 from .._errors import InputError
+from ..camera import CAMERA_NAMES
 from ..model._params import GyroParams
 from ..model._rotation import array_namespace
 
-# The camera's unknowns in a pixel-space fit, about its start: the focal length's logarithm, the
-# world's tilt about x0 and y0 (its turn about z0 only offsets alpha), O's offset in camera
-# coordinates. Fitted with the motion when the camera was estimated from the video itself.
-CAMERA_NAMES = (
-    "camera_log_focal",
-    "camera_tilt_x",
-    "camera_tilt_y",
-    "camera_x",
-    "camera_y",
-    "camera_z",
-)
+# The camera's unknowns in a pixel-space fit are gyrofit.camera's CAMERA_NAMES (about its start),
+# fitted with the motion when the camera was estimated from the video itself.
+
 # Where the frames lie in time against the release, fitted where the recording does not say
 # where a timestamp lies in its exposure: the release's nutation pins it to a fraction of a ms.
 TIME_SHIFT = "time_shift"

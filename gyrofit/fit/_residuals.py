@@ -30,15 +30,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._constants import PARAMETER_NAMES, STATE_NAMES
-from ..camera import Camera, project_points
+from ..camera import Camera, moved_camera, project_points
 from ..model._rotation import (
     array_namespace,
     body_rates,
     quat_multiply,
     quat_rate,
     quat_to_matrix,
-    rot_x,
-    rot_y,
 )
 from ..model._simulate import simulate_held, solve_sensitivities, trajectory_from_body
 from ..observations import ANGLE_NAMES, angle_difference
@@ -345,19 +343,11 @@ def residuals_and_angles(theta, problem: FitProblem, adjoint=None):
 
 
 def fitted_camera(theta, problem: FitProblem) -> Camera:
-    """The camera at scaled unknowns ``theta`` (its start moved by the ``camera_*`` unknowns);
-    NumPy or JAX, like the problem's arrays."""
+    """The camera at scaled unknowns ``theta``: its start moved by the ``camera_*`` unknowns
+    (:func:`~gyrofit.camera.moved_camera`); NumPy or JAX, like the problem's arrays."""
     base = problem.pixels.camera
     log_f, tilt_x, tilt_y, dx, dy, dz = camera_offsets(problem.names, problem.values(theta))
     xp = array_namespace(base.K)
-    zoom = xp.exp(log_f)
-    focal_entries = np.diag([1.0, 1.0, 0.0])  # the zoom scales fx and fy, not the centre
-    return Camera(
-        K=base.K * (1.0 + (zoom - 1.0) * focal_entries),
-        R=base.R @ rot_x(tilt_x) @ rot_y(tilt_y),
-        t=base.t + xp.stack([dx, dy, dz]),
-        dist=base.dist,
-        width=base.width,
-        height=base.height,
-        view=base.view,
+    return moved_camera(
+        base, zoom=xp.exp(log_f), tilt=(tilt_x, tilt_y), shift=xp.stack([dx, dy, dz])
     )

@@ -44,13 +44,11 @@ import cv2
 import numpy as np
 
 from .._errors import InputError
-from ..camera import Camera, intrinsics, project_points, stack_cameras, with_arrays
+from ..camera import Camera, intrinsics, moved_camera, project_points, stack_cameras
 from ..markers import Marker, tip_length
 from ..model._rotation import (
     axis_angles,
     frame_matrix,
-    rot_x,
-    rot_y,
     rotation_vector_matrix,
     skew,
 )
@@ -82,20 +80,28 @@ def project_jacobian(camera: Camera, points):
 
 
 class CameraModel:
-    """The camera's unknowns as a vector, about a fixed rotation ``R0``.
+    """The camera's unknowns (:func:`~gyrofit.camera.moved_camera`'s) as a vector, about a fixed
+    rotation ``R0``.
 
     Free: ``(log f, t_x, t_y, t_z[, k1][, a, b])``: ``a``, ``b`` tilt the world about its x0 and
     y0 axes (``R = R0 Rx(a) Ry(b)``; the turn about z0 only offsets alpha and is not a
     parameter). In the bundle adjustment there is no tilt: the attitudes absorb any rotation. A
     given pivot pixel puts O on its ray (``t`` its depth along it); a given scale ties the focal
-    length to O's depth (``f = scale t_z``).
+    length to O's depth (``f = scale t_z``). The focal length and ``t`` are the zoom and shift of
+    the camera with focal length 1 px at O (:attr:`origin`).
     """
 
     def __init__(
         self, camera: Camera, with_k1: bool, pivot_px=None, scale_px_per_m=None, with_tilt=False
     ):
         self.R0, self.width, self.height = np.asarray(camera.R, float), camera.width, camera.height
-        self.template = camera.replace(view="custom")  # the cameras' size and view
+        self.origin = camera.replace(
+            K=intrinsics(1.0, self.width, self.height),
+            R=self.R0,
+            t=np.zeros(3),
+            dist=np.zeros(5),
+            view="custom",
+        )
         self.with_k1, self.with_tilt, self.scale = with_k1, with_tilt, scale_px_per_m
         self.ray = None
         if pivot_px is not None:
@@ -137,14 +143,9 @@ class CameraModel:
         if not depth_only:
             del c[:3]
         f = math.exp(log_f) if log_f is not None else self.scale * t[2]
-        dist = np.zeros(5)
-        if self.with_k1:
-            dist[0] = c.pop(0)
-        R = self.R0
-        if self.with_tilt:
-            a, b = c.pop(0), c.pop(0)
-            R = R @ rot_x(a) @ rot_y(b)
-        return with_arrays(self.template, intrinsics(f, self.width, self.height), R, t, dist)
+        k1 = c.pop(0) if self.with_k1 else None
+        tilt = (c.pop(0), c.pop(0)) if self.with_tilt else None
+        return moved_camera(self.origin, zoom=f, tilt=tilt, shift=t, k1=k1)
 
 
 class Tracks:
