@@ -38,9 +38,9 @@ from ..model._params import GyroParams, check_inertia
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
 
-ANGLE_NAMES = STATE_NAMES[:4]
+STATE_ANGLE_NAMES = STATE_NAMES[:4]  # the state's four angles: alpha, beta, gamma, delta
 _UNITS = {
-    **{n: "deg" for n in ANGLE_NAMES},
+    **{n: "deg" for n in STATE_ANGLE_NAMES},
     **{n: "rad/s" for n in STATE_NAMES[4:]},
     "L_m": "m",
     "m_frame_kg": "kg",
@@ -74,7 +74,7 @@ class SweepAxis:
 
     @property
     def is_angle(self) -> bool:
-        return self.name in ANGLE_NAMES
+        return self.name in STATE_ANGLE_NAMES
 
     @property
     def label(self) -> str:
@@ -104,7 +104,7 @@ def make_axis(name: str, start: float, stop: float, n: int) -> SweepAxis:
             f"{name}: N = 1 gives a single value; set START = STOP (got {start} and {stop})"
         )
     spec_values = np.linspace(float(start), float(stop), int(n))
-    values = np.radians(spec_values) if name in ANGLE_NAMES else spec_values.copy()
+    values = np.radians(spec_values) if name in STATE_ANGLE_NAMES else spec_values.copy()
     if name in PARAM_AXES:
         _, _, bound, strict = PARAM_AXES[name]
         bad = values <= bound if strict else values < bound
