@@ -44,7 +44,14 @@ import cv2
 import numpy as np
 
 from .._errors import InputError
-from ..camera import Camera, intrinsics, moved_camera, project_points, stack_cameras
+from ..camera import (
+    Camera,
+    intrinsics,
+    moved_camera,
+    project_points,
+    stack_cameras,
+    to_camera,
+)
 from ..markers import Marker, tip_length
 from ..model._rotation import (
     axis_angles,
@@ -67,9 +74,10 @@ CAMERA_STEP = 1e-6  # the bundle adjustment's, in the camera's unknowns
 
 
 def project_jacobian(camera: Camera, points):
-    """``d pixel / d world point`` (``(..., 2, 3)``), the lens distortion left out."""
-    R, t, f = camera.R, camera.t, camera.K[0, 0]
-    cam = points @ R.T + t
+    """``d pixel / d world point`` (``(..., 2, 3)``) for square pixels (``fx = fy``, no skew, as
+    the calibration's cameras have), the lens distortion left out."""
+    R, f = camera.R, camera.K[0, 0]
+    cam = to_camera(camera, points)
     x, y, z = cam[..., 0], cam[..., 1], cam[..., 2]
     inv = 1.0 / np.where(np.abs(z) > 1e-9, z, np.nan)
     zero = np.zeros_like(x)
