@@ -60,9 +60,9 @@ _FOCAL_ENTRIES = np.diag([1.0, 1.0, 0.0])  # the entries of K a zoom scales: fx,
 class Camera(Module):
     """A pinhole camera: intrinsics ``K``, pose ``R``, ``t`` (``x_cam = R x_world + t``), lens.
 
-    The arrays may have leading axes ``*cameras`` (:func:`stack_cameras`): several cameras of one
-    image size, which :func:`project_points` and :func:`to_camera` take together; the properties
-    and the camera file are a single camera's.
+    The arrays may have leading axes ``*cameras`` (:func:`stack_cameras`; an array without them is
+    every camera's): several cameras of one image size, which :func:`project_points` and
+    :func:`to_camera` take together; the properties and the camera file are a single camera's.
 
     Attributes:
         K: intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
@@ -236,7 +236,9 @@ def moved_camera(camera: Camera, zoom=None, tilt=None, shift=None, k1=None) -> C
         shift: added to ``t``: O's move in camera coordinates, metres.
         k1: the lens's first radial coefficient, in place of the start's.
 
-    Each left out (None) leaves its part of the camera as it is.
+    Each left out (None) leaves its part of the camera as it is. Unknowns with leading axes
+    ``*cameras`` (``zoom`` ``(*cameras, 1, 1)``, ``shift`` ``(*cameras, 3)``) give stacked
+    cameras.
     """
     K, R, t, dist = camera.K, camera.R, camera.t, camera.dist
     if zoom is not None:
@@ -247,7 +249,9 @@ def moved_camera(camera: Camera, zoom=None, tilt=None, shift=None, k1=None) -> C
         t = t + shift
     if k1 is not None:
         xp = array_namespace(dist, k1)
-        dist = xp.concatenate([xp.reshape(xp.asarray(k1, dtype=float), (1,)), dist[1:]])
+        k1 = xp.asarray(k1, dtype=float)
+        rest = xp.broadcast_to(xp.asarray(dist)[..., 1:], (*k1.shape, 4))
+        dist = xp.concatenate([k1[..., None], rest], axis=-1)
     return with_arrays(camera, K, R, t, dist)
 
 
@@ -265,14 +269,22 @@ def stack_cameras(cameras) -> Camera:
     return with_arrays(cameras[0], *(xp.stack(column) for column in zip(*arrays)))
 
 
-def _to_camera(xp, R, t, points):
+def _against_points(value, trailing: int, points_ndim: int):
+    """A camera array ``(*cameras, *own)`` (``own``: its last ``trailing`` axes) with a unit axis
+    for each of the points' ``points_ndim`` leading axes: each camera against every point. One
+    without leading axes is returned as it is (it broadcasts)."""
+    lead = value.ndim - trailing
+    if lead <= 0:
+        return value
+    return value.reshape(*value.shape[:lead], *(1,) * points_ndim, *value.shape[lead:])
+
+
+def _to_camera(R, t, points):
     """:func:`to_camera` of arrays: ``R`` ``(*cameras, 3, 3)``, ``t`` ``(*cameras, 3)``, each
     camera against every point."""
-    cameras = R.shape[:-2]
-    if cameras:
-        R = R.reshape(*cameras, *(1,) * max(points.ndim - 2, 0), 3, 3)
-        t = t.reshape(*cameras, *(1,) * (points.ndim - 1), 3)
-    return points @ xp.swapaxes(R, -1, -2) + t
+    R = _against_points(R, 2, max(points.ndim - 2, 0))
+    t = _against_points(t, 1, points.ndim - 1)
+    return points @ R.mT + t
 
 
 def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*cameras *n 3"]:
@@ -280,7 +292,7 @@ def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*ca
     (none: ``(*n, 3)``)."""
     R, t = camera.R, camera.t
     xp = array_namespace(points, R, t)
-    return _to_camera(xp, xp.asarray(R), xp.asarray(t), xp.asarray(points))
+    return _to_camera(xp.asarray(R), xp.asarray(t), xp.asarray(points))
 
 
 def distort(dist: Float[Array, "*cameras 5"], xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
@@ -311,11 +323,8 @@ def project_points(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array,
     K, R, t, dist = camera.K, camera.R, camera.t, camera.dist
     xp = array_namespace(points, K, R, t, dist)
     K, R, t, dist, points = (xp.asarray(a) for a in (K, R, t, dist, points))
-    cam = _to_camera(xp, R, t, points)
-    cameras = R.shape[:-2]
-    if cameras:  # each camera's numbers against every point
-        lead = (*cameras, *(1,) * (points.ndim - 1))
-        K, dist = K.reshape(*lead, 3, 3), dist.reshape(*lead, 5)
+    cam = _to_camera(R, t, points)
+    K, dist = _against_points(K, 2, points.ndim - 1), _against_points(dist, 1, points.ndim - 1)
     z = cam[..., 2:3]
     xy = cam[..., :2] / xp.where(z > 0, z, xp.nan)  # behind the camera: no pixel (NaN)
     if xp is not np or np.any(dist != 0):  # JAX: always, so that the lens can be fitted

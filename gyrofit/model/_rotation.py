@@ -29,7 +29,10 @@ if TYPE_CHECKING:  # array shapes in annotations only
 
 def array_namespace(*values):
     """``jax.numpy`` if any value is a JAX array (or tracer), else ``numpy``."""
-    return jnp if any(isinstance(v, jax.Array) for v in values) else np
+    for value in values:
+        if isinstance(value, jax.Array):
+            return jnp
+    return np
 
 
 def _matrix(xp, rows):

@@ -49,7 +49,6 @@ from ..camera import (
     intrinsics,
     moved_camera,
     project_points,
-    stack_cameras,
     to_camera,
 )
 from ..markers import Marker, tip_length
@@ -143,17 +142,25 @@ class CameraModel:
         return np.array(caps)
 
     def camera(self, c) -> Camera:
-        """The camera of the vector ``c``."""
-        c = list(c)
-        log_f = None if self.scale is not None else c.pop(0)
-        depth_only = self.ray is not None
-        t = math.exp(c.pop(0)) * self.ray if depth_only else np.array(c[:3], float)
-        if not depth_only:
-            del c[:3]
-        f = math.exp(log_f) if log_f is not None else self.scale * t[2]
-        k1 = c.pop(0) if self.with_k1 else None
-        tilt = (c.pop(0), c.pop(0)) if self.with_tilt else None
-        return moved_camera(self.origin, zoom=f, tilt=tilt, shift=t, k1=k1)
+        """The camera of the vector ``c``; of a matrix ``(k, size)``, the cameras of its rows,
+        stacked (:func:`~gyrofit.camera.stack_cameras`)."""
+        columns = list(np.asarray(c, float).T)  # each unknown: a value, or one for each row
+        log_f = None if self.scale is not None else columns.pop(0)
+        if self.ray is not None:
+            t = _exp(columns.pop(0))[..., None] * self.ray
+        else:
+            t = np.stack(columns[:3], axis=-1)
+            del columns[:3]
+        f = _exp(log_f) if log_f is not None else self.scale * t[..., 2]
+        k1 = columns.pop(0) if self.with_k1 else None
+        tilt = (columns.pop(0), columns.pop(0)) if self.with_tilt else None
+        return moved_camera(self.origin, zoom=f[..., None, None], tilt=tilt, shift=t, k1=k1)
+
+
+def _exp(values) -> np.ndarray:
+    """``math.exp`` of each value: the same numbers for a camera alone as in a stack (NumPy's
+    exponential of an array can differ from it in the last bit)."""
+    return np.array([math.exp(v) for v in np.ravel(values)]).reshape(np.shape(values))
 
 
 class Tracks:
@@ -198,8 +205,7 @@ class Tracks:
         ``c``'s ``k`` unknowns (by ``step``), the attitudes held; ``r``: the residuals at ``c``.
         The ``k`` moved cameras are projected together, stacked."""
         shifted = np.asarray(c, float) + np.diag(step)  # row j: the unknown j moved
-        cameras = stack_cameras([model.camera(row) for row in shifted])
-        moved = self.residuals(cameras, attitudes, used)
+        moved = self.residuals(model.camera(shifted), attitudes, used)
         return np.moveaxis((moved - r) / np.reshape(step, (-1, 1, 1)), 0, -1)
 
 
