@@ -102,8 +102,8 @@ def test_projection_equals_opencv_with_a_lens():
 
 
 def test_stacked_cameras_project_as_each_alone():
-    # The calibration's forward differences project every moved camera together
-    # (stack_cameras): the pixels of each camera alone, lens distortion and points behind it
+    # The calibration's forward differences project every moved camera together, stacked:
+    # the pixels of each camera alone, lens distortion and points behind it
     rng = np.random.default_rng(3)
     cameras = []
     for i in range(4):

@@ -241,3 +241,32 @@ def test_a_bundle_adjustment_that_does_not_converge_says_so(monkeypatch, tmp_pat
     err = capsys.readouterr().err
     assert "warning: the camera's self-calibration did not converge" in err
     assert "--camera FILE" in err
+
+
+def test_the_calibrations_stacked_cameras_are_each_rows_camera():
+    # A forward difference's moved cameras, built together, are each row's camera to the bit,
+    # for every layout of the unknowns (tilt, k1, a held pivot pixel, a held scale).
+    from gyrofit.camera import look_at
+    from gyrofit.vision import _self_calibration as sc
+
+    camera = look_at([0.25, -0.35, 0.3], [0.0, 0.0, 0.03], 900.0, 640, 480)
+    layouts = [
+        dict(with_k1=False),
+        dict(with_k1=True, with_tilt=True),
+        dict(with_k1=False, pivot_px=(330.0, 250.0)),
+        dict(with_k1=True, pivot_px=(330.0, 250.0), scale_px_per_m=2400.0, with_tilt=True),
+    ]
+    for layout in layouts:
+        model = sc.CameraModel(camera, **layout)
+        c = model.vector(camera)
+        rows = c + np.diag(1e-3 * (1.0 + np.arange(model.size)))
+        stacked = model.camera(rows)
+        for i, row in enumerate(rows):
+            alone = model.camera(row)
+            for name in ("K", "R", "t", "dist"):
+                each = np.broadcast_to(
+                    getattr(stacked, name), (len(rows), *np.shape(getattr(alone, name)))
+                )
+                np.testing.assert_array_equal(
+                    each[i], getattr(alone, name), err_msg=f"{layout} {name}"
+                )

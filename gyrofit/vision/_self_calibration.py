@@ -192,7 +192,7 @@ class Tracks:
 
     def residuals(self, camera: Camera, attitudes, used):
         """``(..., n, 4)``: tip and ring reprojection errors, px (zero where not used or not
-        seen), for attitudes ``(..., n, 3, 3)``; stacked cameras (:func:`stack_cameras`) give
+        seen), for attitudes ``(..., n, 3, 3)``; stacked cameras (:meth:`CameraModel.camera`) give
         them for each camera, ``(cameras, ..., n, 4)``."""
         tip = project_points(camera, attitudes @ self.p_tip) - self.tip_seen
         ring = project_points(camera, attitudes @ self.p_ring) - self.ring_seen
