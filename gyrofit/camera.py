@@ -6,7 +6,8 @@ coefficients ``dist = (k1, k2, p1, p2, k3)`` on the normalised coordinates ``(x/
 ``u = fx x' + cx``, ``v = fy y' + cy``. Pixel centres sit at integer coordinates, so the principal
 point of a ``W x H`` image is ``((W - 1)/2, (H - 1)/2)``. :func:`project_points` equals
 ``cv2.projectPoints``; like the rotations it works on NumPy and on JAX arrays (the pixel-space
-fit differentiates through it).
+fit differentiates through it), and on cameras stacked along leading axes
+(:func:`stack_cameras`), each projecting every point.
 
 Poses follow MATLAB's ``view(az, el)``, which the study's animation used: the azimuth turns the
 viewpoint counter-clockwise about z0 from the -y0 side, the elevation lifts it above the floor;
@@ -17,6 +18,10 @@ The camera file (``--camera FILE``, written by ``gyrofit extract`` as ``NAME.cam
 held in a rendered recording's sidecar under ``camera``) is JSON with ``K`` (3x3), ``R`` (3x3),
 ``t`` (3) and optionally ``dist`` (4, 5, 8, 12 or 14 OpenCV coefficients; only the first five,
 the radial and tangential terms, are modelled), ``width``, ``height`` and ``view``.
+
+A camera's unknowns, as the fits and the self-calibration move it (:func:`moved_camera`): the
+focal length (fx and fy scaled together), the world's tilt about x0 and y0 (its turn about z0
+only offsets alpha), O's position in camera coordinates, and the lens's k1.
 """
 
 from __future__ import annotations
@@ -25,37 +30,53 @@ import math
 import os
 from typing import TYPE_CHECKING
 
+import jax
 import numpy as np
 from equinox import Module, field
 
 from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._runtime.io import read_json
-from .model._rotation import array_namespace, rot_z
+from .model._rotation import array_namespace, rot_x, rot_y, rot_z
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
 
 MAX_IMAGE_SIDE = 8192
 ROTATION_TOLERANCE = 1e-4
+# The unknowns of :func:`moved_camera` by the names a fit gives them: the logarithm of the zoom,
+# the tilt about x0 and y0, and the shift of O in camera coordinates (x, y, z).
+CAMERA_NAMES = (
+    "camera_log_focal",
+    "camera_tilt_x",
+    "camera_tilt_y",
+    "camera_x",
+    "camera_y",
+    "camera_z",
+)
+_FOCAL_ENTRIES = np.diag([1.0, 1.0, 0.0])  # the entries of K a zoom scales: fx, fy
 
 
 class Camera(Module):
     """A pinhole camera: intrinsics ``K``, pose ``R``, ``t`` (``x_cam = R x_world + t``), lens.
 
+    The arrays may have leading axes ``*cameras`` (:func:`stack_cameras`; an array without them is
+    every camera's): several cameras of one image size, which :func:`project_points` and
+    :func:`to_camera` take together; the properties and the camera file are a single camera's.
+
     Attributes:
-        K: 3x3 intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
-        R: 3x3 rotation from world {0} to camera coordinates.
+        K: intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
+        R: rotation from world {0} to camera coordinates.
         t: translation, metres (the world origin O in camera coordinates).
         dist: OpenCV distortion coefficients ``(k1, k2, p1, p2, k3)``.
         width, height: image size, pixels.
         view: a name for the view (``top``, ``front``, ``iso`` or ``custom``).
     """
 
-    K: Float[np.ndarray, "3 3"]
-    R: Float[np.ndarray, "3 3"]
-    t: Float[np.ndarray, "3"]
-    dist: Float[np.ndarray, "5"]
+    K: Float[np.ndarray, "*cameras 3 3"]
+    R: Float[np.ndarray, "*cameras 3 3"]
+    t: Float[np.ndarray, "*cameras 3"]
+    dist: Float[np.ndarray, "*cameras 5"]
     width: int = field(static=True)
     height: int = field(static=True)
     view: str = field(static=True, default="custom")
@@ -198,16 +219,87 @@ def intrinsics(focal_px: float, width: int, height: int) -> Float[np.ndarray, "3
     )
 
 
-def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*n 3"]:
-    """World points in camera coordinates, ``R x + t``."""
-    xp = array_namespace(points, camera.R, camera.t)
-    return xp.asarray(points) @ xp.asarray(camera.R).T + xp.asarray(camera.t)
+def with_arrays(camera: Camera, K, R, t, dist) -> Camera:
+    """``camera``'s image size and view with other arrays, unchecked: rebuilt as a pytree of new
+    leaves, without a constructor's call (cheap enough for a least squares' every step)."""
+    return jax.tree_util.tree_structure(camera).unflatten((K, R, t, dist))
 
 
-def distort(dist, xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
-    """OpenCV's lens model ``(k1, k2, p1, p2, k3)`` on normalised image coordinates."""
+def moved_camera(camera: Camera, zoom=None, tilt=None, shift=None, k1=None) -> Camera:
+    """The camera of its unknowns (see the module docstring), moved from ``camera``; NumPy or JAX.
+
+    Arguments:
+        camera: the start; its image size and view are kept.
+        zoom: ``fx`` and ``fy`` times this (the exponential of ``camera_log_focal``).
+        tilt: ``(a, b)``: the world turned about x0 by ``a``, then about y0 by ``b``:
+            ``R Rx(a) Ry(b)``.
+        shift: added to ``t``: O's move in camera coordinates, metres.
+        k1: the lens's first radial coefficient, in place of the start's.
+
+    Each left out (None) leaves its part of the camera as it is. Unknowns with leading axes
+    ``*cameras`` (``zoom`` ``(*cameras, 1, 1)``, ``shift`` ``(*cameras, 3)``) give stacked
+    cameras.
+    """
+    K, R, t, dist = camera.K, camera.R, camera.t, camera.dist
+    if zoom is not None:
+        K = K * (1.0 + (zoom - 1.0) * _FOCAL_ENTRIES)
+    if tilt is not None:
+        R = R @ rot_x(tilt[0]) @ rot_y(tilt[1])
+    if shift is not None:
+        t = t + shift
+    if k1 is not None:
+        xp = array_namespace(dist, k1)
+        k1 = xp.asarray(k1, dtype=float)
+        rest = xp.broadcast_to(xp.asarray(dist)[..., 1:], (*k1.shape, 4))
+        dist = xp.concatenate([k1[..., None], rest], axis=-1)
+    return with_arrays(camera, K, R, t, dist)
+
+
+def stack_cameras(cameras) -> Camera:
+    """Cameras of one image size and view as one, their arrays stacked along a first axis.
+
+    Arguments:
+        cameras: a sequence of ``c`` cameras.
+
+    Returns:
+        A camera with ``K``, ``R`` ``(c, 3, 3)``, ``t`` ``(c, 3)``, ``dist`` ``(c, 5)``.
+    """
+    arrays = [(c.K, c.R, c.t, c.dist) for c in cameras]
+    xp = array_namespace(*arrays[0])
+    return with_arrays(cameras[0], *(xp.stack(column) for column in zip(*arrays)))
+
+
+def _against_points(value, trailing: int, points_ndim: int):
+    """A camera array ``(*cameras, *own)`` (``own``: its last ``trailing`` axes) with a unit axis
+    for each of the points' ``points_ndim`` leading axes: each camera against every point. One
+    without leading axes is returned as it is (it broadcasts)."""
+    lead = value.ndim - trailing
+    if lead <= 0:
+        return value
+    return value.reshape(*value.shape[:lead], *(1,) * points_ndim, *value.shape[lead:])
+
+
+def _to_camera(R, t, points):
+    """:func:`to_camera` of arrays: ``R`` ``(*cameras, 3, 3)``, ``t`` ``(*cameras, 3)``, each
+    camera against every point."""
+    R = _against_points(R, 2, max(points.ndim - 2, 0))
+    t = _against_points(t, 1, points.ndim - 1)
+    return points @ R.mT + t
+
+
+def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*cameras *n 3"]:
+    """World points in camera coordinates, ``R x + t``, for each of the camera's stacked cameras
+    (none: ``(*n, 3)``)."""
+    R, t = camera.R, camera.t
+    xp = array_namespace(points, R, t)
+    return _to_camera(xp.asarray(R), xp.asarray(t), xp.asarray(points))
+
+
+def distort(dist: Float[Array, "*cameras 5"], xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
+    """OpenCV's lens model ``(k1, k2, p1, p2, k3)`` on normalised image coordinates (the
+    coefficients' leading axes broadcast against the points')."""
     xp = array_namespace(dist, xy)
-    k1, k2, p1, p2, k3 = (dist[i] for i in range(5))
+    k1, k2, p1, p2, k3 = (dist[..., i] for i in range(5))
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
     radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
@@ -216,27 +308,29 @@ def distort(dist, xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
     return xp.stack([xd, yd], axis=-1)
 
 
-def project_points(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*n 2"]:
+def project_points(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*cameras *n 2"]:
     """Pixel coordinates ``(u, v)`` of world points (as ``cv2.projectPoints``).
 
     Arguments:
-        camera: the camera (its arrays may be JAX arrays: the projection is differentiable).
+        camera: the camera (its arrays may be JAX arrays: the projection is differentiable), or
+            cameras stacked along leading axes (:func:`stack_cameras`).
         points: world points, metres, in front of the camera.
 
     Returns:
-        ``(u, v)`` per point, pixels (integer values at pixel centres); NaN for a point behind
-        the camera.
+        ``(u, v)`` per point, pixels (integer values at pixel centres), for each stacked camera
+        (``(*cameras, *n, 2)``); NaN for a point behind the camera.
     """
-    xp = array_namespace(points, camera.K, camera.R, camera.t, camera.dist)
-    cam = to_camera(camera, points)
+    K, R, t, dist = camera.K, camera.R, camera.t, camera.dist
+    xp = array_namespace(points, K, R, t, dist)
+    K, R, t, dist, points = (xp.asarray(a) for a in (K, R, t, dist, points))
+    cam = _to_camera(R, t, points)
+    K, dist = _against_points(K, 2, points.ndim - 1), _against_points(dist, 1, points.ndim - 1)
     z = cam[..., 2:3]
     xy = cam[..., :2] / xp.where(z > 0, z, xp.nan)  # behind the camera: no pixel (NaN)
-    dist = xp.asarray(camera.dist)
     if xp is not np or np.any(dist != 0):  # JAX: always, so that the lens can be fitted
         xy = distort(dist, xy)
-    K = xp.asarray(camera.K)
-    u = K[0, 0] * xy[..., 0] + K[0, 1] * xy[..., 1] + K[0, 2]
-    v = K[1, 1] * xy[..., 1] + K[1, 2]
+    u = K[..., 0, 0] * xy[..., 0] + K[..., 0, 1] * xy[..., 1] + K[..., 0, 2]
+    v = K[..., 1, 1] * xy[..., 1] + K[..., 1, 2]
     return xp.stack([u, v], axis=-1)
 
 

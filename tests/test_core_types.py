@@ -17,11 +17,13 @@ from gyrofit.camera import (
     distort,
     intrinsics,
     look_at,
+    moved_camera,
     normalized_coordinates,
     orbit_camera,
     pixel_rays,
     project_points,
     read_camera,
+    stack_cameras,
 )
 from gyrofit.markers import default_markers, marker_position, tip_length
 from gyrofit.model import _rotation as rot
@@ -62,6 +64,21 @@ def test_rotations_agree_in_numpy_and_jax():
         assert np.linalg.det(m) == pytest.approx(1.0)
 
 
+def test_rotation_vectors_are_opencvs_in_numpy_and_jax():
+    rng = np.random.default_rng(1)
+    v = np.concatenate([rng.normal(size=(6, 3)), [[0.0, 0.0, 0.0], [1e-10, -2e-10, 0.0]]])
+    w = rng.normal(size=(8, 3))
+    for skew in (rot.skew(v), np.asarray(rot.skew(jnp.asarray(v)))):
+        np.testing.assert_allclose(skew @ w[..., None], np.cross(v, w)[..., None], atol=1e-15)
+    matrices = rot.rotation_vector_matrix(v)
+    assert matrices.shape == (8, 3, 3)
+    for vector, matrix in zip(v, matrices, strict=True):
+        np.testing.assert_allclose(matrix, cv2.Rodrigues(vector)[0], atol=1e-14)
+    jax_matrices = rot.rotation_vector_matrix(jnp.asarray(v))
+    assert isinstance(jax_matrices, jax.Array)
+    np.testing.assert_allclose(np.asarray(jax_matrices), matrices, atol=1e-14)
+
+
 def test_projection_equals_opencv_with_a_lens():
     camera = orbit_camera(-30.0, 35.0, 0.4, 900.0, 640, 480, target=(0.0, 0.0, 0.03))
     camera = camera.replace(dist=np.array([-0.12, 0.03, 1e-3, -5e-4, 0.01]))
@@ -82,6 +99,59 @@ def test_projection_equals_opencv_with_a_lens():
     xy = np.random.default_rng(2).uniform(-0.3, 0.3, (20, 2))
     uv = distort(camera.dist, xy) * camera.focal_px + camera.K[:2, 2]
     np.testing.assert_allclose(normalized_coordinates(camera, uv), xy, atol=1e-10)
+
+
+def test_stacked_cameras_project_as_each_alone():
+    # The calibration's forward differences project every moved camera together, stacked:
+    # the pixels of each camera alone, lens distortion and points behind it
+    rng = np.random.default_rng(3)
+    cameras = []
+    for i in range(4):
+        R, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        K = np.array([[600.0 + 10 * i, 0.5, 320.0], [0.0, 610.0, 240.0], [0.0, 0.0, 1.0]])
+        dist = np.array([-0.1 * i, 0.01, 0.001, -0.002, 0.0])
+        cameras.append(
+            Camera(K=K, R=R, t=np.array([0.01, -0.02, 0.3]), dist=dist, width=640, height=480)
+        )
+    points = rng.normal(scale=0.1, size=(5, 7, 3))
+    points[0, 0] = -5.0 * cameras[0].R[2]  # 5 m behind the first camera
+    stacked = project_points(stack_cameras(cameras), points)
+    assert stacked.shape == (4, 5, 7, 2)
+    for camera, pixels in zip(cameras, stacked, strict=True):
+        np.testing.assert_allclose(pixels, project_points(camera, points), rtol=1e-12, atol=1e-9)
+    assert np.isnan(stacked).any()  # (some points lie behind some cameras: no pixel)
+    # in JAX too, and for a single point
+    jax_cameras = jax.tree_util.tree_map(jnp.asarray, stack_cameras(cameras))
+    np.testing.assert_allclose(
+        np.asarray(project_points(jax_cameras, jnp.asarray(points))), stacked, rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        project_points(stack_cameras(cameras), points[1, 2]), stacked[:, 1, 2], rtol=1e-12
+    )
+
+
+def test_a_camera_moves_by_its_unknowns_in_numpy_and_jax():
+    # zoom (fx, fy), tilt of the world (R Rx(a) Ry(b)), shift of O, k1: nothing else changes
+    start = look_at([0.3, -0.4, 0.25], [0.0, 0.0, 0.03], 900.0, 640, 480, view="iso")
+    start = start.replace(K=start.K + [[0.0, 0.5, 0.0], [0.0, 3.0, 0.0], [0.0, 0.0, 0.0]])
+    moves = dict(zoom=1.1, tilt=(0.02, -0.03), shift=np.array([0.001, -0.002, 0.01]), k1=-0.05)
+    moved = moved_camera(start, **moves)
+    assert (moved.width, moved.height, moved.view) == (640, 480, "iso")
+    np.testing.assert_array_equal(moved.K[:, 2], start.K[:, 2])  # the principal point stays
+    np.testing.assert_array_equal(moved.K[0, 1], start.K[0, 1])
+    np.testing.assert_allclose(np.diag(moved.K)[:2], 1.1 * np.diag(start.K)[:2], rtol=1e-15)
+    np.testing.assert_allclose(moved.R, start.R @ rot.rot_x(0.02) @ rot.rot_y(-0.03), rtol=1e-15)
+    np.testing.assert_allclose(moved.t, start.t + moves["shift"], rtol=1e-15)
+    np.testing.assert_array_equal(moved.dist, [-0.05, 0.0, 0.0, 0.0, 0.0])
+    unmoved = moved_camera(start)  # nothing given: the start itself
+    for name in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(unmoved, name), getattr(start, name))
+    jax_start = jax.tree_util.tree_map(jnp.asarray, start)
+    jax_moves = {k: jax.tree_util.tree_map(jnp.asarray, v) for k, v in moves.items()}
+    jax_moved = moved_camera(jax_start, **jax_moves)
+    for name in ("K", "R", "t", "dist"):
+        assert isinstance(getattr(jax_moved, name), jax.Array)
+        np.testing.assert_allclose(getattr(jax_moved, name), getattr(moved, name), rtol=1e-14)
 
 
 def test_look_at_puts_the_target_at_the_centre():
