@@ -1,11 +1,12 @@
 """Benchmark: gyrofit's own Levenberg–Marquardt (gyrofit.fit.LevenbergMarquardt, the default)
 against optimistix's (gyrofit.fit.OptimistixLevenbergMarquardt).
 
-Both minimise the same residuals (gyrofit.fit.residuals on one FitProblem: a 7 s, 30 fps record
-with extraction-like noise, five unknowns) with forward-mode Jacobians through the ODE solve,
-every start in one jitted program (``minimise_starts``, as the fit calls them). Measured in one
-run: compile time (first call), solve time (second call), iterations, final cost, and robustness:
-how many of 8 Halton starts around the data-driven start reach the best cost.
+Both are optimistix least-squares solvers, driven the same way (gyrofit.fit.least_squares:
+optimistix.least_squares), on the same residuals (gyrofit.fit.residuals on one FitProblem: a 7 s,
+30 fps record with extraction-like noise, five unknowns) with forward-mode Jacobians through the
+ODE solve, every start in one jitted program (jax.vmap over the starts). Measured in one run:
+compile time (first call), solve time (second call), iterations, final cost, and robustness: how
+many of 8 Halton starts around the data-driven start reach the best cost.
 
     python experiments/bench_least_squares.py [--json out.json]
 """
@@ -50,9 +51,11 @@ def problem_for(observations, params):
 
 @eqx.filter_jit
 def solve(thetas, problem, solver):
-    # every start at once, as the fit runs them (gyrofit's: one batched loop; optimistix's:
-    # jax.vmap of its loop)
-    out = solver.minimise_starts(lambda th: gf.residuals(th, problem, solver.adjoint), thetas)
+    # every start at once, the same residual function for both solvers
+    def one(theta):
+        return gf.least_squares(solver, theta, lambda th: gf.residuals(th, problem, solver.adjoint))
+
+    out = jax.vmap(one)(thetas)
 
     def cost(theta):
         r = gf.residuals(theta, problem)

@@ -384,88 +384,137 @@ def decay_residual(theta):
     return theta[0] * jnp.exp(-theta[1] * t) + theta[2] - (2.0 * jnp.exp(-1.3 * t) + 0.1)
 
 
+def solve_decay(solver, start, residual=decay_residual, has_aux=False):
+    """optimistix.least_squares with ``solver`` on ``residual`` (the decay problem's)."""
+    import optimistix as optx
+
+    return optx.least_squares(
+        lambda theta, _: residual(theta), solver, start, has_aux=has_aux, max_steps=40, throw=False
+    )
+
+
 def test_levenberg_marquardt_batched_starts_equal_one_by_one():
-    # The batched loop (one loop over every start) against each start alone, on a problem with
-    # a known answer; the aux is the one of the accepted point.
-    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+    # gyrofit's solver under optimistix, every start together (jax.vmap) against each start
+    # alone, on a problem with a known answer; the aux is the one of the accepted point.
+    import optimistix as optx
+
+    from gyrofit.fit._levenberg_marquardt import LevenbergMarquardtSolver
 
     def residual(theta):
         return decay_residual(theta), {"model_at_0": theta[0] + theta[2]}
 
+    solver = LevenbergMarquardtSolver()
     starts = jnp.array([[1.0, 1.0, 0.0], [3.0, 0.5, 0.2], [0.5, 2.5, -0.1]])
-    batch = levenberg_marquardt(residual, starts, has_aux=True, batched=True)
+    batch = jax.vmap(lambda start: solve_decay(solver, start, residual, has_aux=True))(starts)
     for i, start in enumerate(starts):
-        alone = levenberg_marquardt(residual, start, has_aux=True)
-        assert bool(alone.converged) and bool(batch.converged[i])
-        np.testing.assert_allclose(batch.theta[i], alone.theta, rtol=1e-12)
-        assert int(batch.iterations[i]) == int(alone.iterations)
-        np.testing.assert_allclose(alone.theta, [2.0, 1.3, 0.1], rtol=1e-9)
+        alone = solve_decay(solver, start, residual, has_aux=True)
+        assert alone.result == optx.RESULTS.successful
+        assert (batch.result == optx.RESULTS.successful)[i]
+        np.testing.assert_allclose(batch.value[i], alone.value, rtol=1e-12)
+        assert int(batch.stats["num_steps"][i]) == int(alone.stats["num_steps"])
+        np.testing.assert_allclose(alone.value, [2.0, 1.3, 0.1], rtol=1e-9)
         np.testing.assert_allclose(batch.aux["model_at_0"][i], 2.1, rtol=1e-9)
         np.testing.assert_allclose(
-            batch.jacobian[i], jax.jacfwd(lambda th: residual(th)[0])(batch.theta[i]), rtol=1e-12
+            batch.stats["jacobian"][i],
+            jax.jacfwd(lambda th: residual(th)[0])(batch.value[i]),
+            rtol=1e-12,
         )
 
 
 def test_levenberg_marquardt_budget_may_be_traced():
     # One compiled program serves every budget: 1 evaluates the start alone (its cost and
     # Jacobian, no step), the solver's own limit gives the usual answer
-    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+    import optimistix as optx
+
+    from gyrofit.fit._levenberg_marquardt import LevenbergMarquardtSolver
 
     start = jnp.array([1.0, 1.0, 0.0])
-    traced = jax.jit(
-        lambda budget: levenberg_marquardt(decay_residual, start, max_iterations=budget)
-    )
+    lm = gf.LevenbergMarquardt()
+    traced = jax.jit(lambda budget: solve_decay(lm.optimistix_solver(budget=budget), start))
     first = traced(jnp.int32(1))
-    assert int(first.iterations) == 1 and not bool(first.converged)
-    np.testing.assert_array_equal(first.theta, start)
+    assert int(first.stats["num_steps"]) == 1 and first.result != optx.RESULTS.successful
+    np.testing.assert_array_equal(first.value, start)
     r = decay_residual(start)
-    np.testing.assert_allclose(first.cost, 0.5 * r @ r, rtol=1e-14)
-    np.testing.assert_allclose(first.jacobian, jax.jacfwd(decay_residual)(start), rtol=1e-14)
-    whole, plain = traced(jnp.int32(40)), levenberg_marquardt(decay_residual, start)
-    assert bool(whole.converged) and int(whole.iterations) == int(plain.iterations)
-    np.testing.assert_allclose(whole.theta, plain.theta, rtol=1e-14)
+    np.testing.assert_allclose(first.state.cost, 0.5 * r @ r, rtol=1e-14)
+    np.testing.assert_allclose(
+        first.stats["jacobian"], jax.jacfwd(decay_residual)(start), rtol=1e-14
+    )
+    whole, plain = traced(jnp.int32(40)), solve_decay(LevenbergMarquardtSolver(), start)
+    assert whole.result == optx.RESULTS.successful
+    assert int(whole.stats["num_steps"]) == int(plain.stats["num_steps"])
+    np.testing.assert_allclose(whole.value, plain.value, rtol=1e-14)
 
 
 def test_levenberg_marquardt_tolerances_may_be_traced():
     # One compiled program for a stage fitted loosely and the last, fitted tightly: the loose
     # one stops sooner, near the same minimum; the tight one is the static tolerances' answer
-    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+    import optimistix as optx
+
+    from gyrofit.fit._levenberg_marquardt import LevenbergMarquardtSolver
 
     start = jnp.array([1.0, 1.0, 0.0])
-    traced = jax.jit(
-        lambda tol: levenberg_marquardt(decay_residual, start, ftol=tol[0], xtol=tol[1])
-    )
+    lm = gf.LevenbergMarquardt()
+    traced = jax.jit(lambda tol: solve_decay(lm.optimistix_solver(tolerances=tol), start))
     loose, tight = traced(jnp.array([1e-2, 1e-2])), traced(jnp.array([1e-8, 1e-8]))
-    plain = levenberg_marquardt(decay_residual, start)
-    assert bool(loose.converged) and int(loose.iterations) < int(tight.iterations)
-    assert int(tight.iterations) == int(plain.iterations)
-    np.testing.assert_allclose(tight.theta, plain.theta, rtol=1e-14)
-    np.testing.assert_allclose(loose.theta, plain.theta, rtol=0.05)
+    plain = solve_decay(LevenbergMarquardtSolver(), start)
+    assert loose.result == optx.RESULTS.successful
+    assert int(loose.stats["num_steps"]) < int(tight.stats["num_steps"])
+    assert int(tight.stats["num_steps"]) == int(plain.stats["num_steps"])
+    np.testing.assert_allclose(tight.value, plain.value, rtol=1e-14)
+    np.testing.assert_allclose(loose.value, plain.value, rtol=0.05)
 
 
 def test_a_start_that_fails_has_no_cost():
     # A start whose evaluation fails (NaN residuals) is never accepted: it hands back NaN
     # residuals, not the zeros the loop started from, whose cost 0 would make the start screen
     # choose it first
-    from gyrofit.fit._levenberg_marquardt import levenberg_marquardt
+    import optimistix as optx
 
-    failed = levenberg_marquardt(
-        lambda theta: decay_residual(theta) * jnp.nan, jnp.array([1.0, 1.0, 0.0]), max_iterations=1
+    failed = solve_decay(
+        gf.LevenbergMarquardt(max_iterations=1).optimistix_solver(),
+        jnp.array([1.0, 1.0, 0.0]),
+        lambda theta: decay_residual(theta) * jnp.nan,
     )
-    assert bool(failed.stalled) and not bool(failed.converged)
-    assert float(failed.cost) == np.inf
-    assert np.all(np.isnan(failed.residuals)) and np.all(np.isnan(failed.jacobian))
+    assert bool(failed.state.stalled) and failed.result == optx.RESULTS.nonlinear_divergence
+    assert float(failed.state.cost) == np.inf
+    assert np.all(np.isnan(failed.stats["residuals"]))
+    assert np.all(np.isnan(failed.stats["jacobian"]))
 
 
-@pytest.mark.parametrize("solver", [gf.LBFGS(), gf.OptimistixLevenbergMarquardt()])
+def test_levenberg_marquardt_and_optimistix_are_interchangeable():
+    # gyrofit's solver and optimistix's own, each handed to optimistix.least_squares as it is,
+    # reach the same minimum
+    import optimistix as optx
+
+    from gyrofit.fit._levenberg_marquardt import LevenbergMarquardtSolver
+
+    start = jnp.array([1.0, 1.0, 0.0])
+    ours = solve_decay(LevenbergMarquardtSolver(), start)
+    theirs = solve_decay(optx.LevenbergMarquardt(rtol=1e-10, atol=1e-10), start)
+    assert ours.result == theirs.result == optx.RESULTS.successful
+    np.testing.assert_allclose(ours.value, theirs.value, rtol=1e-8)
+
+
+@pytest.mark.parametrize(
+    "solver", [gf.LBFGS(), gf.OptimistixLevenbergMarquardt(), gf.LevenbergMarquardt()]
+)
 def test_solvers_find_a_known_minimum(solver):
-    # Every solver object the fit offers, batched as the fit runs them, on a problem with a known
-    # answer (no ODE: seconds, not a minute of compiling).
+    # Every solver object the fit offers, driven as the fit drives them (gyrofit.fit.least_squares)
+    # from several starts under jax.vmap, on a problem with a known answer (no ODE: seconds, not
+    # a minute of compiling); gyrofit's keeps the answer's evaluation, the others do not.
     starts = jnp.array([[1.0, 1.0, 0.0], [2.5, 1.0, 0.2]])
-    outcome = jax.jit(lambda th: solver.minimise_starts(decay_residual, th))(starts)
+    solve = jax.vmap(lambda theta: gf.least_squares(solver, theta, decay_residual))
+    outcome = jax.jit(solve)(starts)
     assert np.all(np.asarray(outcome.succeeded)), outcome.result
     np.testing.assert_allclose(outcome.theta, [[2.0, 1.3, 0.1]] * 2, rtol=1e-4)
-    assert outcome.evaluation is None and not solver.keeps_evaluation
+    if not solver.keeps_evaluation:
+        assert outcome.evaluation is None
+        return
+    jacobian, residuals, aux = outcome.evaluation
+    assert aux is None
+    for i, theta in enumerate(outcome.theta):
+        np.testing.assert_allclose(residuals[i], decay_residual(theta), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(jacobian[i], jax.jacfwd(decay_residual)(theta), rtol=1e-12)
 
 
 @eqx.filter_jit  # one program (called eagerly, each of its operations would compile apart)

@@ -12,10 +12,9 @@ A short pipeline of stages, each a function of its own:
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
@@ -32,9 +31,12 @@ from ..observations import ANGLE_NAMES, Observations, angle_difference
 from ._initial import friction_evidence, initial_guess
 from ._problem import DEFAULT_SIGMA_DEG, PIXEL_MARKERS, FitProblem, make_problem
 from ._quantities import CAMERA_NAMES, TIME_SHIFT, assemble, check_quantity, parse_fit_names
-from ._residuals import fitted_camera, held_changes, jacobian_by_parts, residuals
-from ._solvers import SOLVERS, LevenbergMarquardt, result_message
+from ._residuals import fitted_camera, jacobian_by_parts, residuals
+from ._solvers import SOLVERS, LevenbergMarquardt, least_squares, result_message
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Bool, Float, Int
 
 # imported on first use: a run whose programs are exported never needs it
 diffrax = lazy_module("diffrax")
@@ -339,118 +341,81 @@ def choose_starts(screened: np.ndarray, refine: int) -> np.ndarray:
 class Refined(Module):
     """Each refined start's answer, result, cost, Jacobian, residuals and predicted angles, and
     the residuals' derivatives with respect to what is held at assumed values
-    (``systematic``, :data:`SYSTEMATIC_NAMES`: the shutter time and a shift of the frames'
-    times, per second; in a pixel fit also the markers' positions on the toy, per metre)."""
+    (``systematic``, :data:`SYSTEMATIC_NAMES`: the shutter time and a shift of
+    the frames' times, per second; in a pixel fit also the markers' positions on the toy, per
+    metre). A leading axis of starts where several are refined together."""
 
-    theta: jax.Array
-    iterations: jax.Array
-    succeeded: jax.Array
-    out_of_budget: jax.Array
-    cost: jax.Array
-    jacobian: jax.Array
-    residuals: jax.Array
-    predicted: jax.Array
-    systematic: jax.Array
-
-
-def _refine(
-    thetas, problem: FitProblem, solver, batched: bool, budget=None, tolerances=None
-) -> tuple:
-    """Starts refined by ``solver`` with what the answer needs, as one program (the fields of
-    :class:`Refined`, in order): every row of ``thetas`` together (:meth:`minimise_starts`)
-    when ``batched``, else the one start ``thetas``, within ``budget`` Jacobian evaluations
-    to ``tolerances`` (traced; gyrofit's Levenberg–Marquardt only; None: the solver's own).
-    gyrofit's Levenberg–Marquardt hands back the evaluation of its answer, so the program holds
-    one differentiated ODE solve; other solvers' answers are evaluated once more."""
-    extra = held_changes(problem)  # (SYSTEMATIC_NAMES' columns)
-
-    def evaluated_by_parts(theta):
-        """The residuals' Jacobian, the residuals, and beside them the fitted angles and the
-        derivatives in SYSTEMATIC_NAMES (:func:`jacobian_by_parts`)."""
-        return jacobian_by_parts(theta, problem, diffrax.ForwardMode())
-
-    def evaluate(theta):
-        # What the solver minimises, residuals and aux. It is handed them with their Jacobian
-        # (evaluated_by_parts) and their shapes (like), so this is never traced on its own.
-        _, r, aux = evaluated_by_parts(theta)
-        return r, aux
-
-    # what evaluate returns, known without tracing it again
-    m = problem.residual_frames().shape[0]
-    like = (
-        jax.ShapeDtypeStruct((m,), thetas.dtype),
-        (
-            jax.ShapeDtypeStruct((3, problem.t_rel.shape[0]), thetas.dtype),
-            jax.ShapeDtypeStruct((m, extra), thetas.dtype),
-        ),
-    )
-
-    minimise = solver.minimise_starts if batched else solver.minimise
-    if budget is not None:
-        minimise = functools.partial(minimise, budget=budget)
-    if tolerances is not None:
-        minimise = functools.partial(minimise, tolerances=tolerances)
-
-    if solver.keeps_evaluation:
-        outcomes = minimise(
-            evaluate, thetas, has_aux=True, like=like, jacobian_fn=evaluated_by_parts
-        )
-    else:  # the plain residuals (under reverse mode, the aux would be differentiated too)
-        outcomes = minimise(lambda th: residuals(th, problem, solver.adjoint), thetas)
-
-    def finish(outcome):
-        if outcome.evaluation is None:  # a solver that keeps none: one more evaluation
-            jacobian, r, aux = evaluated_by_parts(outcome.theta)
-        else:
-            jacobian, r, aux = outcome.evaluation
-        angles, systematic = aux
-        return Refined(
-            theta=outcome.theta,
-            iterations=outcome.iterations,
-            succeeded=outcome.succeeded,
-            out_of_budget=outcome.out_of_budget,
-            cost=0.5 * r @ r,
-            jacobian=jacobian,
-            residuals=r,
-            predicted=angles,
-            systematic=systematic,
-        )
-
-    return tuple(jax.tree.leaves((jax.vmap(finish) if batched else finish)(outcomes)))
-
-
-def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
-    """Every row of ``thetas`` (``(n, k)`` scaled starts) refined by ``solver`` together, one
-    loop with batched evaluations: a :class:`Refined` whose fields have a row per start (through
-    the kernel). The fit itself refines each start alone (:data:`refine_start`)."""
-    return _refine(thetas, problem, solver, batched=True)
+    theta: Float[Array, "*starts k"]
+    iterations: Int[Array, "*starts"]
+    succeeded: Bool[Array, "*starts"]
+    out_of_budget: Bool[Array, "*starts"]
+    cost: Float[Array, "*starts"]
+    jacobian: Float[Array, "*starts m k"]
+    residuals: Float[Array, "*starts m"]
+    predicted: Float[Array, "*starts 3 n"]
+    systematic: Float[Array, "*starts m q"]
 
 
 def _refine_start(theta, problem: FitProblem, solver, budget=None, tolerances=None) -> tuple:
-    """One start ``theta`` refined by ``solver``: a :class:`Refined` (through the kernel).
+    """One start ``theta`` refined by ``solver``, with what the answer needs: the fields of a
+    :class:`Refined`, in order (through the kernel).
+
+    gyrofit's Levenberg–Marquardt is handed the residuals with their Jacobian
+    (:func:`~._residuals.jacobian_by_parts`) and hands back their evaluation at its answer, so
+    the program holds one differentiated ODE solve; other solvers' answers are evaluated once
+    more.
 
     Arguments:
         theta: ``(k,)`` scaled start.
         problem: the problem.
-        solver: the solver object.
+        solver: the solver choice (:mod:`._solvers`).
         budget: an integer array, the Jacobian evaluations allowed to gyrofit's
             Levenberg–Marquardt within its ``max_iterations`` (1: the start's evaluation alone,
-            as :func:`screen_costs` asks); traced, so one program serves every budget. None
-            (default): ``max_iterations``. Other solvers run to their own limit.
+            as :func:`screen_costs` asks); traced, so one program serves every
+            budget. None (default): ``max_iterations``. Other solvers run to their own limit.
         tolerances: an array ``(ftol, xtol)`` for gyrofit's Levenberg–Marquardt instead of its
             own (looser for a stage that only leads the next one's start: :data:`LEADING`);
             traced, like ``budget``. None (default): the solver's own.
     """
-    if not isinstance(solver, LevenbergMarquardt):
-        budget = tolerances = None
-    return _refine(theta, problem, solver, batched=False, budget=budget, tolerances=tolerances)
+
+    def evaluated_by_parts(theta):
+        # the Jacobian, the residuals, and beside them the fitted angles and the derivatives
+        # in SYSTEMATIC_NAMES
+        return jacobian_by_parts(theta, problem, diffrax.ForwardMode())
+
+    def plain(theta):  # (under reverse mode, the aux would be differentiated too)
+        return residuals(theta, problem, solver.adjoint)
+
+    outcome = least_squares(solver, theta, plain, evaluated_by_parts, budget, tolerances)
+    if outcome.evaluation is None:  # a solver that keeps none: one more evaluation
+        jacobian, r, (angles, systematic) = evaluated_by_parts(outcome.theta)
+    else:
+        jacobian, r, (angles, systematic) = outcome.evaluation
+    refined = Refined(
+        theta=outcome.theta,
+        iterations=outcome.iterations,
+        succeeded=outcome.succeeded,
+        out_of_budget=outcome.out_of_budget,
+        cost=0.5 * r @ r,
+        jacobian=jacobian,
+        residuals=r,
+        predicted=angles,
+        systematic=systematic,
+    )
+    return tuple(jax.tree.leaves(refined))
 
 
-# Every start of a batch together (one loop, batched evaluations), and one start alone: the fit
-# refines each distinct start alone, which traces in 0.6x the time and compiles in 0.85x
-# (no batching of diffrax's loops) and computes a start in 0.7x a batch of two's time.
-refine_starts = Program("fit-refine", _refine_starts, rebuild=lambda out: Refined(*out))
+def _refine_starts(thetas, problem: FitProblem, solver) -> tuple:
+    """Every row of ``thetas`` (``(n, k)`` scaled starts) refined by ``solver``, under
+    ``jax.vmap``: a :class:`Refined` with a row per start (through the kernel). The fit itself
+    refines each start alone (:data:`refine_start`)."""
+    return jax.vmap(lambda theta: _refine_start(theta, problem, solver))(thetas)
+
+
+# One start alone (the fit refines each distinct start so, beside the others on the processors:
+# no batching of diffrax's loops), and every start of a batch together.
 refine_start = Program("fit-refine-one", _refine_start, rebuild=lambda out: Refined(*out))
+refine_starts = Program("fit-refine", _refine_starts, rebuild=lambda out: Refined(*out))
 
 
 def refine_over_windows(thetas, problem: FitProblem, windows, solver, last=True) -> Refined:

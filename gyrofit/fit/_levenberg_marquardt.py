@@ -1,212 +1,233 @@
-"""Levenberg–Marquardt on a residual vector, as one jit-able, vmap-able ``lax.while_loop``.
+"""gyrofit's Levenberg–Marquardt, an ``optimistix.AbstractLeastSquaresSolver``.
 
-The Jacobian comes from forward mode (``jax.jacfwd``; through the ODE solve,
-``diffrax.ForwardMode``, or the fit's forward sensitivities beside it):
-with a handful of unknowns that is far cheaper than reverse mode, and Gauss–Newton steps
-converge in a few iterations near the optimum. Marquardt's diagonal scaling makes the steps
-invariant to the units of the unknowns. One ``jax.jacfwd`` gives the residuals and the Jacobian
-together, and the loop carries both, so the answer's Jacobian comes for free; the loop evaluates
-them in one place only (each copy of a differentiated ODE solve is seconds of compiling).
+Each iteration evaluates the residuals and their Jacobian once, at a trial point, and accepts it
+where it lowers the cost; the next trial is the damped Gauss–Newton step from the best point so
+far. Marquardt's diagonal scaling makes the steps invariant to the units of the unknowns; the
+damping shrinks after a step that did what the linear model promised and grows fourfold after a
+rejected one. The Jacobian comes from forward mode: ``jax.jacfwd`` of the residual function, or
+the residual function hands it over itself (``options={"jac": "aux"}``: the fit's
+:func:`~gyrofit.fit._residuals.jacobian_by_parts`, forward sensitivities beside the ODE solve).
+With a handful of unknowns that is far cheaper than reverse mode.
+
+The loop evaluates in one place only (the first trial is the start, which its infinite starting
+cost accepts), so a compiled program holds one copy of the differentiated residuals. The
+evaluation budget and the tolerances are fields that may be traced: one compiled program serves
+every budget (1: the start's cost and Jacobian alone) and a loose stage as well as a tight one.
+The answer's Jacobian and residuals come back in ``solution.stats`` (``jacobian``,
+``residuals``) and its aux as ``solution.aux``, taken from the evaluation that found it.
+
+This module imports optimistix: it is imported where a program is traced, never on the way to
+one loaded (:mod:`gyrofit.fit._solvers`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
+import optimistix as optx
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Bool, Float, Int
+
+JACOBIANS = ("fwd", "aux")  # options["jac"]: jax.jacfwd of fn, or fn's aux carries it first
 
 
-class LMResult(NamedTuple):
-    theta: jnp.ndarray
-    cost: jnp.ndarray  # 1/2 |r|^2 at theta
-    residuals: jnp.ndarray
-    jacobian: jnp.ndarray
-    iterations: jnp.ndarray
-    converged: jnp.ndarray
-    stalled: jnp.ndarray  # damping blew up: no step reduced the cost
-    aux: Any = None  # what residual_fn returned beside the residuals at theta (has_aux)
+class LevenbergMarquardtState(eqx.Module):
+    """Between iterations: the best point's residuals, Jacobian, aux and cost (the point itself
+    is optimistix's ``y``), and the next trial.
 
-
-def residuals_and_jacobian(residual_fn: Callable, theta, has_aux: bool = False):
-    """``(jacobian, residuals, aux)`` of ``residual_fn`` at ``theta`` from one forward-mode pass
-    (``aux`` None unless ``has_aux``: then ``residual_fn`` returns ``(residuals, aux)``)."""
-
-    def with_value(theta):
-        r, aux = residual_fn(theta) if has_aux else (residual_fn(theta), None)
-        return r, (r, aux)
-
-    J, (r, aux) = jax.jacfwd(with_value, has_aux=True)(theta)
-    return J, r, aux
-
-
-def levenberg_marquardt(
-    residual_fn: Callable,
-    theta0: jnp.ndarray,
-    *,
-    max_iterations: int | jax.Array = 40,
-    ftol: float | jax.Array = 1e-8,
-    xtol: float | jax.Array = 1e-8,
-    gtol: float = 1e-8,
-    damping0: float = 1e-3,
-    has_aux: bool = False,
-    like=None,
-    batched: bool = False,
-    jacobian_fn: Callable | None = None,
-) -> LMResult:
-    """Minimise ``1/2 |residual_fn(theta)|^2``.
-
-    Arguments:
-        residual_fn: theta -> residual vector (pure JAX, forward-differentiable); with
-            ``has_aux``, theta -> (residual vector, aux): the aux of the answer is returned too
-            (taken at no extra solve, from the evaluation that found it).
-        theta0: start (scaled, O(1) entries); ``(b, k)`` with ``batched``.
-        has_aux: see ``residual_fn``.
-        like: what ``residual_fn`` returns for one start, as shapes and dtypes
-            (``jax.ShapeDtypeStruct`` leaves); default found by tracing it once more.
-        batched: ``theta0`` holds ``b`` starts, minimised together: one loop, run until every
-            start has stopped, whose evaluations are batched (``jax.vmap``). The same as
-            ``jax.vmap`` of the whole, and cheaper to trace: vmap of a loop re-traces its body
-            (here a differentiated ODE solve) until the batched parts settle.
-        jacobian_fn: ``theta -> (jacobian, residuals, aux)`` (``aux`` None without
-            ``has_aux``), computed together, for a problem that knows a cheaper way than one
-            ``jax.jacfwd`` of ``residual_fn`` over every unknown; default that jacfwd
-            (:func:`residuals_and_jacobian`). ``residual_fn`` then gives the shapes alone.
-        max_iterations: Jacobian evaluations allowed (the start's included); may be a traced
-            integer, so that one compiled program serves every budget (1: the start's
-            evaluation alone, its cost and Jacobian).
-        ftol: stop when an accepted step lowers the cost by less than ``ftol * cost``.
-        xtol: stop when an accepted step is below ``xtol * (|theta| + xtol)``. Both may be
-            traced.
-        gtol: stop when every Jacobian column is orthogonal to the residual to within ``gtol``
-            (the cosine, as in MINPACK: free of the unknowns' units).
-
-    Returns:
-        An :class:`LMResult`; ``converged`` is False when the iteration budget ran out or the
-        damping blew up before a stopping test passed.
+    Attributes:
+        residuals: ``(m,)`` at the best point (NaN before any point was accepted).
+        jacobian: ``(m, k)`` at the best point (NaN before any point was accepted).
+        aux: the residual function's aux at the best point (without the Jacobian).
+        cost: ``1/2 |residuals|^2`` (infinite before any point was accepted).
+        trial: ``(k,)`` the point the next iteration evaluates.
+        predicted: the decrease the linear model promised for it.
+        damping: the damping the trial was made with.
+        evaluations: the evaluations so far.
+        converged: a stopping test passed.
+        stalled: the damping blew up (no step lowers the cost), or the start itself failed.
     """
 
-    def value_and_jacobian(theta):
-        if jacobian_fn is not None:
-            return jacobian_fn(theta)
-        return residuals_and_jacobian(residual_fn, theta, has_aux)
+    residuals: Float[Array, " m"]
+    jacobian: Float[Array, "m k"]
+    aux: Any
+    cost: Float[Array, ""]
+    trial: Float[Array, " k"]
+    predicted: Float[Array, ""]
+    damping: Float[Array, ""]
+    evaluations: Int[Array, ""]
+    converged: Bool[Array, ""]
+    stalled: Bool[Array, ""]
 
-    class State(NamedTuple):
-        theta: jnp.ndarray  # the best point so far, with its residuals, Jacobian and cost
-        r: jnp.ndarray
-        J: jnp.ndarray
-        aux: Any
-        cost: jnp.ndarray
-        trial: jnp.ndarray  # the point the next iteration evaluates
-        predicted: jnp.ndarray  # the decrease the linear model promised for it
-        damping: jnp.ndarray
-        iteration: jnp.ndarray
-        converged: jnp.ndarray
-        stalled: jnp.ndarray
 
-    def cond(s: State):
-        return (~s.converged) & (~s.stalled) & (s.iteration < max_iterations)
+class LevenbergMarquardtSolver(optx.AbstractLeastSquaresSolver):
+    """gyrofit's Levenberg–Marquardt (see the module's notes).
 
-    def gradient_small(J, r):
-        cosines = jnp.abs(J.T @ r) / (jnp.linalg.norm(J, axis=0) * jnp.linalg.norm(r) + 1e-300)
-        return jnp.max(cosines) <= gtol
+    Attributes:
+        ftol: stop when an accepted step lowers the cost by less than ``ftol * cost`` (and the
+            linear model promised no more); may be traced.
+        xtol: stop when an accepted step is below ``xtol * (|theta| + xtol)``; may be traced.
+        gtol: stop when every Jacobian column is orthogonal to the residuals to within ``gtol``
+            (the cosine, as in MINPACK: free of the unknowns' units).
+        max_evaluations: evaluations allowed, the start's included; may be traced (at most
+            ``optimistix.least_squares``'s ``max_steps``, which bounds the loop).
+        damping0: the first step's damping, relative to the scaled Hessian's diagonal.
 
-    # The loop's only evaluation is at the trial point (the first at theta0, which its infinite
-    # starting cost accepts): one copy of the ODE solve's derivatives in the compiled program
-    # instead of two, which halves what XLA compiles.
-    def body(s: State):
-        J_new, r_new, aux_new = value_and_jacobian(s.trial)
-        cost_new = 0.5 * r_new @ r_new
-        cost_new = jnp.where(jnp.isfinite(cost_new), cost_new, jnp.inf)
-        first = s.iteration == 0
-        accept = cost_new < s.cost
-        ratio = (s.cost - cost_new) / jnp.maximum(s.predicted, 1e-300)
-        damping = jnp.where(
-            first,
-            s.damping,
-            jnp.where(
-                accept,
-                s.damping * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3),
-                s.damping * 4.0,
-            ),
-        )
-        step_taken = s.trial - s.theta
-        small_decrease = (s.cost - cost_new <= ftol * s.cost) & (s.predicted <= ftol * s.cost)
-        small_step = jnp.linalg.norm(step_taken) <= xtol * (jnp.linalg.norm(s.theta) + xtol)
-        theta = jnp.where(accept, s.trial, s.theta)
-        r = jnp.where(accept, r_new, s.r)
-        J = jnp.where(accept, J_new, s.J)
-        aux = jax.tree.map(lambda new, old: jnp.where(accept, new, old), aux_new, s.aux)
-        cost = jnp.where(accept, cost_new, s.cost)
-        converged = (accept & ~first & (small_decrease | small_step)) | (
-            jnp.isfinite(cost) & gradient_small(J, r)
-        )
-        # the next trial, from the best point
-        g = J.T @ r
-        H = J.T @ J
-        diag = jnp.maximum(jnp.diag(H), 1e-12 * jnp.max(jnp.diag(H)) + 1e-300)
-        step = jnp.linalg.solve(H + damping * jnp.diag(diag), -g)
-        return State(
-            theta=theta,
-            r=r,
-            J=J,
-            aux=aux,
-            cost=cost,
-            trial=theta + step,
-            predicted=-(g @ step) - 0.5 * step @ (H @ step),
-            damping=damping,
-            iteration=s.iteration + 1,
-            converged=converged,
-            # damping blown up, or the start itself failed (nothing to step from)
-            stalled=(damping > 1e12) | ~jnp.isfinite(cost),
-        )
+    ``options["jac"]``: ``"fwd"`` (default), the Jacobian by ``jax.jacfwd`` of the residual
+    function; ``"aux"``, the residual function returns ``(residuals, (jacobian, aux))``.
+    """
 
-    one = theta0[0] if batched else theta0
-    if like is None:  # the shapes only: tracing, no solve
-        like = jax.eval_shape(residual_fn, one)
-    r_shape, aux_shape = like if has_aux else (like, None)
+    ftol: float | Float[Array, ""] = 1e-8
+    xtol: float | Float[Array, ""] = 1e-8
+    gtol: float = 1e-8
+    max_evaluations: int | Int[Array, ""] = 40
+    damping0: float = 1e-3
 
-    def start(theta):
-        # No point evaluated yet: NaN residuals and Jacobian, so that a start whose evaluation
-        # failed (never accepted) hands back no cost (0.5 |r|^2 of zeros would read as a
-        # perfect fit, and the start screen would choose it first)
-        return State(
-            theta=theta,
-            r=jnp.full(r_shape.shape, jnp.nan, theta.dtype),
-            J=jnp.full((*r_shape.shape, theta.shape[0]), jnp.nan, theta.dtype),
-            aux=jax.tree.map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype), aux_shape),
-            cost=jnp.asarray(jnp.inf, theta.dtype),
-            trial=theta,
-            predicted=jnp.zeros((), theta.dtype),
-            damping=jnp.asarray(damping0, theta.dtype),
-            iteration=jnp.zeros((), jnp.int32),
+    @property
+    def rtol(self):
+        """optimistix's relative tolerance: the test on the cost's decrease (``ftol``)."""
+        return self.ftol
+
+    @property
+    def atol(self):
+        """optimistix's absolute tolerance: the test on the step (``xtol``)."""
+        return self.xtol
+
+    @property
+    def norm(self) -> Callable:
+        """The step's length: the two-norm."""
+        return jnp.linalg.norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags) -> LevenbergMarquardtState:
+        """No point evaluated yet: NaN residuals and Jacobian and an infinite cost, so that a
+        start whose evaluation fails (never accepted) hands back no cost (0.5 |r|^2 of zeros
+        would read as a perfect fit, and the start screen would choose it first)."""
+        if _jacobian_kind(options) == "aux":
+            aux_struct = aux_struct[1]
+        return LevenbergMarquardtState(
+            residuals=jnp.full(f_struct.shape, jnp.nan, y.dtype),
+            jacobian=jnp.full((*f_struct.shape, y.shape[0]), jnp.nan, y.dtype),
+            aux=jax.tree.map(lambda leaf: jnp.zeros(leaf.shape, leaf.dtype), aux_struct),
+            cost=jnp.asarray(jnp.inf, y.dtype),
+            trial=y,
+            predicted=jnp.zeros((), y.dtype),
+            damping=jnp.asarray(self.damping0, y.dtype),
+            evaluations=jnp.zeros((), jnp.int32),
             converged=jnp.zeros((), bool),
             stalled=jnp.zeros((), bool),
         )
 
-    if batched:
-
-        def batch_body(s: State):
-            going = jax.vmap(cond)(s)
-            new = jax.vmap(body)(s)
-            # a start that has stopped keeps its state while the others go on
-            return jax.tree.map(
-                lambda n, o: jnp.where(going.reshape(-1, *[1] * (n.ndim - 1)), n, o), new, s
-            )
-
-        final = jax.lax.while_loop(
-            lambda s: jnp.any(jax.vmap(cond)(s)), batch_body, jax.vmap(start)(theta0)
+    def step(self, fn, y: Float[Array, " k"], args, options, state: LevenbergMarquardtState, tags):
+        """Evaluate the trial, keep it where it lowers the cost, and make the next trial from
+        the best point: ``(best point, state, aux at the best point)``."""
+        jacobian, residuals, aux = _evaluated(fn, state.trial, args, options)
+        cost = 0.5 * residuals @ residuals
+        cost = jnp.where(jnp.isfinite(cost), cost, jnp.inf)
+        first = state.evaluations == 0
+        accept = cost < state.cost
+        ratio = (state.cost - cost) / jnp.maximum(state.predicted, 1e-300)
+        damping = jnp.where(
+            first,
+            state.damping,
+            jnp.where(
+                accept,
+                state.damping * jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * ratio - 1.0) ** 3),
+                state.damping * 4.0,
+            ),
         )
-    else:
-        final = jax.lax.while_loop(cond, body, start(theta0))
-    return LMResult(
-        theta=final.theta,
-        cost=final.cost,
-        residuals=final.r,
-        jacobian=final.J,
-        iterations=final.iteration,
-        converged=final.converged,
-        stalled=final.stalled,
-        aux=final.aux,
-    )
+        small_decrease = (state.cost - cost <= self.ftol * state.cost) & (
+            state.predicted <= self.ftol * state.cost
+        )
+        small_step = self.norm(state.trial - y) <= self.xtol * (self.norm(y) + self.xtol)
+
+        def kept(new, old):
+            return jax.tree.map(lambda n, o: jnp.where(accept, n, o), new, old)
+
+        theta, residuals, jacobian, aux, cost = kept(
+            (state.trial, residuals, jacobian, aux, cost),
+            (y, state.residuals, state.jacobian, state.aux, state.cost),
+        )
+        converged = (accept & ~first & (small_decrease | small_step)) | (
+            jnp.isfinite(cost) & _gradient_small(jacobian, residuals, self.gtol)
+        )
+        step, predicted = _damped_step(jacobian, residuals, damping)
+        new_state = LevenbergMarquardtState(
+            residuals=residuals,
+            jacobian=jacobian,
+            aux=aux,
+            cost=cost,
+            trial=theta + step,
+            predicted=predicted,
+            damping=damping,
+            evaluations=state.evaluations + 1,
+            converged=converged,
+            # damping blown up, or the start itself failed (nothing to step from)
+            stalled=(damping > 1e12) | ~jnp.isfinite(cost),
+        )
+        return theta, new_state, _as_returned(options, jacobian, aux)
+
+    def terminate(self, fn, y, args, options, state: LevenbergMarquardtState, tags):
+        """Done once a stopping test passed, the damping blew up or the budget is spent."""
+        done = state.converged | state.stalled | (state.evaluations >= self.max_evaluations)
+        failed = optx.RESULTS.where(
+            state.stalled,
+            optx.RESULTS.nonlinear_divergence,
+            optx.RESULTS.nonlinear_max_steps_reached,
+        )
+        return done, optx.RESULTS.where(done & ~state.converged, failed, optx.RESULTS.successful)
+
+    def postprocess(self, fn, y, aux, args, options, state: LevenbergMarquardtState, tags, result):
+        """The best point and its aux, with its Jacobian and residuals in the stats."""
+        return y, aux, {"jacobian": state.jacobian, "residuals": state.residuals}
+
+
+def _jacobian_kind(options: dict) -> str:
+    kind = options.get("jac", "fwd")
+    if kind not in JACOBIANS:
+        raise ValueError(f"options['jac'] must be one of {', '.join(JACOBIANS)}, got {kind!r}")
+    return kind
+
+
+def _evaluated(fn: Callable, theta: Float[Array, " k"], args, options: dict):
+    """``(jacobian, residuals, aux)`` of ``fn`` at ``theta``, from one forward-mode pass."""
+    if _jacobian_kind(options) == "aux":
+        residuals, (jacobian, aux) = fn(theta, args)
+        return jacobian, residuals, aux
+
+    def with_value(theta):
+        residuals, aux = fn(theta, args)
+        return residuals, (residuals, aux)
+
+    jacobian, (residuals, aux) = jax.jacfwd(with_value, has_aux=True)(theta)
+    return jacobian, residuals, aux
+
+
+def _as_returned(options, jacobian, aux):
+    """The aux as the residual function returns it (with the Jacobian first, where it hands
+    that over)."""
+    return (jacobian, aux) if _jacobian_kind(options) == "aux" else aux
+
+
+def _gradient_small(
+    jacobian: Float[Array, "m k"], residuals: Float[Array, " m"], gtol
+) -> Bool[Array, ""]:
+    """Every Jacobian column orthogonal to the residuals to within ``gtol`` (cosines)."""
+    norms = jnp.linalg.norm(jacobian, axis=0) * jnp.linalg.norm(residuals) + 1e-300
+    return jnp.max(jnp.abs(jacobian.T @ residuals) / norms) <= gtol
+
+
+def _damped_step(
+    jacobian: Float[Array, "m k"], residuals: Float[Array, " m"], damping: Float[Array, ""]
+) -> tuple[Float[Array, " k"], Float[Array, ""]]:
+    """The Levenberg–Marquardt step with Marquardt's scaling, and the decrease the linear model
+    promises for it."""
+    g = jacobian.T @ residuals
+    H = jacobian.T @ jacobian
+    diag = jnp.maximum(jnp.diag(H), 1e-12 * jnp.max(jnp.diag(H)) + 1e-300)
+    step = jnp.linalg.solve(H + damping * jnp.diag(diag), -g)
+    return step, -(g @ step) - 0.5 * step @ (H @ step)

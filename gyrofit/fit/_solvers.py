@@ -1,57 +1,61 @@
-"""The fit's optimisers, chosen by object: each turns a residual function into a minimum.
+"""The fit's least-squares solvers, chosen by object, and the one way the fit drives them.
 
-* :class:`LevenbergMarquardt` (the default) -- gyrofit's own Levenberg–Marquardt
-  (:mod:`._levenberg_marquardt`) with forward-mode Jacobians through the ODE solve
-  (``diffrax.ForwardMode``).
-* :class:`OptimistixLevenbergMarquardt` -- ``optimistix.LevenbergMarquardt``, forward mode too:
-  the same answers from the same starts, but slower to compile and to run on these problems (the
-  README gives the benchmark), which is why gyrofit keeps its own as the default.
-* :class:`LBFGS` -- ``optax.lbfgs`` with its zoom line search on the cost, gradients by
-  reverse-mode autodiff through the ODE solve (diffrax's ``RecursiveCheckpointAdjoint``), as one
-  ``lax.while_loop`` of optax's pure ``init``/``update``.
+A choice is a light Module of static settings; :func:`least_squares` builds its optimistix
+solver where a program is traced and runs it with ``optimistix.least_squares``, the same call
+for every choice:
 
-All are jit-able and vmap-able, and ``minimise_starts`` solves every start together in one
-compiled program (gyrofit's as one batched loop, the others under ``jax.vmap``). Each reports an
-``optimistix.RESULTS`` code: ``successful``, or why not (``nonlinear_max_steps_reached``,
-``nonlinear_divergence`` where no step lowered the cost any more).
+* :class:`LevenbergMarquardt` (the default) -- gyrofit's own
+  (:class:`~._levenberg_marquardt.LevenbergMarquardtSolver`), handed the problem's own
+  forward-mode Jacobian through the ODE solve, its evaluation budget and tolerances possibly
+  traced, its answer's Jacobian, residuals and aux kept.
+* :class:`OptimistixLevenbergMarquardt` -- ``optimistix.LevenbergMarquardt``, forward-mode
+  Jacobians (``diffrax.ForwardMode``).
+* :class:`LBFGS` -- ``optax.lbfgs`` with its zoom line search on the cost
+  (:class:`~._lbfgs.OptaxLBFGS`), gradients by reverse mode through the ODE solve (diffrax's
+  ``RecursiveCheckpointAdjoint``).
+
+The choices hold no optimistix object, so a run whose programs are loaded imports none of
+optimistix, optax, lineax or diffrax. Each solve reports an ``optimistix.RESULTS`` code:
+``successful``, or why not (``nonlinear_max_steps_reached``, ``nonlinear_divergence`` where no
+step lowered the cost any more).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
-import jax
 import jax.numpy as jnp
 from equinox import Module, field
 
 from .._constants import SOLVER_NAMES
 from .._runtime.lazy import lazy_module
-from ._levenberg_marquardt import levenberg_marquardt
+
+if TYPE_CHECKING:
+    from jaxtyping import Array, Bool, Float, Int
 
 # imported on first use: a run whose programs are exported never needs them
 diffrax = lazy_module("diffrax")
-optax = lazy_module("optax")
 optx = lazy_module("optimistix")
 
 
 class Outcome(NamedTuple):
-    """Where a solver stopped: the scaled unknowns, its iterations and result code, and where
-    the solver has them (gyrofit's Levenberg–Marquardt) the Jacobian, residuals and aux there
-    (``evaluation``: ``(jacobian, residuals, aux)``; None: evaluate them anew)."""
+    """Where a solve stopped: the scaled unknowns, its iterations and result code, and where the
+    solver keeps them (:attr:`~LevenbergMarquardt.keeps_evaluation`) the Jacobian, residuals and
+    aux there (``evaluation``: ``(jacobian, residuals, aux)``; None: evaluate them anew)."""
 
-    theta: jax.Array
-    iterations: jax.Array
-    result: optx.RESULTS
+    theta: Float[Array, " k"]
+    iterations: Int[Array, ""]
+    result: Any  # optimistix.RESULTS
     evaluation: Any = None
 
     @property
-    def succeeded(self) -> jax.Array:
+    def succeeded(self) -> Bool[Array, ""]:
         """The stopping test passed."""
         return self.result == optx.RESULTS.successful
 
     @property
-    def out_of_budget(self) -> jax.Array:
+    def out_of_budget(self) -> Bool[Array, ""]:
         """The iteration budget ran out first."""
         return self.result == optx.RESULTS.nonlinear_max_steps_reached
 
@@ -66,11 +70,12 @@ def result_message(succeeded: bool, out_of_budget: bool) -> str:
 
 
 class LevenbergMarquardt(Module):
-    """gyrofit's Levenberg–Marquardt (:func:`levenberg_marquardt`), forward-mode Jacobians.
+    """gyrofit's Levenberg–Marquardt, forward-mode Jacobians.
 
     Attributes:
-        max_iterations: Jacobian evaluations allowed per start.
-        ftol, xtol, gtol: the stopping tests on the cost, the step and the gradient.
+        max_iterations: Jacobian evaluations allowed per start, the start's included.
+        ftol, xtol, gtol: the stopping tests on the cost, the step and the gradient
+            (:class:`~._levenberg_marquardt.LevenbergMarquardtSolver`).
     """
 
     max_iterations: int = field(static=True, default=40)
@@ -78,106 +83,32 @@ class LevenbergMarquardt(Module):
     xtol: float = field(static=True, default=1e-8)
     gtol: float = field(static=True, default=1e-8)
 
-    name = "lm"
-    keeps_evaluation = True  # Outcome.evaluation: the answer's Jacobian, residuals and aux
+    name: ClassVar[str] = "lm"
+    # takes the problem's Jacobian, and hands back the answer's Jacobian, residuals and aux
+    keeps_evaluation: ClassVar[bool] = True
 
     @property
     def adjoint(self):
         """Forward-mode derivatives through the ODE solve (the Jacobian's columns)."""
         return diffrax.ForwardMode()
 
-    def minimise(
-        self,
-        residual_fn: Callable,
-        theta0,
-        has_aux: bool = False,
-        like=None,
-        budget=None,
-        jacobian_fn: Callable | None = None,
-        tolerances=None,
-    ) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` (``has_aux``: residual_fn
-        returns ``(residuals, aux)``; ``like``: its output's shapes, if known; ``budget``: a
-        traced integer, Jacobian evaluations allowed within ``max_iterations``;
-        ``jacobian_fn``: the residuals with their Jacobian, as :func:`levenberg_marquardt`
-        takes it; ``tolerances``: ``(ftol, xtol)`` instead of the solver's own, may be traced:
-        one compiled program for a stage fitted loosely and the last, fitted tightly)."""
-        return self._minimise(
-            residual_fn,
-            theta0,
-            has_aux,
-            like,
-            False,
-            budget=budget,
-            jacobian_fn=jacobian_fn,
-            tolerances=tolerances,
-        )
+    def optimistix_solver(self, budget=None, tolerances=None):
+        """The solver, within ``budget`` evaluations (an integer array, at most
+        ``max_iterations``; None: ``max_iterations``) to ``tolerances`` (an array ``(ftol,
+        xtol)``; None: the settings'). Both may be traced."""
+        from ._levenberg_marquardt import LevenbergMarquardtSolver
 
-    def minimise_starts(
-        self,
-        residual_fn: Callable,
-        thetas,
-        has_aux: bool = False,
-        like=None,
-        jacobian_fn: Callable | None = None,
-    ) -> Outcome:
-        """:meth:`minimise` from every row of ``thetas`` (as ``jax.vmap`` of it, but one loop:
-        cheaper to trace)."""
-        return self._minimise(
-            residual_fn, thetas, has_aux, like, batched=True, jacobian_fn=jacobian_fn
-        )
-
-    def _minimise(
-        self,
-        residual_fn,
-        theta0,
-        has_aux,
-        like,
-        batched,
-        budget=None,
-        jacobian_fn=None,
-        tolerances=None,
-    ) -> Outcome:
-        limit = self.max_iterations
         ftol, xtol = (self.ftol, self.xtol) if tolerances is None else tolerances
-        out = levenberg_marquardt(
-            residual_fn,
-            theta0,
-            max_iterations=limit if budget is None else jnp.minimum(budget, limit),
+        limit = self.max_iterations
+        return LevenbergMarquardtSolver(
             ftol=ftol,
             xtol=xtol,
             gtol=self.gtol,
-            has_aux=has_aux,
-            like=like,
-            batched=batched,
-            jacobian_fn=jacobian_fn,
+            max_evaluations=limit if budget is None else jnp.minimum(budget, limit),
         )
-        code = jax.vmap(_lm_result) if batched else _lm_result
-        result = code(out.converged, out.stalled)
-        return Outcome(out.theta, out.iterations, result, (out.jacobian, out.residuals, out.aux))
 
 
-def _lm_result(converged, stalled) -> optx.RESULTS:
-    return optx.RESULTS.where(
-        converged,
-        optx.RESULTS.successful,
-        optx.RESULTS.where(
-            stalled, optx.RESULTS.nonlinear_divergence, optx.RESULTS.nonlinear_max_steps_reached
-        ),
-    )
-
-
-class _EachStart:
-    """``minimise_starts`` as ``jax.vmap`` of ``minimise`` (solvers without a batched loop)."""
-
-    keeps_evaluation = False  # Outcome.evaluation is None: the caller evaluates the answer
-
-    def minimise_starts(self, residual_fn: Callable, thetas) -> Outcome:
-        """:meth:`minimise` from every row of ``thetas``, under ``jax.vmap``."""
-        return jax.vmap(lambda theta: self.minimise(residual_fn, theta))(thetas)
-
-
-class OptimistixLevenbergMarquardt(_EachStart, Module):
+class OptimistixLevenbergMarquardt(Module):
     """Levenberg–Marquardt (optimistix) with forward-mode Jacobians.
 
     Attributes:
@@ -190,28 +121,21 @@ class OptimistixLevenbergMarquardt(_EachStart, Module):
     rtol: float = field(static=True, default=1e-4)
     atol: float = field(static=True, default=1e-4)
 
-    name = "optimistix-lm"
+    name: ClassVar[str] = "optimistix-lm"
+    keeps_evaluation: ClassVar[bool] = False  # the caller evaluates the answer
 
     @property
     def adjoint(self):
         """Forward-mode derivatives through the ODE solve, for ``jax.linearize``."""
         return diffrax.ForwardMode()
 
-    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
-        solver = optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
-        solution = optx.least_squares(
-            lambda theta, _: residual_fn(theta),
-            solver,
-            theta0,
-            options={"jac": "fwd"},
-            max_steps=self.max_iterations,
-            throw=False,
-        )
-        return Outcome(solution.value, solution.stats["num_steps"], solution.result)
+    def optimistix_solver(self, budget=None, tolerances=None):
+        """``optimistix.LevenbergMarquardt`` (its own limit and tolerances: ``budget`` and
+        ``tolerances`` are not used)."""
+        return optx.LevenbergMarquardt(rtol=self.rtol, atol=self.atol)
 
 
-class LBFGS(_EachStart, Module):
+class LBFGS(Module):
     """optax's L-BFGS on the cost, reverse-mode gradients.
 
     Attributes:
@@ -224,51 +148,75 @@ class LBFGS(_EachStart, Module):
     gtol: float = field(static=True, default=1e-6)
     ftol: float = field(static=True, default=1e-12)
 
-    name = "lbfgs"
+    name: ClassVar[str] = "lbfgs"
+    keeps_evaluation: ClassVar[bool] = False  # the caller evaluates the answer
 
     @property
     def adjoint(self):
         """Reverse-mode derivatives through the ODE solve (the cost's gradient)."""
         return diffrax.RecursiveCheckpointAdjoint()
 
-    def minimise(self, residual_fn: Callable, theta0) -> Outcome:
-        """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0``."""
+    def optimistix_solver(self, budget=None, tolerances=None):
+        """:class:`~._lbfgs.OptaxLBFGS` (its own limit and tolerances: ``budget`` and
+        ``tolerances`` are not used)."""
+        from ._lbfgs import OptaxLBFGS
 
-        def loss(theta):
-            r = residual_fn(theta)
-            return 0.5 * r @ r
-
-        optimizer = optax.lbfgs()
-        value_and_grad = optax.value_and_grad_from_state(loss)
-
-        class State(NamedTuple):
-            theta: jax.Array
-            opt_state: optax.OptState
-            iteration: jax.Array
-            converged: jax.Array
-
-        def cond(s):
-            return (~s.converged) & (s.iteration < self.max_iterations)
-
-        def body(s):
-            value, grad = value_and_grad(s.theta, state=s.opt_state)
-            updates, opt_state = optimizer.update(
-                grad, s.opt_state, s.theta, value=value, grad=grad, value_fn=loss
-            )
-            theta = optax.apply_updates(s.theta, updates)
-            new_loss = optax.tree.get(opt_state, "value")
-            grad_norm = optax.tree.norm(optax.tree.get(opt_state, "grad"))
-            small_gradient = grad_norm <= self.gtol * (1.0 + new_loss)
-            small_change = jnp.abs(value - new_loss) <= self.ftol * jnp.abs(value)
-            converged = small_gradient | (small_change & (s.iteration > 0))
-            return State(theta, opt_state, s.iteration + 1, converged)
-
-        start = State(theta0, optimizer.init(theta0), jnp.zeros((), jnp.int32), jnp.zeros((), bool))
-        final = jax.lax.while_loop(cond, body, start)
-        result = optx.RESULTS.where(
-            final.converged, optx.RESULTS.successful, optx.RESULTS.nonlinear_max_steps_reached
-        )
-        return Outcome(final.theta, final.iteration, result)
+        return OptaxLBFGS(gtol=self.gtol, ftol=self.ftol)
 
 
 SOLVERS = dict(zip(SOLVER_NAMES, (LevenbergMarquardt, OptimistixLevenbergMarquardt, LBFGS)))
+
+
+def least_squares(
+    solver,
+    theta0: Float[Array, " k"],
+    residual_fn: Callable,
+    evaluation: Callable | None = None,
+    budget=None,
+    tolerances=None,
+) -> Outcome:
+    """Minimise ``1/2 |residual_fn(theta)|^2`` from ``theta0`` with ``solver``'s optimistix
+    solver (``optimistix.least_squares``; jit-able and vmap-able: one start a call).
+
+    Arguments:
+        solver: :class:`LevenbergMarquardt`, :class:`OptimistixLevenbergMarquardt` or
+            :class:`LBFGS`.
+        theta0: ``(k,)`` the start (scaled unknowns, O(1) entries).
+        residual_fn: ``theta -> (m,)`` residuals, differentiable the way ``solver.adjoint``
+            says (what solvers that differentiate it themselves minimise).
+        evaluation: ``theta -> (jacobian (m, k), residuals (m,), aux)`` computed together, for
+            a problem that knows a cheaper way than ``jax.jacfwd``; what a solver that keeps
+            its evaluation minimises instead (``residual_fn`` is then not called). None:
+            ``jax.jacfwd`` of ``residual_fn``, aux None.
+        budget, tolerances: as :meth:`LevenbergMarquardt.optimistix_solver` takes them (other
+            solvers run to their own limit and tolerances); may be traced.
+
+    Returns:
+        An :class:`Outcome`.
+    """
+    takes_evaluation = solver.keeps_evaluation and evaluation is not None
+    if takes_evaluation:
+
+        def fn(theta, _):
+            jacobian, residuals, aux = evaluation(theta)
+            return residuals, (jacobian, aux)
+
+    else:
+
+        def fn(theta, _):
+            return residual_fn(theta), None
+
+    solution = optx.least_squares(
+        fn,
+        solver.optimistix_solver(budget, tolerances),
+        theta0,
+        options={"jac": "aux" if takes_evaluation else "fwd"},
+        has_aux=True,
+        max_steps=solver.max_iterations,
+        throw=False,
+    )
+    kept = None
+    if solver.keeps_evaluation:
+        aux = solution.aux[1] if takes_evaluation else solution.aux
+        kept = (solution.stats["jacobian"], solution.stats["residuals"], aux)
+    return Outcome(solution.value, solution.stats["num_steps"], solution.result, kept)
