@@ -28,6 +28,7 @@ from bench_simulate import numpy_rhs_factory  # noqa: E402
 
 import gyrofit  # noqa: E402
 from gyrofit import fit as gf  # noqa: E402
+from gyrofit.fit._options import FIT_RTOL  # noqa: E402
 from gyrofit.model._simulate import body_state  # noqa: E402
 from gyrofit.observations import observations_from_arrays  # noqa: E402
 
@@ -123,7 +124,7 @@ def main():
         result = gf.fit(data, params, starts=starts, progress=False)
         runs[starts] = (time.perf_counter() - begin, result)
     guess = gf.initial_guess(data, params)
-    values, scipy_s, n_eval, ok = scipy_fit(data, params, guess, gf._fit.FIT_RTOL)
+    values, scipy_s, n_eval, ok = scipy_fit(data, params, guess, FIT_RTOL)
 
     def errors(fitted):
         return {

@@ -163,12 +163,12 @@ def measure(entry, args, params) -> dict:
         "converged": result.converged,
         "reason": result.reason,
         "names": list(result.names),
-        "shutter": result.shutter,
-        "bandwidth_frames": result.uncertainty["bandwidth_frames"],
-        "dof": result.uncertainty["dof"],
+        "shutter": result.shutter.as_dict(),
+        "bandwidth_frames": result.uncertainty.bandwidth_frames,
+        "dof": result.uncertainty.dof,
         "n_frames": obs.n_frames,
         "pushed": list(pushed),
-        "friction": result.friction,
+        "friction": result.friction.as_dict(),
         "true_damping": true_damping(truth),
         "quantities": {},
     }
@@ -180,8 +180,8 @@ def measure(entry, args, params) -> dict:
             "value": result.fitted[q],
             "error": result.fitted[q] - float(x0[i]),
             "stderr": result.stderr[q],
-            "stderr_white": result.uncertainty["stderr_white"][q],
-            "stderr_noise": result.uncertainty["stderr_noise"][q],
+            "stderr_white": result.uncertainty.stderr_white[q],
+            "stderr_noise": result.uncertainty.stderr_noise[q],
             "interval95": result.interval95[q],
         }
     for j, q in enumerate(DAMPING):
@@ -191,8 +191,8 @@ def measure(entry, args, params) -> dict:
                 "value": result.fitted[q],
                 "error": result.fitted[q] - float(row["true_damping"][j]),
                 "stderr": result.stderr[q],
-                "stderr_white": result.uncertainty["stderr_white"][q],
-                "stderr_noise": result.uncertainty["stderr_noise"][q],
+                "stderr_white": result.uncertainty.stderr_white[q],
+                "stderr_noise": result.uncertainty.stderr_noise[q],
                 "interval95": result.interval95[q],
             }
     return row

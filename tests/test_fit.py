@@ -68,9 +68,9 @@ def test_recovers_initial_conditions(params, case):
     for name in gf.DEFAULT_FIT:
         low, high = result.interval95[name]
         assert low < result.fitted[name] < high
-        assert result.stderr[name] >= result.uncertainty["stderr_white"][name] * (1 - 1e-9)
-    assert result.shutter["exposure_sd_s"] == 0.0  # the data say: instants
-    assert result.friction["fitted"] == [] and "shorter" in result.friction["why"]
+        assert result.stderr[name] >= result.uncertainty.stderr_white[name] * (1 - 1e-9)
+    assert result.shutter.exposure_sd_s == 0.0  # the data say: instants
+    assert result.friction.fitted == () and "shorter" in result.friction.why
 
 
 def test_initial_guess_is_close(params):
@@ -210,9 +210,9 @@ def test_friction_from_a_long_record(params):
     data = observations_from_arrays(ts, *noisy, view="top", exposure_s=0.0)
     result = gf.fit(data, params, progress=False)  # friction="auto" sees the drifts
     assert result.converged, result.reason
-    assert result.friction["fitted"] == ["bearing_damping", "pivot_damping"]
-    assert "precession rate drifts" in result.friction["why"]
-    assert all(result.friction["significant"].values())
+    assert result.friction.fitted == ("bearing_damping", "pivot_damping")
+    assert "precession rate drifts" in result.friction.why
+    assert all(result.friction.significant.values())
     assert result.fitted["bearing_damping"] == pytest.approx(2.7e-7, rel=0.05)
     assert result.fitted["pivot_damping"] == pytest.approx(1e-5, rel=0.1)
     assert result.fitted["delta_dot"] == pytest.approx(400.0, rel=0.01)
@@ -272,7 +272,7 @@ def test_fit_report_leaves_matplotlib_alone(params, tmp_path):
 def test_mirror_tilt_is_reported_as_the_same_motion():
     """A fit landing on beta0 < 0 reports the identical motion with beta0 >= 0."""
     from gyrofit._constants import STATE_NAMES
-    from gyrofit.fit._fit import canonical_tilt
+    from gyrofit.fit._result import canonical_tilt
     from gyrofit.model._rotation import body_rates, frame_matrix
 
     names = ("beta", "gamma_dot", "delta_dot", "alpha", "gamma", "beta_dot")
@@ -325,6 +325,7 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
         return costs
 
     from gyrofit.fit import _fit
+    from gyrofit.fit._refine import solver_tolerances
 
     refined = []
 
@@ -363,7 +364,7 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
     # one start at a time
     lm = gf.LevenbergMarquardt()
     batch = gf.refine_starts(jnp.asarray(thetas[:2]), problem, lm)
-    whole, own = jnp.int32(lm.max_iterations), jnp.asarray(_fit.solver_tolerances(lm))
+    whole, own = jnp.int32(lm.max_iterations), jnp.asarray(solver_tolerances(lm))
     for i, theta in enumerate(thetas[:2]):
         alone = gf.refine_start(jnp.asarray(theta), problem, lm, whole, own)
         np.testing.assert_allclose(batch.theta[i], alone.theta, rtol=1e-7, atol=1e-10)

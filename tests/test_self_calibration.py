@@ -148,9 +148,9 @@ def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monk
     # No sidecar: the shutter is assumed and carried in the error bars, the frames' times
     # against the release fitted (the recording's are centred on their exposures: ~0 ms), and
     # the truth lies inside the 95% intervals.
-    assert result.shutter["exposure_sd_s"] > 0 and "unknown" in result.shutter["exposure_from"]
+    assert result.shutter.exposure_sd_s > 0 and "unknown" in result.shutter.exposure_from
     assert abs(result.nuisance["time_shift"]["value"]) < 0.003
-    assert result.uncertainty["stderr_systematic"]["markers"]["beta"] > 0
+    assert result.uncertainty.stderr_systematic["markers"]["beta"] > 0
     for name, index in (("beta", 1), ("gamma_dot", 6), ("delta_dot", 7)):
         low, high = result.interval95[name]
         assert low < x0[index] < high, name

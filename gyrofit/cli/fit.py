@@ -255,8 +255,8 @@ def run(args: argparse.Namespace) -> int:
             f"{name:>16} = {describe(name, result.fitted[name], result.stderr[name])}"
             f"  (95%: {low:.6g} .. {high:.6g})"
         )
-    if result.friction.get("fitted"):
-        print(f"friction fitted: {result.friction['why']}")
+    if result.friction.fitted:
+        print(f"friction fitted: {result.friction.why}")
     rmse = ", ".join(f"{k} {v:.3f}°" for k, v in result.rmse_deg.items())
     if result.residual_kind == "pixels":
         pixels = ", ".join(f"{k} {v:.2f} px" for k, v in result.rmse_px.items())

@@ -11,8 +11,8 @@ import numpy as np
 
 from .._runtime.io import atomic_path, write_json
 from ..observations import ANGLE_NAMES, angle_difference
-from ._fit import FitResult
 from ._quantities import ANGLE_QUANTITIES, UNITS
+from ._result import FitResult
 
 _LABELS = {"alpha": "precession α", "beta": "tilt β", "gamma": "frame spin γ"}
 

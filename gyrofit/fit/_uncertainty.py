@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 
@@ -35,6 +36,11 @@ MAX_BANDWIDTH_FRACTION = 1 / 3  # of the frames: beyond, the long-run estimate i
 # the time at rho 0.8 and 85% at 0.9 (his own rate: 88% and 83%), 95% for white errors either
 # way (tests/test_uncertainty.py's setting); strongly correlated errors matter most here.
 BANDWIDTH_FACTOR = 2.0
+# How the standard errors are made, in words (fit.json's uncertainty/method).
+METHOD = (
+    "sandwich over frames: Newey-West (Bartlett) long-run covariance of the per-frame scores, "
+    "plus systematic terms (the shutter, the timestamps, the markers' seen centres)"
+)
 MAX_LAG_ONE = 0.97  # the scores' lag-one autocorrelation used to choose the bandwidth
 
 
@@ -68,6 +74,60 @@ class Uncertainty:
     def half_width(self, level: float = 0.95) -> np.ndarray:
         """The half width of each unknown's two-sided ``level`` interval."""
         return t_quantile(0.5 + level / 2, self.dof) * self.stderr
+
+    def report(self, names, unknowns) -> UncertaintyReport:
+        """How the standard errors of ``names`` were made, their parts by name.
+
+        Arguments:
+            names: the unknowns reported (those asked for).
+            unknowns: every unknown, in the order of this uncertainty's arrays.
+        """
+        index = {n: i for i, n in enumerate(unknowns)}
+
+        def by_name(values) -> dict[str, float]:
+            return {n: float(values[index[n]]) for n in names}
+
+        return UncertaintyReport(
+            bandwidth_frames=self.bandwidth_frames,
+            dof=self.dof,
+            stderr_white=by_name(self.stderr_white),
+            stderr_noise=by_name(self.stderr_noise),
+            stderr_systematic={part: by_name(s) for part, s in self.stderr_systematic.items()},
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class UncertaintyReport:
+    """How a fit's standard errors were made: the statistical and the systematic parts of each
+    quantity asked for (physical units, by name).
+
+    Attributes:
+        bandwidth_frames: the lags the long-run covariance sums over.
+        dof: the degrees of freedom of the intervals' t quantile.
+        stderr_white: the standard errors if every residual were independent.
+        stderr_noise: the correlated-noise part alone.
+        stderr_systematic: each systematic term's part alone, by term (``shutter``,
+            ``timestamps``, ``markers``).
+        method: how, in words.
+    """
+
+    bandwidth_frames: int
+    dof: float
+    stderr_white: dict[str, float]
+    stderr_noise: dict[str, float]
+    stderr_systematic: dict[str, dict[str, float]]
+    method: str = METHOD
+
+    def as_dict(self) -> dict[str, Any]:
+        """For fit.json."""
+        return {
+            "method": self.method,
+            "bandwidth_frames": self.bandwidth_frames,
+            "dof": self.dof,
+            "stderr_white": self.stderr_white,
+            "stderr_noise": self.stderr_noise,
+            "stderr_systematic": self.stderr_systematic,
+        }
 
 
 def t_quantile(p: float, dof: float) -> float:

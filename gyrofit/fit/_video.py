@@ -7,7 +7,8 @@ import os
 from .._constants import DEFAULT_FIT
 from ..model._params import GyroParams, load_params
 from ..observations import Observations
-from ._fit import FitResult, fit
+from ._fit import fit
+from ._result import FitResult
 
 
 def fit_video(

@@ -1,0 +1,104 @@
+"""The shutter: how long each frame's exposure lasts and where its timestamp lies in it, known
+or assumed with a spread that the error bars carry."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from .._errors import InputError
+from ..observations import Observations
+
+TIMESTAMPS = ("middle", "opening")
+
+
+@dataclasses.dataclass(frozen=True)
+class Shutter:
+    """The shutter time and where a frame's timestamp lies in its exposure: known, or assumed
+    with a spread that the error bars carry.
+
+    Attributes:
+        exposure_s: the shutter time the model averages each frame over, s.
+        exposure_sd_s: its standard deviation (0: known).
+        time_shift_s: added to every frame's time (a timestamp at the opening of an exposure
+            marks a moment half the exposure before its middle).
+        time_shift_sd_s: its standard deviation (0: known, or fitted).
+        exposure_from, timestamps_from: where each came from, in words (for fit.json).
+    """
+
+    exposure_s: float
+    exposure_sd_s: float
+    time_shift_s: float
+    time_shift_sd_s: float
+    exposure_from: str
+    timestamps_from: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """For fit.json."""
+        return dataclasses.asdict(self)
+
+    def with_time_shift_fitted(self) -> Shutter:
+        """The same shutter where the frames' times against the release are fitted (nuisance
+        ``time_shift``): estimated, their spread no longer a systematic term."""
+        return dataclasses.replace(
+            self,
+            time_shift_sd_s=0.0,
+            timestamps_from="unknown: the frames' times against the release fitted "
+            "(nuisance time_shift)",
+        )
+
+
+def check_timestamps(timestamps: str | None) -> None:
+    """Raise an InputError unless ``timestamps`` is None or one of :data:`TIMESTAMPS`."""
+    if timestamps is not None and timestamps not in TIMESTAMPS:
+        raise InputError(f"timestamps must be one of {', '.join(TIMESTAMPS)}, got {timestamps!r}")
+
+
+def shutter_of(observations: Observations, exposure_s, timestamps) -> Shutter:
+    """What the fit assumes of the shutter.
+
+    The recording's own exposure (a sidecar's) is known, and its timestamps mark the middle of
+    each exposure (as :class:`~gyrofit.observations.Observations` defines). A shutter time given
+    by the caller is known, but a real camera does not say where its timestamp lies: the
+    middle is assumed with a spread of half the exposure (which :func:`~gyrofit.fit.fit`
+    replaces by fitting the frames' times, nuisance ``time_shift``, where it can). With neither,
+    the exposure is taken as half the frame interval (the middle of what a camera can do) and
+    its spread over 0 .. 1 frame interval, uniform, goes into the error bars.
+
+    Arguments:
+        observations: the recording (its frames' times and exposure, if known).
+        exposure_s: the shutter time the caller gives, s, or None.
+        timestamps: ``middle`` or ``opening``, where the caller says a frame's time lies, or
+            None.
+
+    Returns:
+        The :class:`Shutter`.
+
+    Raises:
+        InputError: ``timestamps`` is neither.
+    """
+    check_timestamps(timestamps)
+    t = observations.t
+    interval = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    if exposure_s is not None:
+        exposure, exposure_sd, source = float(exposure_s), 0.0, "given"
+    elif observations.exposure_s is not None:
+        exposure, exposure_sd = float(observations.exposure_s), 0.0
+        source = "the recording's"
+        timestamps = "middle" if timestamps is None else timestamps
+    else:
+        exposure, exposure_sd = 0.5 * interval, interval / math.sqrt(12.0)
+        source = "unknown: half the frame interval assumed, 0 .. 1 interval in the error bars"
+    if timestamps == "middle":
+        shift, shift_sd, when = 0.0, 0.0, "the middle of each exposure"
+    elif timestamps == "opening":
+        shift, shift_sd, when = 0.5 * exposure, 0.0, "the opening of each exposure"
+    else:
+        # the middle assumed; the opening (half the longest exposure later) is as likely
+        longest = exposure if exposure_sd == 0 else interval
+        shift, shift_sd = 0.0, 0.5 * longest / math.sqrt(3.0)
+        when = "unknown: the middle of each exposure assumed, the opening in the error bars"
+    return Shutter(exposure, exposure_sd, shift, shift_sd, source, when)

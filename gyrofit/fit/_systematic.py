@@ -1,0 +1,49 @@
+"""What the error bars carry beside the noise: quantities the fit holds at assumed values, each
+with its spread (the shutter time, where a timestamp lies in its exposure, and in a pixel fit
+where each marker's seen centre lies on the toy)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._problem import PIXEL_MARKERS, FitProblem
+from ._shutter import Shutter
+
+# The held quantities, in the order of the residuals' derivatives in them
+# (:func:`~._residuals.held_changes`).
+SYSTEMATIC_NAMES = {"angles": ("shutter", "timestamps"), "pixels": ("shutter", "timestamps")}
+SYSTEMATIC_NAMES["pixels"] += tuple(f"markers/{m}_{axis}" for m in PIXEL_MARKERS for axis in "xyz")
+# The tip's along the axis alone (a shift across it would move the tip's seen centre round with
+# the frame's spin, which renders do not show); the ring marker's every way.
+MARKER_AXES = ("markers/tip_z", "markers/ring_x", "markers/ring_y", "markers/ring_z")
+# A sticker's seen centre is not its centre: shading, blur through a camera's tone curve and the
+# ring's edge shift it, the same way over a whole record, so no noise model sees it: each
+# marker's body position is uncertain by this much (in pixels at its depth), in each direction
+# (experiments/coverage.py measures the shift on MuJoCo's renders).
+MARKER_BIAS_PX = {"tip": 0.15, "ring": 0.3}
+
+
+def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict[str, float]:
+    """The standard deviation of each of ``SYSTEMATIC_NAMES[kind]``.
+
+    Arguments:
+        shutter: the shutter's and the timestamps' spreads (:class:`~._shutter.Shutter`).
+        problem: the problem, on the host (its camera and markers, in a pixel fit).
+        kind: ``angles`` or ``pixels``.
+
+    Returns:
+        Each name's standard deviation, s or m (0: known); each marker's body position
+        ``MARKER_BIAS_PX`` at the scale of its depth in the camera, along ``MARKER_AXES``.
+    """
+    spreads = {"shutter": shutter.exposure_sd_s, "timestamps": shutter.time_shift_sd_s}
+    if kind == "pixels":
+        camera = problem.pixels.camera
+        focal = float(np.asarray(camera.K)[0, 0])
+        for i, marker in enumerate(PIXEL_MARKERS):
+            upright = np.asarray(camera.R) @ np.asarray(problem.pixels.body)[i]
+            depth = float(upright[2] + np.asarray(camera.t)[2])
+            for axis in "xyz":  # every axis has a column; those not in MARKER_AXES held known
+                name = f"markers/{marker}_{axis}"
+                spread = MARKER_BIAS_PX[marker] * depth / focal
+                spreads[name] = spread if name in MARKER_AXES else 0.0
+    return spreads
