@@ -2,9 +2,13 @@
 
 import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+from conftest import fresh_env
+from test_cli_core import COMMAND_REPORTING_IMPORTS
 from test_fit import CASES, N_FRAMES, observe
 
 import gyrofit.render as gr
@@ -53,6 +57,35 @@ def test_fit_csv(tmp_path, params, capsys):
     assert doc["uncertainty"]["bandwidth_frames"] >= 0 and doc["friction"]["fitted"] == []
     assert (out / "fit.png").stat().st_size > 10_000
     assert "delta_dot" in capsys.readouterr().out
+
+
+def test_second_fit_loads_its_program_and_imports_no_tracing_library(tmp_path, params):
+    """The command exports the fit's program into its cache folder; a second run of the same
+    recording loads it instead of tracing, writes the same fit, and never imports diffrax,
+    optimistix, optax nor lineax (what tracing needs: the solvers are built where a program is
+    traced). The first run is ``python -m gyrofit``, which keeps its programs as the console
+    script does."""
+    write_obs(tmp_path / "obs.csv", observe(CASES["fast_cw"], params, seed=5))
+    env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
+    docs, made, imported = [], [], []
+    for run in range(2):
+        out = tmp_path / f"fit{run}"
+        command = ["-m", "gyrofit"] if run == 0 else ["-c", COMMAND_REPORTING_IMPORTS]
+        done = subprocess.run(
+            [sys.executable, *command, "fit", str(tmp_path / "obs.csv"), "--view", "top",
+             "--exposure-ms", "0", "--out", str(out)],
+            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        programs = sorted((tmp_path / "cache" / "programs").glob("fit-*.jax"))
+        assert len(programs) == 1, programs  # exported by the first run, found by the second
+        made.append(programs[0].stat().st_ino)
+        doc = json.loads((out / "fit.json").read_text())
+        docs.append({k: v for k, v in doc.items() if k not in ("seconds", "timings_s")})
+        imported.append(done.stdout.splitlines()[-1])
+    assert made[0] == made[1]  # loaded, not exported again
+    assert docs[0] == docs[1]
+    assert imported[1] == "imported: equinox"  # loaded: no library of tracing imported
 
 
 def test_fit_not_converged_exits_3(tmp_path, params, capsys):
