@@ -148,8 +148,8 @@ def _friction_guess(data, params, precession, H_axial, omega_z, delta_dot):
 
 
 # Drifts that a frictionless toy does not show: its mean precession rate and frame spin are
-# steady (the held-out frictionless recordings drift by at most 0.2% and 0.17 rad/s over 7 s;
-# the study's friction changes the precession by 10% and more in 10 s).
+# steady (frictionless recordings drift far less than these limits; the study's friction moves
+# the precession several times more, experiments/coverage.py).
 PRECESSION_DRIFT = 0.02  # relative change of the precession rate over the record
 SPIN_DRIFT = 0.5  # rad/s: change of the frame's spin over the record
 MIN_DRIFT_SPAN_S = 3.0

@@ -50,7 +50,7 @@ UNITS = {
 }
 ANGLE_QUANTITIES = ("alpha", "beta", "gamma", "delta")
 # Typical sizes: the optimiser sees (value - start) / scale, so every unknown is O(1). Without
-# this, delta_dot ~ 400 rad/s and beta ~ 0.07 rad differ by 4 orders and adam/L-BFGS wander.
+# this, delta_dot ~ 400 rad/s and beta ~ 0.07 rad differ by 4 orders and gradient methods wander.
 FLOOR_SCALE = {
     "alpha": 0.1,
     "beta": 0.02,

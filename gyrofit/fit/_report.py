@@ -61,8 +61,7 @@ def fit_figure(result: FitResult, figure=None):
         ax_res.plot(t[mask], np.degrees(diff), ".", ms=3, color="tab:gray")
         ax_res.axhline(0, color="k", lw=0.8)
         ax_res.set_ylabel("residual (deg)")
-        # at a fixed height: matplotlib's search for room above the top ticks took a tenth of
-        # the plot's time
+        # at a fixed height: matplotlib's search for room above the top ticks is slow
         ax_res.set_title(f"RMS {result.rmse_deg.get(name, np.nan):.3f}°", fontsize=9, y=1.0)
         ax_res.grid(alpha=0.3)
         if row == 0:
@@ -72,7 +71,7 @@ def fit_figure(result: FitResult, figure=None):
             ax.legend(loc="upper left" if rising else "upper right", fontsize=8)
     for ax in axes.ravel():
         # four to six ticks an axis: enough to read the values off, and each tick matplotlib
-        # draws costs its own lines and text (a fifth of the plot's time at the default)
+        # draws costs its own lines and text
         ax.xaxis.set_major_locator(MaxNLocator(nbins=5, steps=ROUND_STEPS))
         ax.yaxis.set_major_locator(MaxNLocator(nbins=4, steps=ROUND_STEPS))
     for ax in axes[-1]:
@@ -81,7 +80,7 @@ def fit_figure(result: FitResult, figure=None):
         ax.tick_params(labelbottom=False)
     fig.suptitle("\n".join(lines), fontsize=9, y=1.0 - 0.08 / fig.get_figheight(), va="top")
     # Margins in inches, room for the title however many lines it wraps to (matplotlib's
-    # constrained layout found the same and took half the plot's time).
+    # constrained layout finds the same, slowly).
     inches = fig.get_figwidth(), fig.get_figheight()
     fig.subplots_adjust(
         left=0.9 / inches[0],
@@ -123,7 +122,7 @@ def plot_fit(result: FitResult, path: str | os.PathLike) -> None:
     """Write :func:`fit_figure` as a PNG, atomically."""
     fig = fit_figure(result)
     with atomic_path(path) as tmp:
-        # zlib's level 3, not PIL's 6: a tenth of the plot's time for 10% more bytes
+        # zlib's level 3, not PIL's 6: a little larger, much quicker to write
         fig.savefig(tmp, dpi=110, format="png", pil_kwargs={"compress_level": 3})
 
 

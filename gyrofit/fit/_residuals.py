@@ -15,9 +15,8 @@ The ODE solve never sees a derivative with respect to time: the instants it save
 (``stop_gradient``) and their derivatives (a fitted ``t_offset`` or ``time_shift``, the error
 bars' shutter and timestamp terms) enter through the saved states' own rates, which the study's
 state carries (alpha_dot, beta_dot, gamma_dot; the frame's body rates for the quaternion). The
-values are exact and so are the first derivatives; differentiating diffrax through its save
-times instead made the fit's program take three times as long to trace and a third longer to
-compile.
+values are exact and so are the first derivatives, and the program stays far smaller and
+quicker to make than one that differentiates diffrax through its save times.
 """
 
 from __future__ import annotations
@@ -61,9 +60,9 @@ def _instants(theta, t_offset, problem: FitProblem):
     ts = jnp.maximum(instants + t_offset, 0.0)
     # Padding frames (masked) repeat the last frame's time; their exposure instants would step
     # back in time, so every instant is held at the latest before it. The running maximum is of
-    # the values alone: differentiated (forward mode, under vmap) it traced into 1200 of the
-    # fit program's 6900 operations. An instant that is its own running maximum keeps its
-    # derivatives; one held back (a masked frame's) has none.
+    # the values alone (differentiated, forward mode under vmap, it would trace into a large
+    # share of the program). An instant that is its own running maximum keeps its derivatives;
+    # one held back (a masked frame's) has none.
     values = jax.lax.stop_gradient(ts)
     latest = jax.lax.cummax(values)
     return jnp.where(values < latest, latest, ts)
@@ -192,18 +191,15 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
     simulation alone (:func:`moves_simulation`), the others' beside it with the simulation held,
     and with them the residuals' derivatives in what the fit holds (:func:`held_changes`).
 
-    One ``jax.jacfwd`` over every unknown carries a tangent through the solve for each: in a
-    pixel fit eight of its twelve (the camera's six, the time shift, alpha0) need none, and it
-    integrates them all the same. The two parts give the same Jacobian (forward mode, exact)
-    in 0.6-0.7x the time (the MuJoCo clip: 18 against 28 ms an evaluation, five tangents
-    through the solve against twelve). The residuals are differentiated once: one ``jacfwd``
-    over the held unknowns, the held changes and the solve's derivatives, which enter as a
-    linearised trajectory (zero-valued steps along them). One copy of the residuals in the
-    program instead of two, and no invariants in its solves (the fit reads none), took the
-    fit's program from 4265 to 3481 operations. The solve's derivatives are its forward
+    One ``jax.jacfwd`` over every unknown would carry a tangent through the solve for each: in
+    a pixel fit eight of its twelve (the camera's six, the time shift, alpha0) need none. The
+    two parts give the same Jacobian (forward mode, exact) with fewer tangents through the
+    solve. The residuals are differentiated once: one ``jacfwd`` over the held unknowns, the
+    held changes and the solve's derivatives, which enter as a linearised trajectory
+    (zero-valued steps along them), so the program holds one copy of the residuals; its solves
+    compute no invariants (the fit reads none). The solve's derivatives are its forward
     sensitivities (:func:`solve_through`), integrated beside it: the same numbers to rounding
-    as ``jax.jacfwd`` through diffrax, from a program that JAX traces and lowers in 0.8x the
-    time (the solve's loop is traced once, not transformed twice).
+    as ``jax.jacfwd`` through diffrax, the solve's loop traced once, not transformed twice.
 
     Arguments:
         theta: scaled unknowns.

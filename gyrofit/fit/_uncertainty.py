@@ -32,9 +32,8 @@ from typing import Any
 import numpy as np
 
 MAX_BANDWIDTH_FRACTION = 1 / 3  # of the frames: beyond, the long-run estimate is noise
-# Twice Andrews' rate: with 240 frames of AR(1) errors the 95% intervals hold the truth 88.5% of
-# the time at rho 0.8 and 85% at 0.9 (his own rate: 88% and 83%), 95% for white errors either
-# way (tests/test_uncertainty.py's setting); strongly correlated errors matter most here.
+# Twice Andrews' rate: the intervals cover better under strongly correlated errors, which matter
+# most here, and as well under white ones (tests/test_uncertainty.py's setting).
 BANDWIDTH_FACTOR = 2.0
 # How the standard errors are made, in words (fit.json's uncertainty/method).
 METHOD = (
@@ -133,7 +132,7 @@ class UncertaintyReport:
 def t_quantile(p: float, dof: float) -> float:
     """Student's t quantile: the ``t`` with ``P(T <= t) = p`` for ``dof`` degrees of freedom
     (at least 1; fractional allowed), by bisection on :func:`t_cdf` to rounding. Written out
-    rather than taken from SciPy: importing ``scipy.stats`` took 1.1-1.5 s."""
+    rather than taken from SciPy: ``scipy.stats`` is slow to import."""
     if not 0.0 < p < 1.0:
         raise ValueError(f"p must lie in (0, 1), got {p}")
     dof = max(float(dof), 1.0)
