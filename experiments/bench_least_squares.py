@@ -5,10 +5,11 @@ Both are optimistix least-squares solvers, driven the same way (gyrofit.fit.leas
 optimistix.least_squares), on the same residuals (gyrofit.fit.residuals on one FitProblem: a 7 s,
 30 fps record with extraction-like noise, five unknowns) with forward-mode Jacobians through the
 ODE solve, every start in one jitted program (jax.vmap over the starts). Measured in one run:
-compile time (first call), solve time (second call), iterations, final cost, and robustness: how
-many of 8 Halton starts around the data-driven start reach the best cost.
+compile time (the first call less a solve), solve time (the quickest of the next ``--repeats``
+calls), iterations, final cost, and robustness: how many of 8 Halton starts around the
+data-driven start reach the best cost.
 
-    python experiments/bench_least_squares.py [--json out.json]
+    python experiments/bench_least_squares.py [--json out.json] [--repeats N]
 """
 
 from __future__ import annotations
@@ -64,13 +65,16 @@ def solve(thetas, problem, solver):
     return out.theta, jax.vmap(cost)(out.theta), out.iterations, out.succeeded
 
 
-def measure(solver, thetas, problem):
+def measure(solver, thetas, problem, repeats):
     start = time.perf_counter()
     jax.block_until_ready(solve(thetas, problem, solver))
     first = time.perf_counter() - start
-    start = time.perf_counter()
-    theta, cost, iterations, ok = jax.block_until_ready(solve(thetas, problem, solver))
-    second = time.perf_counter() - start
+    solves = []
+    for _ in range(repeats):  # the quickest: the machine's other work only slows a run down
+        start = time.perf_counter()
+        theta, cost, iterations, ok = jax.block_until_ready(solve(thetas, problem, solver))
+        solves.append(time.perf_counter() - start)
+    second = min(solves)
     return {
         "compile_s": first - second,
         "solve_s": second,
@@ -83,6 +87,7 @@ def measure(solver, thetas, problem):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", help="also write the figures to this JSON file")
+    parser.add_argument("--repeats", type=int, default=5, help="solves timed (the quickest kept)")
     args = parser.parse_args()
     params = gyrofit.load_params()
     problem = problem_for(synthetic(params), params)
@@ -93,8 +98,8 @@ def main():
         ("8 Halton starts (spread 1.5)", jnp.asarray(gf.start_points(8, k))),
     ):
         rows = {
-            "optimistix": measure(gf.OptimistixLevenbergMarquardt(), thetas, problem),
-            "gyrofit": measure(gf.LevenbergMarquardt(), thetas, problem),
+            "optimistix": measure(gf.OptimistixLevenbergMarquardt(), thetas, problem, args.repeats),
+            "gyrofit": measure(gf.LevenbergMarquardt(), thetas, problem, args.repeats),
         }
         best = min(float(np.min(r["cost"])) for r in rows.values())
         print(f"\n{label}: {len(thetas)} starts, {k} unknowns, best cost {best:.2f}")
