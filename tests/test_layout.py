@@ -1,6 +1,7 @@
 """The package's layers: data flows one way, params -> dynamics -> simulate -> (render | vision)
 -> fit / sweep, the command line above them all, and no module imports back up or in a circle.
-Read from the sources (their import statements), without importing anything."""
+Read from the sources (the import statements that run; those for annotations alone do not),
+without importing anything."""
 
 import ast
 import pathlib
@@ -28,6 +29,16 @@ BELOW["sweep"] = NAMES | {"_runtime", "model"}
 BELOW["cli"] = CORE | {"render", "vision", "fit", "sweep"}
 
 
+def _runtime_nodes(tree: ast.AST):
+    """Every node of ``tree`` but those under ``if TYPE_CHECKING:`` (imports for annotations
+    alone, which never run)."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, ast.If) and getattr(node.test, "id", None) == "TYPE_CHECKING":
+            continue
+        yield node
+        yield from _runtime_nodes(node)
+
+
 def _modules() -> dict[str, set[str]]:
     """Every module of the package (dotted) and the package modules it imports."""
     found = {}
@@ -36,7 +47,7 @@ def _modules() -> dict[str, set[str]]:
         name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         imported = set()
-        for node in ast.walk(ast.parse(path.read_text())):
+        for node in _runtime_nodes(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.level:
                 base = package.split(".")[: len(package.split(".")) - node.level + 1]
                 target = ".".join(base + ([node.module] if node.module else []))
