@@ -12,8 +12,9 @@ import importlib as _importlib
 import os as _os
 import sys as _sys
 
-from ._constants import PRESET_NAMES, STATE_NAMES
+from ._constants import PRESET_NAMES
 from ._errors import GyrofitError, InputError, ParamsError, SimulationError
+from .quantities import STATE_NAMES
 
 
 def _command_settings() -> None:

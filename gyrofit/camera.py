@@ -38,22 +38,15 @@ from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._runtime.io import read_json
 from .model._rotation import array_namespace, rot_x, rot_y, rot_z
+from .quantities import CAMERA_NAMES  # noqa: F401  (moved_camera's unknowns, by name)
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
 
 MAX_IMAGE_SIDE = 8192
 ROTATION_TOLERANCE = 1e-4
-# The unknowns of :func:`moved_camera` by the names a fit gives them: the logarithm of the zoom,
-# the tilt about x0 and y0, and the shift of O in camera coordinates (x, y, z).
-CAMERA_NAMES = (
-    "camera_log_focal",
-    "camera_tilt_x",
-    "camera_tilt_y",
-    "camera_x",
-    "camera_y",
-    "camera_z",
-)
+# The unknowns of :func:`moved_camera` by the names a fit gives them (gyrofit.quantities): the
+# logarithm of the zoom, the tilt about x0 and y0, and the shift of O in camera coordinates.
 _FOCAL_ENTRIES = np.diag([1.0, 1.0, 0.0])  # the entries of K a zoom scales: fx, fy
 
 

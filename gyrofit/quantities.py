@@ -17,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from ._errors import InputError
+
 
 @dataclasses.dataclass(frozen=True)
 class Quantity:
@@ -110,7 +112,14 @@ def _table() -> dict[str, Quantity]:
 
 
 QUANTITIES: dict[str, Quantity] = _table()
+UNITS = {name: q.unit for name, q in QUANTITIES.items()}  # name -> SI unit, as printed
 STATE_NAMES = tuple(n for n, q in QUANTITIES.items() if q.kind == "state")
+# the state's four angles (alpha, beta, gamma, delta): printed and swept in degrees
+STATE_ANGLE_NAMES = tuple(n for n in STATE_NAMES if QUANTITIES[n].spec_unit == "deg")
+# The camera's unknowns, in the order gyrofit.camera.moved_camera takes them, and the frames'
+# times against the release.
+CAMERA_NAMES = tuple(n for n in QUANTITIES if n.startswith("camera_"))
+TIME_SHIFT = "time_shift"
 # The parameters a fit can adjust (GyroParams fields of those names): the lever arm, and the
 # two dampings; the masses and moments are measured, not fitted.
 FITTED_PARAMETER_NAMES = ("L", "bearing_damping", "pivot_damping")
@@ -136,3 +145,54 @@ def quantity(name: str) -> Quantity:
 def unit_of(name: str) -> str:
     """The SI unit of the quantity ``name``, as printed."""
     return quantity(name).unit
+
+
+def parse_fixed_item(item: str) -> tuple[str, float]:
+    """``NAME=VALUE`` (SI; angles in radians) with NAME a fittable quantity.
+
+    Raises:
+        InputError: not of that form, an unknown name, a value that is not a finite number.
+    """
+    name, sep, value = str(item).partition("=")
+    name = name.strip()
+    if not sep or name not in FITTABLE:
+        raise InputError(
+            f"--fix {item!r}: expected NAME=VALUE with NAME one of {', '.join(FITTABLE)}"
+        )
+    try:
+        number = float(value)
+    except ValueError:
+        raise InputError(f"--fix {item!r}: {value!r} is not a number") from None
+    if not math.isfinite(number):
+        raise InputError(f"--fix {item!r}: value is not finite")
+    return name, number
+
+
+def split_axis_spec(spec: str) -> tuple[str, float, float, int]:
+    """``NAME:START:STOP:N`` (e.g. ``delta_dot:100:600:64``) as ``(name, start, stop, n)``.
+
+    Raises:
+        InputError: a malformed spec, an unknown name, a bad number.
+    """
+    parts = [p.strip() for p in str(spec).split(":")]
+    if len(parts) != 4 or not parts[0]:
+        raise InputError(
+            f"axis spec {spec!r} must be NAME:START:STOP:N "
+            "(e.g. delta_dot:100:600:64 or beta:0:30:32)"
+        )
+    name, start_text, stop_text, n_text = parts
+    if name not in AXIS_NAMES:
+        raise InputError(
+            f"unknown sweep variable {name!r} in {spec!r} (choose from: {', '.join(AXIS_NAMES)})"
+        )
+    bounds = []
+    for what, text in (("START", start_text), ("STOP", stop_text)):
+        try:
+            bounds.append(float(text))
+        except ValueError:
+            raise InputError(f"axis spec {spec!r}: {what} = {text!r} is not a number") from None
+    try:
+        n = int(n_text)
+    except ValueError:
+        raise InputError(f"axis spec {spec!r}: N = {n_text!r} is not an integer") from None
+    return name, bounds[0], bounds[1], n

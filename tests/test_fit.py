@@ -271,9 +271,9 @@ def test_fit_report_leaves_matplotlib_alone(params, tmp_path):
 
 def test_mirror_tilt_is_reported_as_the_same_motion():
     """A fit landing on beta0 < 0 reports the identical motion with beta0 >= 0."""
-    from gyrofit._constants import STATE_NAMES
     from gyrofit.fit._result import canonical_tilt
     from gyrofit.model._rotation import body_rates, frame_matrix
+    from gyrofit.quantities import STATE_NAMES
 
     names = ("beta", "gamma_dot", "delta_dot", "alpha", "gamma", "beta_dot")
     values = np.array([-0.1, 3.0, 400.0, 0.4, -2.9, 0.2])

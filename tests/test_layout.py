@@ -12,8 +12,8 @@ GYROFIT = pathlib.Path(__file__).resolve().parent.parent / "gyrofit"
 NAMES = {"_errors", "quantities", "_constants"}  # plain Python: names, units, errors
 BELOW = {
     "_errors": set(),
-    "quantities": set(),
-    "_constants": {"_errors", "quantities"},
+    "quantities": {"_errors"},
+    "_constants": {"_errors"},
     "_runtime": NAMES,
     "model": NAMES | {"_runtime"},
     "camera": NAMES | {"_runtime", "model"},

@@ -9,7 +9,7 @@ import pathlib
 import mujoco
 import numpy as np
 
-from gyrofit._constants import STATE_NAMES  # (the truth file's column names)
+from gyrofit.quantities import STATE_NAMES  # (the truth file's column names)
 
 from .exposure import SUBFRAME_SPACING_PX
 from .physics import MAX_STEP_S

@@ -16,8 +16,9 @@ import sys
 import threading
 import time
 
-from .._constants import PRESET_NAMES, STATE_NAMES
+from .._constants import PRESET_NAMES
 from .._errors import InputError
+from ..quantities import STATE_NAMES
 
 PROCESS_STARTED = time.perf_counter()  # as the command's modules load (for run timings)
 

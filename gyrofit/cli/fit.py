@@ -10,9 +10,10 @@ import time
 
 import numpy as np
 
-from .._constants import DEFAULT_FIT, FITTABLE, SOLVER_NAMES, parse_fixed_item
+from .._constants import DEFAULT_FIT, SOLVER_NAMES
 from .._errors import InputError
 from .._runtime.io import write_json
+from ..quantities import FITTABLE, parse_fixed_item
 from ._common import (
     PROCESS_STARTED,
     add_params_argument,

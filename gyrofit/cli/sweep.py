@@ -10,8 +10,8 @@ import pathlib
 import sys
 import textwrap
 
-from .._constants import split_axis_spec
 from .._errors import InputError
+from ..quantities import split_axis_spec
 from ._common import (
     add_state_arguments,
     import_in_background,

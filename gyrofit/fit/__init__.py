@@ -54,7 +54,7 @@ _NAMES = {
     "StartOutcome": "._starts",
     "Uncertainty": "._uncertainty",
     "UncertaintyReport": "._uncertainty",
-    "UNITS": "._quantities",
+    "UNITS": "..quantities",
     "validate_request": "._request",
     "verdict": "._verdict",
     "write_fit_outputs": "._report",

@@ -14,13 +14,13 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from ..observations import Observations
+from ..quantities import FRICTION_NAMES
 from ._initial import friction_evidence
 
 if TYPE_CHECKING:
     from ._result import FitResult
 
 FRICTION_MODES = ("auto", "on", "off")
-FRICTION_NAMES = ("bearing_damping", "pivot_damping")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -15,13 +15,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from equinox import Module, field
 
-from .._constants import STATE_NAMES
 from .._errors import InputError
 from .._runtime.arrays import on_device
 from ..camera import Camera
 from ..markers import default_markers
 from ..model._params import GyroParams
 from ..observations import ANGLE_NAMES, Observations
+from ..quantities import STATE_NAMES
 from ._quantities import scale_of
 
 if TYPE_CHECKING:  # annotations only: the solver is made where a program is traced

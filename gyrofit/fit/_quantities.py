@@ -1,5 +1,6 @@
-"""The quantities a fit can adjust or hold: their names, units, O(1) scales, and where each goes
-in a simulation's inputs (the initial state, the parameters, or the release time)."""
+"""The quantities a fit can adjust or hold (named and given units in :mod:`gyrofit.quantities`):
+their O(1) scales, how each is printed, and where each goes in a simulation's inputs (the
+initial state, the parameters, or the release time)."""
 
 from __future__ import annotations
 
@@ -8,40 +9,19 @@ import math
 
 import numpy as np
 
-from .._constants import FITTABLE, PARAMETER_NAMES, STATE_NAMES, parse_fixed_item
 from .._errors import InputError
-from ..camera import CAMERA_NAMES
 from ..model._params import GyroParams
 from ..model._rotation import array_namespace
+from ..quantities import (
+    CAMERA_NAMES,
+    FITTABLE,
+    FITTED_PARAMETER_NAMES,
+    STATE_ANGLE_NAMES,
+    STATE_NAMES,
+    UNITS,
+    parse_fixed_item,
+)
 
-# The camera's unknowns in a pixel-space fit are gyrofit.camera's CAMERA_NAMES (about its start),
-# fitted with the motion when the camera was estimated from the video itself.
-
-# Where the frames lie in time against the release, fitted where the recording does not say
-# where a timestamp lies in its exposure: the release's nutation pins it to a fraction of a ms.
-TIME_SHIFT = "time_shift"
-UNITS = {
-    "alpha": "rad",
-    "beta": "rad",
-    "gamma": "rad",
-    "delta": "rad",
-    "alpha_dot": "rad/s",
-    "beta_dot": "rad/s",
-    "gamma_dot": "rad/s",
-    "delta_dot": "rad/s",
-    "t_offset": "s",
-    "L": "m",
-    "bearing_damping": "N m s",
-    "pivot_damping": "N m s",
-    "camera_log_focal": "",
-    "camera_tilt_x": "rad",
-    "camera_tilt_y": "rad",
-    "camera_x": "m",
-    "camera_y": "m",
-    "camera_z": "m",
-    "time_shift": "s",
-}
-ANGLE_QUANTITIES = ("alpha", "beta", "gamma", "delta")
 # Typical sizes: the optimiser sees (value - start) / scale, so every unknown is O(1). Without
 # this, delta_dot ~ 400 rad/s and beta ~ 0.07 rad differ by 4 orders and gradient methods wander.
 FLOOR_SCALE = {
@@ -97,7 +77,7 @@ def describe(name: str, value: float, stderr: float | None = None) -> str:
     """``value ± stderr unit`` for a person, with angles also in degrees."""
     unit = UNITS[name]
     text = f"{value:+.6g}" + ("" if stderr is None else f" ± {stderr:.2g}") + f" {unit}"
-    if name in ANGLE_QUANTITIES:
+    if name in STATE_ANGLE_NAMES:
         text += f" ({math.degrees(value):.4f} deg)"
     return text
 
@@ -121,7 +101,7 @@ def assemble(names, values, base_state, base_params: GyroParams, base_offset):
                 x0 = x0.at[STATE_NAMES.index(name)].set(values[i])
         elif name == "t_offset":
             t_offset = values[i]
-        elif name in PARAMETER_NAMES:
+        elif name in FITTED_PARAMETER_NAMES:
             params = dataclasses.replace(params, **{name: values[i]})
     return x0, params, t_offset
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from .._runtime.io import atomic_path, write_json
 from ..observations import ANGLE_NAMES, angle_difference
-from ._quantities import ANGLE_QUANTITIES, UNITS
+from ..quantities import STATE_ANGLE_NAMES, UNITS
 from ._result import FitResult
 
 _LABELS = {"alpha": "precession α", "beta": "tilt β", "gamma": "frame spin γ"}
@@ -111,7 +111,7 @@ def _with_interval(result: FitResult, name: str) -> str:
     """``name = value ± stderr [95% interval]`` for a title (angles in degrees)."""
     value, stderr = result.fitted[name], result.stderr[name]
     low, high = result.interval95.get(name, (np.nan, np.nan))
-    if name in ANGLE_QUANTITIES:
+    if name in STATE_ANGLE_NAMES:
         value, stderr, low, high = np.degrees([value, stderr, low, high])
         return f"{name} = {value:.4g}° ± {stderr:.2g}° [{low:.4g}, {high:.4g}]"
     unit = UNITS[name]

@@ -8,8 +8,9 @@ from equinox import Module, field
 from .._constants import RESIDUAL_KINDS
 from .._errors import InputError
 from ..observations import ANGLE_NAMES, Observations
+from ..quantities import CAMERA_NAMES, TIME_SHIFT
 from ._problem import DEFAULT_SIGMA_DEG
-from ._quantities import CAMERA_NAMES, TIME_SHIFT, check_quantity, parse_fit_names
+from ._quantities import check_quantity, parse_fit_names
 
 MIN_VALID_FRAMES = 10
 

@@ -28,7 +28,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._constants import PARAMETER_NAMES, STATE_NAMES
 from ..camera import Camera, moved_camera, project_points
 from ..model._rotation import (
     array_namespace,
@@ -39,8 +38,9 @@ from ..model._rotation import (
 )
 from ..model._simulate import simulate_held, solve_sensitivities, trajectory_from_body
 from ..observations import ANGLE_NAMES, angle_difference
+from ..quantities import FITTED_PARAMETER_NAMES, STATE_NAMES, TIME_SHIFT
 from ._problem import FitProblem
-from ._quantities import TIME_SHIFT, assemble, camera_offsets
+from ._quantities import assemble, camera_offsets
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
@@ -134,7 +134,7 @@ def moves_simulation(name: str) -> bool:
     parameters. alpha0 turns the whole motion about the vertical (:func:`simulated`); the
     others (the camera's, the release time, the frames' time shift) move only where the toy is
     seen from, or when: the simulation's instants, each followed along its own rate."""
-    return (name in STATE_NAMES and name != "alpha") or name in PARAMETER_NAMES
+    return (name in STATE_NAMES and name != "alpha") or name in FITTED_PARAMETER_NAMES
 
 
 def held_changes(problem: FitProblem) -> int:

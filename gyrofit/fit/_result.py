@@ -7,10 +7,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._constants import STATE_NAMES
 from ..camera import Camera
 from ..model._params import GyroParams
 from ..observations import ANGLE_NAMES, Observations
+from ..quantities import STATE_NAMES
 from ._friction import FrictionChoice
 from ._shutter import Shutter
 from ._starts import StartOutcome

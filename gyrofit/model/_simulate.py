@@ -17,11 +17,12 @@ import jax.numpy as jnp
 import numpy as np
 from equinox import Module
 
-from .._constants import DEFAULT_ATOL, DEFAULT_RTOL, STATE_NAMES
+from .._constants import DEFAULT_ATOL, DEFAULT_RTOL
 from .._errors import InputError, SimulationError
 from .._runtime.arrays import float64
 from .._runtime.lazy import lazy_module
 from .._runtime.programs import Program
+from ..quantities import STATE_NAMES
 from ._dynamics import newton_euler
 from ._field import closed_form_vector_field
 from ._invariants import Invariants, invariants_body

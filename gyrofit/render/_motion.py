@@ -23,13 +23,13 @@ import jax.numpy as jnp
 import numpy as np
 from equinox import Module
 
-from .._constants import STATE_NAMES
 from .._errors import InputError
 from .._runtime.io import read_csv
 from ..model._dynamics import euler_rhs
 from ..model._params import GyroParams
 from ..model._rotation import frame_matrix, quat_to_matrix, rot_z
 from ..model._simulate import simulate
+from ..quantities import STATE_NAMES
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Float

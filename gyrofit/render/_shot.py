@@ -16,11 +16,11 @@ import numpy as np
 from equinox import Module
 from tqdm.auto import tqdm
 
-from .._constants import STATE_NAMES
 from .._errors import InputError
 from ..camera import Camera, project_points, to_camera
 from ..markers import Marker, default_markers
 from ..model._params import GyroParams, load_params
+from ..quantities import STATE_NAMES
 from ..recording import sidecar_document
 from ._camera import preset_camera, view_camera
 from ._lighting import Lighting, lighting_preset

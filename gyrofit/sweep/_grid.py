@@ -31,10 +31,16 @@ from typing import TYPE_CHECKING
 import jax
 import numpy as np
 
-from .._constants import split_axis_spec
 from .._errors import InputError, ParamsError
 from ..model._params import GyroParams, check_inertia
-from ..quantities import AXIS_NAMES, PARAMETER_AXES, STATE_NAMES, quantity
+from ..quantities import (
+    AXIS_NAMES,
+    PARAMETER_AXES,
+    STATE_ANGLE_NAMES,
+    STATE_NAMES,
+    quantity,
+    split_axis_spec,
+)
 
 if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Array, Float
@@ -62,7 +68,7 @@ class SweepAxis:
 
     @property
     def is_angle(self) -> bool:
-        return quantity(self.name).spec_unit == "deg"
+        return self.name in STATE_ANGLE_NAMES
 
     @property
     def label(self) -> str:

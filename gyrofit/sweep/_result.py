@@ -23,9 +23,9 @@ from typing import Any
 
 import numpy as np
 
-from .._constants import STATE_NAMES
 from .._runtime.io import atomic_path, write_csv, write_json
 from ..model._params import GyroParams
+from ..quantities import STATE_NAMES
 from ._grid import SweepGrid
 
 # metric -> (CSV / npz name, conversion from SI)
