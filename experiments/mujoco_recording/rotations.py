@@ -1,7 +1,8 @@
-"""Rotations of the toy's frame, written here (none of gyrofit's rotation helpers is used).
+"""Rotations of the toy's frame and of the camera, written here (none of gyrofit's helpers is used).
 
 Quaternions are (w, x, y, z); the frame's attitude is R = Rz(alpha) Rx(beta) Rz(gamma), the
-study's Euler angles, and its angular velocity is taken in the frame's axes {3}.
+study's Euler angles, and its angular velocity is taken in the frame's axes {3}. A rotation vector
+v is the turn by |v| rad about v / |v| (``rotvec_matrix``, ``matrix_rotvec``).
 """
 
 from __future__ import annotations
@@ -86,3 +87,27 @@ def euler_rates(beta, gamma, omega):
 
 def frame_rotations(states):
     return np.stack([euler_matrix(a, b, g) for a, b, g in states[:, :3]])
+
+
+def rotvec_matrix(v):
+    """The rotation matrix of rotation vector v (rad), by Rodrigues' formula."""
+    v = np.asarray(v, float)
+    angle = float(np.linalg.norm(v))
+    if angle == 0.0:
+        return np.eye(3)
+    x, y, z = v / angle
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + math.sin(angle) * k + (1 - math.cos(angle)) * (k @ k)
+
+
+def matrix_rotvec(R):
+    """Rotation vectors (..., 3), rad, of rotation matrices (..., 3, 3) turning less than pi."""
+    R = np.asarray(R, float)
+    axis = np.stack(
+        [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1
+    )
+    s = 0.5 * np.linalg.norm(axis, axis=-1)
+    c = 0.5 * (np.trace(R, axis1=-2, axis2=-1) - 1)
+    angle = np.arctan2(s, c)
+    scale = np.where(s > 1e-12, angle / np.maximum(2 * s, 1e-300), 0.5)
+    return axis * scale[..., None]
