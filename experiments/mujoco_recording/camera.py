@@ -20,6 +20,7 @@ from .rotations import frame_rotations
 from .scene import PIVOT_HEIGHT_M
 
 if TYPE_CHECKING:
+    from .camera_paths import Pose
     from .cases import Case
 
 
@@ -44,17 +45,24 @@ class Camera:
         return uv * [self.K[0, 0], self.K[1, 1]] + [self.K[0, 2], self.K[1, 2]], cam[..., 2]
 
 
+def camera_at(case: Case, pose: Pose) -> Camera:
+    """The case's pinhole camera at ``pose``."""
+    W, H = case.size
+    R = pose.rotation()
+    t = -R @ pose.centre()
+    f = float(case.focal_px)
+    K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]])
+    return Camera(K, R, t, W, H)
+
+
 def camera_for(case: Case) -> tuple[Camera, dict]:
     """The case's camera at its path's pose at t = 0, and that pose as the truth file keeps it."""
     W, H = case.size
     at = case.camera_path(0.0)
-    pos, look = np.asarray(at.position, float), np.asarray(at.look_at, float)
-    R = at.rotation()
-    z = R[2]
-    t = -R @ pos
+    pos, look = at.centre(), np.asarray(at.look_at, float)
+    cam = camera_at(case, at)
+    z = cam.R[2]
     f = float(case.focal_px)
-    K = np.array([[f, 0, (W - 1) / 2], [0, f, (H - 1) / 2], [0, 0, 1.0]])
-    cam = Camera(K, R, t, W, H)
     pivot_px, _ = cam.project(np.zeros(3))
     pose = {
         "position_m": pos.tolist(),
@@ -74,12 +82,25 @@ def camera_for(case: Case) -> tuple[Camera, dict]:
     return cam, pose
 
 
+def path_cameras(case: Case, times) -> tuple[list[Camera], list[Pose]]:
+    """The case's camera and pose at each of ``times`` (s) along its path."""
+    poses = [case.camera_path(float(t)) for t in times]
+    return [camera_at(case, p) for p in poses], poses
+
+
 def visibility(case, toy, camera, states):
-    """Smallest distance (px) of the toy's outline to the image border, and the nearest depth."""
+    """Smallest distance (px) of the toy's outline to the image border, and the nearest depth.
+
+    ``camera`` is one Camera for every state, or a list of them, one per state.
+    """
     pts = toy.outline_points()
     R = frame_rotations(states)
     world = np.einsum("nij,pj->npi", R, pts)
-    uv, depth = camera.project(world)
+    if isinstance(camera, Camera):
+        uv, depth = camera.project(world)
+    else:
+        both = [cam.project(w) for cam, w in zip(camera, world)]
+        uv, depth = np.stack([b[0] for b in both]), np.stack([b[1] for b in both])
     W, H = case.size
     margin = np.min(np.stack([uv[..., 0], W - 1 - uv[..., 0], uv[..., 1], H - 1 - uv[..., 1]]))
     return float(margin), float(depth.min())

@@ -49,16 +49,23 @@ def make_plan(fps, t_end, subframes, shutter=0.5):
 SUBFRAME_SPACING_PX = 3.5
 
 
-def choose_subframes(case, toy, camera, plan, qpos):
+def choose_subframes(case, toy, camera, plan, qpos, cameras=None):
     """Sub-frames per frame: enough that the toy moves at most SUBFRAME_SPACING_PX between two.
 
     The motion is the largest image displacement of the toy's outline (rings, rotor rim,
     stickers) over the exposure; the count is clipped to ``case.subframes`` (fewest, most).
+    ``cameras`` (one per sample time, a moving camera) or ``camera`` (a still one) sees it.
     """
     lo, hi = case.subframes
     ends = plan.sub_index[hi][:, [0, -1]]  # first and last of the finest set
     R = quat_to_matrix(qpos[ends][..., :4])  # (n, 2, 3, 3)
-    uv, _ = camera.project(np.einsum("nkij,pj->nkpi", R, toy.outline_points()))
+    world = np.einsum("nkij,pj->nkpi", R, toy.outline_points())
+    if cameras is None:
+        uv, _ = camera.project(world)
+    else:
+        uv = np.array(
+            [[cameras[i].project(w)[0] for i, w in zip(e, ws)] for e, ws in zip(ends, world)]
+        )
     motion = np.linalg.norm(uv[:, 1] - uv[:, 0], axis=-1).max(axis=1) * hi / (hi - 1)
     return np.clip(np.ceil(motion / SUBFRAME_SPACING_PX), lo, hi).astype(int), motion
 

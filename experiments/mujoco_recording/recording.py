@@ -3,9 +3,10 @@
 Frame k shows t = k / fps, the exposure (half the frame interval) centred on it: S sub-frames
 averaged in linear light, each with a mean-zero sub-pixel jitter of the principal point
 (anti-aliasing without MSAA, which software OpenGL makes slow) and translucent copies of the
-spokes spread over the rotor's turn during the sub-frame (a smooth spin blur); then the sensor
-(``sensor.py``: a slight gain, vignetting, an optional smooth handheld shake, recorded, sensor
-noise), mp4v.
+spokes spread over the rotor's turn during the sub-frame (a smooth spin blur); a moving camera
+(a path whose ``moving`` is true) is re-placed at its pose for every sub-frame, so it blurs the
+picture as it moves. Then the sensor (``sensor.py``: a slight gain, vignetting, an optional
+smooth whole-image shake, recorded, sensor noise), mp4v.
 """
 
 from __future__ import annotations
@@ -18,13 +19,13 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from .camera import visibility
+from .camera import path_cameras, visibility
 from .camera_paths import image_shake
 from .exposure import choose_subframes, jitter_pattern
 from .physics import run_physics
 from .renderer import CaseRenderer
 from .sensor import Sensor, to_linear
-from .truth import truth_document, write_truth
+from .truth import camera_frames_document, truth_document, write_truth
 from .video import CODEC, VideoFile, default_bitrate
 
 if TYPE_CHECKING:
@@ -46,7 +47,10 @@ def record(
             case, toy, renderer.model, fps, t_end, case.subframes
         )
         truth = states[plan.frame_index]
-        margin, near = visibility(case, toy, renderer.camera, truth)
+        moving = case.camera_path.moving
+        cameras, poses = path_cameras(case, plan.times) if moving else (None, None)
+        seen = renderer.camera if cameras is None else [cameras[i] for i in plan.frame_index]
+        margin, near = visibility(case, toy, seen, truth)
         if margin < 0:
             print(f"warning: {case.name}: the toy leaves the image by {-margin:.0f} px")
         rng = np.random.default_rng(case.seed)
@@ -57,14 +61,17 @@ def record(
         bitrate = case.bitrate or default_bitrate(case.size)
         out_dir.mkdir(parents=True, exist_ok=True)
         video = VideoFile(out_dir / f"{case.name}.mp4", fps, (W, H), bitrate)
-        counts, motion = choose_subframes(case, toy, renderer.camera, plan, qpos)
+        counts, motion = choose_subframes(case, toy, renderer.camera, plan, qpos, cameras)
         cv2.setRNGSeed(case.seed)  # the sensor's noise
         for k in tqdm(range(n), desc=case.name, unit="frame", leave=False):
             S = int(counts[k])
             acc = np.zeros((H, W, 3), np.float32)
             for idx, jitter in zip(plan.sub_index[S][k], jitter_pattern(S)):
                 turn = float(qvel[idx, 3]) * plan.exposure / S
-                acc += to_linear(renderer.render(qpos[idx], jitter=jitter, spoke_turn=turn))
+                cam = None if cameras is None else cameras[idx]
+                acc += to_linear(
+                    renderer.render(qpos[idx], jitter=jitter, spoke_turn=turn, camera=cam)
+                )
             bgr = sensor.develop(acc, S, None if shake is None else shake[k])
             video.write(bgr)
             if k in png:
@@ -78,6 +85,12 @@ def record(
         }
         doc["image"] = sensor.settings() | {"codec": CODEC, "bitrate": bitrate}
         doc["checks"] = {"min_margin_px": margin, "nearest_toy_depth_m": near}
+        if moving:
+            frames = plan.frame_index
+            doc["camera_path"] = case.camera_path.describe()
+            doc["camera_frames"] = camera_frames_document(
+                [cameras[i] for i in frames], [poses[i] for i in frames]
+            )
         write_truth(out_dir / f"{case.name}.truth.json", doc, case.digits)
     finally:
         renderer.close()

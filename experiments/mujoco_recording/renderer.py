@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 
-from .camera import camera_for
+from .camera import Camera, camera_for
 from .mjcf import PIXEL_PITCH_M, SPOKE_COPIES, build_xml
 from .scene import scene_setup
 
@@ -55,15 +55,27 @@ class CaseRenderer:
         self.model.geom_quat[ids] = np.stack([np.cos(a / 2), 0 * a, 0 * a, np.sin(a / 2)], -1)
         self.model.mat_rgba[self.spoke_mat, 3] = 1.0 / SPOKE_COPIES if turn else 1.0
 
+    def place_camera(self, camera: Camera):
+        """Put the model's camera where ``camera`` is (its R and t; the intrinsics stay)."""
+        # MuJoCo's camera axes (columns): x right, y up, z backwards.
+        axes = np.stack([camera.R[0], -camera.R[1], -camera.R[2]], axis=1)
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, axes.ravel())
+        self.model.cam_quat[self.cam_id] = quat
+        self.model.cam_pos[self.cam_id] = -camera.R.T @ camera.t
+
     def close(self):
         self.renderer.close()
 
-    def render(self, qpos, segmentation=False, jitter=(0.0, 0.0), spoke_turn=0.0):
+    def render(self, qpos, segmentation=False, jitter=(0.0, 0.0), spoke_turn=0.0, camera=None):
         """RGB uint8, row 0 at the top; with ``segmentation``, the stickers' geom ids (-1: none).
 
         ``jitter`` (px) moves the picture by a fraction of a pixel (the principal point moves):
         the sub-frames of one frame use mean-zero jitters, which anti-aliases their average.
+        ``camera``: the model's camera is moved there first (None: it stays where it is).
         """
+        if camera is not None:
+            self.place_camera(camera)
         # MuJoCo's principal offset moves the picture the other way, in both image axes.
         self.model.cam_intrinsic[self.cam_id, 2:] = -np.asarray(jitter) * PIXEL_PITCH_M
         self.set_spokes(spoke_turn)

@@ -1,4 +1,8 @@
-"""The truth file beside each video: the case, its camera, the states at the frames, the scene."""
+"""The truth file beside each video: the case, its camera, the states at the frames, the scene.
+
+A moving camera adds ``camera_path`` (what it is) and ``camera_frames`` (its pinhole camera at
+every frame's time).
+"""
 
 from __future__ import annotations
 
@@ -110,3 +114,19 @@ def truth_document(case, toy, renderer, plan, truth, fps, shake, counts):
         )
         doc["shake_amplitude_px"] = case.shake_px
     return doc
+
+
+def camera_frames_document(cameras, poses) -> dict:
+    """The camera at every frame (at the frame's true time, ``t``)."""
+    return {
+        "K": [cam.K for cam in cameras],
+        "R": [cam.R for cam in cameras],
+        "t": [cam.t for cam in cameras],
+        "centre_m": [pose.centre() for pose in poses],
+        "hand_turn_deg": [pose.turn_deg for pose in poses],
+        "hand_shift_mm": [pose.shift_mm for pose in poses],
+        "note": "frame k: x_cam = R[k] x_world + t[k], pixels K[k] (OpenCV, as 'camera', which "
+        "is the camera at t = 0); the "
+        "hand's turn (a rotation vector, deg) and shift (mm) in the axes of the pose it wanders "
+        "about (camera_paths.Pose)",
+    }
