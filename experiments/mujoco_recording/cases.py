@@ -8,6 +8,8 @@ import math
 import numpy as np
 
 from .camera_paths import CameraPath, Still, aim_top, orbit
+from .exposure import PhoneTiming
+from .video import CODEC
 
 
 @dataclasses.dataclass
@@ -31,8 +33,10 @@ class Case:
     wood: str = "oak"
     wall: str = "white"
     varnish: float = 0.0  # the table's mirror reflectance (a varnished top; costs a render pass)
-    bitrate: int = 0  # 0: by resolution
+    bitrate: int = 0  # 0: by resolution, codec and rate
     digits: int = 12
+    timing: PhoneTiming | None = None  # None: frame k at k / fps
+    codec: str = CODEC  # CODEC (mp4v) or H264
 
     @property
     def x0(self):

@@ -1,5 +1,5 @@
-"""Self-checks: MuJoCo's motion against ``gyrofit.simulate``, the camera against its pictures, and
-how far a moving camera moved."""
+"""Self-checks: MuJoCo's motion against ``gyrofit.simulate``, the camera against its pictures, the
+video's time stamps as OpenCV reads them, and how far a moving camera moved."""
 
 from __future__ import annotations
 
@@ -114,6 +114,28 @@ def check_camera(case: Case, toy: Toy, texdir, out_dir=None) -> dict:
     )
     print(f"camera check {case.name}: HSV centroid vs projection: {text}")
     return result
+
+
+def check_stamps(video_path, doc) -> dict:
+    """Each frame's time as OpenCV reads it (``CAP_PROP_POS_MSEC``, as gyrofit's reader does)
+    against the time stamps written and the true times; the largest differences, s."""
+    cap = cv2.VideoCapture(str(video_path), cv2.CAP_FFMPEG)
+    read = []
+    try:
+        while cap.grab():
+            read.append(cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0)
+    finally:
+        cap.release()
+    read, true = np.asarray(read), np.asarray(doc["t"], float)
+    timing = doc["timing"]
+    stamps = np.asarray(timing["stamps"], float) / timing["clock_hz"]
+    if len(read) != len(true):
+        raise SystemExit(f"{video_path}: OpenCV reads {len(read)} frames, {len(true)} written")
+    return {
+        "frames": len(read),
+        "vs_stamps_s": float(np.abs(read - stamps).max()),
+        "vs_true_s": float(np.abs(read - true).max()),
+    }
 
 
 def camera_motion(doc) -> dict:

@@ -1,4 +1,8 @@
-"""When each frame is exposed, and the sub-frames whose average makes it."""
+"""When each frame is exposed, and the sub-frames whose average makes it.
+
+A tripod case's frames come at k / fps; a phone's (``PhoneTiming``) come at a jittered nominal
+rate with some frames dropped, and its file stamps them on the container's clock.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,37 @@ import math
 import numpy as np
 
 from .rotations import quat_to_matrix
+
+
+@dataclasses.dataclass(frozen=True)
+class PhoneTiming:
+    """A phone's frame clock: nominal slots k / fps, each frame's time jittered, some dropped.
+
+    Slot k (k = 0 .. floor(t_end fps)) is exposed at k / fps + a Gaussian jitter of
+    ``jitter_s`` (clipped to 3 sigma; none on slot 0, which is at t = 0); ``round(drop (n - 2))``
+    slots other than the first and the last, drawn from ``seed``, are dropped (never written).
+    The file's time stamps are the true times on a ``clock_hz`` clock (rounded), as a phone's
+    muxer writes its sensor's time stamps.
+    """
+
+    seed: int
+    drop: float = 0.03
+    jitter_s: float = 0.25e-3
+    clock_hz: int = 90_000
+
+    def frames(self, fps, t_end):
+        """(the kept frames' true times, s; their slots; the dropped slots)."""
+        n = int(math.floor(t_end * fps + 1e-9)) + 1
+        rng = np.random.default_rng(self.seed)
+        jitter = np.clip(rng.normal(0.0, self.jitter_s, n), -3 * self.jitter_s, 3 * self.jitter_s)
+        jitter[0] = 0.0
+        dropped = np.sort(rng.choice(np.arange(1, n - 1), round(self.drop * (n - 2)), False))
+        slots = np.setdiff1d(np.arange(n), dropped)
+        return slots / fps + jitter[slots], slots, dropped
+
+    def stamps(self, times):
+        """The file's time stamps of frames at ``times``: ticks of the ``clock_hz`` clock."""
+        return np.round(np.asarray(times) * self.clock_hz).astype(np.int64)
 
 
 @dataclasses.dataclass
@@ -22,13 +57,17 @@ class Plan:
     exposure: float
 
 
-def make_plan(fps, t_end, subframes, shutter=0.5):
+def make_plan(fps, t_end, subframes, shutter=0.5, frame_times=None):
     """Sample times: every frame's time and its sub-frames for each count S in ``subframes``.
 
-    With S sub-frames, frame k averages t_k + exposure ((j + 0.5) / S - 0.5), j = 0 .. S - 1.
+    With S sub-frames, frame k averages t_k + exposure ((j + 0.5) / S - 0.5), j = 0 .. S - 1; the
+    exposure is ``shutter`` / fps. The frames are at k / fps up to ``t_end``, or at
+    ``frame_times``.
     """
-    n = int(math.floor(t_end * fps + 1e-9)) + 1
-    frame_times = np.arange(n) / fps
+    if frame_times is None:
+        n = int(math.floor(t_end * fps + 1e-9)) + 1
+        frame_times = np.arange(n) / fps
+    n = len(frame_times)
     exposure = shutter / fps
     counts = range(subframes[0], subframes[1] + 1)
     offsets = {S: exposure * ((np.arange(S) + 0.5) / S - 0.5) for S in counts}

@@ -1,12 +1,14 @@
 """One recording: sub-frames averaged into frames, the video, and the truth file beside it.
 
-Frame k shows t = k / fps, the exposure (half the frame interval) centred on it: S sub-frames
-averaged in linear light, each with a mean-zero sub-pixel jitter of the principal point
-(anti-aliasing without MSAA, which software OpenGL makes slow) and translucent copies of the
+Frame k shows its time t_k (k / fps, or a phone's jittered times with frames dropped:
+``exposure.PhoneTiming``), the exposure (half the nominal frame interval) centred on it: S
+sub-frames averaged in linear light, each with a mean-zero sub-pixel jitter of the principal
+point (anti-aliasing without MSAA, which software OpenGL makes slow) and translucent copies of the
 spokes spread over the rotor's turn during the sub-frame (a smooth spin blur); a moving camera
 (a path whose ``moving`` is true) is re-placed at its pose for every sub-frame, so it blurs the
 picture as it moves. Then the sensor (``sensor.py``: a slight gain, vignetting, an optional
-smooth whole-image shake, recorded, sensor noise), mp4v.
+smooth whole-image shake, recorded, sensor noise), and the video (``video.py``: mp4v, or H.264
+with each frame's time stamp).
 """
 
 from __future__ import annotations
@@ -25,8 +27,8 @@ from .exposure import choose_subframes, jitter_pattern
 from .physics import run_physics
 from .renderer import CaseRenderer
 from .sensor import Sensor, to_linear
-from .truth import camera_frames_document, truth_document, write_truth
-from .video import CODEC, VideoFile, default_bitrate
+from .truth import camera_frames_document, timing_document, truth_document, write_truth
+from .video import default_bitrate, open_video, video_codec
 
 if TYPE_CHECKING:
     from .cases import Case
@@ -58,9 +60,10 @@ def record(
         n = len(plan.frame_times)
         shake = image_shake(rng, n, fps, case.shake_px)
         sensor = Sensor.draw(rng, case.size)
-        bitrate = case.bitrate or default_bitrate(case.size)
+        bitrate = case.bitrate or default_bitrate(case.size, case.codec, fps)
+        stamps = None if case.timing is None else case.timing.stamps(plan.frame_times)
         out_dir.mkdir(parents=True, exist_ok=True)
-        video = VideoFile(out_dir / f"{case.name}.mp4", fps, (W, H), bitrate)
+        video = open_video(case, out_dir / f"{case.name}.mp4", fps, bitrate)
         counts, motion = choose_subframes(case, toy, renderer.camera, plan, qpos, cameras)
         cv2.setRNGSeed(case.seed)  # the sensor's noise
         for k in tqdm(range(n), desc=case.name, unit="frame", leave=False):
@@ -73,7 +76,7 @@ def record(
                     renderer.render(qpos[idx], jitter=jitter, spoke_turn=turn, camera=cam)
                 )
             bgr = sensor.develop(acc, S, None if shake is None else shake[k])
-            video.write(bgr)
+            video.write(bgr, None if stamps is None else stamps[k])
             if k in png:
                 png_dir.mkdir(parents=True, exist_ok=True)
                 cv2.imwrite(str(png_dir / f"{case.name}_frame{k}.png"), bgr)
@@ -83,8 +86,10 @@ def record(
             "max": float(motion.max()),
             "median": float(np.median(motion)),
         }
-        doc["image"] = sensor.settings() | {"codec": CODEC, "bitrate": bitrate}
+        doc["image"] = sensor.settings() | {"codec": video_codec(case), "bitrate": bitrate}
         doc["checks"] = {"min_margin_px": margin, "nearest_toy_depth_m": near}
+        if case.timing is not None:
+            doc["timing"] = timing_document(case.timing, fps, t_end, stamps)
         if moving:
             frames = plan.frame_index
             doc["camera_path"] = case.camera_path.describe()

@@ -1,6 +1,7 @@
 """The truth file beside each video: the case, its camera, the states at the frames, the scene.
 
-A moving camera adds ``camera_path`` (what it is) and ``camera_frames`` (its pinhole camera at
+A phone's timing adds ``timing`` (the nominal rate, the dropped slots, the file's time stamps);
+a moving camera adds ``camera_path`` (what it is) and ``camera_frames`` (its pinhole camera at
 every frame's time).
 """
 
@@ -114,6 +115,23 @@ def truth_document(case, toy, renderer, plan, truth, fps, shake, counts):
         )
         doc["shake_amplitude_px"] = case.shake_px
     return doc
+
+
+def timing_document(timing, fps, t_end, stamps) -> dict:
+    """A phone's frame clock as the truth file keeps it (the true times are the file's ``t``)."""
+    _, slots, dropped = timing.frames(fps, t_end)
+    return {
+        "kind": "phone",
+        "nominal_fps": fps,
+        "slots": slots,
+        "dropped_slots": dropped,
+        "jitter_s": timing.jitter_s,
+        "seed": timing.seed,
+        "clock_hz": timing.clock_hz,
+        "stamps": stamps,
+        "note": "frame k is slot slots[k], exposed at t[k] (true); the file stamps it "
+        "stamps[k] / clock_hz s; the dropped slots were never written",
+    }
 
 
 def camera_frames_document(cameras, poses) -> dict:
