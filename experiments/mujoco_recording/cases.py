@@ -1,4 +1,19 @@
-"""The named recordings: each case's camera, lens, start state, friction, look and length."""
+"""The named recordings: each case's camera, lens, start state, friction, look and length.
+
+The cases come in sets (``Case.set``, ``cases_in``):
+
+- ``tripod``: still cameras (a tripod), mp4v at a constant 30 fps, some with a whole-image shake;
+- ``tuning``: hand-held phones (resting on the elbows, free-hand, one walk-around), from above
+  (within 10 deg of vertical) and oblique (40 to 60 deg from vertical), H.264 at a phone's
+  variable frame rate (nominal 30 or 60 fps, 3 % of the frames dropped), 1280x720, 8 s;
+- ``held-out``: the same kinds of recording drawn with other seeds, other camera paths, other
+  views and other start states.
+
+The held-out set is for measuring, never for tuning: no threshold, weight, prior or choice of
+method may be set by looking at how it does on a held-out case, or the held-out numbers stop
+meaning what they say. Tune on the tuning set alone; run the held-out set once the choices are
+made, and report it as it comes.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +22,20 @@ import math
 
 import numpy as np
 
-from .camera_paths import CameraPath, Still, aim_top, orbit
+from .camera_paths import (
+    CameraPath,
+    Still,
+    aim_top,
+    free_hand,
+    orbit,
+    resting_on_elbows,
+    walk_around,
+)
 from .exposure import PhoneTiming
-from .video import CODEC
+from .video import CODEC, H264
+
+TRIPOD, TUNING, HELD_OUT = "tripod", "tuning", "held-out"
+SETS = (TRIPOD, TUNING, HELD_OUT)
 
 
 @dataclasses.dataclass
@@ -35,6 +61,7 @@ class Case:
     varnish: float = 0.0  # the table's mirror reflectance (a varnished top; costs a render pass)
     bitrate: int = 0  # 0: by resolution, codec and rate
     digits: int = 12
+    set: str = TRIPOD  # one of SETS
     timing: PhoneTiming | None = None  # None: frame k at k / fps
     codec: str = CODEC  # CODEC (mp4v) or H264
 
@@ -216,7 +243,210 @@ def _cases():
             wall="grey",
         ),
     ]
-    return {c.name: c for c in cases}
+    return {c.name: c for c in cases + _handheld_cases()}
+
+
+def _phone(name, set_, description, view, path, focal_w, x0_deg, rates, seed, fps=30.0, **kw):
+    """A hand-held phone's case: 1280x720, 8 s, H.264 at the phone's timing (seeded by ``seed``)."""
+    return Case(
+        name,
+        description,
+        view,
+        (1280, 720),
+        path,
+        focal_w * 1280,
+        x0_deg,
+        rates,
+        t_end=8.0,
+        fps=fps,
+        seed=seed,
+        set=set_,
+        timing=PhoneTiming(seed + 50),
+        codec=H264,
+        **kw,
+    )
+
+
+def _handheld_cases():
+    """The tuning and held-out sets (hand seeds: the case's seed + 100)."""
+    L = 0.044
+    size = (1280, 720)
+    return [
+        _phone(
+            "tune_top_elbows",
+            TUNING,
+            "from above, 3 deg off vertical at 30 cm, resting on the elbows, 30 fps",
+            "top",
+            resting_on_elbows(aim_top(0.30, 3.0, 40.0, 20.0, 1.0 * 1280, size, (-60, 30)), 201),
+            1.0,
+            (80, 6, 30, 0),
+            (0, 0, 3.5, 420.0),
+            101,
+            turn_deg=20.0,
+            wood="oak",
+            wall="white",
+        ),
+        _phone(
+            "tune_top_free_60",
+            TUNING,
+            "from above, 7 deg off vertical at 33 cm, free-hand, 60 fps",
+            "top",
+            free_hand(aim_top(0.33, 7.0, 160.0, 115.0, 1.1 * 1280, size, (90, -40), L), 202),
+            1.1,
+            (-30, 9, 150, 0),
+            (0, 0, -4.0, -380.0),
+            102,
+            fps=60.0,
+            turn_deg=115.0,
+            wood="walnut",
+            wall="beige",
+        ),
+        _phone(
+            "tune_oblique45_elbows_60",
+            TUNING,
+            "45 deg from vertical at 32 cm, resting on the elbows, 60 fps",
+            "oblique",
+            resting_on_elbows(orbit(0.32, 45.0, 210.0, (0.0, 0.0, L)), 203),
+            1.1,
+            (140, 7, 60, 0),
+            (0, 0, 2.5, 450.0),
+            103,
+            fps=60.0,
+            wood="cherry",
+            wall="grey",
+        ),
+        _phone(
+            "tune_oblique55_free",
+            TUNING,
+            "55 deg from vertical at 36 cm, rolled 2 deg, free-hand, 30 fps",
+            "oblique",
+            free_hand(orbit(0.36, 35.0, 300.0, (0.005, -0.01, 0.045), roll_deg=2.0), 204),
+            1.25,
+            (10, 10, 270, 0),
+            (0, 0.2, -3.0, 400.0),
+            104,
+            wood="maple",
+            wall="bluegrey",
+        ),
+        _phone(
+            "tune_oblique60_elbows",
+            TUNING,
+            "60 deg from vertical at 40 cm, resting on the elbows, varnished table, 30 fps",
+            "oblique",
+            resting_on_elbows(orbit(0.40, 30.0, 80.0, (0.0, 0.0, 0.04)), 205),
+            1.3,
+            (-100, 5, 0, 0),
+            (0, 0, 5.0, -470.0),
+            105,
+            varnish=0.08,
+            wood="oak",
+            wall="beige",
+        ),
+        _phone(
+            "tune_walk_oblique50",
+            TUNING,
+            "a walk of 25 deg round the toy, 50 deg from vertical at 34 cm, free-hand, 30 fps",
+            "oblique",
+            walk_around((0.0, 0.0, L), 0.34, 40.0, 150.0, 25.0, 206),
+            1.1,
+            (60, 8, 90, 0),
+            (0, 0, 3.0, 430.0),
+            106,
+            wood="walnut",
+            wall="white",
+        ),
+        _phone(
+            "held_top_elbows_60",
+            HELD_OUT,
+            "from above, 5 deg off vertical at 28 cm, resting on the elbows, 60 fps",
+            "top",
+            resting_on_elbows(aim_top(0.28, 5.0, 280.0, 220.0, 0.95 * 1280, size, (40, 20)), 401),
+            0.95,
+            (170, 5, -60, 0),
+            (0, 0, -3.0, 410.0),
+            301,
+            fps=60.0,
+            turn_deg=220.0,
+            wood="maple",
+            wall="grey",
+        ),
+        _phone(
+            "held_top_free",
+            HELD_OUT,
+            "from above, 9 deg off vertical at 31 cm, free-hand, glossy stickers, 30 fps",
+            "top",
+            free_hand(aim_top(0.31, 9.0, 20.0, 340.0, 1.05 * 1280, size, (-100, -20), L), 402),
+            1.05,
+            (-150, 8, 10, 0),
+            (0, 0, 4.5, -440.0),
+            302,
+            turn_deg=340.0,
+            glossy=True,
+            wood="cherry",
+            wall="white",
+        ),
+        _phone(
+            "held_oblique42_free_60",
+            HELD_OUT,
+            "42 deg from vertical at 30 cm, rolled -3 deg, free-hand, 60 fps",
+            "oblique",
+            free_hand(orbit(0.30, 48.0, 20.0, (0.01, 0.005, 0.045), roll_deg=-3.0), 403),
+            1.0,
+            (30, 11, 200, 0),
+            (0, 0, -2.0, 360.0),
+            303,
+            fps=60.0,
+            wood="oak",
+            wall="bluegrey",
+        ),
+        _phone(
+            "held_oblique52_elbows",
+            HELD_OUT,
+            "52 deg from vertical at 38 cm, resting on the elbows, varnished table, 30 fps",
+            "oblique",
+            resting_on_elbows(orbit(0.38, 38.0, 250.0, (0.0, 0.0, 0.04)), 404),
+            1.2,
+            (-60, 6, 120, 0),
+            (0, -0.2, 3.5, -420.0),
+            304,
+            varnish=0.08,
+            wood="walnut",
+            wall="grey",
+        ),
+        _phone(
+            "held_oblique58_free",
+            HELD_OUT,
+            "58 deg from vertical at 42 cm, rolled 4 deg, free-hand, 30 fps",
+            "oblique",
+            free_hand(orbit(0.42, 32.0, 120.0, (0.0, 0.0, 0.045), roll_deg=4.0), 405),
+            1.35,
+            (100, 9, 300, 0),
+            (0, 0, -4.0, 470.0),
+            305,
+            wood="maple",
+            wall="beige",
+        ),
+        _phone(
+            "held_walk_oblique45_60",
+            HELD_OUT,
+            "a walk of 18 deg round the toy (the other way), 45 deg from vertical at 32 cm, "
+            "free-hand, 60 fps",
+            "oblique",
+            walk_around((0.0, 0.0, 0.04), 0.32, 45.0, 330.0, -18.0, 406),
+            1.05,
+            (-120, 7, 45, 0),
+            (0, 0, 2.0, -400.0),
+            306,
+            fps=60.0,
+            wood="cherry",
+            wall="white",
+        ),
+    ]
+
+
+def cases_in(name: str) -> list[Case]:
+    """The cases of set ``name`` (one of SETS), in their order."""
+    return [c for c in CASES.values() if c.set == name]
 
 
 def test_clip_case():

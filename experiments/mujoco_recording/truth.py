@@ -16,6 +16,7 @@ import numpy as np
 
 from gyrofit._constants import STATE_NAMES  # (the truth file's column names)
 
+from .cases import TRIPOD
 from .exposure import SUBFRAME_SPACING_PX
 from .physics import MAX_STEP_S
 from .scene import PIVOT_HEIGHT_M
@@ -107,6 +108,8 @@ def truth_document(case, toy, renderer, plan, truth, fps, shake, counts):
         "world": "metres, origin at the pivot O, z up; R_frame = Rz(alpha) Rx(beta) Rz(gamma)",
         "params": toy.params,
     }
+    if case.set != TRIPOD:
+        doc["case"]["set"] = case.set
     if shake is not None:
         doc["shake_px"] = shake
         doc["shake_note"] = (
