@@ -119,7 +119,7 @@ class Hand:
     off (the pose is the hand's mean place there) and are scaled so that the RMS over that span of
     their magnitudes (the angle between the turned camera and the pose's; the distance between
     their centres) is ``turn_rms_deg`` and ``shift_rms_mm``. The peaks over the span come out at
-    about 1.5 to 2 times the RMS.
+    about 1.4 to 1.9 times the RMS for the turn and 1.4 to 2.5 times for the shift.
     """
 
     seed: int
@@ -198,8 +198,8 @@ class Handheld:
 def resting_on_elbows(pose: Pose, seed: int, span_s: float = 8.0) -> Handheld:
     """A phone held with both elbows on the table (``ELBOWS``): turn RMS 0.22 deg, shift RMS 0.6 mm.
 
-    RMS as ``Hand`` defines it, over 0 .. ``span_s``; the peaks are about 0.3 to 0.45 deg and
-    0.9 to 1.1 mm.
+    RMS as ``Hand`` defines it, over 0 .. ``span_s``; the peaks are about 0.3 to 0.4 deg and
+    0.8 to 1.5 mm.
     The tremor (8 to 12 Hz) is a tenth of the drift's RMS.
     """
     return Handheld(pose, Hand(seed, **ELBOWS, span_s=span_s))
@@ -208,8 +208,8 @@ def resting_on_elbows(pose: Pose, seed: int, span_s: float = 8.0) -> Handheld:
 def free_hand(pose: Pose, seed: int, span_s: float = 8.0) -> Handheld:
     """A phone held in free hands (``FREE_HAND``): turn RMS 0.9 deg, shift RMS 2.4 mm.
 
-    RMS as ``Hand`` defines it, over 0 .. ``span_s``; the peaks are about 1.3 to 1.8 deg and 3.5
-    to 4.5 mm. The tremor (8 to 12 Hz) is a tenth of the drift's RMS.
+    RMS as ``Hand`` defines it, over 0 .. ``span_s``; the peaks are about 1.3 to 1.7 deg and 3.5
+    to 5 mm. The tremor (8 to 12 Hz) is a tenth of the drift's RMS.
     """
     return Handheld(pose, Hand(seed, **FREE_HAND, span_s=span_s))
 
@@ -250,7 +250,8 @@ class WalkAround:
 def walk_around(
     look_at, distance, elevation_deg, azimuth_deg, turn_deg, seed, roll_deg=0.0, span_s=8.0
 ) -> WalkAround:
-    """A walk of ``turn_deg`` round the toy over ``span_s``, in free hands (``FREE_HAND``)."""
+    """A walk of ``turn_deg`` round the toy over ``span_s``, in free hands (``FREE_HAND``: turn
+    RMS 0.9 deg and shift RMS 2.4 mm about the walking pose)."""
     hand = Hand(seed, **FREE_HAND, span_s=span_s)
     return WalkAround(look_at, distance, elevation_deg, azimuth_deg, turn_deg, hand, roll_deg)
 

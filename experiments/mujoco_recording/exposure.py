@@ -18,25 +18,30 @@ from .rotations import quat_to_matrix
 class PhoneTiming:
     """A phone's frame clock: nominal slots k / fps, each frame's time jittered, some dropped.
 
-    Slot k (k = 0 .. floor(t_end fps)) is exposed at k / fps + a Gaussian jitter of
-    ``jitter_s`` (clipped to 3 sigma; none on slot 0, which is at t = 0); ``round(drop (n - 2))``
-    slots other than the first and the last, drawn from ``seed``, are dropped (never written).
-    The file's time stamps are the true times on a ``clock_hz`` clock (rounded), as a phone's
-    muxer writes its sensor's time stamps.
+    Over the slots k = 0 .. m - 1 of ``span_s`` (m = floor(span_s fps) + 1; of the recording
+    where that is longer), slot k is exposed at k / fps + a Gaussian jitter of ``jitter_s``
+    (clipped to 3 sigma; none on slot 0, which is at t = 0), and ``round(drop (m - 2))`` slots
+    other than the first and the last, drawn from ``seed``, are dropped (never written). A
+    recording shorter than ``span_s`` is the start of that one. The file's time stamps are the
+    true times on a ``clock_hz`` clock (rounded), as a phone's muxer writes its sensor's time
+    stamps.
     """
 
     seed: int
     drop: float = 0.03
     jitter_s: float = 0.25e-3
     clock_hz: int = 90_000
+    span_s: float = 8.0
 
     def frames(self, fps, t_end):
-        """(the kept frames' true times, s; their slots; the dropped slots)."""
+        """(the kept frames' true times, s; their slots; the dropped slots) up to ``t_end``."""
         n = int(math.floor(t_end * fps + 1e-9)) + 1
+        m = max(n, int(math.floor(self.span_s * fps + 1e-9)) + 1)
         rng = np.random.default_rng(self.seed)
-        jitter = np.clip(rng.normal(0.0, self.jitter_s, n), -3 * self.jitter_s, 3 * self.jitter_s)
+        jitter = np.clip(rng.normal(0.0, self.jitter_s, m), -3 * self.jitter_s, 3 * self.jitter_s)
         jitter[0] = 0.0
-        dropped = np.sort(rng.choice(np.arange(1, n - 1), round(self.drop * (n - 2)), False))
+        dropped = np.sort(rng.choice(np.arange(1, m - 1), round(self.drop * (m - 2)), False))
+        dropped = dropped[dropped < n]
         slots = np.setdiff1d(np.arange(n), dropped)
         return slots / fps + jitter[slots], slots, dropped
 
