@@ -1,4 +1,8 @@
-"""When each frame is exposed, and the sub-frames whose average makes it."""
+"""When each frame is exposed, and the sub-frames whose average makes it.
+
+A tripod case's frames come at k / fps; a phone's (``PhoneTiming``) come at a jittered nominal
+rate with some frames dropped, and its file stamps them on the container's clock.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,42 @@ import math
 import numpy as np
 
 from .rotations import quat_to_matrix
+
+
+@dataclasses.dataclass(frozen=True)
+class PhoneTiming:
+    """A phone's frame clock: nominal slots k / fps, each frame's time jittered, some dropped.
+
+    Over the slots k = 0 .. m - 1 of ``span_s`` (m = floor(span_s fps) + 1; of the recording
+    where that is longer), slot k is exposed at k / fps + a Gaussian jitter of ``jitter_s``
+    (clipped to 3 sigma; none on slot 0, which is at t = 0), and ``round(drop (m - 2))`` slots
+    other than the first and the last, drawn from ``seed``, are dropped (never written). A
+    recording shorter than ``span_s`` is the start of that one. The file's time stamps are the
+    true times on a ``clock_hz`` clock (rounded), as a phone's muxer writes its sensor's time
+    stamps.
+    """
+
+    seed: int
+    drop: float = 0.03
+    jitter_s: float = 0.25e-3
+    clock_hz: int = 90_000
+    span_s: float = 8.0
+
+    def frames(self, fps, t_end):
+        """(the kept frames' true times, s; their slots; the dropped slots) up to ``t_end``."""
+        n = int(math.floor(t_end * fps + 1e-9)) + 1
+        m = max(n, int(math.floor(self.span_s * fps + 1e-9)) + 1)
+        rng = np.random.default_rng(self.seed)
+        jitter = np.clip(rng.normal(0.0, self.jitter_s, m), -3 * self.jitter_s, 3 * self.jitter_s)
+        jitter[0] = 0.0
+        dropped = np.sort(rng.choice(np.arange(1, m - 1), round(self.drop * (m - 2)), False))
+        dropped = dropped[dropped < n]
+        slots = np.setdiff1d(np.arange(n), dropped)
+        return slots / fps + jitter[slots], slots, dropped
+
+    def stamps(self, times):
+        """The file's time stamps of frames at ``times``: ticks of the ``clock_hz`` clock."""
+        return np.round(np.asarray(times) * self.clock_hz).astype(np.int64)
 
 
 @dataclasses.dataclass
@@ -22,13 +62,17 @@ class Plan:
     exposure: float
 
 
-def make_plan(fps, t_end, subframes, shutter=0.5):
+def make_plan(fps, t_end, subframes, shutter=0.5, frame_times=None):
     """Sample times: every frame's time and its sub-frames for each count S in ``subframes``.
 
-    With S sub-frames, frame k averages t_k + exposure ((j + 0.5) / S - 0.5), j = 0 .. S - 1.
+    With S sub-frames, frame k averages t_k + exposure ((j + 0.5) / S - 0.5), j = 0 .. S - 1; the
+    exposure is ``shutter`` / fps. The frames are at k / fps up to ``t_end``, or at
+    ``frame_times``.
     """
-    n = int(math.floor(t_end * fps + 1e-9)) + 1
-    frame_times = np.arange(n) / fps
+    if frame_times is None:
+        n = int(math.floor(t_end * fps + 1e-9)) + 1
+        frame_times = np.arange(n) / fps
+    n = len(frame_times)
     exposure = shutter / fps
     counts = range(subframes[0], subframes[1] + 1)
     offsets = {S: exposure * ((np.arange(S) + 0.5) / S - 0.5) for S in counts}
@@ -49,16 +93,23 @@ def make_plan(fps, t_end, subframes, shutter=0.5):
 SUBFRAME_SPACING_PX = 3.5
 
 
-def choose_subframes(case, toy, camera, plan, qpos):
+def choose_subframes(case, toy, camera, plan, qpos, cameras=None):
     """Sub-frames per frame: enough that the toy moves at most SUBFRAME_SPACING_PX between two.
 
     The motion is the largest image displacement of the toy's outline (rings, rotor rim,
     stickers) over the exposure; the count is clipped to ``case.subframes`` (fewest, most).
+    ``cameras`` (one per sample time, a moving camera) or ``camera`` (a still one) sees it.
     """
     lo, hi = case.subframes
     ends = plan.sub_index[hi][:, [0, -1]]  # first and last of the finest set
     R = quat_to_matrix(qpos[ends][..., :4])  # (n, 2, 3, 3)
-    uv, _ = camera.project(np.einsum("nkij,pj->nkpi", R, toy.outline_points()))
+    world = np.einsum("nkij,pj->nkpi", R, toy.outline_points())
+    if cameras is None:
+        uv, _ = camera.project(world)
+    else:
+        uv = np.array(
+            [[cameras[i].project(w)[0] for i, w in zip(e, ws)] for e, ws in zip(ends, world)]
+        )
     motion = np.linalg.norm(uv[:, 1] - uv[:, 0], axis=-1).max(axis=1) * hi / (hi - 1)
     return np.clip(np.ceil(motion / SUBFRAME_SPACING_PX), lo, hi).astype(int), motion
 

@@ -1,4 +1,9 @@
-"""The truth file beside each video: the case, its camera, the states at the frames, the scene."""
+"""The truth file beside each video: the case, its camera, the states at the frames, the scene.
+
+A phone's timing adds ``timing`` (the nominal rate, the dropped slots, the file's time stamps);
+a moving camera adds ``camera_path`` (what it is) and ``camera_frames`` (its pinhole camera at
+every frame's time).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ import numpy as np
 
 from gyrofit.quantities import STATE_NAMES  # (the truth file's column names)
 
+from .cases import TRIPOD
 from .exposure import SUBFRAME_SPACING_PX
 from .physics import MAX_STEP_S
 from .scene import PIVOT_HEIGHT_M
@@ -102,6 +108,8 @@ def truth_document(case, toy, renderer, plan, truth, fps, shake, counts):
         "world": "metres, origin at the pivot O, z up; R_frame = Rz(alpha) Rx(beta) Rz(gamma)",
         "params": toy.params,
     }
+    if case.set != TRIPOD:
+        doc["case"]["set"] = case.set
     if shake is not None:
         doc["shake_px"] = shake
         doc["shake_note"] = (
@@ -110,3 +118,36 @@ def truth_document(case, toy, renderer, plan, truth, fps, shake, counts):
         )
         doc["shake_amplitude_px"] = case.shake_px
     return doc
+
+
+def timing_document(timing, fps, t_end, stamps) -> dict:
+    """A phone's frame clock as the truth file keeps it (the true times are the file's ``t``)."""
+    _, slots, dropped = timing.frames(fps, t_end)
+    return {
+        "kind": "phone",
+        "nominal_fps": fps,
+        "slots": slots,
+        "dropped_slots": dropped,
+        "jitter_s": timing.jitter_s,
+        "seed": timing.seed,
+        "clock_hz": timing.clock_hz,
+        "stamps": stamps,
+        "note": "frame k is slot slots[k], exposed at t[k] (true); the file stamps it "
+        "stamps[k] / clock_hz s; the dropped slots were never written",
+    }
+
+
+def camera_frames_document(cameras, poses) -> dict:
+    """The camera at every frame (at the frame's true time, ``t``)."""
+    return {
+        "K": [cam.K for cam in cameras],
+        "R": [cam.R for cam in cameras],
+        "t": [cam.t for cam in cameras],
+        "centre_m": [pose.centre() for pose in poses],
+        "hand_turn_deg": [pose.turn_deg for pose in poses],
+        "hand_shift_mm": [pose.shift_mm for pose in poses],
+        "note": "frame k: x_cam = R[k] x_world + t[k], pixels K[k] (OpenCV, as 'camera', which "
+        "is the camera at t = 0); the "
+        "hand's turn (a rotation vector, deg) and shift (mm) in the axes of the pose it wanders "
+        "about (camera_paths.Pose)",
+    }
