@@ -213,3 +213,16 @@ def test_a_later_process_runs_a_program_calling_lapack(tmp_path):
     assert [r["traced"] for r in reports] == [True, False]
     for report in reports:
         np.testing.assert_allclose(report["x"], [1.0, -2.0, 0.5], rtol=1e-12)
+
+
+def test_when_xla_starts_runs_once_after_a_lowering():
+    """The command starts importing its plots' library once XLA's work begins: after JAX has
+    traced and lowered a program (which holds the GIL), once per context, never outside it."""
+    events = []
+    with programs.when_xla_starts(lambda: events.append("xla")):
+        assert events == []  # nothing lowered yet
+        jax.jit(lambda x: x * 3.0)(jnp.arange(4.0))  # traced, lowered, compiled
+        jax.jit(lambda x: x - 1.0)(jnp.arange(4.0))
+    assert events == ["xla"]
+    jax.jit(lambda x: x + 5.0)(jnp.arange(4.0))  # outside the context
+    assert events == ["xla"] and programs._XLA_STARTING == []

@@ -46,6 +46,7 @@ LIBRARIES = ("jax", "jaxlib", "equinox", "diffrax", "optimistix", "optax", "line
 PACKAGE = pathlib.Path(__file__).resolve().parent.parent
 _FOLDER: list[pathlib.Path | None] = [None]
 _ANNOUNCERS: list[Callable[[str], None]] = []
+_XLA_STARTING: list[Callable[[], None]] = []
 
 # Seconds spent making programs, from JAX's own events (jax.monitoring), summed per process.
 _EVENTS = {
@@ -60,6 +61,9 @@ _SPENT = dict.fromkeys(_EVENTS.values(), 0.0)
 def _on_duration(event: str, duration: float, **_) -> None:
     if event in _EVENTS:
         _SPENT[_EVENTS[event]] += duration
+    if _EVENTS.get(event) == "lowering":  # a program lowered: XLA compiles or loads it next
+        while _XLA_STARTING:
+            _XLA_STARTING.pop()()
 
 
 jax.monitoring.register_event_duration_secs_listener(_on_duration)
@@ -98,6 +102,20 @@ def announcing_new_programs(callback: Callable[[str], None]):
         yield
     finally:
         _ANNOUNCERS.remove(callback)
+
+
+@contextlib.contextmanager
+def when_xla_starts(callback: Callable[[], None]):
+    """Within this context, ``callback()`` runs once, as soon as a program is lowered for XLA
+    (to compile it, or to find it in the compilation cache), or not at all. XLA then works
+    without holding the GIL, where JAX's tracing before it holds it throughout: work started
+    on another thread then (the command's import of its plots' library) slows no tracing."""
+    _XLA_STARTING.append(callback)
+    try:
+        yield
+    finally:
+        if callback in _XLA_STARTING:
+            _XLA_STARTING.remove(callback)
 
 
 @functools.cache

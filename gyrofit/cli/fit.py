@@ -217,24 +217,35 @@ def run(args: argparse.Namespace) -> int:
     observations = load_input(args, params, out_dir)
     extracted = time.perf_counter()
     exposure_s = None if args.exposure_ms is None else args.exposure_ms / 1000.0
-    # the plots' library loads on the other core while the fit runs (XLA holds no GIL)
-    plotting = import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
-    try:
-        result = fit(
-            observations,
-            params,
-            fit_names=args.fit,
-            fixed=fixed,
-            starts=args.starts,
-            solver=SOLVERS[args.method](),
-            exposure_s=exposure_s,
-            timestamps=args.timestamps,
-            friction=args.friction,
-            residuals=args.residuals,
-            progress=True,
+    from .._runtime.programs import when_xla_starts
+
+    # The plots' library loads on the other core while XLA compiles or computes the fit (it
+    # holds no GIL), not while JAX traces a first run's program (which holds it throughout).
+    plotting = []
+
+    def import_plotting():
+        plotting.append(
+            import_in_background("matplotlib.figure", "matplotlib.backends.backend_agg")
         )
+
+    try:
+        with when_xla_starts(import_plotting):
+            result = fit(
+                observations,
+                params,
+                fit_names=args.fit,
+                fixed=fixed,
+                starts=args.starts,
+                solver=SOLVERS[args.method](),
+                exposure_s=exposure_s,
+                timestamps=args.timestamps,
+                friction=args.friction,
+                residuals=args.residuals,
+                progress=True,
+            )
     finally:
-        plotting.join()
+        for thread in plotting:
+            thread.join()
     # where a run's seconds went, for fit.json: before the command ran (Python, argument
     # parsing), importing JAX and the rest, reading or extracting the data, then the fit's own
     timings = {
