@@ -7,7 +7,8 @@ coefficients ``dist = (k1, k2, p1, p2, k3)`` on the normalised coordinates ``(x/
 point of a ``W x H`` image is ``((W - 1)/2, (H - 1)/2)``. :func:`project_points` equals
 ``cv2.projectPoints``; like the rotations it works on NumPy and on JAX arrays (the pixel-space
 fit differentiates through it), and on cameras stacked along leading axes
-(:func:`stack_cameras`), each projecting every point.
+(:func:`stack_cameras`), each projecting every point, or, with ``broadcast=True``, each its own
+points (a camera per frame, :func:`along_path`: the leading axes broadcast by NumPy's rules).
 
 Poses follow MATLAB's ``view(az, el)``, which the study's animation used: the azimuth turns the
 viewpoint counter-clockwise about z0 from the -y0 side, the elevation lifts it above the floor;
@@ -22,6 +23,11 @@ the radial and tangential terms, are modelled), ``width``, ``height`` and ``view
 A camera's unknowns, as the fits and the self-calibration move it (:func:`moved_camera`): the
 focal length (fx and fy scaled together), the world's tilt about x0 and y0 (its turn about z0
 only offsets alpha), O's position in camera coordinates, and the lens's k1.
+
+A camera that moves while it films (held in the hand) is a camera per frame: one
+:class:`Camera` whose arrays carry a leading frame axis, and which the camera file holds under
+``frame_cameras`` (:func:`frame_cameras_document`, :func:`frame_cameras_from_dict`). Its frames
+are a reference camera moved along a path of relative motions (:func:`along_path`).
 """
 
 from __future__ import annotations
@@ -280,12 +286,21 @@ def _to_camera(R, t, points):
     return points @ R.mT + t
 
 
-def to_camera(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*cameras *n 3"]:
+def _to_camera_broadcast(R, t, points):
+    """``R x + t`` of arrays whose leading axes broadcast (each camera its own points)."""
+    return (R @ points[..., None])[..., 0] + t
+
+
+def to_camera(
+    camera: Camera, points: Float[Array, "*n 3"], broadcast: bool = False
+) -> Float[Array, "*cameras *n 3"]:
     """World points in camera coordinates, ``R x + t``, for each of the camera's stacked cameras
-    (none: ``(*n, 3)``)."""
+    (none: ``(*n, 3)``); with ``broadcast``, each camera's own points (the cameras' leading axes
+    broadcast against the points')."""
     R, t = camera.R, camera.t
     xp = array_namespace(points, R, t)
-    return _to_camera(xp.asarray(R), xp.asarray(t), xp.asarray(points))
+    convert = _to_camera_broadcast if broadcast else _to_camera
+    return convert(xp.asarray(R), xp.asarray(t), xp.asarray(points))
 
 
 def distort(dist: Float[Array, "*cameras 5"], xy: Float[Array, "*n 2"]) -> Float[Array, "*n 2"]:
@@ -301,23 +316,33 @@ def distort(dist: Float[Array, "*cameras 5"], xy: Float[Array, "*n 2"]) -> Float
     return xp.stack([xd, yd], axis=-1)
 
 
-def project_points(camera: Camera, points: Float[Array, "*n 3"]) -> Float[Array, "*cameras *n 2"]:
+def project_points(
+    camera: Camera, points: Float[Array, "*n 3"], broadcast: bool = False
+) -> Float[Array, "*cameras *n 2"]:
     """Pixel coordinates ``(u, v)`` of world points (as ``cv2.projectPoints``).
 
     Arguments:
         camera: the camera (its arrays may be JAX arrays: the projection is differentiable), or
             cameras stacked along leading axes (:func:`stack_cameras`).
         points: world points, metres, in front of the camera.
+        broadcast: each stacked camera projects its own points: the cameras' leading axes
+            broadcast against the points' (NumPy's rules), as a camera per frame projects that
+            frame's points. False: each camera projects every point.
 
     Returns:
         ``(u, v)`` per point, pixels (integer values at pixel centres), for each stacked camera
-        (``(*cameras, *n, 2)``); NaN for a point behind the camera.
+        (``(*cameras, *n, 2)``; with ``broadcast``, the broadcast shape); NaN for a point behind
+        the camera.
     """
     K, R, t, dist = camera.K, camera.R, camera.t, camera.dist
     xp = array_namespace(points, K, R, t, dist)
     K, R, t, dist, points = (xp.asarray(a) for a in (K, R, t, dist, points))
-    cam = _to_camera(R, t, points)
-    K, dist = _against_points(K, 2, points.ndim - 1), _against_points(dist, 1, points.ndim - 1)
+    if broadcast:
+        cam = _to_camera_broadcast(R, t, points)
+    else:
+        cam = _to_camera(R, t, points)
+        K = _against_points(K, 2, points.ndim - 1)
+        dist = _against_points(dist, 1, points.ndim - 1)
     z = cam[..., 2:3]
     xy = cam[..., :2] / xp.where(z > 0, z, xp.nan)  # behind the camera: no pixel (NaN)
     if xp is not np or np.any(dist != 0):  # JAX: always, so that the lens can be fitted
@@ -331,16 +356,17 @@ def normalized_coordinates(
     camera: Camera, uv: Float[np.ndarray, "n 2"]
 ) -> Float[np.ndarray, "n 2"]:
     """Normalised image coordinates ``(x/z, y/z)`` of pixels, the lens distortion undone
-    (OpenCV's fixed-point iteration, which converges for the mild distortion of real lenses)."""
+    (OpenCV's fixed-point iteration, which converges for the mild distortion of real lenses).
+    A camera per frame (arrays with a leading axis of ``n``) undoes each row with its own."""
     uv = np.asarray(uv, float).reshape(-1, 2)
     K = np.asarray(camera.K, float)
-    y = (uv[:, 1] - K[1, 2]) / K[1, 1]
-    x = (uv[:, 0] - K[0, 2] - K[0, 1] * y) / K[0, 0]
+    y = (uv[:, 1] - K[..., 1, 2]) / K[..., 1, 1]
+    x = (uv[:, 0] - K[..., 0, 2] - K[..., 0, 1] * y) / K[..., 0, 0]
     distorted = np.stack([x, y], axis=1)
     dist = np.asarray(camera.dist, float)
     if not np.any(dist != 0):
         return distorted
-    k1, k2, p1, p2, k3 = dist
+    k1, k2, p1, p2, k3 = np.moveaxis(dist, -1, 0)
     xy = distorted.copy()
     for _ in range(20):
         x, y = xy[:, 0], xy[:, 1]
@@ -355,15 +381,125 @@ def normalized_coordinates(
 def pixel_rays(camera: Camera, uv: Float[np.ndarray, "n 2"]):
     """Viewing rays of pixels in world coordinates.
 
+    Arguments:
+        camera: the camera, or a camera per pixel (arrays with a leading axis of ``n``: a camera
+            per frame, each frame's pixel its own).
+        uv: pixels.
+
     Returns:
-        ``(origin, directions)``: the camera centre (3,) and unit directions (n, 3).
+        ``(origin, directions)``: the camera centre (3,) (a camera per pixel: ``(n, 3)``) and unit
+        directions (n, 3).
     """
     xy = normalized_coordinates(camera, uv)
     d_cam = np.concatenate([xy, np.ones((len(xy), 1))], axis=1)
     R = np.asarray(camera.R, float)
-    d = d_cam @ R  # R^T d_cam for each row
+    d = (d_cam[:, None, :] @ R)[:, 0] if R.ndim == 3 else d_cam @ R  # R^T d_cam for each row
     d /= np.linalg.norm(d, axis=1, keepdims=True)
+    if R.ndim == 3:
+        return -(np.swapaxes(R, -1, -2) @ np.asarray(camera.t, float)[..., None])[..., 0], d
     return camera.center, d
+
+
+def frame_axis(camera: Camera) -> int | None:
+    """The number of a camera per frame's frames (its arrays' leading axis), None for one
+    camera."""
+    return None if np.ndim(camera.R) == 2 else int(np.shape(camera.R)[0])
+
+
+def camera_of_frame(camera: Camera, k) -> Camera:
+    """Frame ``k``'s camera of a camera per frame (``k`` an index, a slice or a mask: the frames
+    it picks); one camera is every frame's and is returned as it is."""
+    if frame_axis(camera) is None:
+        return camera
+    return with_arrays(
+        camera, *(np.asarray(a)[k] for a in (camera.K, camera.R, camera.t, camera.dist))
+    )
+
+
+def along_path(
+    reference: Camera,
+    rotations: Float[np.ndarray, "n 3 3"],
+    translations: Float[np.ndarray, "n 3"],
+) -> Camera:
+    """A camera per frame: ``reference`` moved by each frame's relative motion.
+
+    A frame's camera coordinates are the reference camera's turned by its rotation and moved by
+    its translation, ``x_k = R_k x_ref + T_k``: the camera ``(K, R_k R, R_k t + T_k)``. NumPy
+    or JAX; a stacked reference (leading axes ``*c``) gives ``(*c, n)`` cameras.
+
+    Arguments:
+        reference: the reference camera (its intrinsics and lens are every frame's).
+        rotations: each frame's rotation from the reference camera's coordinates.
+        translations: each frame's translation, metres, in its own camera coordinates.
+    """
+    xp = array_namespace(reference.R, reference.t, rotations, translations)
+    R0 = xp.asarray(reference.R)[..., None, :, :]
+    t0 = xp.asarray(reference.t)[..., None, :]
+    R = rotations @ R0
+    t = (rotations @ t0[..., None])[..., 0] + translations
+    shape = R.shape[:-2]
+    K = xp.broadcast_to(xp.asarray(reference.K)[..., None, :, :], (*shape, 3, 3))
+    dist = xp.asarray(reference.dist)[..., None, :]
+    dist = xp.broadcast_to(dist, (*shape, dist.shape[-1]))
+    return with_arrays(reference, K, R, t, dist)
+
+
+def relative_path(reference: Camera, cameras: Camera):
+    """The relative motions that take ``reference`` to each frame's camera (the inverse of
+    :func:`along_path`, the intrinsics aside): ``(rotations (n, 3, 3), translations (n, 3))``."""
+    R0, t0 = np.asarray(reference.R, float), np.asarray(reference.t, float)
+    rotations = np.asarray(cameras.R, float) @ R0.T
+    translations = np.asarray(cameras.t, float) - rotations @ t0
+    return rotations, translations
+
+
+def frame_cameras_document(cameras: Camera) -> dict:
+    """A camera per frame as JSON: ``K`` (n, 3, 3), ``R`` (n, 3, 3), ``t`` (n, 3), ``dist``
+    (n, 5), as the camera file's ``frame_cameras`` holds it."""
+    return {key: np.asarray(getattr(cameras, key)).tolist() for key in ("K", "R", "t", "dist")}
+
+
+def frame_cameras_from_dict(
+    doc: dict, width: int, height: int, n_frames: int | None = None, where: str = "camera"
+) -> Camera:
+    """A camera per frame from its JSON (:func:`frame_cameras_document`), validated.
+
+    Raises:
+        InputError: a missing key, shapes that disagree (or differ from ``n_frames``), a
+            non-rotation.
+    """
+    if not isinstance(doc, dict):
+        raise InputError(f"{where}: frame_cameras must be a JSON object with K, R, t")
+    arrays = {}
+    for key, trailing in (("K", (3, 3)), ("R", (3, 3)), ("t", (3,)), ("dist", (5,))):
+        if key not in doc:
+            if key == "dist":
+                arrays[key] = np.zeros((len(arrays["t"]), 5))
+                continue
+            raise InputError(f"{where}: frame_cameras has no {key!r}")
+        try:
+            value = np.asarray(doc[key], float)
+        except (TypeError, ValueError):
+            raise InputError(f"{where}: frame_cameras {key} is not numeric") from None
+        if value.ndim != 1 + len(trailing) or value.shape[1:] != trailing:
+            raise InputError(
+                f"{where}: frame_cameras {key} must be one {'x'.join(map(str, trailing))} per "
+                f"frame, got shape {value.shape}"
+            )
+        if not np.all(np.isfinite(value)):
+            raise InputError(f"{where}: frame_cameras {key} holds a value that is not finite")
+        arrays[key] = value
+    counts = {len(v) for v in arrays.values()}
+    if len(counts) != 1 or (n_frames is not None and counts != {int(n_frames)}):
+        raise InputError(
+            f"{where}: frame_cameras must hold one camera per frame"
+            + (f" ({n_frames})" if n_frames is not None else "")
+            + f", got {sorted(counts)}"
+        )
+    R = arrays["R"]
+    if np.max(np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3))) > ROTATION_TOLERANCE:
+        raise InputError(f"{where}: a frame camera's R is not a rotation matrix")
+    return Camera(**arrays, width=int(width), height=int(height), view="custom")
 
 
 def view_rotation(azimuth_deg: float, elevation_deg: float, roll_deg: float = 0.0):

@@ -60,7 +60,8 @@ def ray_sphere(
     """Where rays from ``origin`` meet the sphere of ``radius`` about the world origin.
 
     Arguments:
-        origin: the rays' common origin (the camera centre).
+        origin: the rays' common origin (the camera centre), or each ray's own (n, 3) (a camera
+            per frame).
         directions: unit directions.
         radius: the sphere's radius.
         limb_tolerance: a ray missing the sphere by less than this fraction of the radius takes
@@ -71,8 +72,12 @@ def ray_sphere(
         meets the sphere (or misses it within the tolerance).
     """
     o = np.asarray(origin, float)
-    b = directions @ o
-    c = o @ o - radius * radius
+    if o.ndim == 2:
+        b = np.sum(directions * o, axis=1)
+        c = np.sum(o * o, axis=1) - radius * radius
+    else:
+        b = directions @ o
+        c = o @ o - radius * radius
     disc = b * b - c
     closest = -b  # the ray's closest approach to O
     miss = np.sqrt(np.maximum(0.0, -disc))
