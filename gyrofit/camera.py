@@ -211,6 +211,24 @@ def read_camera(
     return camera_from_dict(camera, width, height, view, where=f"camera file {str(path)!r}")
 
 
+def read_frame_cameras(
+    path: str | os.PathLike, width: int | None = None, height: int | None = None
+) -> Camera | None:
+    """A camera file's camera per frame (its ``frame_cameras``, or a sidecar's), None where it
+    holds none."""
+    doc = read_json(path, "camera file")
+    frames = doc.get("frame_cameras")
+    if frames is None and isinstance(doc.get("camera"), dict):
+        frames = doc["camera"].get("frame_cameras")
+    if frames is None:
+        return None
+    width = doc.get("width", width) if width is None else width
+    height = doc.get("height", height) if height is None else height
+    if width is None or height is None:
+        raise InputError(f"camera file {str(path)!r}: the camera's image size is unknown")
+    return frame_cameras_from_dict(frames, int(width), int(height), where=f"camera file {path!s}")
+
+
 def intrinsics(focal_px: float, width: int, height: int) -> Float[np.ndarray, "3 3"]:
     """Square-pixel intrinsics with the principal point at the image centre."""
     return np.array(
@@ -433,15 +451,21 @@ def along_path(
         translations: each frame's translation, metres, in its own camera coordinates.
     """
     xp = array_namespace(reference.R, reference.t, rotations, translations)
-    R0 = xp.asarray(reference.R)[..., None, :, :]
-    t0 = xp.asarray(reference.t)[..., None, :]
-    R = rotations @ R0
-    t = (rotations @ t0[..., None])[..., 0] + translations
-    shape = R.shape[:-2]
-    K = xp.broadcast_to(xp.asarray(reference.K)[..., None, :, :], (*shape, 3, 3))
-    dist = xp.asarray(reference.dist)[..., None, :]
-    dist = xp.broadcast_to(dist, (*shape, dist.shape[-1]))
-    return with_arrays(reference, K, R, t, dist)
+    K, R0, t0, dist = (
+        xp.asarray(a) for a in (reference.K, reference.R, reference.t, reference.dist)
+    )
+    # (a stacked camera's arrays without leading axes are every camera's)
+    lead = np.broadcast_shapes(K.shape[:-2], R0.shape[:-2], t0.shape[:-1], dist.shape[:-1])
+    n = rotations.shape[-3]
+
+    def per_frame(a, trailing: int):
+        own = a.shape[a.ndim - trailing :]
+        a = xp.broadcast_to(a, (*lead, *own))[..., None, *(slice(None),) * trailing]
+        return xp.broadcast_to(a, (*lead, n, *own))
+
+    R = rotations @ per_frame(R0, 2)
+    t = (rotations @ per_frame(t0, 1)[..., None])[..., 0] + translations
+    return with_arrays(reference, per_frame(K, 2), R, t, per_frame(dist, 1))
 
 
 def relative_path(reference: Camera, cameras: Camera):

@@ -78,7 +78,11 @@ class Observations(Module):
         pixels: marker name -> ``(n, 2)`` pixels as detected (NaN where not found).
         shake: ``(n, 3)`` each frame's camera motion against the mean camera (px, px, rad).
         image_size: ``(width, height)`` of the video, pixels (None if unknown).
-        camera: the (mean) camera the angles were measured with, if known.
+        camera: the (mean) camera the angles were measured with, if known; for a camera that
+            moved while it filmed, the reference frame's.
+        frame_cameras: the recording's camera per frame (a :class:`~gyrofit.camera.Camera` whose
+            arrays have a leading frame axis), where the camera moved; None: it stood still
+            (``camera``). The pixels are then each frame's own, as that frame's camera saw them.
         markers: the markers' layout on the toy (:class:`gyrofit.markers.Marker` by name), if
             known.
         view: ``top``, ``front``, ``iso``, ``custom`` or ``unknown``.
@@ -99,6 +103,7 @@ class Observations(Module):
     shake: Float[np.ndarray, "n 3"]
     image_size: tuple | None = field(static=True, default=None)
     camera: Camera | None = None
+    frame_cameras: Camera | None = None
     markers: dict | None = None
     view: str = field(static=True, default="unknown")
     exposure_s: float | None = field(static=True, default=None)
@@ -128,6 +133,11 @@ class Observations(Module):
                 )
         if np.shape(self.shake) != (n, 3) or not np.all(np.isfinite(self.shake)):
             raise InputError(f"{where}: shake must be ({n}, 3) finite numbers")
+        if self.frame_cameras is not None and np.shape(self.frame_cameras.R) != (n, 3, 3):
+            raise InputError(
+                f"{where}: frame_cameras must hold one camera per frame ({n}), got "
+                f"{np.shape(self.frame_cameras.R)[:-2]}"
+            )
         if self.exposure_s is not None:
             interval = float(np.min(np.diff(self.t))) if n > 1 else np.inf
             if not (np.isfinite(self.exposure_s) and 0 <= self.exposure_s <= interval * 1.000001):
@@ -220,6 +230,7 @@ def observations_from_arrays(
     exposure_s: float | None = None,
     source: str = "",
     metadata: dict[str, Any] | None = None,
+    frame_cameras: Camera | None = None,
 ) -> Observations:
     """:class:`Observations` from arrays by the CSV's rule: alpha and beta are measured where
     ``valid`` (default everywhere) and finite, gamma where ``valid`` and finite.
@@ -249,6 +260,7 @@ def observations_from_arrays(
         shake=shake,
         image_size=None if image_size is None else tuple(int(s) for s in image_size),
         camera=camera,
+        frame_cameras=frame_cameras,
         markers=None if markers is None else dict(markers),
         view=view,
         exposure_s=None if exposure_s is None else float(exposure_s),
@@ -265,6 +277,8 @@ def read_observations(
     image_size=None,
     camera: Camera | None = None,
     markers: dict | None = None,
+    frame_cameras: Camera | None = None,
+    metadata: dict[str, Any] | None = None,
 ) -> Observations:
     """Read an observations CSV (see the module docstring; ``beta`` and ``gamma`` optional).
 
@@ -275,6 +289,8 @@ def read_observations(
         image_size: the video's ``(width, height)`` (default the camera's).
         camera: the camera the angles were measured with (a pixel-space fit needs it).
         markers: the toy's marker layout (default: none recorded).
+        frame_cameras: the camera per frame, where the camera moved.
+        metadata: how they were obtained (the camera file's record, for instance).
 
     Raises:
         InputError: unreadable file, missing columns, no rows, times not increasing.
@@ -304,4 +320,6 @@ def read_observations(
         view=view,
         exposure_s=exposure_s,
         source=os.fspath(path),
+        frame_cameras=frame_cameras,
+        metadata=metadata,
     )

@@ -105,7 +105,7 @@ def test_path_of_a_moving_camera(tilt_deg):
     assert toy[int(centre[1]), int(centre[0])] and not toy[5, 5]
     tracks = track_scene(enumerate(frames), toy, N)
     assert tracks.reference == 0 and tracks.tracked.all()
-    motion = scene_motion(tracks, toy)
+    motion = scene_motion(tracks)
     assert motion["moving"] and motion["peak_px"] > 5.0
     path = solve_path(tracks, camera)
     assert path.posed.all()
@@ -140,7 +140,7 @@ def test_a_still_camera_has_no_path():
     centre = np.asarray(camera.pivot_px)
     frames = _film(camera, *still, centre)
     toy = toy_region(_toy_tracks(centre), W, H)
-    motion = scene_motion(track_scene(enumerate(frames), toy, N), toy)
+    motion = scene_motion(track_scene(enumerate(frames), toy, N))
     assert not motion["moving"] and motion["peak_px"] < 0.2
 
 

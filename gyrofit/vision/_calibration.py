@@ -24,7 +24,7 @@ from equinox import Module, field
 
 from .._constants import VIEW_NAMES
 from .._runtime.io import plain
-from ..camera import Camera, pixel_rays, read_camera
+from ..camera import Camera, pixel_rays, read_camera, read_frame_cameras
 from ..markers import Marker, default_markers, tip_length
 from ..model._params import GyroParams, load_params
 from ..recording import Sidecar
@@ -48,6 +48,8 @@ class Calibration(Module):
         view: ``top``, ``front``, ``iso`` or ``custom``.
         source: ``sidecar``, ``camera file``, ``camera`` or ``self-calibrated``.
         details: how it was obtained (residuals, uncertainties), for the record.
+        frame_cameras: a camera that moved while it filmed: a camera per frame (arrays with a
+            leading frame axis), ``camera`` the reference frame's; None: ``camera`` stood still.
     """
 
     camera: Camera
@@ -56,6 +58,7 @@ class Calibration(Module):
     view: str = field(static=True)
     source: str = field(static=True)
     details: dict = field(static=True, default_factory=dict)
+    frame_cameras: Camera | None = None
 
     @property
     def pivot_px(self) -> Float[np.ndarray, "2"]:
@@ -73,7 +76,8 @@ class Calibration(Module):
 
 
 def sidecar_calibration(sidecar: Sidecar) -> Calibration:
-    """The calibration a recording's sidecar describes (camera and markers)."""
+    """The calibration a recording's sidecar describes (camera and markers, and a camera per
+    frame where the camera moved)."""
     return Calibration(
         camera=sidecar.camera,
         markers=sidecar.markers,
@@ -81,13 +85,15 @@ def sidecar_calibration(sidecar: Sidecar) -> Calibration:
         view=sidecar.view,
         source="sidecar",
         details={},
+        frame_cameras=getattr(sidecar, "frame_cameras", None),
     )
 
 
 def file_calibration(
     path, width: int, height: int, markers: dict[str, Marker], view: str | None
 ) -> Calibration:
-    """A calibration from a camera file and the toy's markers."""
+    """A calibration from a camera file and the toy's markers (and the file's camera per frame,
+    where it holds one: ``frame_cameras``)."""
     camera = read_camera(path, width, height, view=view)
     return Calibration(
         camera=camera,
@@ -96,6 +102,7 @@ def file_calibration(
         view=view or camera.view,
         source="camera file",
         details={"camera_file": str(path)},
+        frame_cameras=read_frame_cameras(path, width, height),
     )
 
 
@@ -117,6 +124,9 @@ def video_calibration(
     scale_px_per_mm: float | None = None,
     spin=None,
     with_k1: bool = False,
+    path=None,
+    table_height: float | None = None,
+    start=None,
 ) -> Calibration:
     """The calibration from the video alone (:func:`._self_calibration.self_calibrate`).
 
@@ -130,6 +140,8 @@ def video_calibration(
         scale_px_per_mm: the image scale at the pivot's distance, if known: held fixed.
         spin: the rotor's spin (+1 / -1 / None to infer).
         with_k1: also estimate the lens's radial distortion k1.
+        path, table_height, start: a moving camera's path, the start of the table's height
+            below O, and a start (see :func:`._self_calibration.self_calibrate`).
     """
     camera, details = self_calibrate(
         times,
@@ -142,6 +154,9 @@ def video_calibration(
         scale_px_per_mm=scale_px_per_mm,
         spin=spin,
         with_k1=with_k1,
+        path=path,
+        table_height=table_height,
+        start=start,
     )
     return Calibration(
         camera=camera.replace(view=view or "custom"),

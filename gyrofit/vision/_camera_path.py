@@ -12,8 +12,8 @@ circle of about 30 px. The toy's angles then need each frame's own camera.
    ``cv2.findHomography`` by RANSAC keeps the points that move as one plane, the table: the
    toy's shadow and whatever else moves fall out. A new keyframe is taken where the picture has
    turned or scaled beyond what Lucas-Kanade's window follows, or too few points remain.
-2. **Whether the camera moved** (:func:`scene_motion`): how far the homographies move the toy's
-   region, against their own noise. A camera that stood still (or shook by a pixel or two, which
+2. **Whether the camera moved** (:func:`scene_motion`): how far the static scene's points
+   moved, against their own noise. A camera that stood still (or shook by a pixel or two, which
    the 2-D registration of ``_stabilize`` removes) has no path.
 3. **A pose per frame** (:func:`solve_path`): with the intrinsics K and the table's normal
    ``n`` (the vertical, in the reference camera's coordinates), frame k sees the table through
@@ -61,12 +61,15 @@ MAX_DEFORMATION = 0.06  # ... or the picture turned or scaled this much since it
 # The toy's region: its markers' farthest reach from the ring's centre, times this, plus a margin.
 TOY_REACH = 1.2
 TOY_MARGIN_PX = 16
-# The camera moved when the toy's region moved farther than this (95th percentile over the
+# The camera moved when the scene's points moved farther than this (95th percentile over the
 # frames), which a 2-D registration of a still camera's shake would not follow, and than
-# MOVING_NOISE times the homographies' own noise there.
+# MOVING_NOISE times the measurement's noise.
 MOVING_PX = 3.0
 MOVING_NOISE = 8.0
 PATH_ITERATIONS = 8
+# The start of the table's height below O where the toy has not told it yet (the study's stand
+# holds the pivot 5-10 cm above the table).
+DEFAULT_TABLE_HEIGHT_M = 0.06
 
 
 def toy_region(tracks, width: int, height: int) -> Bool[np.ndarray, "h w"]:
@@ -255,16 +258,18 @@ def track_scene(frames, toy: Bool[np.ndarray, "h w"], n: int, bar=None) -> Scene
     return tracker.tracks(n)
 
 
-def scene_motion(tracks: SceneTracks, toy: Bool[np.ndarray, "h w"]) -> dict:
-    """How far the table's homographies move the toy's region, and whether that is motion.
+def scene_motion(tracks: SceneTracks) -> dict:
+    """How far the static scene moved, and whether that is the camera's motion.
 
-    The region is represented by its centre and eight points on its rim. The noise is the
-    homography's at those points, from each frame's point residuals and count.
+    Each frame's move is the median distance its points moved from their keyframe (measured,
+    not a homography's extrapolation: a plain floor's few points, all near one edge, leave the
+    homography's perspective far off elsewhere); the noise is Lucas-Kanade's, the points'
+    scatter about their homography, per frame over the root of their number.
 
     Returns:
-        ``moving`` (bool), ``peak_px`` (the 95th percentile over the tracked frames of the
-        region's largest move), ``noise_px``, ``frames_tracked``, ``min_points``,
-        ``turn_deg`` (the picture's largest turn about its centre, a rough measure).
+        ``moving`` (bool), ``peak_px`` (the 95th percentile of the frames' moves),
+        ``noise_px``, ``frames_tracked``, ``min_points``, ``median_points``, ``turn_deg`` (the
+        picture's largest turn about its centre, from the homographies).
     """
     ok = tracks.tracked
     result = {
@@ -274,26 +279,11 @@ def scene_motion(tracks: SceneTracks, toy: Bool[np.ndarray, "h w"]) -> dict:
     }
     if ok.sum() < 2:
         return {**result, "moving": False, "peak_px": 0.0, "noise_px": math.inf, "turn_deg": 0.0}
-    ys, xs = np.nonzero(toy)
-    if xs.size:
-        centre = np.array([xs.mean(), ys.mean()])
-        radius = math.sqrt(xs.size / math.pi)
-    else:
-        centre = np.array([(tracks.width - 1) / 2, (tracks.height - 1) / 2])
-        radius = 0.25 * min(tracks.width, tracks.height)
-    angles = np.linspace(0, 2 * math.pi, 8, endpoint=False)
-    probe = np.concatenate(
-        [centre[None], centre + radius * np.stack([np.cos(angles), np.sin(angles)], 1)]
-    )
-    H = tracks.homography[ok]
-    ones = np.ones((len(probe), 1))
-    mapped = np.einsum("nij,pj->npi", H, np.concatenate([probe, ones], 1))
-    mapped = mapped[..., :2] / mapped[..., 2:3]
-    moved = np.linalg.norm(mapped - probe, axis=2).max(axis=1)
+    step = np.linalg.norm(tracks.target[ok] - tracks.source[ok], axis=2)
+    moved = np.array([np.median(d[m]) for d, m in zip(step, tracks.matched[ok])])
     peak = float(np.percentile(moved, 95))
-    noise = float(
-        np.median(tracks.residual_px[ok] / np.sqrt(np.maximum(tracks.points[ok], 1))) * 4.0
-    )
+    noise = float(np.median(tracks.residual_px[ok] / np.sqrt(np.maximum(tracks.points[ok], 1))))
+    H = tracks.homography[ok]
     turn = np.degrees(np.arctan2(H[:, 1, 0] - H[:, 0, 1], H[:, 0, 0] + H[:, 1, 1]))
     moving = peak > max(MOVING_PX, MOVING_NOISE * noise)
     return {
@@ -331,6 +321,19 @@ class CameraPath(Module):
     residual_px: Float[np.ndarray, " n"]
     points: Int[np.ndarray, " n"]
     reference: int = field(static=True)
+
+    def subset(self, frames) -> CameraPath:
+        """The path of the frames ``frames`` (indices or a mask), in their order."""
+        import dataclasses
+
+        return dataclasses.replace(
+            self,
+            rotations=self.rotations[frames],
+            directions=self.directions[frames],
+            posed=self.posed[frames],
+            residual_px=self.residual_px[frames],
+            points=self.points[frames],
+        )
 
     def distance(self, camera: Camera, table_height: float) -> float:
         """The table's distance from ``camera`` (the reference frame's) along its normal, m:

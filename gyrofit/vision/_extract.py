@@ -3,11 +3,16 @@
 Two passes over the video (decoding is cheap next to the rest):
 
 1. markers: every frame's tip and ring blobs are tracked (``_markers``), and where the picture
-   changes is noted (the toy's region, to keep it out of the background);
-2. camera shake: every frame is registered to the mean frame on the static background
-   (``_stabilize``), and the marker pixels are moved to the mean camera.
+   changes is noted (the toy's region, to keep it out of the background); every few frames the
+   static scene's features are followed, to see whether the camera moved (``_camera_path``);
+2. a camera that stood still: camera shake, every frame registered to the mean frame on the
+   static background (``_stabilize``), the marker pixels moved to the mean camera. A camera that
+   moved (measured, never assumed: the toy's region moved by more than a registration of shake
+   follows, and than the measurement's noise): the static scene followed through every frame,
+   and a pose for each frame (``_camera_path``).
 
-Then the calibration (sidecar, camera file or automatic top view, ``_calibration``), the tip's
+Then the calibration (sidecar, camera file or the video itself, ``_calibration``; a moving
+camera's is a reference camera and its path, each frame seen through its own camera), the tip's
 rays on the sphere of radius ell_tip -> (alpha, beta) with the front/back choice, gamma from the
 ring, unwrapping in time (``_geometry``).
 """
@@ -25,7 +30,7 @@ from tqdm.auto import tqdm
 
 from .._errors import InputError
 from .._runtime.io import plain
-from ..camera import Camera, camera_from_dict
+from ..camera import Camera, camera_from_dict, camera_of_frame, frame_axis, frame_cameras_from_dict
 from ..markers import tip_length
 from ..model._params import GyroParams, load_params
 from ..model._rotation import axis_angles
@@ -40,6 +45,15 @@ from ._calibration import (
     sidecar_calibration,
     tip_points,
     video_calibration,
+)
+from ._camera_path import (
+    DEFAULT_TABLE_HEIGHT_M,
+    scene_motion,
+    solve_path,
+    steady_by_homography,
+    table_normal,
+    toy_region,
+    track_scene,
 )
 from ._colors import MarkerColor, auto_marker_colors, marker_color_from_bgr, parse_marker_hsv
 from ._geometry import ring_gamma, unwrap_valid
@@ -62,6 +76,13 @@ MIN_STATIC_FRACTION = 0.05
 SIDE_VIEW_DEG = 70.0
 KEEP_GRAY_BYTES = 256 * 2**20  # a recording's grey frames up to this are kept between passes
 SPIN_NAMES = {"ccw": 1, "cw": -1, "auto": None, None: None, 1: 1, -1: -1}
+MOTION_SAMPLE_STEP = 6  # every this many frames, the first pass follows the static scene
+# A moving camera's calibration and path are solved again from the last calibration until the
+# table's normal (the path's) and the calibration's vertical agree within this, at most
+# PATH_ROUNDS times.
+PATH_NORMAL_DEG = 0.1
+PATH_FOCAL = 0.002
+PATH_ROUNDS = 3
 
 
 def _marker_colors(marker_hsv, layout) -> tuple[dict[str, MarkerColor], bool]:
@@ -257,7 +278,7 @@ def extract(
     )
     try:
         outlined = _outline_pivot(calibration) is not None
-        tracks, tracked_colors, motion, mean_frame, grays = _track_markers(
+        tracks, tracked_colors, motion, mean_frame, grays, samples = _track_markers(
             reader, colors, automatic, bar, _outline_pivot(calibration)
         )
         n = len(reader.times)
@@ -272,28 +293,46 @@ def extract(
                 "(check --marker-hsv)"
             )
         stab = no_stabilization(n, width, height)
-        if stabilize:
-            stab = _stabilization(
-                reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar, grays
-            )
-        grays = None  # (freed)
+        scene, moved = None, {}
+        if stabilize and (calibration is None or calibration.frame_cameras is None):
+            toy = toy_region(tracks, width, height)
+            moved = scene_motion(track_scene(sorted(samples.items()), toy, n))
+            if moved["moving"]:
+                scene = _scene_tracks(reader, toy, n, bar, grays)
+                _check_scene(scene, moved)
+            else:
+                stab = _stabilization(
+                    reader, mean_frame, _static_mask(motion, tracks, width, height), n, bar, grays
+                )
+        grays = samples = None  # (freed)
         steady = {name: stab.steady(tr.xy) for name, tr in tracks.items()}
+        if scene is not None:  # the toy as if it lay on the table: a first calibration's input
+            steady = {name: steady_by_homography(scene, tr.xy) for name, tr in tracks.items()}
         if calibration is None:
 
             def calibrate():
-                return video_calibration(
-                    reader.times,
-                    steady["tip"],
-                    steady.get("ring"),
-                    layout,
-                    width,
-                    height,
-                    view=view,
-                    pivot_px=pivot_px,
-                    scale_px_per_mm=scale_px_per_mm,
-                    spin=spin_sign,
-                    with_k1=lens_k1,
-                )
+                def once(tip_uv, ring_uv, path=None, table=None, start=None):
+                    return video_calibration(
+                        reader.times,
+                        tip_uv,
+                        ring_uv,
+                        layout,
+                        width,
+                        height,
+                        view=view,
+                        pivot_px=pivot_px,
+                        scale_px_per_mm=scale_px_per_mm,
+                        spin=spin_sign,
+                        with_k1=lens_k1,
+                        path=path,
+                        table_height=table,
+                        start=start,
+                    )
+
+                first = once(steady["tip"], steady.get("ring"))
+                if scene is None:
+                    return first
+                return _moving_calibration(once, first, scene, tracks)
 
             calibration = calibrate()
             # Seen from the side, the tip is found by its outline (see _outline_pivot): with the
@@ -303,11 +342,29 @@ def extract(
                 bar.total = (bar.total or 0) + n
                 tracks["tip"] = _track_tip_outline(reader, tracked_colors["tip"], side_pivot, bar)
                 steady["tip"] = stab.steady(tracks["tip"].xy)
+                if scene is not None:
+                    steady["tip"] = steady_by_homography(scene, tracks["tip"].xy)
                 spin_sign = 1 if calibration.details["spin"] == "ccw" else -1
                 calibration = calibrate()
+        elif scene is not None:  # a given camera, taken as the reference frame's
+            path = solve_path(scene, calibration.camera)
+            table = DEFAULT_TABLE_HEIGHT_M
+            calibration = calibration.replace(
+                frame_cameras=path.cameras(calibration.camera, table),
+                details={
+                    **calibration.details,
+                    "camera_path": _path_record(path, calibration.camera, table, None),
+                },
+            )
     finally:
         bar.close()
     exposure_s = None if sidecar is None else sidecar.exposure_s
+    if scene is not None or moved:
+        calibration = calibration.replace(
+            details={**calibration.details, "camera_motion": plain(moved)}
+        )
+    if calibration.frame_cameras is not None:
+        steady = {name: tr.xy for name, tr in tracks.items()}  # each frame through its camera
     return _angles(
         reader.times,
         tracks,
@@ -338,11 +395,16 @@ def _given_calibration(
             return None
         calibration = sidecar_calibration(sidecar)
         return calibration if view is None else calibration.replace(view=view)
+    frames = None
     if isinstance(camera, Camera):
         cam, source = camera, "camera"
+        if frame_axis(cam) is not None:  # a camera per frame: the first is the reference
+            frames, cam = cam, camera_of_frame(cam, 0)
     elif isinstance(camera, Mapping):
         doc = dict(camera.get("camera", camera))
         cam, source = camera_from_dict(doc, width, height, view=view), "camera"
+        if doc.get("frame_cameras") is not None:
+            frames = frame_cameras_from_dict(doc["frame_cameras"], width, height)
     else:
         return file_calibration(camera, width, height, markers, view)
     return Calibration(
@@ -352,7 +414,95 @@ def _given_calibration(
         view=view or cam.view,
         source=source,
         details={},
+        frame_cameras=frames,
     )
+
+
+def _scene_tracks(reader: VideoReader, toy, n: int, bar, grays=None):
+    """The static scene followed through every frame: the first pass's grey frames where it kept
+    them all, else the video decoded again."""
+    frames = (
+        enumerate(grays)
+        if grays is not None and len(grays) == n
+        else ((k, cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)) for k, _, frame in reader.frames())
+    )
+    return track_scene(frames, toy, n, bar)
+
+
+MIN_TRACKED_FRACTION = 0.8
+
+
+def _check_scene(scene, moved: dict) -> None:
+    """A moving camera must be followed in most frames, on enough points.
+
+    Raises:
+        InputError: the static scene was followed in too few frames (naming how far the camera
+            turned and how many points it could be followed on).
+    """
+    n = len(scene.keyframe)
+    tracked = int(scene.tracked.sum())
+    if tracked >= MIN_TRACKED_FRACTION * n:
+        return
+    points = int(np.median(scene.points[scene.tracked])) if tracked else 0
+    raise InputError(
+        f"the camera moved (the picture by up to {moved['peak_px']:.0f} px, it "
+        f"turned {moved['turn_deg']:.1f} deg) and could be followed on the static scene in only "
+        f"{tracked} of {n} frames ({points} background points; need "
+        f"{100 * MIN_TRACKED_FRACTION:.0f}% of the frames): film a textured table with the "
+        "stand in view, or give a camera per frame (--camera FILE with frame_cameras)"
+    )
+
+
+def _moving_calibration(calibrate, first: Calibration, scene, tracks) -> Calibration:
+    """A moving camera's calibration: from ``first`` (the toy as if it lay on the table), the
+    path posed with its camera and the calibration made again through each frame's camera (the
+    table's height with it), again while the calibration's vertical or focal length moved from
+    those the path was posed with (``calibrate(tip, ring, path, table, start)``: one
+    calibration). The frames' cameras are those of the path the last calibration used."""
+    calibration, path, posed_with, table = first, None, None, None
+    tip, ring = tracks["tip"].xy, tracks["ring"].xy if "ring" in tracks else None
+    for _ in range(PATH_ROUNDS):
+        if path is not None:
+            camera = calibration.camera
+            cosine = float(path.normal @ table_normal(camera))
+            off = math.degrees(math.acos(min(1.0, cosine)))
+            focal = camera.focal_px / posed_with.focal_px - 1.0
+            if off < PATH_NORMAL_DEG and abs(focal) < PATH_FOCAL:
+                break
+        path, posed_with = solve_path(scene, calibration.camera), calibration.camera
+        start = (calibration.camera, np.asarray(calibration.details["smooth_motion"]))
+        calibration = calibrate(tip, ring, path=path, table=table, start=start)
+        table = calibration.details["table_height_m"]
+    stderr = calibration.details.get("table_height_stderr_m")
+    return calibration.replace(
+        frame_cameras=path.cameras(calibration.camera, table),
+        details={
+            **calibration.details,
+            "camera_path": _path_record(path, calibration.camera, table, stderr),
+        },
+    )
+
+
+def _path_record(path, camera: Camera, table: float, table_stderr) -> dict:
+    """What the metadata keep of a camera path: the reference frame, the table (its height
+    below O, its normal in the reference camera's coordinates), how far the camera turned and
+    moved, and how well each frame was posed."""
+    turn = np.degrees(
+        np.arccos(np.clip((np.trace(path.rotations, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0))
+    )
+    shift = np.linalg.norm(path.translations(camera, table), axis=1)
+    posed = path.posed
+    return {
+        "reference_frame": int(path.reference),
+        "table_height_m": float(table),
+        "table_height_stderr_m": None if table_stderr is None else float(table_stderr),
+        "table_normal": np.asarray(path.normal).tolist(),
+        "frames_posed": int(posed.sum()),
+        "turn_max_deg": float(turn[posed].max()) if posed.any() else 0.0,
+        "shift_max_mm": float(1000 * shift[posed].max()) if posed.any() else 0.0,
+        "points_median": int(np.median(path.points[posed])) if posed.any() else 0,
+        "residual_px_median": float(np.nanmedian(path.residual_px[posed])) if posed.any() else None,
+    }
 
 
 def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pivot=None):
@@ -363,6 +513,7 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
     mean_frame = MeanFrame()
     # the grey frames, kept for the registration's pass (no second decoding) where they fit
     grays: list | None = []
+    samples = {}  # every MOTION_SAMPLE_STEP-th grey frame: did the camera move?
 
     def feed(k, frame, gray):
         hsv = None
@@ -378,6 +529,8 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
         }
     for k, _, frame in reader.frames():
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+        if k % MOTION_SAMPLE_STEP == 0:
+            samples[k] = gray
         if grays is not None:
             grays.append(gray)
             if len(grays) * gray.size > KEEP_GRAY_BYTES:  # too many: the registration decodes
@@ -404,7 +557,7 @@ def _track_markers(reader: VideoReader, colors, automatic: bool, bar, outline_pi
             feed(kb, fb, None)
     tracks = {name: tr.track() for name, tr in trackers.items()}
     colors = {name: tr.color for name, tr in trackers.items()}
-    return tracks, colors, motion, mean_frame.image, grays
+    return tracks, colors, motion, mean_frame.image, grays, samples
 
 
 def _track_tip_outline(reader: VideoReader, color: MarkerColor, pivot_px, bar) -> MarkerTrack:
@@ -468,12 +621,19 @@ def _angles(
     exposure_s=None,
 ) -> Observations:
     n = len(times)
-    cam = calibration.camera
+    frames = calibration.frame_cameras
+    if frames is not None and frame_axis(frames) != n:
+        raise InputError(
+            f"the camera per frame holds {frame_axis(frames)} cameras, the video {n} frames"
+        )
+    cam = calibration.camera if frames is None else frames  # what each frame is seen through
     tip_ok = tracks["tip"].valid.copy()
     tip_uv = steady["tip"]
     centring = {"centred": False, "why": "the pivot pixel was given"}
     if calibration.source == "self-calibrated":
         centring = {"centred": False, "why": "self-calibrated: the tip's cone is centred"}
+    elif frames is not None:
+        centring = {"centred": False, "why": "a camera per frame: each frame's pose is its own"}
     elif not calibration.details.get("pivot_given"):
         offset, centring = centring_offset(cam, calibration.ell_tip, tip_uv, tip_ok, spin_sign)
         tip_uv = tip_uv - offset
@@ -508,8 +668,9 @@ def _angles(
         "spin": "ccw" if spin_used > 0 else "cw",
         "centring": centring,
         "marker_colors": "auto" if automatic else {n: c.spec() for n, c in colors.items()},
-        "stabilized": bool(stab.enabled),
+        "stabilized": bool(stab.enabled) or frames is not None,
         "stabilization_precision_px": stab.precision_px,
+        "camera_per_frame": frames is not None,
         "frames_tip": int(tracks["tip"].valid.sum()),
         "frames_ring": int(ring.valid.sum()) if ring is not None else 0,
         "ring_residual_px_median": float(np.nanmedian(ring_resid))
@@ -527,7 +688,8 @@ def _angles(
         pixels={name: tr.xy for name, tr in tracks.items()},
         shake=stab.shake.copy(),
         image_size=(info.width, info.height),
-        camera=cam,
+        camera=calibration.camera,
+        frame_cameras=frames,
         markers=dict(calibration.markers),
         view=calibration.view,
         # Each frame's markers are averaged over the shutter time: the fit models that when known.

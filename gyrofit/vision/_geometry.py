@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from .._errors import InputError
-from ..camera import project_points
+from ..camera import frame_axis, project_points, with_arrays
 from ..markers import Marker, marker_position
 from ..model._rotation import axis_angles, unwrap_by_steps
 from ..model._rotation import wrap_angle as wrap  # angles to (-pi, pi]
@@ -242,7 +242,7 @@ def ring_gamma(
     """Gamma per frame from the ring marker's pixel, given alpha and beta.
 
     Arguments:
-        camera: the camera.
+        camera: the camera, or a camera per frame.
         uv: the ring marker's pixels (n, 2).
         alpha, beta: the frame's angles (n,).
         ring: the ring marker (on the frame).
@@ -264,12 +264,16 @@ def ring_gamma(
     grid = np.linspace(-np.pi, np.pi, GAMMA_GRID, endpoint=False)
     a, b = np.asarray(alpha)[idx], np.asarray(beta)[idx]
     pts = marker_position(ring, a[:, None], b[:, None], grid[None, :])  # (m, G, 3)
-    err = np.sum((project_points(camera, pts) - uv[idx][:, None, :]) ** 2, axis=2)  # (m, G)
+    seen, each = _frames_of(camera, idx, extra_axes=1)
+    projected = project_points(seen, pts, broadcast=each)
+    err = np.sum((projected - uv[idx][:, None, :]) ** 2, axis=2)  # (m, G)
     # The two deepest local minima on the circular grid.
     is_min = (err <= np.roll(err, 1, axis=1)) & (err <= np.roll(err, -1, axis=1))
     ranked = np.argsort(np.where(is_min, err, np.inf), axis=1)[:, :2]
     cands = grid[ranked]  # (m, 2)
-    cands, cand_res = _refine_gamma(camera, uv[idx], a, b, cands, ring)
+    cands, cand_res = _refine_gamma(
+        _frames_of(camera, np.repeat(idx, 2))[0], uv[idx], a, b, cands, ring
+    )
     cand_res = np.where(
         np.isfinite(np.take_along_axis(np.where(is_min, err, np.inf), ranked, axis=1)),
         cand_res,
@@ -371,14 +375,30 @@ def _constant_rate_path(cands, resid_px, t, resid_unit_px: float = 0.7):
     return choice, rate
 
 
+def _frames_of(camera, idx, extra_axes: int = 0):
+    """The cameras of frames ``idx`` of a camera per frame, with ``extra_axes`` unit axes after
+    the frame axis (to broadcast against more points per frame), and whether there are such;
+    one camera is returned as it is."""
+    if frame_axis(camera) is None:
+        return camera, False
+    arrays = []
+    for a in (camera.K, camera.R, camera.t, camera.dist):
+        a = np.asarray(a)[idx]
+        arrays.append(a.reshape(a.shape[0], *(1,) * extra_axes, *a.shape[1:]))
+    return with_arrays(camera, *arrays), True
+
+
 def _refine_gamma(camera, uv, a, b, cands, ring: Marker):
-    """Each candidate gamma refined on the ring's reprojection: ``(gammas, pixel residuals)``."""
+    """Each candidate gamma refined on the ring's reprojection: ``(gammas, pixel residuals)``;
+    ``camera``: one, or one per candidate (each frame's, twice)."""
     m = len(uv)
     aa, bb = np.repeat(a, 2), np.repeat(b, 2)
     target = np.repeat(uv, 2, axis=0)
+    each = frame_axis(camera) is not None
 
     def residuals(g):
-        return project_points(camera, marker_position(ring, aa, bb, g[:, 0])) - target
+        points = marker_position(ring, aa, bb, g[:, 0])
+        return project_points(camera, points, broadcast=each) - target
 
     fitted = least_squares(residuals, cands.reshape(-1, 1), max_iterations=6, max_step=0.3)
     return fitted.x.reshape(m, 2), np.linalg.norm(fitted.residuals, axis=1).reshape(m, 2)

@@ -46,6 +46,7 @@ import numpy as np
 from .._errors import InputError
 from ..camera import (
     Camera,
+    along_path,
     intrinsics,
     moved_camera,
     project_points,
@@ -58,6 +59,7 @@ from ..model._rotation import (
     rotation_vector_matrix,
     skew,
 )
+from ._camera_path import DEFAULT_TABLE_HEIGHT_M
 from ._geometry import unwrap_valid
 from ._least_squares import least_squares
 
@@ -70,13 +72,17 @@ ATTITUDE_PRIOR = 1e-4  # keeps an unobserved spin (no ring marker in a frame) wh
 SUBSAMPLE_FRAMES = 70  # frames used to choose between the starts
 PRECESSION_STEP = 1e-7  # the smooth motion's forward-difference step, relative (at least that)
 CAMERA_STEP = 1e-6  # the bundle adjustment's, in the camera's unknowns
+TABLE_STEP_M = 0.01  # a cap on the table height's change per step
 
 
-def project_jacobian(camera: Camera, points):
+def project_jacobian(camera: Camera, points, broadcast: bool = False):
     """``d pixel / d world point`` (``(..., 2, 3)``) for square pixels (``fx = fy``, no skew, as
-    the calibration's cameras have), the lens distortion left out."""
-    R, f = camera.R, camera.K[0, 0]
-    cam = to_camera(camera, points)
+    the calibration's cameras have), the lens distortion left out; with ``broadcast``, a camera
+    per point (a camera per frame, each frame's point)."""
+    R, f = camera.R, camera.K[..., 0, 0]
+    if broadcast:
+        f = np.asarray(f)[..., None, None]
+    cam = to_camera(camera, points, broadcast=broadcast)
     x, y, z = cam[..., 0], cam[..., 1], cam[..., 2]
     inv = 1.0 / np.where(np.abs(z) > 1e-9, z, np.nan)
     zero = np.zeros_like(x)
@@ -95,11 +101,19 @@ class CameraModel:
     parameter). In the bundle adjustment there is no tilt: the attitudes absorb any rotation. A
     given pivot pixel puts O on its ray (``t`` its depth along it); a given scale ties the focal
     length to O's depth (``f = scale t_z``). The focal length and ``t`` are the zoom and shift of
-    the camera with focal length 1 px at O (:attr:`origin`).
+    the camera with focal length 1 px at O (:attr:`origin`). A camera that moved while it filmed
+    (``table_height``: the start of the table's height below O, m) has that height as a last
+    unknown: it scales the camera path's translations (:meth:`Tracks.seen_through`).
     """
 
     def __init__(
-        self, camera: Camera, with_k1: bool, pivot_px=None, scale_px_per_m=None, with_tilt=False
+        self,
+        camera: Camera,
+        with_k1: bool,
+        pivot_px=None,
+        scale_px_per_m=None,
+        with_tilt=False,
+        table_height=None,
     ):
         self.R0, self.width, self.height = np.asarray(camera.R, float), camera.width, camera.height
         self.origin = camera.replace(
@@ -110,6 +124,7 @@ class CameraModel:
             view="custom",
         )
         self.with_k1, self.with_tilt, self.scale = with_k1, with_tilt, scale_px_per_m
+        self.table_height = table_height
         self.ray = None
         if pivot_px is not None:
             K = np.asarray(camera.K, float)
@@ -122,13 +137,17 @@ class CameraModel:
         v += [math.log(t[2])] if self.ray is not None else [t[0], t[1], t[2]]
         v += [float(camera.dist[0])] if self.with_k1 else []
         v += [0.0, 0.0] if self.with_tilt else []
+        v += [] if self.table_height is None else [float(self.table_height)]
         return np.array(v)
 
     @property
     def size(self) -> int:
         """The number of unknowns."""
         free_f = 1 if self.scale is None else 0
-        return free_f + (1 if self.ray is not None else 3) + self.with_k1 + 2 * self.with_tilt
+        table = 0 if self.table_height is None else 1
+        return (
+            free_f + (1 if self.ray is not None else 3) + self.with_k1 + 2 * self.with_tilt + table
+        )
 
     def steps(self, c) -> np.ndarray:
         """A cap on each unknown's change per step."""
@@ -139,6 +158,7 @@ class CameraModel:
             caps += list(0.2 * np.abs(c[len(caps) : len(caps) + 3]) + 0.01)
         caps += [0.05] if self.with_k1 else []
         caps += [0.1, 0.1] if self.with_tilt else []
+        caps += [] if self.table_height is None else [TABLE_STEP_M]
         return np.array(caps)
 
     def camera(self, c) -> Camera:
@@ -156,6 +176,13 @@ class CameraModel:
         tilt = (columns.pop(0), columns.pop(0)) if self.with_tilt else None
         return moved_camera(self.origin, zoom=f[..., None, None], tilt=tilt, shift=t, k1=k1)
 
+    def table(self, c):
+        """The table's height below O of the vector ``c`` (of a matrix's rows, one each), or None
+        for a camera that stood still."""
+        if self.table_height is None:
+            return None
+        return np.asarray(c, float)[..., -1]
+
 
 def _exp(values) -> np.ndarray:
     """``math.exp`` of each value: the same numbers for a camera alone as in a stack (NumPy's
@@ -164,13 +191,21 @@ def _exp(values) -> np.ndarray:
 
 
 class Tracks:
-    """The marker pixels a calibration works on (steadied), their times and body positions."""
+    """The marker pixels a calibration works on, their times and body positions: steadied to one
+    camera, or, with a camera ``path`` (:class:`~._camera_path.CameraPath`), as each frame saw
+    them, projected through each frame's camera."""
 
-    def __init__(self, times, tip_uv, ring_uv, markers: dict[str, Marker], width, height):
+    def __init__(
+        self, times, tip_uv, ring_uv, markers: dict[str, Marker], width, height, path=None
+    ):
         self.t = np.asarray(times, float) - float(times[0])
         self.tip = np.asarray(tip_uv, float)
         n = len(self.tip)
         self.ring = np.full((n, 2), np.nan) if ring_uv is None else np.asarray(ring_uv, float)
+        self.path = path
+        if path is not None:  # a frame without a pose has no camera to see it through
+            self.tip = np.where(path.posed[:, None], self.tip, np.nan)
+            self.ring = np.where(path.posed[:, None], self.ring, np.nan)
         self.ell = tip_length(markers)
         self.p_tip = np.array([0.0, 0.0, self.ell])
         self.p_ring = None if "ring" not in markers else np.asarray(markers["ring"].position_m)
@@ -188,14 +223,36 @@ class Tracks:
         out.t, out.tip, out.ring = self.t[frames], self.tip[frames], self.ring[frames]
         out.tip_seen, out.ring_seen = self.tip_seen[frames], self.ring_seen[frames]
         out.has_tip, out.has_ring = self.has_tip[frames], self.has_ring[frames]
+        if self.path is not None:
+            out.path = self.path.subset(frames)
         return out
 
-    def residuals(self, camera: Camera, attitudes, used):
+    def seen_through(self, camera: Camera, table=None) -> Camera:
+        """The camera of each frame: ``camera`` itself, or, along the path, a camera per frame
+        for the table's height ``table`` below O (stacked cameras and heights, one each, give
+        ``(cameras, n)``)."""
+        if self.path is None:
+            return camera
+        path = self.path
+        distance = np.asarray(camera.t) @ path.normal + np.asarray(table, float)
+        translations = path.directions * np.asarray(distance)[..., None, None]
+        return along_path(camera, path.rotations, translations)
+
+    def residuals(self, camera: Camera, attitudes, used, table=None):
         """``(..., n, 4)``: tip and ring reprojection errors, px (zero where not used or not
         seen), for attitudes ``(..., n, 3, 3)``; stacked cameras (:meth:`CameraModel.camera`) give
-        them for each camera, ``(cameras, ..., n, 4)``."""
-        tip = project_points(camera, attitudes @ self.p_tip) - self.tip_seen
-        ring = project_points(camera, attitudes @ self.p_ring) - self.ring_seen
+        them for each camera, ``(cameras, ..., n, 4)``. Along a path, ``table`` is the table's
+        height below O (one per stacked camera) and each frame is seen by its own camera."""
+        if self.path is None:
+            tip = project_points(camera, attitudes @ self.p_tip) - self.tip_seen
+            ring = project_points(camera, attitudes @ self.p_ring) - self.ring_seen
+        else:
+            frames = self.seen_through(camera, table)
+            if np.ndim(attitudes) == 4 and np.ndim(frames.R) == 4:  # (cameras, n) and (b, n)
+                raise ValueError("stacked cameras and stacked attitudes do not broadcast")
+            tip = project_points(frames, attitudes @ self.p_tip, broadcast=True) - self.tip_seen
+            ring = project_points(frames, attitudes @ self.p_ring, broadcast=True)
+            ring = ring - self.ring_seen
         weights = np.stack([used, used, used & self.has_ring, used & self.has_ring], 1)
         r = np.concatenate([tip, ring], axis=-1) * weights
         return np.where(np.isfinite(r), r, 1e3)
@@ -205,7 +262,7 @@ class Tracks:
         ``c``'s ``k`` unknowns (by ``step``), the attitudes held; ``r``: the residuals at ``c``.
         The ``k`` moved cameras are projected together, stacked."""
         shifted = np.asarray(c, float) + np.diag(step)  # row j: the unknown j moved
-        moved = self.residuals(model.camera(shifted), attitudes, used)
+        moved = self.residuals(model.camera(shifted), attitudes, used, model.table(shifted))
         return np.moveaxis((moved - r) / np.reshape(step, (-1, 1, 1)), 0, -1)
 
 
@@ -357,12 +414,13 @@ def image_motion(tracks: Tracks, centre, a, b, major, towards_y0, pivot_px, scal
     return motions
 
 
-def best_motion(camera: Camera, motions, tracks: Tracks):
+def best_motion(camera: Camera, motions, tracks: Tracks, table=None):
     """Of several smooth motions, the one whose pixels fit best as they are."""
 
     def cost(p):
         attitudes = frame_matrix(*precession_angles(p, tracks.t))
-        return float(np.sum(tracks.residuals(camera, attitudes, tracks.has_ring) ** 2))
+        r = tracks.residuals(camera, attitudes, tracks.has_ring, table)
+        return float(np.sum(r**2))
 
     return min(motions, key=cost)
 
@@ -419,26 +477,28 @@ def fit_precession(camera: Camera, motion, tracks: Tracks, model: CameraModel, i
         iterations: the least squares' budget.
 
     Returns:
-        ``(camera, precession parameters, rms px)``.
+        ``(camera, precession parameters, rms px, the table's height below O)`` (the height
+        None for a camera that stood still).
     """
     used = tracks.has_ring
     m = model.size
 
     def residuals(x):
         attitudes = frame_matrix(*precession_angles(x[m:], tracks.t))
-        return tracks.residuals(model.camera(x[:m]), attitudes, used).ravel()
+        r = tracks.residuals(model.camera(x[:m]), attitudes, used, model.table(x[:m]))
+        return r.ravel()
 
     def jacobian(x):
         # Forward differences, as least_squares takes them, in fewer calls: a camera unknown
         # moves no attitude, and the motion's unknowns move no camera (all of them in one batch).
         attitudes = frame_matrix(*precession_angles(x[m:], tracks.t))
-        camera = model.camera(x[:m])
-        r = tracks.residuals(camera, attitudes, used)
+        camera, table = model.camera(x[:m]), model.table(x[:m])
+        r = tracks.residuals(camera, attitudes, used, table)
         step = PRECESSION_STEP * np.maximum(np.abs(x), 1.0)
         held = tracks.camera_differences(model, x[:m], attitudes, used, step[:m], r)
         motions = x[m:] + np.diag(step[m:])  # row i: the motion with its unknown i moved
         angles = precession_angles(motions.T[:, :, None], tracks.t)  # each (motions, frames)
-        moved = tracks.residuals(camera, frame_matrix(*angles), used)  # (motions, frames, 4)
+        moved = tracks.residuals(camera, frame_matrix(*angles), used, table)  # (motions, n, 4)
         in_motion = (moved - r) / step[m:, None, None]
         return np.concatenate([held.reshape(-1, m), in_motion.reshape(len(motions), -1).T], 1)
 
@@ -448,7 +508,7 @@ def fit_precession(camera: Camera, motion, tracks: Tracks, model: CameraModel, i
         residuals, x0, jacobian_fn=jacobian, max_iterations=iterations, max_step=caps, xtol=1e-8
     )
     rms = float(np.sqrt(np.sum(fitted.residuals**2) / max(1, 4 * used.sum())))
-    return leveled(model.camera(fitted.x[:m])), fitted.x[m:], rms
+    return leveled(model.camera(fitted.x[:m])), fitted.x[m:], rms, model.table(fitted.x[:m])
 
 
 def leveled(camera: Camera) -> Camera:
@@ -480,27 +540,30 @@ class Adjustment:
         ).astype(float)
         self._last = None  # (camera vector, attitudes solved for it, their pixels' residuals)
 
-    def attitude_jacobian(self, camera: Camera, attitudes):
+    def attitude_jacobian(self, camera: Camera, attitudes, table=None):
         """``(n, 7, 3)``: each frame's residuals (4 pixels, 3 prior) in a small rotation of its
-        attitude, ``exp([dv]x) attitudes``, at ``dv = 0``."""
+        attitude, ``exp([dv]x) attitudes``, at ``dv = 0`` (``table``: the table's height below O,
+        along a camera path)."""
         tr = self.tracks
+        frames = tr.seen_through(camera, table)
         blocks = []
         for p, w in ((tr.p_tip, self.weights[:, 0]), (tr.p_ring, self.weights[:, 2])):
             X = attitudes @ p  # d(exp([dv]x) X)/d dv = -[X]x
             cross = -skew(X)
-            blocks.append(np.nan_to_num(project_jacobian(camera, X) @ cross) * w[:, None, None])
+            d_pixel = project_jacobian(frames, X, broadcast=tr.path is not None)
+            blocks.append(np.nan_to_num(d_pixel @ cross) * w[:, None, None])
         prior = ATTITUDE_PRIOR * np.broadcast_to(np.eye(3), (len(attitudes), 3, 3))
         return np.concatenate(blocks + [prior], axis=1)
 
-    def solve_attitudes(self, camera: Camera):
+    def solve_attitudes(self, camera: Camera, table=None):
         base, tr = self.base, self.tracks
 
         def residuals(v):
-            r = tr.residuals(camera, rotation_vector_matrix(v) @ base, self.used)
+            r = tr.residuals(camera, rotation_vector_matrix(v) @ base, self.used, table)
             return np.concatenate([r, ATTITUDE_PRIOR * v], axis=1)
 
         def jacobian(v):
-            return self.attitude_jacobian(camera, rotation_vector_matrix(v) @ base)
+            return self.attitude_jacobian(camera, rotation_vector_matrix(v) @ base, table)
 
         fitted = least_squares(
             residuals, np.zeros((len(base), 3)), jacobian_fn=jacobian, max_iterations=10, xtol=1e-12
@@ -509,7 +572,7 @@ class Adjustment:
 
     def __call__(self, c):
         camera = self.model.camera(c)
-        attitudes, r = self.solve_attitudes(camera)
+        attitudes, r = self.solve_attitudes(camera, self.model.table(c))
         self._last = (np.array(c, float), attitudes, r[:, :4])
         cost = float(np.sum(r * r))
         if cost < self.best_cost:
@@ -525,7 +588,7 @@ class Adjustment:
         step = CAMERA_STEP * np.maximum(np.abs(c), 1.0)
         held = self.tracks.camera_differences(self.model, c, attitudes, self.used, step, r)
         held = np.concatenate([held, np.zeros((len(held), 3, len(c)))], axis=1)  # the prior's
-        blocks = self.attitude_jacobian(self.model.camera(c), attitudes)  # (n, 7, 3)
+        blocks = self.attitude_jacobian(self.model.camera(c), attitudes, self.model.table(c))
         normal = np.einsum("nri,nrj->nij", blocks, blocks)
         coupling = np.einsum("nri,nrk->nik", blocks, held)
         projected = held - blocks @ np.linalg.solve(normal, coupling)
@@ -543,8 +606,9 @@ def bundle_adjust(
     """Refine the camera's unknowns (``model``, no tilt) and every frame's attitude together.
 
     Returns:
-        ``(camera, attitudes, per_frame_rms_px, covariance, converged)``: ``covariance`` of the
-        camera vector from the Gauss-Newton approximation.
+        ``(camera, attitudes, per_frame_rms_px, covariance, table, converged)``: ``covariance``
+        of the camera vector from the Gauss-Newton approximation; ``table`` the table's height
+        below O along a camera path (None for a camera that stood still).
     """
     adjustment = Adjustment(model, tracks, attitudes, used)
     c0 = model.vector(camera)
@@ -558,7 +622,7 @@ def bundle_adjust(
         ftol=1e-12,
     )
     final = model.camera(fitted.x)
-    attitudes, r = adjustment.solve_attitudes(final)
+    attitudes, r = adjustment.solve_attitudes(final, model.table(fitted.x))
     per_frame = np.sqrt(np.sum(r[:, :4] ** 2, axis=1) / np.maximum(adjustment.weights.sum(1), 1))
     J = fitted.jacobian
     dof = max(int(adjustment.weights.sum()) - J.shape[1] - 3 * int(used.sum()), 1)
@@ -567,7 +631,9 @@ def bundle_adjust(
         covariance = s2 * np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
         covariance = np.full((J.shape[1], J.shape[1]), np.inf)
-    return final, attitudes, per_frame, covariance, bool(fitted.converged)
+    table = model.table(fitted.x)
+    table = None if table is None else float(table)
+    return final, attitudes, per_frame, covariance, table, bool(fitted.converged)
 
 
 def level(camera: Camera, attitudes, used):
@@ -609,13 +675,20 @@ def self_calibrate(
     focal_px: float | None = None,
     with_k1: bool = False,
     spin=None,
+    path=None,
+    table_height: float | None = None,
+    start=None,
 ):
     """Estimate the camera from the marker tracks (see the module docstring).
 
+    A camera that moved while it filmed is a reference camera moved along ``path``: each frame's
+    pixels are projected through that frame's camera, and the table's height below O, which
+    scales the path's translations, is estimated with the camera.
+
     Arguments:
         times: the frame times, s.
-        tip_uv, ring_uv: the tip's and the ring marker's steadied pixels per frame (NaN where not
-            found).
+        tip_uv, ring_uv: the tip's and the ring marker's pixels per frame (NaN where not found):
+            steadied to one camera, or, with a ``path``, as each frame saw them.
         markers: the toy's markers (tip and ring needed).
         width, height: the image size.
         pivot_px: the pivot's pixel, if known: held fixed.
@@ -625,16 +698,23 @@ def self_calibrate(
         with_k1: also estimate the radial distortion k1.
         spin: +1 (alpha increasing) / -1 when known (it decides between a camera above and one
             below the tip's circle, whose precessions turn opposite ways), or None.
+        path: the camera's path (:class:`~._camera_path.CameraPath`), for a camera that moved.
+        table_height: the start of the table's height below O, m (with ``path``).
+        start: ``(camera, precession parameters)`` to start from (an earlier calibration's camera
+            and its ``details["smooth_motion"]``) instead of the tracks' shapes.
 
     Returns:
-        ``(camera, details)``: the camera (world z0 up, x0 the horizontal of image right) and the
-        record: residuals, uncertainties, the arc, the spin, the first guesses.
+        ``(camera, details)``: the camera (world z0 up, x0 the horizontal of image right; along
+        a path, the reference frame's) and the record: residuals, uncertainties, the arc, the
+        spin, the first guesses, the table's height (``table_height_m``) along a path.
 
     Raises:
         InputError: too few frames with both markers, an arc too short to find the vertical
             (each naming the override to give).
     """
-    tracks = Tracks(times, tip_uv, ring_uv, markers, width, height)
+    tracks = Tracks(times, tip_uv, ring_uv, markers, width, height, path=path)
+    if path is not None and table_height is None:
+        table_height = DEFAULT_TABLE_HEIGHT_M
     if tracks.p_ring is None or tracks.has_ring.sum() < MIN_FRAMES:
         raise InputError(
             f"the ring marker was found in {int(tracks.has_ring.sum())} frames with the tip, too "
@@ -643,26 +723,33 @@ def self_calibrate(
         )
     scale = None if scale_px_per_mm is None else 1000.0 * float(scale_px_per_mm)
 
-    def model_of(camera, tilt):
-        return CameraModel(camera, with_k1, pivot_px, scale, with_tilt=tilt)
+    table = table_height
 
-    starts, details = initial_cameras(tracks, focal_px, pivot_px, scale)
-    # The start: each focal length (and, from the side, above and below), on a subsample.
-    both = np.flatnonzero(tracks.has_ring)
-    pick = np.unique(np.linspace(0, len(both) - 1, min(SUBSAMPLE_FRAMES, len(both))).astype(int))
-    sub = tracks.subset(both[pick])
-    if spin in (1, -1):  # the sense of precession is known: only starts that agree
-        starts = [st for st in starts if np.sign(st[1][1]) == spin] or starts
-    trials = []
-    for camera, motion in starts:
-        cam, p, rms = fit_precession(camera, motion, sub, model_of(camera, True), 25)
-        trials.append((rms if np.isfinite(rms) else np.inf, cam, p))
-    _, camera, p = min(trials, key=lambda trial: trial[0])
-    camera, p, smooth_rms = fit_precession(camera, p, tracks, model_of(camera, True))
+    def model_of(camera, tilt):
+        return CameraModel(camera, with_k1, pivot_px, scale, with_tilt=tilt, table_height=table)
+
+    if start is None:
+        starts, details = initial_cameras(tracks, focal_px, pivot_px, scale)
+        # The start: each focal length (and, from the side, above and below), on a subsample.
+        both = np.flatnonzero(tracks.has_ring)
+        pick = np.unique(
+            np.linspace(0, len(both) - 1, min(SUBSAMPLE_FRAMES, len(both))).astype(int)
+        )
+        sub = tracks.subset(both[pick])
+        if spin in (1, -1):  # the sense of precession is known: only starts that agree
+            starts = [st for st in starts if np.sign(st[1][1]) == spin] or starts
+        trials = []
+        for camera, motion in starts:
+            cam, p, rms, h = fit_precession(camera, motion, sub, model_of(camera, True), 25)
+            trials.append((rms if np.isfinite(rms) else np.inf, cam, p, h))
+        _, camera, p, table = min(trials, key=lambda trial: trial[0])
+    else:
+        (camera, p), details = start, {}
+    camera, p, smooth_rms, table = fit_precession(camera, p, tracks, model_of(camera, True))
     sense = 1 if p[1] >= 0 else -1
     used = tracks.has_ring.copy()
     attitudes = frame_matrix(*precession_angles(p, tracks.t))
-    camera, attitudes, per_frame, covariance, converged = bundle_adjust(
+    camera, attitudes, per_frame, covariance, table, converged = bundle_adjust(
         camera, attitudes, tracks, used, model_of(camera, False)
     )
     # Frames far worse than the typical one (a wrong blob, a merged marker) are left out.
@@ -670,7 +757,7 @@ def self_calibrate(
     outliers = used & (per_frame > typical + OUTLIER_PX)
     if outliers.any():
         used &= ~outliers
-        camera, attitudes, per_frame, covariance, converged = bundle_adjust(
+        camera, attitudes, per_frame, covariance, table, converged = bundle_adjust(
             camera, attitudes, tracks, used, model_of(camera, False)
         )
     camera, attitudes, tilt_stderr, arc = level(camera, attitudes, used)
@@ -701,8 +788,19 @@ def self_calibrate(
             "spin": "ccw" if sense > 0 else "cw",
             "pivot_given": pivot_px is not None,
             "scale_given": scale_px_per_mm is not None,
+            "smooth_motion": np.asarray(p).tolist(),
         }
     )
+    if path is not None:
+        details.update(
+            {
+                "table_height_m": table,
+                "table_height_stderr_m": float(stderr[-1]),
+                "table_normal_off_vertical_deg": math.degrees(
+                    math.acos(float(np.clip(path.normal @ -camera.R[:, 2], -1.0, 1.0)))
+                ),
+            }
+        )
     if not converged:
         details["warning"] = (
             f"the camera's self-calibration did not converge (its focal length, {f:.0f} px, may "
