@@ -1,7 +1,9 @@
 import os
 import pathlib
 import shutil
+import subprocess
 import sys
+from typing import NamedTuple
 
 from gyrofit._runtime.xla_flags import enable_quick_compiles
 
@@ -56,3 +58,54 @@ def fresh_env(**settings: str) -> dict[str, str]:
     prefixes = ("GYROFIT_", "JAX_", "EQX_")
     kept = {k: v for k, v in os.environ.items() if not k.startswith(prefixes)}
     return {**kept, "GYROFIT_CACHE_DIR": os.environ["GYROFIT_CACHE_DIR"], **settings}
+
+
+# The installed command's own entry point (run_command: main, then os._exit once the streams are
+# flushed), reporting on its way out which of the libraries that only tracing needs were really
+# imported (gyrofit imports them lazily: see gyrofit._runtime.lazy.lazy_module).
+COMMAND_REPORTING_IMPORTS = """
+import os
+import sys
+sys.argv[0] = "gyrofit"  # as the console script is named: the command's own settings
+from gyrofit.cli import run_command
+exit_now = os._exit
+
+
+def report_and_exit(code):
+    names = ("diffrax", "optimistix", "optax", "lineax", "equinox")
+    loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
+    print("imported:", ",".join(loaded), flush=True)
+    exit_now(code)
+
+
+os._exit = report_and_exit
+run_command()
+"""
+
+
+class Run(NamedTuple):
+    done: subprocess.CompletedProcess
+    imported: str  # the run's last line: which libraries of tracing it imported
+
+
+def first_and_second_run(argv_of, folder, program: str) -> list[Run]:
+    """Run the command twice on a cache folder of its own (``folder/cache``): the first run as
+    ``python -m gyrofit`` (which keeps its programs as the console script does), the second
+    reporting the libraries it imported. ``argv_of(run)`` gives each run's arguments. Checks
+    that both succeed and that the second loads the one ``program-*.jax`` the first exported.
+    """
+    env = fresh_env(GYROFIT_CACHE_DIR=str(folder / "cache"))
+    runs, made = [], []
+    for run in range(2):
+        command = ["-m", "gyrofit"] if run == 0 else ["-c", COMMAND_REPORTING_IMPORTS]
+        done = subprocess.run(
+            [sys.executable, *command, *argv_of(run)],
+            cwd=folder, env=env, capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        kept = sorted((folder / "cache" / "programs").glob(f"{program}-*.jax"))
+        assert len(kept) == 1, kept  # exported by the first run, found by the second
+        made.append(kept[0].stat().st_ino)  # (its time is touched when used)
+        runs.append(Run(done, done.stdout.splitlines()[-1]))
+    assert made[0] == made[1]  # loaded, not exported again (a new file)
+    return runs

@@ -8,7 +8,7 @@ import tempfile
 
 import numpy as np
 import pytest
-from conftest import GYROFIT, fresh_env
+from conftest import GYROFIT, first_and_second_run, fresh_env
 
 from gyrofit._runtime.io import read_csv
 from gyrofit.cli import main
@@ -217,55 +217,20 @@ def test_negative_numbers_parse_as_written(tmp_path):
     assert args.x == "delta_dot:-600:-100:6"
 
 
-# The installed command's own entry point (run_command: main, then os._exit once the streams are
-# flushed), reporting on its way out which of the libraries that only tracing needs were really
-# imported (gyrofit imports them lazily: see gyrofit._runtime.lazy.lazy_module).
-COMMAND_REPORTING_IMPORTS = """
-import os
-import sys
-sys.argv[0] = "gyrofit"  # as the console script is named: the command's own settings
-from gyrofit.cli import run_command
-exit_now = os._exit
-
-
-def report_and_exit(code):
-    names = ("diffrax", "optimistix", "optax", "lineax", "equinox")
-    loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
-    print("imported:", ",".join(loaded), flush=True)
-    exit_now(code)
-
-
-os._exit = report_and_exit
-run_command()
-"""
-
-
 def test_second_run_reuses_the_exported_program(tmp_path):
     """The command exports its traced programs into its cache folder; a second process loads
     them instead of tracing, gets the same numbers, and never imports diffrax, optimistix nor
-    optax (what tracing needs). The first run is ``python -m gyrofit``, which keeps its
-    programs as the console script does."""
-    env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
-    tables, made, imported = [], [], []
-    for run in range(2):
-        out = tmp_path / f"run{run}.csv"
-        command = ["-m", "gyrofit"] if run == 0 else ["-c", COMMAND_REPORTING_IMPORTS]
-        done = subprocess.run(
-            [sys.executable, *command,
-             "simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(out)],
-            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
-        )  # fmt: skip
-        assert done.returncode == 0, done.stderr
-        assert f"rows to {out}" in done.stdout  # flushed before the process ended
-        programs = sorted((tmp_path / "cache" / "programs").glob("simulate-*.jax"))
-        assert len(programs) == 1, programs  # exported by the first run, found by the second
-        made.append(programs[0].stat().st_ino)  # (its time is touched when used)
-        tables.append(out.read_bytes())
-        imported.append(done.stdout.splitlines()[-1])  # (the first run: its last line)
-    assert made[0] == made[1]  # loaded, not exported again (a new file)
+    optax (what tracing needs)."""
+    outs = [tmp_path / f"run{run}.csv" for run in range(2)]
+    runs = first_and_second_run(
+        lambda run: ["simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(outs[run])],
+        tmp_path, "simulate",
+    )  # fmt: skip
+    for run, out in zip(runs, outs):
+        assert f"rows to {out}" in run.done.stdout  # flushed before the process ended
     assert list((tmp_path / "cache" / "xla").iterdir())  # and its compilation kept by JAX
-    assert tables[0] == tables[1]
-    assert imported[1] == "imported: equinox"  # loaded: no library of tracing imported
+    assert outs[0].read_bytes() == outs[1].read_bytes()
+    assert runs[1].imported == "imported: equinox"  # loaded: no library of tracing imported
 
 
 def test_lazy_module_imports_on_first_use():

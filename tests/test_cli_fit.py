@@ -2,13 +2,10 @@
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
-from conftest import fresh_env
-from test_cli_core import COMMAND_REPORTING_IMPORTS
+from conftest import first_and_second_run
 from test_fit import CASES, N_FRAMES, observe
 
 import gyrofit.render as gr
@@ -66,26 +63,17 @@ def test_second_fit_loads_its_program_and_imports_no_tracing_library(tmp_path, p
     traced). The first run is ``python -m gyrofit``, which keeps its programs as the console
     script does."""
     write_obs(tmp_path / "obs.csv", observe(CASES["fast_cw"], params, seed=5))
-    env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
-    docs, made, imported = [], [], []
+    runs = first_and_second_run(
+        lambda run: ["fit", str(tmp_path / "obs.csv"), "--view", "top", "--exposure-ms", "0",
+                     "--out", str(tmp_path / f"fit{run}")],
+        tmp_path, "fit",
+    )  # fmt: skip
+    docs = []
     for run in range(2):
-        out = tmp_path / f"fit{run}"
-        command = ["-m", "gyrofit"] if run == 0 else ["-c", COMMAND_REPORTING_IMPORTS]
-        done = subprocess.run(
-            [sys.executable, *command, "fit", str(tmp_path / "obs.csv"), "--view", "top",
-             "--exposure-ms", "0", "--out", str(out)],
-            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
-        )  # fmt: skip
-        assert done.returncode == 0, done.stderr
-        programs = sorted((tmp_path / "cache" / "programs").glob("fit-*.jax"))
-        assert len(programs) == 1, programs  # exported by the first run, found by the second
-        made.append(programs[0].stat().st_ino)
-        doc = json.loads((out / "fit.json").read_text())
+        doc = json.loads((tmp_path / f"fit{run}" / "fit.json").read_text())
         docs.append({k: v for k, v in doc.items() if k not in ("seconds", "timings_s")})
-        imported.append(done.stdout.splitlines()[-1])
-    assert made[0] == made[1]  # loaded, not exported again
     assert docs[0] == docs[1]
-    assert imported[1] == "imported: equinox"  # loaded: no library of tracing imported
+    assert runs[1].imported == "imported: equinox"  # loaded: no library of tracing imported
 
 
 def test_fit_not_converged_exits_3(tmp_path, params, capsys):
