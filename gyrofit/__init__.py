@@ -13,7 +13,7 @@ import os as _os
 import sys as _sys
 
 from ._constants import PRESET_NAMES
-from ._errors import GyrofitError, InputError, ParamsError, SimulationError
+from ._errors import GyrofitError, InputError, ParamsError, ParamsWarning, SimulationError
 from .quantities import STATE_NAMES
 
 
@@ -101,6 +101,7 @@ __all__ = [
     "NewtonEuler",
     "PRESET_NAMES",
     "ParamsError",
+    "ParamsWarning",
     "STATE_NAMES",
     "SimulationError",
     "Trajectory",

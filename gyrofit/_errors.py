@@ -15,3 +15,8 @@ class InputError(GyrofitError, ValueError):
 
 class SimulationError(GyrofitError, RuntimeError):
     """The ODE solver failed (names the time it reached and why)."""
+
+
+class ParamsWarning(UserWarning):
+    """A parameter value that is possible but unlikely for a toy gyroscope (likely a slip of
+    units); the message names the key, the value and the likely slip."""

@@ -312,3 +312,22 @@ def test_the_suite_keeps_to_a_cache_of_its_own(suite_cache, tmp_path):
     assert state() == before
     assert suite_cache.is_relative_to(tempfile.gettempdir())
     assert list((suite_cache / "programs").glob("simulate-*.jax"))
+
+
+def test_a_simulation_too_long_to_write_is_refused_before_any_work(tmp_path, capsys):
+    out = tmp_path / "big.csv"
+    assert run_cli(["simulate", "--preset", "ccw_top", "--t-end", "1e6", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "33,333,334 rows" in err and "--dt" in err and "--t-end" in err
+    assert not out.exists()
+
+
+def test_a_step_budget_too_small_names_max_steps(tmp_path, capsys):
+    out = tmp_path / "traj.csv"
+    code = run_cli(
+        ["simulate", "--preset", "ccw_top", "--t-end", "1", "--max-steps", "10", "--out", str(out)]
+    )
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "max_steps=10" in err[0] and "--max-steps" in err[0]
+    assert not out.exists()

@@ -181,3 +181,50 @@ def test_importing_gyrofit_turns_float64_on(order):
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["float64", "float64"]
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "value", "slip"),
+    [
+        ("measured", "h_rod_mm", 0.088, "0.088 mm is an unlikely length for a toy gyroscope"),
+        ("measured", "R_maj_rotor_mm", 21000.0, "did you mean 21 mm?"),
+        ("measured", "m_rotor_g", 0.045, "did you mean 45 g?"),
+        ("measured", "m_frame_g", 0.023, "did you mean 23 g?"),
+        ("derived", "L_m", 44.0, "L_m = 44 m is an unlikely length"),
+        ("derived", "m_rotor_kg", 45.0, "did you mean 0.045 kg?"),
+    ],
+)
+def test_a_slip_of_units_is_warned_about(table, key, value, slip):
+    doc = study_doc()
+    doc.setdefault(table, {})[key] = value
+    with pytest.warns(gyrofit.ParamsWarning, match=rf"\[{table}\] {key} = .*") as caught:
+        gyrofit.params_from_dict(doc, source="toy.toml")
+    assert any(slip in str(w.message) for w in caught), [str(w.message) for w in caught]
+
+
+def test_a_light_rotor_is_warned_about_and_the_study_toy_is_not():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", gyrofit.ParamsWarning)
+        gyrofit.params_from_dict(study_doc())  # the study's Table 1: nothing unlikely
+    doc = study_doc()
+    doc["measured"]["m_rotor_g"] = 2.0  # (plausible alone, but a tenth of the frame's 23 g)
+    with pytest.warns(gyrofit.ParamsWarning, match="lighter than a tenth of the frame"):
+        gyrofit.params_from_dict(doc)
+
+
+def test_the_command_prints_a_params_warning_as_one_line(tmp_path):
+    toy = tmp_path / "toy.toml"
+    toy.write_text(STUDY_FILE.read_text().replace("h_rod_mm = 88.0", "h_rod_mm = 0.088"))
+    done = subprocess.run(
+        [sys.executable, "-m", "gyrofit", "simulate", "--preset", "ccw_top", "--t-end", "0.1",
+         "--params", str(toy), "--out", str(tmp_path / "t.csv")],
+        env=fresh_env(), capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = [line for line in done.stderr.splitlines() if "warning" in line]
+    assert lines == [
+        "gyrofit simulate: warning: toy.toml: [measured] h_rod_mm = 0.088 mm is an unlikely "
+        "length for a toy gyroscope (1-1000 mm): did you mean 88 mm?"
+    ]

@@ -269,3 +269,24 @@ def test_initial_time_before_first_output(params):
     np.testing.assert_allclose(np.asarray(tail.ys), np.asarray(full.ys)[350:], rtol=1e-7, atol=1e-7)
     with pytest.raises(gyrofit.InputError, match="t0 = 2.0 is after"):
         gyrofit.simulate(gyrofit.preset("ccw_top"), ts, params, t0=2.0)
+
+
+def test_spans_continue_one_another(params):
+    """simulate_in_spans: consecutive solves, each from where the last ended, make the same
+    trajectory as one solve (to within the tolerances), without repeating a row, and their
+    summary is the whole's."""
+    from gyrofit.model._simulate import simulate_in_spans
+
+    x0 = gyrofit.preset("ccw_top")
+    ts = np.asarray(grid(1.4))
+    whole = gyrofit.simulate(x0, ts, params)
+    spans = list(simulate_in_spans(x0, ts, params, span_s=0.5))
+    assert len(spans) == 3
+    joined_ts = np.concatenate([np.asarray(s.ts) for s in spans])
+    np.testing.assert_array_equal(joined_ts, ts)
+    joined = np.concatenate([np.asarray(s.ys) for s in spans])
+    np.testing.assert_allclose(joined, np.asarray(whole.ys), rtol=1e-6, atol=1e-6)
+    one, parts = gyrofit.summarize(whole), gyrofit.summarize(*spans)
+    for name in ("mean_precession_rate", "beta_min_deg", "beta_max_deg"):
+        assert parts[name] == pytest.approx(one[name], rel=1e-6)
+    assert parts["energy_drift"] < 1e-7 and parts["num_steps"] >= one["num_steps"]

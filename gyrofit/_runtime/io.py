@@ -8,7 +8,7 @@ import json
 import os
 import pathlib
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -98,11 +98,20 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format:
 
     Booleans are written ``true``/``false``; NaN as an empty field.
     """
-    names = list(columns)
-    arrays = [np.asarray(columns[n]) for n in names]
-    n_rows = {len(a) for a in arrays}
-    if len(n_rows) > 1:
-        raise ValueError(f"columns differ in length: {dict(zip(names, map(len, arrays)))}")
+    write_csv_chunks(path, [columns], float_format)
+
+
+def write_csv_chunks(
+    path: str | os.PathLike, chunks: Iterable[Mapping[str, Any]], float_format: str = "%.12g"
+) -> int:
+    """Write a CSV whose rows come in chunks (each a mapping of equal-length columns, the same
+    names in every chunk, the header from the first), atomically: the file appears whole once
+    every chunk is written, or not at all. Booleans are written ``true``/``false``; NaN as an
+    empty field.
+
+    Returns:
+        The rows written.
+    """
 
     def fmt(value) -> str:
         if isinstance(value, (bool, np.bool_)):
@@ -112,12 +121,24 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format:
         value = float(value)
         return "" if np.isnan(value) else float_format % value
 
+    rows, names = 0, None
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
-            writer.writerow(names)
-            for row in zip(*arrays):
-                writer.writerow([fmt(v) for v in row])
+            for columns in chunks:
+                if names is None:
+                    names = list(columns)
+                    writer.writerow(names)
+                arrays = [np.asarray(columns[n]) for n in names]
+                lengths = {len(a) for a in arrays}
+                if len(lengths) > 1:
+                    raise ValueError(
+                        f"columns differ in length: {dict(zip(names, map(len, arrays)))}"
+                    )
+                for row in zip(*arrays):
+                    writer.writerow([fmt(v) for v in row])
+                rows += lengths.pop() if lengths else 0
+    return rows
 
 
 def plain(obj: Any) -> Any:

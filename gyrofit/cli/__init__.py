@@ -10,8 +10,9 @@ import importlib
 import os
 import sys
 import traceback
+import warnings
 
-from .._errors import GyrofitError
+from .._errors import GyrofitError, ParamsWarning
 from .._runtime.xla_flags import enable_quick_compiles
 from ._common import ArgumentParser, enable_compilation_cache
 
@@ -46,13 +47,30 @@ def main(argv: list[str] | None = None) -> int:
     enable_compilation_cache()
     enable_quick_compiles()
     try:
-        return int(args.func(args) or 0)
+        with warnings.catch_warnings():
+            # gyrofit's own warnings as one line each, as its errors are
+            warnings.showwarning = _one_line(args.command)
+            return int(args.func(args) or 0)
     except GyrofitError as err:
         print(f"gyrofit {args.command}: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"gyrofit {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(command: str):
+    """A ``warnings.showwarning`` that prints a gyrofit warning as one line on stderr, and any
+    other warning as Python would."""
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, ParamsWarning):
+            print(f"gyrofit {command}: warning: {message}", file=sys.stderr)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    return show
 
 
 def run_command() -> None:

@@ -13,12 +13,13 @@ import dataclasses
 import math
 import pathlib
 import tomllib
+import warnings
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from equinox import Module
 
-from .._errors import ParamsError
+from .._errors import ParamsError, ParamsWarning
 from .._runtime.arrays import float64
 from .._runtime.data import data_path
 from ..quantities import FRICTION_NAMES, QUANTITIES
@@ -216,6 +217,49 @@ def check_inertia(moments, where: str) -> None:
             )
 
 
+# What a toy gyroscope's numbers can plausibly be, by the unit in a key's name: (what, unit, in
+# SI, low, high). A value outside is possible, but most likely a slip of units (metres typed in
+# a millimetre key), and gets a warning that says which.
+_PLAUSIBLE = {
+    "mm": ("length", "mm", 1e-3, 1.0, 1000.0),
+    "m": ("length", "m", 1.0, 1e-3, 1.0),
+    "g": ("mass", "g", 1e-3, 1.0, 10_000.0),
+    "kg": ("mass", "kg", 1.0, 1e-3, 10.0),
+}
+
+
+def plausibility_warnings(table: str, values: dict[str, float], source: str) -> list[str]:
+    """The warnings a toy gyroscope's ``[table]`` ``values`` earn (see :data:`_PLAUSIBLE`): a
+    length under 1 mm or over 1 m, a mass under 1 g or over 10 kg, each with the likely slip,
+    and a rotor lighter than a tenth of its frame."""
+    found = []
+    for key, value in values.items():
+        kind = _PLAUSIBLE.get(key.rpartition("_")[2])
+        if kind is None or isinstance(value, list):
+            continue
+        what, unit, _, low, high = kind
+        if value < low:
+            slip = f"{value * 1000:g} {unit}"
+        elif value > high:
+            slip = f"{value / 1000:g} {unit}"
+        else:
+            continue
+        found.append(
+            f"{source}: [{table}] {key} = {value:g} {unit} is an unlikely {what} for a toy "
+            f"gyroscope ({low:g}-{high:g} {unit}): did you mean {slip}?"
+        )
+    rotor, frame = (
+        values.get("m_rotor_g", values.get("m_rotor_kg")),
+        values.get("m_frame_g", values.get("m_frame_kg")),
+    )
+    if rotor is not None and frame is not None and rotor < 0.1 * frame:
+        found.append(
+            f"{source}: [{table}] the rotor ({rotor:g}) is lighter than a tenth of the frame "
+            f"({frame:g}); a gyroscope's rotor carries most of its mass: check the units"
+        )
+    return found
+
+
 def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroParams:
     """Build parameters from a parsed TOML document (tables ``measured``, ``derived``,
     ``dissipation``).
@@ -230,6 +274,10 @@ def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroPar
     Raises:
         ParamsError: a missing, unknown, non-numeric or non-physical value (the message names the
             key).
+
+    Warns:
+        ParamsWarning: a value a toy gyroscope is unlikely to have, with the likely slip of
+            units (:func:`plausibility_warnings`).
     """
     tables = {"measured", "derived", "dissipation", "name", "description"}
     for key in doc:
@@ -256,6 +304,7 @@ def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroPar
                 f"{source}: [measured] {minor} = {measured[minor]} must be smaller than "
                 f"{major} = {measured[major]} (a ring torus)"
             )
+    slips = plausibility_warnings("measured", measured, source)
     values = derive(measured)
     check_inertia(values["I_frame_kgm2"], f"{source}: derived I_frame_kgm2")
 
@@ -273,6 +322,9 @@ def params_from_dict(doc: dict[str, Any], source: str = "parameters") -> GyroPar
         if number < _BY_KEY[key].lower:
             raise ParamsError(f"{source}: [derived] {key} = {number} must be >= 0")
         values[key] = number
+    slips += plausibility_warnings("derived", {k: values[k] for k in overrides}, source)
+    for slip in slips:
+        warnings.warn(slip, ParamsWarning, stacklevel=2)
 
     dissipation = doc.get("dissipation", {})
     if not isinstance(dissipation, dict):

@@ -10,6 +10,7 @@ read off at the output times and unwrapped against the previous output.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
 import jax
@@ -44,6 +45,9 @@ diffrax = lazy_module("diffrax")
 optimistix = lazy_module("optimistix")  # (its rms_norm: the step controller's norm)
 
 DEFAULT_MAX_STEPS = 100_000
+# The longest span one solve of :func:`simulate_in_spans` covers, s: a few thousand steps and
+# outputs for the study's toy, far inside the step budget and any memory.
+SPAN_S = 60.0
 # Outputs are unwrapped against the previous output; keep them this close internally (s) so that
 # alpha never moves by more than pi between two of them, whatever spacing the caller asks for.
 UNWRAP_SPACING = 0.01
@@ -412,6 +416,53 @@ def simulate(
     return traj
 
 
+def simulate_in_spans(
+    x0,
+    ts,
+    params: GyroParams | None = None,
+    *,
+    span_s: float = SPAN_S,
+    rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL,
+    max_steps: int = DEFAULT_MAX_STEPS,
+) -> Iterator[Trajectory]:
+    """:func:`simulate` over the output times ``ts`` in consecutive spans of at most ``span_s``
+    seconds, each from the state the one before ended in: the memory and the steps of each
+    solve are bounded, whatever the whole span (a long simulation is written out span by span).
+
+    Each span after the first starts at the last output time of the one before, whose row it
+    does not repeat. The spans' joins cost nothing in accuracy beyond the tolerances (a restart
+    of the step-size controller).
+
+    Arguments:
+        x0, ts, params, rtol, atol, max_steps: as for :func:`simulate` (``max_steps`` per span).
+        span_s: the longest span a solve covers, s.
+
+    Yields:
+        Each span's :class:`Trajectory`, in order.
+
+    Raises:
+        SimulationError: a span's solve stopped early (its message names the time reached).
+    """
+    ts = np.asarray(ts, dtype=np.float64)
+    _check_ts(ts)
+    start, state, first = 0, x0, True
+    while start < len(ts) - 1 or first:
+        stop = int(np.searchsorted(ts, ts[start] + span_s, side="right"))
+        stop = min(max(stop, start + 2), len(ts))  # (at least one step on)
+        traj = simulate(state, ts[start:stop], params, rtol=rtol, atol=atol, max_steps=max_steps)
+        traj = jax.tree.map(np.asarray, traj)
+        state = traj.ys[-1]
+        yield traj if first else _without_first_row(traj)
+        start, first = stop - 1, False
+
+
+def _without_first_row(traj: Trajectory) -> Trajectory:
+    """``traj`` without its first output (the leaves that are not per output as they are)."""
+    n = np.shape(traj.ts)[0]
+    return jax.tree.map(lambda leaf: leaf[1:] if np.ndim(leaf) and len(leaf) == n else leaf, traj)
+
+
 def simulate_held(
     x0, ts, params: GyroParams, *, t0, rtol, atol, max_steps: int, solver=None, adjoint=None
 ) -> Trajectory:
@@ -431,7 +482,8 @@ def _failure(traj: Trajectory, hit_max_steps: bool, max_steps: int) -> Simulatio
     reached = float(ts[finite][-1]) if finite.any() else float(ts[0])
     if hit_max_steps:
         why = (
-            f"the step budget (max_steps={max_steps}) ran out; raise max_steps or loosen rtol/atol"
+            f"the step budget (max_steps={max_steps}) ran out; raise max_steps (--max-steps) or "
+            "loosen rtol/atol"
         )
     elif not np.all(np.isfinite(np.asarray(traj.ys))) and finite.any():
         why = "the state became non-finite (the axis reached the upside-down pose or blew up)"
@@ -442,31 +494,62 @@ def _failure(traj: Trajectory, hit_max_steps: bool, max_steps: int) -> Simulatio
     )
 
 
-def summarize(traj: Trajectory) -> dict[str, float]:
+def summarize(*trajectories: Trajectory) -> dict[str, float]:
     """Numbers a person checks first: mean precession rate, tilt range, invariant drifts.
+
+    Arguments:
+        trajectories: one trajectory, or consecutive spans of one (:func:`simulate_in_spans`),
+            summarised as a whole.
 
     Returns:
         ``mean_precession_rate`` (rad/s, from the unwrapped alpha), ``beta_min_deg``,
         ``beta_max_deg``, ``energy_drift`` (relative, max over time), ``angular_momentum_drift``
-        (relative), ``rotor_spin_drift`` (relative), ``num_steps``.
+        (relative), ``rotor_spin_drift`` (relative), ``num_steps`` (over every span).
     """
-    ts = np.asarray(traj.ts)
-    ys = np.asarray(traj.ys)
+    running = RunningSummary()
+    for traj in trajectories:
+        running.add(traj)
+    return running.result()
 
-    def drift(values):
-        values = np.asarray(values)
-        scale = max(abs(values[0]), 1e-300)
-        return float(np.max(np.abs(values - values[0])) / scale)
 
-    return {
-        "mean_precession_rate": float((ys[-1, 0] - ys[0, 0]) / (ts[-1] - ts[0])),
-        "beta_min_deg": float(np.degrees(ys[:, 1].min())),
-        "beta_max_deg": float(np.degrees(ys[:, 1].max())),
-        "energy_drift": drift(traj.energy),
-        "angular_momentum_drift": drift(traj.angular_momentum_z),
-        "rotor_spin_drift": drift(traj.rotor_spin),
-        "num_steps": int(traj.num_steps),
-    }
+class RunningSummary:
+    """:func:`summarize` folded in span by span, holding a few numbers, not the spans."""
+
+    INVARIANTS = ("energy", "angular_momentum_z", "rotor_spin")
+
+    def __init__(self):
+        self.first = None  # (t, alpha, invariants) at the first output
+        self.deviation = [0.0] * len(self.INVARIANTS)
+        self.beta = [np.inf, -np.inf]
+        self.steps = 0
+        self.last = None  # (t, alpha) at the last output
+
+    def add(self, traj: Trajectory) -> None:
+        """Fold in the next span."""
+        ts, ys = np.asarray(traj.ts), np.asarray(traj.ys)
+        values = [np.asarray(getattr(traj, name)) for name in self.INVARIANTS]
+        if self.first is None:
+            self.first = (ts[0], ys[0, 0], [v[0] for v in values])
+        for i, value in enumerate(values):
+            change = float(np.max(np.abs(value - self.first[2][i])))
+            self.deviation[i] = max(self.deviation[i], change)
+        self.beta = [min(self.beta[0], ys[:, 1].min()), max(self.beta[1], ys[:, 1].max())]
+        self.steps += int(traj.num_steps)
+        self.last = (ts[-1], ys[-1, 0])
+
+    def result(self) -> dict[str, float]:
+        """:func:`summarize`'s numbers for the spans added so far."""
+        (t0, alpha0, start), (t1, alpha1) = self.first, self.last
+        drift = [d / max(abs(float(f)), 1e-300) for d, f in zip(self.deviation, start)]
+        return {
+            "mean_precession_rate": float((alpha1 - alpha0) / (t1 - t0)),
+            "beta_min_deg": float(np.degrees(self.beta[0])),
+            "beta_max_deg": float(np.degrees(self.beta[1])),
+            "energy_drift": drift[0],
+            "angular_momentum_drift": drift[1],
+            "rotor_spin_drift": drift[2],
+            "num_steps": self.steps,
+        }
 
 
 def trajectory_dict(traj: Trajectory) -> dict[str, Any]:
