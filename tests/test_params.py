@@ -197,9 +197,10 @@ def test_importing_gyrofit_turns_float64_on(order):
 def test_a_slip_of_units_is_warned_about(table, key, value, slip):
     doc = study_doc()
     doc.setdefault(table, {})[key] = value
-    with pytest.warns(gyrofit.ParamsWarning, match=rf"\[{table}\] {key} = .*") as caught:
+    with pytest.warns(gyrofit.ParamsWarning) as caught:
         gyrofit.params_from_dict(doc, source="toy.toml")
-    assert any(slip in str(w.message) for w in caught), [str(w.message) for w in caught]
+    said = [str(w.message) for w in caught]
+    assert any(f"[{table}] {key} = " in m and slip in m for m in said), said
 
 
 def test_a_light_rotor_is_warned_about_and_the_study_toy_is_not():
