@@ -8,7 +8,7 @@ import tempfile
 
 import numpy as np
 import pytest
-from conftest import GYROFIT, first_and_second_run, fresh_env
+from conftest import GYROFIT, REPO, first_and_second_run, fresh_env
 
 from gyrofit._runtime.io import read_csv
 from gyrofit.cli import main
@@ -330,4 +330,37 @@ def test_a_step_budget_too_small_names_max_steps(tmp_path, capsys):
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "max_steps=10" in err[0] and "--max-steps" in err[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fit", "data/videos/cw_top.mp4"],
+        ["sweep", "--preset", "ccw_top", "--x", "delta_dot:100:600:4"],
+        ["demo"],
+    ],
+    ids=["fit", "sweep", "demo"],
+)
+def test_an_output_folder_on_a_read_only_file_system_is_refused_first(
+    argv, tmp_path, monkeypatch, capsys
+):
+    """Every command that writes a folder checks it can, before any work: one line and exit 2
+    (a read-only mount, which permission bits do not show, stood in for by the probe failing)."""
+    import errno
+
+    import gyrofit._runtime.io as io
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(io.tempfile, "TemporaryFile", read_only)
+    monkeypatch.chdir(REPO)
+    out = tmp_path / "out"
+    assert run_cli([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"gyrofit {argv[0]}: error: --out {str(out)!r}: cannot write in {str(tmp_path)!r} "
+        "(Read-only file system)"
+    ]
     assert not out.exists()

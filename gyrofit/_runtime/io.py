@@ -29,6 +29,30 @@ def check_writable(path: str | os.PathLike) -> pathlib.Path:
     return path
 
 
+def check_output_folder(path: str | os.PathLike, option: str = "--out") -> pathlib.Path:
+    """Fail before any work where the folder ``path`` cannot be made or written in: it exists
+    and is not a folder, its parent does not exist, or that folder refuses a file (read-only,
+    no permission). Nothing is made here.
+
+    Raises:
+        InputError: one line naming ``option``, the path and why.
+    """
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{option} {str(path)!r} exists and is not a folder")
+    existing = path if path.is_dir() else path.parent if str(path.parent) else pathlib.Path(".")
+    if not existing.is_dir():
+        raise InputError(f"{option} {str(path)!r}: folder {str(existing)!r} does not exist")
+    try:  # (a probe: permission bits do not say whether a file system is mounted read-only)
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as err:
+        raise InputError(
+            f"{option} {str(path)!r}: cannot write in {str(existing)!r} ({err.strerror})"
+        ) from None
+    return path
+
+
 def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)

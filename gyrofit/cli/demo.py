@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import pathlib
 import sys
 
 import numpy as np
@@ -16,6 +15,7 @@ import numpy as np
 from .._constants import DEMO_FIT, PRESET_NAMES
 from .._errors import InputError
 from .._runtime.data import data_path
+from .._runtime.io import check_output_folder
 
 ROWS = (
     ("beta", "beta (deg)", math.degrees),
@@ -50,9 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from ..model._presets import preset
     from ..recording import read_sidecar, sidecar_path
 
-    out = pathlib.Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {str(out)!r} exists and is not a folder")
+    out = check_output_folder(args.out)  # before the first fit: a bad folder fails at once
     params = load_params()
     rows, failed = [], []
     for name in PRESET_NAMES:

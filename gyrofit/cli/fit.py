@@ -12,7 +12,7 @@ import numpy as np
 
 from .._constants import DEFAULT_FIT, SOLVER_NAMES
 from .._errors import InputError
-from .._runtime.io import write_json
+from .._runtime.io import check_output_folder, write_json
 from ..quantities import FITTABLE, parse_fixed_item
 from ._common import (
     PROCESS_STARTED,
@@ -209,9 +209,7 @@ def run(args: argparse.Namespace) -> int:
 
     imported = time.perf_counter()
 
-    out_dir = pathlib.Path(args.out)
-    if out_dir.exists() and not out_dir.is_dir():
-        raise InputError(f"--out {str(out_dir)!r} exists and is not a folder")
+    out_dir = check_output_folder(args.out)  # before the extraction and the fit
     params = params_from_args(args)
     fixed = dict(args.fix)
     observations = load_input(args, params, out_dir)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import pathlib
 import sys
 import textwrap
 
@@ -136,17 +135,6 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _output_dir(text: str) -> pathlib.Path:
-    out = pathlib.Path(text)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {text!r} exists and is not a folder")
-    if not out.exists():
-        parent = out.parent if str(out.parent) else pathlib.Path(".")
-        if not parent.is_dir():
-            raise InputError(f"--out {text!r}: folder {str(parent)!r} does not exist")
-    return out
-
-
 def _split_cpu(n: int) -> None:
     """Ask XLA for ``n`` CPU devices; only possible before a JAX backend starts."""
     from jax._src import xla_bridge
@@ -170,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
     initialize_distributed()
     import jax
 
-    from .._runtime.io import check_writable
+    from .._runtime.io import check_output_folder, check_writable
     from ..sweep import SweepGrid, parse_axis, run_sweep, write_result_files
     from ..sweep._plot import plot_sweep
 
@@ -179,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     grid = SweepGrid(x_axis, y_axis)
     if not args.fall_deg < 180:
         raise InputError(f"--fall-deg {args.fall_deg:g} must be below 180")
-    out = _output_dir(args.out)
+    out = check_output_folder(args.out)
     x0, label = initial_state(args)
     params = params_from_args(args)
     writer = jax.process_index() == 0
