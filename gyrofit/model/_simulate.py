@@ -365,9 +365,10 @@ def simulate(
             radians and rad/s, at time ``t0``; beta = 0 (a vertical axis) is allowed.
         ts: increasing output times, s.
         params: the gyroscope; default :func:`load_params` ().
-        rtol, atol: the step-size controller's tolerances (the defaults keep every angle within
-            1e-6 rad over 7 s for the study's presets). Runs over different spans take steps
-            that differ by rounding: they agree at shared times to within these, not to the bit.
+        rtol, atol: the step-size controller's tolerances (the defaults keep the study's
+            presets within 1e-6 rad over 7 s; a top that falls amplifies errors as it goes
+            over: docs/accuracy.md). Runs over different spans take steps that differ by
+            rounding: they agree at shared times to within these, not to the bit.
         max_steps: solver step budget.
         solver: a diffrax solver; default ``diffrax.Dopri8()``.
         adjoint: a diffrax adjoint; default ``RecursiveCheckpointAdjoint`` (reverse mode). Use
