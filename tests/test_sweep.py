@@ -617,3 +617,23 @@ def test_fall_time_with_initial_tilt_rate(params, beta_dot0):
     np.testing.assert_allclose(result["t_fall"][both], top["t_fall"][both], atol=2e-5)
     up = ~result.fell
     np.testing.assert_allclose(result["max_beta"][up], top["beta_max"][up], atol=math.radians(2e-3))
+
+
+def test_host_work_on_a_grid_goes_in_pieces_with_the_same_answer(params, monkeypatch):
+    """The cost order and the heavy-top prediction are worked out a piece of the grid at a
+    time (a huge grid's batched parameters would not fit in memory): the same numbers."""
+    from gyrofit.sweep import _sweep
+
+    grid = SweepGrid(parse_axis("delta_dot:60:600:9"), parse_axis("beta:0:50:5"))
+    x0 = gyrofit.preset("ccw_top")
+    whole, whole_note = _sweep.analytic_on_grid(grid, x0, params, 1.0, 7.0)
+    cost = _sweep.estimated_cost(grid, grid.point_values(), x0, params, 1.0, 7.0)
+    monkeypatch.setattr(_sweep, "PIECE", 7)  # 45 points: seven pieces, the last of three
+    pieces, note = _sweep.analytic_on_grid(grid, x0, params, 1.0, 7.0)
+    assert note == whole_note and pieces.keys() == whole.keys()
+    for name in whole:
+        np.testing.assert_array_equal(pieces[name], whole[name])
+    joined = _sweep.in_pieces(
+        lambda v: _sweep.estimated_cost(grid, v, x0, params, 1.0, 7.0), grid.point_values()
+    )
+    np.testing.assert_array_equal(joined, cost)

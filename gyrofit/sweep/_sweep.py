@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 import time
 
 import jax
@@ -186,16 +187,30 @@ def run_sweep(
     # A vmapped adaptive solve runs until its slowest member is done: batch points of similar
     # cost together (cost ~ fastest frequency x time until the fall), then put results back.
     all_values = grid.point_values()
-    order = np.argsort(
-        estimated_cost(grid, all_values, x0, params, fall_angle, t_end), kind="stable"
+    show = progress and jax.process_index() == 0
+    if show and grid.size > chunk:  # (a long sweep says what it takes before it starts)
+        tqdm.write(
+            f"sweep: {grid.size:,} points in {math.ceil(grid.size / chunk):,} chunks of {chunk:,} "
+            f"on {n_devices} device(s); results {results_bytes(grid.size) / 2**20:,.0f} MiB, "
+            f"each chunk at most {memory_limit_mb:,.0f} MiB of device memory; the time to go "
+            "follows the first chunk",
+            file=sys.stderr,
+        )
+    # (the cost estimate in pieces: every parameter batched over a huge grid at once would
+    # hold gigabytes before the first point is solved)
+    costs = in_pieces(
+        lambda values: estimated_cost(grid, values, x0, params, fall_angle, t_end),
+        all_values,
+        "sweep: ordering points" if show else None,
     )
+    order = np.argsort(costs, kind="stable")
     flat = {name: None for name in METRIC_NAMES}
     started = time.perf_counter()
     bar = tqdm(
         total=grid.size,
         unit="pt",
         desc="sweep",
-        disable=not progress or jax.process_index() != 0,
+        disable=not show,
         dynamic_ncols=True,
     )
     made = []  # a first run's wait named while the program is made (traced, compiled), once
@@ -247,6 +262,28 @@ def run_sweep(
     )
 
 
+PIECE = 1 << 16  # points whose cost or heavy-top prediction is worked out at once
+
+
+def in_pieces(fn, values, desc: str | None = None):
+    """``fn(values)`` worked out ``PIECE`` rows at a time and joined (an array, or a tuple of
+    arrays field by field): host memory bounded whatever the grid; with ``desc``, a progress
+    bar where there are several pieces."""
+    starts = range(0, len(values), PIECE)
+    pieces = [
+        fn(values[i : i + PIECE])
+        for i in tqdm(starts, desc=desc, unit="piece", disable=desc is None or len(starts) < 2)
+    ]
+    if isinstance(pieces[0], tuple):
+        return type(pieces[0])(*(np.concatenate(field) for field in zip(*pieces)))
+    return np.concatenate(pieces)
+
+
+def results_bytes(n_points: int) -> int:
+    """The host memory a sweep's results take: every metric for every point (plus the order)."""
+    return n_points * (8 * len(METRIC_NAMES) + 16)
+
+
 def estimated_cost(
     grid: SweepGrid, values, x0, params: GyroParams, fall_angle: float, t_end: float
 ):
@@ -273,9 +310,12 @@ def estimated_cost(
 
 def analytic_note(params: GyroParams) -> tuple[bool, str]:
     """Whether the heavy-top model applies to ``params`` and, if only approximately, why."""
-    if not is_frictionless(params):
+    return _note(is_frictionless(params), axisymmetry_defect(params))
+
+
+def _note(frictionless: bool, defect: float) -> tuple[bool, str]:
+    if not frictionless:
         return False, "not applicable: friction (the heavy-top constants of motion decay)"
-    defect = axisymmetry_defect(params)
     if defect > AXISYMMETRY_TOL:
         return True, (
             f"approximate: x and y moments about O differ by {100 * defect:.1f}%, their mean used"
@@ -289,11 +329,21 @@ def analytic_on_grid(grid: SweepGrid, x0, params: GyroParams, fall_angle: float,
     Returns:
         ``({field: array of grid.shape}, note)``.
     """
-    x0s, batch = batch_inputs(grid.axes, grid.point_values(), np.asarray(x0), params)
-    applies, note = analytic_note(batch)
+    values = grid.point_values()
+    frictionless, defect = True, 0.0  # over the grid, a piece at a time (memory)
+    for i in range(0, len(values), PIECE):
+        _, batch = batch_inputs(grid.axes, values[i : i + PIECE], np.asarray(x0), params)
+        frictionless = frictionless and is_frictionless(batch)
+        defect = max(defect, axisymmetry_defect(batch))
+    applies, note = _note(frictionless, defect)
     if not applies:
         return None, note
-    top = heavy_top(x0s, batch, fall_angle, t_end)
+
+    def predicted(piece):
+        x0s, batch = batch_inputs(grid.axes, piece, np.asarray(x0), params)
+        return heavy_top(x0s, batch, fall_angle, t_end)
+
+    top = in_pieces(predicted, values)
     return {
         name: np.asarray(value).reshape(grid.shape) for name, value in top._asdict().items()
     }, note
