@@ -196,3 +196,28 @@ def split_axis_spec(spec: str) -> tuple[str, float, float, int]:
     except ValueError:
         raise InputError(f"axis spec {spec!r}: N = {n_text!r} is not an integer") from None
     return name, bounds[0], bounds[1], n
+
+
+def check_quantity(name: str, what: str = "fit") -> str:
+    """``name`` if it is a fittable quantity, else an InputError listing them."""
+    if name not in FITTABLE:
+        raise InputError(f"cannot {what} {name!r}: choose from {', '.join(FITTABLE)}")
+    return name
+
+
+def parse_fit_names(names) -> tuple[str, ...]:
+    """Validate the quantities to fit (a sequence, or a string like ``"beta,gamma_dot"``).
+
+    Raises:
+        InputError: none, an unknown name (the message lists the known ones), or one twice.
+    """
+    if isinstance(names, str):
+        names = [n.strip() for n in names.split(",") if n.strip()]
+    names = tuple(names)
+    if not names:
+        raise InputError("--fit needs at least one name")
+    for name in names:
+        check_quantity(name)
+    if len(set(names)) != len(names):
+        raise InputError(f"--fit names a quantity twice: {','.join(names)}")
+    return names

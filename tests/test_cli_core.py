@@ -165,6 +165,7 @@ def test_help_and_argument_errors_load_nothing_heavy(tmp_path):
         ["render", "--preset", "nope", "--out", "x.mp4"],
         ["sweep", "--preset", "ccw_top", "--x", "spin:1:2:3", "--out", "m"],
         ["fit", "obs.csv", "--out", "o", "--fix", "beta"],
+        ["fit", "v.mp4", "--out", "o", "--fit", "beta,gama_dot"],
         ["extract", "v.mp4", "--out", "o.csv", "--marker-hsv", "tip=1,2"],
         ["simulate", "--preset", "ccw_top", "--dt", "8", "--out", "x.csv"],
     ]

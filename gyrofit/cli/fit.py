@@ -13,7 +13,7 @@ import numpy as np
 from .._constants import DEFAULT_FIT, SOLVER_NAMES
 from .._errors import InputError
 from .._runtime.io import check_output_folder, write_json
-from ..quantities import FITTABLE, parse_fixed_item
+from ..quantities import FITTABLE, parse_fit_names, parse_fixed_item
 from ._common import (
     PROCESS_STARTED,
     add_params_argument,
@@ -26,18 +26,29 @@ from ._common import (
 EXIT_NOT_CONVERGED = 3
 
 
-def fixed_value(text: str) -> tuple[str, float]:
-    """``--fix NAME=VALUE``, checked while parsing."""
-    try:
-        return parse_fixed_item(text)
-    except InputError as err:
-        raise argparse.ArgumentTypeError(str(err)) from None
+def _while_parsing(parse):
+    """``parse`` as an argparse type: its InputError becomes argparse's own error, so a bad
+    value is refused while the arguments are read, before any work."""
+
+    def checked(text: str):
+        try:
+            return parse(text)
+        except InputError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+
+    checked.__name__ = parse.__name__
+    return checked
+
+
+fixed_value = _while_parsing(parse_fixed_item)  # --fix NAME=VALUE
+fit_names = _while_parsing(parse_fit_names)  # --fit NAMES
 
 
 def add_fit_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fit",
-        default=",".join(DEFAULT_FIT),
+        type=fit_names,
+        default=DEFAULT_FIT,
         metavar="NAMES",
         help=f"comma-separated quantities to fit (default {','.join(DEFAULT_FIT)}); any of "
         f"{', '.join(FITTABLE)}",

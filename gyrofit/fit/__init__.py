@@ -37,7 +37,7 @@ _NAMES = {
     "Observations": "..observations",
     "OptimistixLevenbergMarquardt": "._solvers",
     "Outcome": "._solvers",
-    "parse_fit_names": "._quantities",
+    "parse_fit_names": "..quantities",
     "parse_fixed": "._quantities",
     "plot_fit": "._report",
     "predict": "._residuals",

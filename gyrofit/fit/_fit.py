@@ -27,12 +27,12 @@ from .._runtime.programs import announcing_new_programs, program_seconds
 from ..camera import Camera
 from ..model._params import GyroParams, load_params
 from ..observations import ANGLE_NAMES, Observations
-from ..quantities import CAMERA_NAMES, TIME_SHIFT
+from ..quantities import CAMERA_NAMES, TIME_SHIFT, parse_fit_names
 from ._friction import fit_friction_model
 from ._initial import initial_guess
 from ._options import FIT_MAX_STEPS, FIT_RTOL, FitOptions
 from ._problem import FitProblem, make_problem
-from ._quantities import assemble, parse_fit_names
+from ._quantities import assemble
 from ._refine import Refined, continuation_windows, finite_costs, refine_over_windows
 from ._request import FitRequest, residual_kind, validate_request
 from ._residuals import fitted_camera

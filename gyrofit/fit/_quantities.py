@@ -9,12 +9,10 @@ import math
 
 import numpy as np
 
-from .._errors import InputError
 from ..model._params import GyroParams
 from ..model._rotation import array_namespace
 from ..quantities import (
     CAMERA_NAMES,
-    FITTABLE,
     FITTED_PARAMETER_NAMES,
     STATE_ANGLE_NAMES,
     STATE_NAMES,
@@ -45,27 +43,6 @@ FLOOR_SCALE = {
     "camera_z": 0.005,
     "time_shift": 0.002,
 }
-
-
-def check_quantity(name: str, what: str = "fit") -> str:
-    """``name`` if it is a fittable quantity, else an InputError listing them."""
-    if name not in FITTABLE:
-        raise InputError(f"cannot {what} {name!r}: choose from {', '.join(FITTABLE)}")
-    return name
-
-
-def parse_fit_names(names) -> tuple[str, ...]:
-    """Validate the quantities to fit (a sequence, or a string like ``"beta,gamma_dot"``)."""
-    if isinstance(names, str):
-        names = [n.strip() for n in names.split(",") if n.strip()]
-    names = tuple(names)
-    if not names:
-        raise InputError("--fit needs at least one name")
-    for name in names:
-        check_quantity(name)
-    if len(set(names)) != len(names):
-        raise InputError(f"--fit names a quantity twice: {','.join(names)}")
-    return names
 
 
 def parse_fixed(items) -> dict[str, float]:

@@ -8,9 +8,8 @@ from equinox import Module, field
 from .._constants import RESIDUAL_KINDS
 from .._errors import InputError
 from ..observations import ANGLE_NAMES, Observations
-from ..quantities import CAMERA_NAMES, TIME_SHIFT
+from ..quantities import CAMERA_NAMES, TIME_SHIFT, check_quantity, parse_fit_names
 from ._problem import DEFAULT_SIGMA_DEG
-from ._quantities import check_quantity, parse_fit_names
 
 MIN_VALID_FRAMES = 10
 
@@ -60,7 +59,7 @@ def validate_request(
 
     Arguments:
         observations: the data.
-        fit_names: the quantities to fit (:func:`~._quantities.parse_fit_names`).
+        fit_names: the quantities to fit (:func:`gyrofit.quantities.parse_fit_names`).
         fixed: values for unfitted quantities, or None.
         sigma_deg: each angle's expected noise, degrees, beside the defaults, or None.
         refine_start: fit alpha0 (and gamma0, if the ring is observed) as nuisance unknowns
