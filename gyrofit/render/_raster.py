@@ -149,20 +149,25 @@ def _clip_near(poly_cam: Float[np.ndarray, "k 3"], near: float) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
-def _fill_world_polygon(img, camera: Camera, poly_world, bgr) -> None:
-    cam = _clip_near(to_camera(camera, poly_world), NEAR_PLANE_M)
-    if len(cam) < 3:
-        return
-    uv = (cam[:, :2] / cam[:, 2:3]) * camera.K[[0, 1], [0, 1]] + camera.K[[0, 1], [2, 2]]
+def _fixed_point_pixels(camera: Camera, cam: Float[np.ndarray, "*k 3"]) -> np.ndarray:
+    """Pixels of camera-coordinate points in front of the camera, in fixed point (int32 with
+    ``SUBPIXEL_BITS`` fractional bits)."""
+    uv = (cam[..., :2] / cam[..., 2:3]) * camera.K[[0, 1], [0, 1]] + camera.K[[0, 1], [2, 2]]
     # Far-away corners can overflow int32 in fixed point; OpenCV clips to the image anyway.
     uv = np.clip(uv, -1e5, 1e5)
-    cv2.fillConvexPoly(
-        img,
-        np.round(uv * _SUBPIXEL).astype(np.int32),
-        tuple(float(c) for c in bgr),
-        cv2.LINE_AA,
-        SUBPIXEL_BITS,
-    )
+    return np.round(uv * _SUBPIXEL).astype(np.int32)
+
+
+def _fill_camera_polygon(img, camera: Camera, poly_cam, color) -> None:
+    """Fill a convex polygon given in camera coordinates, clipped to the near plane."""
+    cam = _clip_near(poly_cam, NEAR_PLANE_M)
+    if len(cam) < 3:
+        return
+    cv2.fillConvexPoly(img, _fixed_point_pixels(camera, cam), color, cv2.LINE_AA, SUBPIXEL_BITS)
+
+
+def _fill_world_polygon(img, camera: Camera, poly_world, bgr) -> None:
+    _fill_camera_polygon(img, camera, to_camera(camera, poly_world), tuple(float(c) for c in bgr))
 
 
 def render_background(
@@ -187,13 +192,22 @@ def render_background(
     )
     n = int(round(FLOOR_HALF_SIZE_M / FLOOR_TILE_M))
     edges = np.linspace(-FLOOR_HALF_SIZE_M, FLOOR_HALF_SIZE_M, 2 * n + 1)
-    for i in range(2 * n):
-        for j in range(2 * n):
-            x0, x1, y0, y1 = edges[i], edges[i + 1], edges[j], edges[j + 1]
-            tile = np.array(
-                [[x0, y0, floor_z], [x1, y0, floor_z], [x1, y1, floor_z], [x0, y1, floor_z]]
-            )
-            _fill_world_polygon(img, camera, tile, lighting.floor_bgr[(i + j) % 2])
+    # Every tile's corners (tile (i, j) at row 2n i + j) in camera coordinates at once; the
+    # tiles are then filled one by one in that order (their anti-aliased edges overlap).
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(2 * n), np.arange(2 * n), indexing="ij"))
+    xs = np.stack([edges[i], edges[i + 1], edges[i + 1], edges[i]], axis=1)
+    ys = np.stack([edges[j], edges[j], edges[j + 1], edges[j + 1]], axis=1)
+    tiles = to_camera(camera, np.stack([xs, ys, np.full_like(xs, floor_z)], axis=-1))
+    depth = tiles[..., 2] >= NEAR_PLANE_M
+    whole = depth.all(axis=1)
+    pixels = _fixed_point_pixels(camera, np.where(whole[:, None, None], tiles, 1.0))
+    colors = [tuple(float(c) for c in bgr) for bgr in lighting.floor_bgr]
+    for k in np.flatnonzero(depth.any(axis=1)):
+        color = colors[(i[k] + j[k]) % 2]
+        if whole[k]:
+            cv2.fillConvexPoly(img, pixels[k], color, cv2.LINE_AA, SUBPIXEL_BITS)
+        else:  # crosses the near plane
+            _fill_camera_polygon(img, camera, tiles[k], color)
     if shadow_radius_m > 0:
         shade = np.zeros((h, w), np.float32)
         angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
