@@ -6,7 +6,11 @@ and the shutter time from it when it is there (a real recording has none). Keys:
     fps, n_frames, width, height   the clip (frame k shows t = k / fps)
     view                           top, front, iso or custom
     camera                         K (3x3), R (3x3), t (3), dist (5): x_cam = R x_world + t,
-                                   world = {0} in metres, origin at O (see gyrofit.camera)
+                                   world = {0} in metres, origin at O (see gyrofit.camera);
+                                   for a moving camera, the camera at the first frame
+    frame_cameras                  optional, a moving camera: the camera at every frame's time
+                                   t[k], K (n x 3x3), R (n x 3x3), t (n x 3), dist (n x 5), one
+                                   entry per frame; absent for a still camera
     markers                        name -> body ("frame" | "rotor"), position_m in that body's
                                    frame ({3} or {4}), bgr, radius_m (see gyrofit.markers)
     params                         the toy's parameters, SI
@@ -34,7 +38,7 @@ from equinox import Module, field
 from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._runtime.io import read_json, write_json
-from .camera import Camera, camera_from_dict
+from .camera import Camera, camera_from_dict, stack_cameras
 from .markers import Marker, marker_from_dict
 
 if TYPE_CHECKING:  # array shapes in annotations only
@@ -64,6 +68,9 @@ class Sidecar(Module):
         exposure_s: the shutter time, s (None where the sidecar does not say).
         truth: the study's state per frame (n, 8), or None.
         document: the whole document as read (other keys: params, source, recording, ...).
+        frame_cameras: for a moving camera, the camera at each frame's time, stacked
+            (``K`` ``(n, 3, 3)``, ``R`` ``(n, 3, 3)``, ``t`` ``(n, 3)``, ``dist`` ``(n, 5)``);
+            None for a still one.
     """
 
     fps: float = field(static=True)
@@ -76,6 +83,7 @@ class Sidecar(Module):
     exposure_s: float | None = field(static=True)
     truth: Float[np.ndarray, "n 8"] | None
     document: dict = field(static=True)
+    frame_cameras: Camera | None = None
 
     @property
     def shake(self) -> Float[np.ndarray, "n 3"] | None:
@@ -93,6 +101,53 @@ def _positive(doc: Mapping, key: str, where: str, integer: bool = False):
         kind = "a positive integer" if integer else "a positive number"
         raise InputError(f"{where}: {key} must be {kind}, got {value!r}")
     return int(value) if integer else float(value)
+
+
+FRAME_CAMERA_KEYS = ("K", "R", "t", "dist")
+
+
+def frame_cameras_document(cameras: Camera) -> dict:
+    """The sidecar's ``frame_cameras``: stacked cameras' ``K``, ``R``, ``t`` and ``dist`` as
+    lists, one entry per frame."""
+    return {key: np.asarray(getattr(cameras, key), float).tolist() for key in FRAME_CAMERA_KEYS}
+
+
+def frame_cameras_from_dict(
+    doc, n_frames: int, width: int, height: int, view: str, where: str = "sidecar"
+) -> Camera:
+    """The stacked cameras of a sidecar's ``frame_cameras``, each checked as a camera file is
+    (:func:`gyrofit.camera.camera_from_dict`: shapes, finite numbers, ``K``'s form, ``R`` a
+    rotation).
+
+    Raises:
+        InputError: not an object of ``K``, ``R``, ``t`` (``dist`` optional) lists of
+            ``n_frames`` entries, or an entry that is not a camera (the message names it).
+    """
+    if not isinstance(doc, Mapping):
+        raise InputError(f"{where}: frame_cameras must be an object with K, R, t, dist lists")
+    columns = {}
+    for key in FRAME_CAMERA_KEYS:
+        value = doc.get(key)
+        if value is None and key == "dist":
+            continue
+        if not isinstance(value, list) or len(value) != n_frames:
+            got = f"{len(value)} entries" if isinstance(value, list) else repr(type(value).__name__)
+            raise InputError(
+                f"{where}: frame_cameras {key} must be a list of one entry per frame "
+                f"({n_frames}), got {got}"
+            )
+        columns[key] = value
+    cameras = [
+        camera_from_dict(
+            {key: column[k] for key, column in columns.items()},
+            width,
+            height,
+            view=view,
+            where=f"{where}: frame_cameras[{k}]",
+        )
+        for k in range(n_frames)
+    ]
+    return stack_cameras(cameras)
 
 
 def sidecar_from_dict(doc: Mapping[str, Any], where: str = "sidecar") -> Sidecar:
@@ -127,6 +182,9 @@ def sidecar_from_dict(doc: Mapping[str, Any], where: str = "sidecar") -> Sidecar
         truth = np.asarray(truth, float)
         if truth.ndim != 2 or truth.shape[1] != 8:
             raise InputError(f"{where}: truth must hold 8 state values per frame")
+    frame_cameras = doc.get("frame_cameras")
+    if frame_cameras is not None:
+        frame_cameras = frame_cameras_from_dict(frame_cameras, n_frames, width, height, view, where)
     return Sidecar(
         fps=fps,
         n_frames=n_frames,
@@ -138,6 +196,7 @@ def sidecar_from_dict(doc: Mapping[str, Any], where: str = "sidecar") -> Sidecar
         exposure_s=exposure,
         truth=truth,
         document=dict(doc),
+        frame_cameras=frame_cameras,
     )
 
 
@@ -163,9 +222,11 @@ def sidecar_document(
     source: dict,
     recording: dict | None,
     state_names,
+    frame_cameras: Camera | None = None,
 ) -> dict:
-    """The sidecar's document for a rendered clip (see the module docstring)."""
-    return {
+    """The sidecar's document for a rendered clip (see the module docstring); ``frame_cameras``
+    (stacked, one per frame) for a moving camera."""
+    document = {
         "fps": float(fps),
         "n_frames": int(len(frame_times)),
         "width": camera.width,
@@ -180,6 +241,9 @@ def sidecar_document(
         "source": source,
         "recording": recording,
     }
+    if frame_cameras is not None:
+        document["frame_cameras"] = frame_cameras_document(frame_cameras)
+    return document
 
 
 def write_sidecar(path: str | os.PathLike, document: Mapping[str, Any]) -> None:

@@ -27,7 +27,7 @@ from gyrofit.camera import (
 )
 from gyrofit.markers import default_markers, marker_position, tip_length
 from gyrofit.model import _rotation as rot
-from gyrofit.recording import read_sidecar, sidecar_from_dict, sidecar_path
+from gyrofit.recording import read_sidecar, sidecar_from_dict, sidecar_path, write_sidecar
 
 
 def test_rotations_agree_in_numpy_and_jax():
@@ -230,3 +230,70 @@ def test_sidecar_is_read_and_checked(tmp_path):
     doc = {**side.document, "fps": -1}
     with pytest.raises(gyrofit.InputError, match="fps must be a positive number"):
         sidecar_from_dict(doc, "sidecar x")
+
+
+def test_sidecar_frame_cameras_round_trip(tmp_path):
+    """A moving camera's per-frame cameras: written under frame_cameras as K, R, t, dist lists,
+    read back as stacked cameras, checked frame by frame; absent for a still camera."""
+    from gyrofit._runtime.data import data_path
+
+    still = read_sidecar(sidecar_path(data_path("videos/ccw_top.mp4")))
+    assert still.frame_cameras is None and "frame_cameras" not in still.document
+    n = still.n_frames
+    base = still.camera
+    cameras = stack_cameras(
+        [
+            moved_camera(base, tilt=(0.002 * np.sin(k / 9), -0.001 * k / n), shift=[0, 1e-4 * k, 0])
+            for k in range(n)
+        ]
+    )
+    cameras = cameras.replace(dist=np.tile([-0.01, 0.001, 0.0, 0.0, 0.0], (n, 1)))
+    doc = {
+        **still.document,
+        "frame_cameras": {
+            key: np.asarray(getattr(cameras, key)).tolist() for key in ("K", "R", "t", "dist")
+        },
+    }
+    path = tmp_path / "moving.json"
+    write_sidecar(path, doc)
+    assert set(json.loads(path.read_text())["frame_cameras"]) == {"K", "R", "t", "dist"}
+    back = read_sidecar(path).frame_cameras
+    assert (back.width, back.height, back.view) == (base.width, base.height, base.view)
+    assert back.K.shape == (n, 3, 3) and back.R.shape == (n, 3, 3)
+    assert back.t.shape == (n, 3) and back.dist.shape == (n, 5)
+    for key in ("K", "R", "t", "dist"):
+        np.testing.assert_array_equal(getattr(back, key), getattr(cameras, key))
+    np.testing.assert_allclose(
+        project_points(back, np.zeros(3)), project_points(cameras, np.zeros(3)), rtol=0
+    )
+    # the lens's coefficients may be given as OpenCV's 4 (k3 = 0), or left out
+    four = {**doc["frame_cameras"], "dist": [d[:4] for d in doc["frame_cameras"]["dist"]]}
+    assert sidecar_from_dict({**doc, "frame_cameras": four}).frame_cameras.dist.shape == (n, 5)
+    none = {k: v for k, v in doc["frame_cameras"].items() if k != "dist"}
+    assert not np.any(sidecar_from_dict({**doc, "frame_cameras": none}).frame_cameras.dist)
+
+    def broken(key, k, value):
+        column = list(doc["frame_cameras"][key])
+        column[k] = value
+        return {**doc, "frame_cameras": {**doc["frame_cameras"], key: column}}
+
+    bad_R = (2 * np.eye(3)).tolist()
+    for changed, message in (
+        (broken("R", 3, bad_R), r"frame_cameras\[3\]: camera R is not a rotation matrix"),
+        (broken("t", 5, [0.0, np.nan, 0.3]), r"frame_cameras\[5\]: camera t must be 3 finite"),
+        (broken("K", 0, [[1.0, 0.0], [0.0, 1.0]]), r"frame_cameras\[0\]: camera K must be 3x3"),
+        (
+            {**doc, "frame_cameras": {**doc["frame_cameras"], "R": doc["frame_cameras"]["R"][:-1]}},
+            rf"frame_cameras R must be a list of one entry per frame \({n}\), got {n - 1}",
+        ),
+        (
+            {**doc, "frame_cameras": {k: v for k, v in doc["frame_cameras"].items() if k != "t"}},
+            "frame_cameras t must be a list of one entry per frame",
+        ),
+        ({**doc, "frame_cameras": [1, 2]}, "frame_cameras must be an object"),
+    ):
+        with pytest.raises(gyrofit.InputError, match=message):
+            sidecar_from_dict(changed, "sidecar x")
+        with pytest.raises(gyrofit.InputError, match=message):
+            write_sidecar(tmp_path / "bad.json", changed)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["moving.json"]
