@@ -16,6 +16,8 @@ PRESET_NAMES = ("ccw_top", "cw_top", "ccw_front", "ccw_iso")
 VIEW_NAMES = ("top", "front", "iso", "custom")
 CAMERA_PRESET_NAMES = ("tilted-top", "rolled-iso", "handheld-oblique", "low-front", "wide-close")
 LIGHTING_NAMES = ("studio", "window", "warm", "dim")
+# How the camera moves over a recording (gyrofit.render's camera paths).
+CAMERA_PATH_NAMES = ("still", "elbows", "free-hand", "walk-around")
 
 # The default markers' colours (BGR): magenta tip, green ring, yellow rotor rim.
 MARKER_COLORS = {"tip": (255, 0, 255), "ring": (0, 255, 0), "rim": (0, 255, 255)}

@@ -463,6 +463,117 @@ def test_blur_before_t0_uses_time_reversal(params):
     np.testing.assert_allclose(back, x0, atol=1e-8)
 
 
+# --- hand-held cameras ----------------------------------------------------------------------------
+
+HANDHELD_T_END = 4.0
+
+
+def hand_motion(path, times):
+    """The hand's turn (deg) and shift (mm) of ``path``'s cameras at ``times``, measured from the
+    cameras against the nominal camera (carried round z0 by the walk)."""
+    cameras = path(times)
+    walk = rot_z(path.walk_turn_rad(times))
+    R_nominal = path.camera.R @ np.swapaxes(walk, -1, -2)
+    relative = cameras.R @ np.swapaxes(R_nominal, -1, -2)
+    cos = (np.trace(relative, axis1=1, axis2=2) - 1) / 2
+    turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    centres = -np.einsum("nji,nj->ni", cameras.R, cameras.t)
+    shift = 1000 * np.linalg.norm(centres - walk @ path.camera.center, axis=1)
+    return turn, shift, centres
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+@pytest.mark.parametrize(
+    "kind, turn_rms, shift_rms",
+    [("elbows", 0.22, 0.6), ("free-hand", 0.9, 2.4), ("walk-around", 0.9, 2.4)],
+)
+def test_camera_path_amplitudes(kind, turn_rms, shift_rms):
+    camera = gr.view_camera("iso", 640, 480, 0.088)
+    times = np.arange(int(HANDHELD_T_END * FPS)) / FPS
+    walk = 25.0 if kind == "walk-around" else None
+    path = gr.camera_path(kind, camera, times[0], times[-1], seed=7, walk_deg=walk)
+    assert path.moving
+    cameras = path(times)
+    assert cameras.K.shape == (times.size, 3, 3) and cameras.dist.shape == (times.size, 5)
+    np.testing.assert_allclose(
+        cameras.R @ np.swapaxes(cameras.R, -1, -2),
+        np.broadcast_to(np.eye(3), (times.size, 3, 3)),
+        atol=1e-12,
+    )
+    np.testing.assert_array_equal(cameras.K, np.broadcast_to(camera.K, cameras.K.shape))
+    turn, shift, centres = hand_motion(path, times)
+    # the RMS over the recording's frames is the path's (the hand's tremor is sampled at 30 Hz)
+    assert rms(turn) == pytest.approx(turn_rms, rel=0.03)
+    assert rms(shift) == pytest.approx(shift_rms, rel=0.03)
+    assert turn.max() < 3 * turn_rms and shift.max() < 3 * shift_rms
+    # the hand's mean place is the nominal camera's
+    turn_vectors, shift_vectors = path.hand(times)
+    assert np.linalg.norm(turn_vectors.mean(axis=0)) < 0.05 * turn_rms
+    assert np.linalg.norm(shift_vectors.mean(axis=0)) < 0.05 * shift_rms
+    # one camera for one time, the same as the stacked one's
+    single = path(times[40])
+    np.testing.assert_allclose(single.R, cameras.R[40], atol=1e-15)
+    np.testing.assert_allclose(single.t, cameras.t[40], atol=1e-15)
+    # seeded: the same seed gives the same path, another seed another
+    again = gr.camera_path(kind, camera, times[0], times[-1], seed=7, walk_deg=walk)(times)
+    np.testing.assert_array_equal(again.R, cameras.R)
+    other = gr.camera_path(kind, camera, times[0], times[-1], seed=8, walk_deg=walk)(times)
+    assert np.max(np.abs(other.R - cameras.R)) > 1e-3
+    if kind == "walk-around":  # 25 deg round z0, from the nominal camera's azimuth
+        azimuth = np.degrees(np.unwrap(np.arctan2(centres[:, 1], centres[:, 0])))
+        start = math.degrees(math.atan2(camera.center[1], camera.center[0]))
+        assert azimuth[0] - start == pytest.approx(0.0, abs=1.0)
+        assert azimuth[-1] - azimuth[0] == pytest.approx(25.0, abs=1.5)
+        assert np.all(np.diff(path.walk_turn_rad(times)) >= 0)
+
+
+def test_hand_drift_and_tremor():
+    """The hand's drift lies in 0.08..1.2 Hz with 1/f amplitudes, its tremor in 8..12 Hz at a
+    tenth of the drift's RMS."""
+    hand = gr.draw_hand(3, 0.9, 2.4, 0.0, HANDHELD_T_END)
+    tremor = hand.freq_hz >= 8.0
+    assert np.all((hand.freq_hz[~tremor] >= 0.08) & (hand.freq_hz[~tremor] <= 1.2))
+    assert np.all((hand.freq_hz[tremor] >= 8.0) & (hand.freq_hz[tremor] <= 12.0))
+    grid = np.linspace(0.0, HANDHELD_T_END, 8001)
+    zero = np.zeros(6)
+    for group in (slice(0, 3), slice(3, 6)):
+        parts = []
+        for tones in (~tremor, tremor):
+            k = tones[0]
+            only = gr.Hand(hand.freq_hz[:, k], hand.amplitude[:, k], hand.phase[:, k], zero)
+            parts.append(only.components(grid)[:, group])
+        drift, shake = (np.sqrt(np.mean(np.sum(p**2, axis=1))) for p in parts)
+        assert shake / drift == pytest.approx(0.1, rel=0.05)
+        amplitude = hand.amplitude[group][:, ~tremor[0]] * hand.freq_hz[group][:, ~tremor[0]]
+        assert amplitude.max() / amplitude.min() <= 2.0 + 1e-9  # 1/f times 0.5..1
+
+
+def test_still_path_is_the_still_camera(params):
+    camera = gr.view_camera("top", 320, 240, 0.088)
+    path = gr.camera_path("still", camera, 0.0, 1.0)
+    assert not path.moving and path(0.3) is camera
+    stacked = path(np.arange(4) / FPS)
+    np.testing.assert_array_equal(stacked.R, np.broadcast_to(camera.R, (4, 3, 3)))
+    np.testing.assert_array_equal(stacked.t, np.broadcast_to(camera.t, (4, 3)))
+
+
+def test_camera_path_errors():
+    camera = gr.view_camera("iso", 320, 240, 0.088)
+    with pytest.raises(gyrofit.InputError, match="unknown camera path 'wobble'"):
+        gr.camera_path("wobble", camera)
+    with pytest.raises(gyrofit.InputError, match="walk's turn applies to the walk-around"):
+        gr.camera_path("free-hand", camera, walk_deg=10.0)
+    with pytest.raises(gyrofit.InputError, match=r"must be a finite number in -180\.\.180"):
+        gr.camera_path("walk-around", camera, walk_deg=400.0)
+    with pytest.raises(gyrofit.InputError, match="seed must be a non-negative integer"):
+        gr.camera_path("elbows", camera, seed=-1)
+    with pytest.raises(gyrofit.InputError, match="runs backwards"):
+        gr.camera_path("elbows", camera, 1.0, 0.0)
+
+
 # --- command line ---------------------------------------------------------------------------------
 
 

@@ -5,6 +5,11 @@ vertical tori, rod and knobs, a support under O, a tiled floor and a backdrop), 
 simulation or a trajectory CSV, and drawn by a pinhole camera with OpenCV only (depth-sorted,
 culled quads, Phong shading). Frame k shows t = k / fps.
 
+A camera path (:func:`camera_path`) gives the camera at any time as a phone held by a person
+moves it: ``still`` (a tripod), ``elbows`` (resting on the elbows: 0.22 deg turn RMS, 0.6 mm
+shift RMS), ``free-hand`` (0.9 deg, 2.4 mm) or ``walk-around`` (a turn of ``walk_deg`` round the
+toy in a free hand), each seeded.
+
 Quick use::
 
     import gyrofit, gyrofit.render as gr
@@ -23,9 +28,14 @@ from .._runtime.lazy import lazy_names
 # Public name -> the module that defines it (loaded on first use).
 _NAMES = {
     "build_scene": "._raster",
+    "camera_path": "._paths",
+    "CAMERA_PATH_NAMES": "._paths",
     "CAMERA_PRESET_NAMES": "._camera",
     "CameraEffects": "._recording",
+    "CameraPath": "._paths",
+    "draw_hand": "._paths",
     "gyroscope_parts": "._mesh",
+    "Hand": "._paths",
     "interpolated_motion": "._motion",
     "Lighting": "._lighting",
     "LIGHTING_NAMES": "._lighting",
