@@ -11,6 +11,8 @@ and the shutter time from it when it is there (a real recording has none). Keys:
     frame_cameras                  optional, a moving camera: the camera at every frame's time
                                    t[k], K (n x 3x3), R (n x 3x3), t (n x 3), dist (n x 5), one
                                    entry per frame; absent for a still camera
+    camera_path                    optional, a moving camera: how it moved (kind, seed, turn and
+                                   shift RMS, walk; see gyrofit.render)
     markers                        name -> body ("frame" | "rotor"), position_m in that body's
                                    frame ({3} or {4}), bgr, radius_m (see gyrofit.markers)
     params                         the toy's parameters, SI

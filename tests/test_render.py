@@ -466,6 +466,14 @@ def test_blur_before_t0_uses_time_reversal(params):
 # --- hand-held cameras ----------------------------------------------------------------------------
 
 HANDHELD_T_END = 4.0
+# The still renderer's frames, to the byte (sha256 of every frame's pixels, in order), for the
+# clips of test_still_render_is_unchanged. Its clips, and this section's, have the lengths of the
+# shots and recording fixtures' (1 s plain, 6 frames through the preset): their simulations
+# have those grids' shapes, compiled once.
+STILL_DIGESTS = {
+    "plain": "cacca6dea59b05d8c00c6f5254a9258babbb7c8f61ca3873a6559b7cc3797a00",
+    "recording": "ad76ce4eeaab5c1f6b4e56db5697332480a231bc75b5bb785653916281f3cb71",
+}
 
 
 def hand_motion(path, times):
@@ -560,7 +568,180 @@ def test_still_path_is_the_still_camera(params):
     np.testing.assert_array_equal(stacked.t, np.broadcast_to(camera.t, (4, 3)))
 
 
-def test_camera_path_errors():
+def test_still_render_is_unchanged(params):
+    """A still camera's frames, plain and through the recording preset, to the byte; its
+    sidecar has no moving camera's keys."""
+    import hashlib
+
+    for name, (preset, t_end, kwargs) in {
+        "plain": ("cw_top", T_END, dict(view="top")),
+        "recording": (
+            "ccw_top",
+            6 / FPS,
+            dict(camera_preset="tilted-top", recording=gr.RECORDING, seed=5),
+        ),
+    }.items():
+        shot = gr.make_shot(
+            gyrofit.preset(preset), size=(160, 120), t_end=t_end, params=params, **kwargs
+        )
+        digest = hashlib.sha256()
+        for frame in shot.frames():
+            digest.update(frame.tobytes())
+        assert digest.hexdigest() == STILL_DIGESTS[name], name
+        assert shot.frame_cameras is None
+        assert not {"frame_cameras", "camera_path", "timing"} & set(shot.sidecar())
+    default, named = (
+        gr.make_shot(
+            gyrofit.preset("cw_top"),
+            view="top",
+            size=(160, 120),
+            t_end=T_END,
+            params=params,
+            **extra,
+        )
+        for extra in ({}, {"camera_path": "still", "path_seed": 4})
+    )
+    assert json.dumps(named.sidecar()) == json.dumps(default.sidecar())
+
+
+@pytest.fixture(scope="module")
+def handheld(params):
+    """Plain 1 s clips filmed free-hand from the iso view and walking 20 deg round a top view."""
+    return {
+        "free-hand": gr.make_shot(
+            gyrofit.preset("ccw_iso"),
+            view="iso",
+            size=SIZE,
+            t_end=T_END,
+            params=params,
+            camera_path="free-hand",
+            path_seed=5,
+        ),
+        "walk-around": gr.make_shot(
+            gyrofit.preset("cw_top"),
+            view="top",
+            size=SIZE,
+            t_end=T_END,
+            params=params,
+            camera_path="walk-around",
+            walk_deg=20.0,
+        ),
+    }
+
+
+@pytest.mark.parametrize("kind", ["free-hand", "walk-around"])
+def test_moving_camera_markers_at_each_frames_camera(handheld, kind):
+    """Every sampled frame shows each marker where that frame's camera (the sidecar's
+    frame_cameras) projects it, and the camera really moves."""
+    shot = handheld[kind]
+    doc = json.loads(json.dumps(shot.sidecar()))
+    cameras = {key: np.asarray(value) for key, value in doc["frame_cameras"].items()}
+    assert cameras["K"].shape == (shot.n_frames, 3, 3) and cameras["t"].shape == (shot.n_frames, 3)
+    assert cameras["dist"].shape == (shot.n_frames, 5)
+    np.testing.assert_allclose(cameras["R"][0], doc["camera"]["R"], atol=0)
+    assert doc["camera_path"]["kind"] == kind and doc["recording"] is None
+    compared, moved = 0, 0.0
+    for k in range(0, shot.n_frames, 6):
+        image, _ = shot.plain_frame(k)
+        frame = gyrofit.frame_matrix(*doc["truth"][k][:3])
+        K, R, t = cameras["K"][k], cameras["R"][k], cameras["t"][k]
+        for name in ("tip", "ring"):
+            entry = doc["markers"][name]
+            cam = R @ (np.asarray(frame) @ np.asarray(entry["position_m"])) + t
+            projected = (K @ (cam / cam[2]))[:2]
+            centroid, area = blob(image, entry["bgr"])
+            z = cam[2]
+            if area < 0.9 * np.pi * (K[0, 0] * shot.markers[name].radius_m / z) ** 2:
+                continue  # partly hidden in this frame
+            assert np.linalg.norm(centroid - projected) <= 1.0, (kind, k, name)
+            compared += 1
+            still = project_points(shot.camera, shot.marker_world(name)[k])
+            moved = max(moved, float(np.linalg.norm(still - projected)))
+    assert compared >= 6
+    assert moved > 3.0  # px: the first frame's camera would put them elsewhere
+    np.testing.assert_allclose(
+        shot.marker_pixels()["tip"][::6],
+        np.stack(
+            [
+                project_points(shot.camera_path(t), p)
+                for t, p in zip(shot.frame_times[::6], shot.marker_world("tip")[::6])
+            ]
+        ),
+        atol=1e-9,
+    )
+
+
+def test_sub_frame_camera_draws_the_moved_scene(handheld):
+    """A sub-frame's picture, drawn through its camera on the frame's floor moved by the floor's
+    homography, is the picture that camera takes."""
+    shot = handheld["free-hand"]
+    frame = shot.frame_rasterizer(10)
+    nearby = shot.camera_path(shot.frame_times[10] + 0.01)
+    pose = shot.frame_poses[10]
+    warped = frame.render_near(nearby, pose).astype(float)
+    direct = shot.rasterizer.moved(nearby).render(pose)[0].astype(float)
+    border = 4
+    inner = (slice(border, -border), slice(border, -border))
+    assert np.mean(np.abs(warped - direct)[inner]) < 1.0
+    for name in ("tip", "ring"):
+        bgr = shot.markers[name].bgr
+        a, b = blob(warped.astype(np.uint8), bgr)[0], blob(direct.astype(np.uint8), bgr)[0]
+        assert np.linalg.norm(a - b) < 0.05
+
+
+def test_moving_camera_blurs_the_picture(params):
+    """The camera is placed anew for every sub-frame: a fast walk smears the floor's tiles."""
+    blur_only = gr.PLAIN.replace(exposure=0.5)
+    kwargs = dict(size=SIZE, t_end=6 / FPS, params=params, recording=blur_only, view="iso")
+    walking = gr.make_shot(
+        gyrofit.preset("ccw_top"), camera_path="walk-around", walk_deg=60.0, **kwargs
+    )
+    assert walking.n_subframes > 8
+    k = 2
+    ends = walking.camera_path(walking.frame_times[k] + walking.subframe_offsets[[0, -1]])
+    assert np.max(np.abs(ends.R[0] - ends.R[1])) > 1e-3  # the camera turns during the exposure
+    for i, frame in enumerate(walking.frames()):
+        if i == k:
+            blurred = frame.astype(float)
+            break
+    sharp = walking.plain_frame(k)[0].astype(float)
+
+    def edges(image):
+        gray = image.mean(axis=2)
+        return np.mean(np.abs(np.diff(gray, axis=1))) + np.mean(np.abs(np.diff(gray, axis=0)))
+
+    assert edges(blurred) < 0.8 * edges(sharp)
+
+
+def test_moving_recording_markers(params):
+    """Through the recording preset, a camera held on the elbows keeps the markers on their
+    frames' projections (within the blur), and the sidecar records every frame's camera."""
+    shot = gr.make_shot(
+        gyrofit.preset("ccw_top"),
+        view="top",
+        size=SIZE,
+        t_end=6 / FPS,
+        recording=gr.RECORDING,
+        seed=2,
+        params=params,
+        camera_path="elbows",
+    )
+    assert shot.n_frames == 6 and np.ptp(shot.subframe_offsets) < 0.5 / FPS
+    doc = shot.sidecar()
+    assert np.all(np.asarray(doc["recording"]["shake"]) == 0.0)  # the path moves the camera
+    assert doc["recording"]["settings"]["jitter_px"] == 0.0
+    assert len(doc["frame_cameras"]["R"]) == 6 and doc["camera_path"]["turn_rms_deg"] == 0.22
+    pixels = shot.marker_pixels()
+    for k, frame in enumerate(shot.frames()):
+        if k == 3:
+            break
+        for name in ("tip", "ring"):
+            centroid, area = blob(frame, shot.markers[name].bgr)
+            assert area > 0.5 * expected_area(shot, name, k)
+            assert np.linalg.norm(centroid - pixels[name][k]) < 3.0
+
+
+def test_camera_path_errors(params):
     camera = gr.view_camera("iso", 320, 240, 0.088)
     with pytest.raises(gyrofit.InputError, match="unknown camera path 'wobble'"):
         gr.camera_path("wobble", camera)
@@ -572,6 +753,9 @@ def test_camera_path_errors():
         gr.camera_path("elbows", camera, seed=-1)
     with pytest.raises(gyrofit.InputError, match="runs backwards"):
         gr.camera_path("elbows", camera, 1.0, 0.0)
+    path = gr.camera_path("elbows", camera, 0.0, 1.0)
+    with pytest.raises(gyrofit.InputError, match="either as camera or as camera_path"):
+        gr.make_shot(gyrofit.preset("ccw_iso"), camera=camera, camera_path=path, params=params)
 
 
 # --- command line ---------------------------------------------------------------------------------

@@ -5,10 +5,11 @@ vertical tori, rod and knobs, a support under O, a tiled floor and a backdrop), 
 simulation or a trajectory CSV, and drawn by a pinhole camera with OpenCV only (depth-sorted,
 culled quads, Phong shading). Frame k shows t = k / fps.
 
-A camera path (:func:`camera_path`) gives the camera at any time as a phone held by a person
-moves it: ``still`` (a tripod), ``elbows`` (resting on the elbows: 0.22 deg turn RMS, 0.6 mm
-shift RMS), ``free-hand`` (0.9 deg, 2.4 mm) or ``walk-around`` (a turn of ``walk_deg`` round the
-toy in a free hand), each seeded.
+The camera may move as a phone held by a person does (:func:`camera_path`, ``camera_path=`` of
+:func:`make_shot`): ``still`` (the default), ``elbows`` (resting on the elbows: 0.22 deg turn
+RMS, 0.6 mm shift RMS), ``free-hand`` (0.9 deg, 2.4 mm) or ``walk-around`` (a turn of
+``walk_deg`` round the toy in a free hand), each seeded; it is placed anew for every sub-frame,
+so its motion blurs the picture.
 
 Quick use::
 
@@ -18,9 +19,10 @@ Quick use::
 
 The sidecar ``NAME.json`` (:mod:`gyrofit.recording`) holds the camera (:mod:`gyrofit.camera`),
 the markers (:mod:`gyrofit.markers`), the parameters, the true state per frame and what the
-recording preset did (shutter, noise, shake). The markers are matte balls of the default colours
-(magenta tip, green ring, yellow rim); the body is grey steel, the rotor blue, the support dark
-grey, the floor neutral.
+recording preset did (shutter, noise, shake); for a moving camera also the camera at every frame
+(``frame_cameras``) and the path (``camera_path``). The markers are matte balls of the default
+colours (magenta tip, green ring, yellow rim); the body is grey steel, the rotor blue, the support
+dark grey, the floor neutral.
 """
 
 from .._runtime.lazy import lazy_names

@@ -237,6 +237,22 @@ def _cast(image, gain) -> np.ndarray:
     return np.clip(np.rint(cast), 0, 255).astype(np.uint8)
 
 
+def floor_homography(source: Camera, target: Camera, floor_z: float) -> Float[np.ndarray, "3 3"]:
+    """The map of pixels of the floor plane ``z = floor_z`` seen by ``source`` to the same floor
+    points' pixels in ``target`` (both pinhole cameras without a lens)."""
+
+    def plane(camera):  # floor coordinates (x, y, 1) -> pixel (homogeneous)
+        R, t = np.asarray(camera.R, float), np.asarray(camera.t, float)
+        return np.asarray(camera.K, float) @ np.stack([R[:, 0], R[:, 1], floor_z * R[:, 2] + t], 1)
+
+    return plane(target) @ np.linalg.inv(plane(source))
+
+
+def _light_directions(camera: Camera, lighting: Lighting) -> Float[np.ndarray, "2 3"]:
+    """The key and fill lights' directions (fixed in the world) in the camera's coordinates."""
+    return np.stack([camera.R @ _unit(lighting.key), camera.R @ _unit(lighting.fill)])
+
+
 class Rasterizer(Module):
     """Draws a :class:`Scene` through one camera, pose by pose.
 
@@ -246,6 +262,7 @@ class Rasterizer(Module):
         supersample: render on a finer grid and average down (1 = off).
         lighting: lights, colour cast, floor and backdrop.
         background: the static floor and backdrop at the render resolution.
+        shadow_radius_m: the soft contact shadow's radius on the floor, metres.
     """
 
     scene: Scene
@@ -253,6 +270,7 @@ class Rasterizer(Module):
     supersample: int = field(static=True)
     lighting: Lighting
     background: UInt8[np.ndarray, "h w 3"]
+    shadow_radius_m: float = field(static=True)
     _render_camera: Camera
     _light_cam: Float[np.ndarray, "2 3"]
 
@@ -270,13 +288,18 @@ class Rasterizer(Module):
         self.camera = camera
         self.supersample = int(supersample)
         self.lighting = lighting
+        self.shadow_radius_m = float(shadow_radius_m)
         self._render_camera = scaled_camera(camera, self.supersample)
         background = render_background(
             self._render_camera, scene.floor_z, shadow_radius_m, lighting
         )
         self.background = _cast(background, lighting.gain)
-        self._light_cam = np.stack(
-            [camera.R @ _unit(lighting.key), camera.R @ _unit(lighting.fill)]
+        self._light_cam = _light_directions(camera, lighting)
+
+    def moved(self, camera: Camera) -> Rasterizer:
+        """The same scene, supersampling and lighting through another camera."""
+        return Rasterizer(
+            self.scene, camera, self.supersample, self.shadow_radius_m, lighting=self.lighting
         )
 
     def render(
@@ -292,7 +315,38 @@ class Rasterizer(Module):
         Returns:
             ``(image, labels or None)`` at the camera's resolution.
         """
-        scene, cam = self.scene, self._render_camera
+        return self._draw(
+            body_rotations, self._render_camera, self._light_cam, self.background, labels
+        )
+
+    def render_near(
+        self, camera: Camera, body_rotations: Float[np.ndarray, "3 3 3"]
+    ) -> UInt8[np.ndarray, "h w 3"]:
+        """Draw one pose through ``camera``, a camera of the same image size close to this one's
+        (a moving camera during one exposure): the toy drawn through it (lit by the same lights,
+        fixed in the world), on this background moved as the floor moves between the two
+        cameras (:func:`floor_homography`; the picture's edge repeats its last pixels where the
+        move uncovers them).
+
+        Returns:
+            The image at the camera's resolution.
+        """
+        cam = scaled_camera(camera, self.supersample)
+        H = floor_homography(self._render_camera, cam, self.scene.floor_z)
+        background = cv2.warpPerspective(
+            self.background,
+            H,
+            (cam.width, cam.height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        return self._draw(
+            body_rotations, cam, _light_directions(camera, self.lighting), background, False
+        )[0]
+
+    def _draw(self, body_rotations, cam: Camera, light_cam, background, labels: bool):
+        """Draw one pose through the render-resolution camera ``cam`` onto ``background``."""
+        scene = self.scene
         Rc = cam.R
         verts = np.empty_like(scene.vertices)
         normals = np.empty_like(scene.normals)
@@ -322,7 +376,7 @@ class Rasterizer(Module):
 
         n = normals[order]
         view = -centres / np.linalg.norm(centres, axis=1, keepdims=True)
-        key, fill = self._light_cam
+        key, fill = light_cam
         fill_strength = self.lighting.fill_strength
         lambert = np.maximum(n @ key, 0.0) + fill_strength * np.maximum(n @ fill, 0.0)
         half = key + view
@@ -335,7 +389,7 @@ class Rasterizer(Module):
         color *= np.asarray(self.lighting.gain, float)
         color = np.clip(np.rint(color), 0, 255).astype(np.int32).tolist()
 
-        img = self.background.copy()
+        img = background.copy()
         points = np.rint(poly[order] * _SUBPIXEL).astype(np.int32)
         fill_poly = cv2.fillConvexPoly
         line, bits = cv2.LINE_8, SUBPIXEL_BITS

@@ -21,7 +21,8 @@ a handheld phone-like recording:
 
 Frame k shows t = k / fps: the exposure is centred on it (from t - e/2 to t + e/2, e = exposure /
 fps), so a blurred marker's centroid stays at its position at t. The shake moves the image
-against the sidecar's camera by the per-frame offsets recorded in the sidecar. All random draws
+against the sidecar's camera by the per-frame offsets recorded in the sidecar; a moving camera
+(a camera path other than still) has none, the path moving the camera itself. All random draws
 come from one ``numpy.random.default_rng(seed)``: a seed gives the same video every time.
 """
 

@@ -2,6 +2,12 @@
 
 :func:`make_shot` does all the physics up front (one simulation over every frame and sub-frame
 time, or one interpolation of a trajectory CSV); :meth:`Shot.frames` then only draws.
+
+The camera follows a camera path (:mod:`._paths`; still by default). A moving camera is placed
+anew for every sub-frame of the exposure, so its motion blurs the picture: the toy is drawn
+through each sub-frame's camera, on the frame camera's floor and backdrop moved as the floor
+moves between the two (:meth:`Rasterizer.render_near`). A moving camera replaces the recording
+preset's whole-image shake (off for it).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from ._lighting import Lighting, lighting_preset
 from ._markers import marker_part
 from ._mesh import gyroscope_parts, support_height
 from ._motion import frame_count, interpolated_motion, read_trajectory, simulated_motion
+from ._paths import CameraPath, camera_path
 from ._raster import NEAR_PLANE_M, Rasterizer, build_scene
 from ._recording import PLAIN, CameraEffects, RecordingSettings, subframe_count, subframe_offsets
 from ._video import write_clip
@@ -44,7 +51,7 @@ class Shot(Module):
     """Everything needed to draw a clip.
 
     Attributes:
-        rasterizer: the scene (toy and markers) and camera.
+        rasterizer: the scene (toy and markers) and the camera (at the first frame).
         markers: the markers drawn, by name.
         params: the gyroscope.
         fps: frames per second.
@@ -55,6 +62,8 @@ class Shot(Module):
         recording: the camera realism settings.
         seed: the seed of the recording's random draws.
         source: where the motion came from (for the sidecar).
+        camera_path: the camera at any time (still: the rasterizer's camera).
+        subframe_offsets: the sub-frames' times from their frame's time, s.
     """
 
     rasterizer: Rasterizer
@@ -68,10 +77,23 @@ class Shot(Module):
     recording: RecordingSettings
     seed: int
     source: dict
+    camera_path: CameraPath
+    subframe_offsets: Float[np.ndarray, " s"]
 
     @property
     def camera(self) -> Camera:
+        """The camera (at the first frame, for a moving one)."""
         return self.rasterizer.camera
+
+    @property
+    def moving(self) -> bool:
+        return self.camera_path.moving
+
+    @property
+    def frame_cameras(self) -> Camera | None:
+        """For a moving camera, the camera at each frame time, stacked (``K`` ``(n, 3, 3)``,
+        ``R`` ``(n, 3, 3)``, ``t`` ``(n, 3)``, ``dist`` ``(n, 5)``); None for a still one."""
+        return self.camera_path(self.frame_times) if self.moving else None
 
     @property
     def n_frames(self) -> int:
@@ -92,9 +114,29 @@ class Shot(Module):
             self.seed,
         )
 
+    def frame_rasterizer(self, k: int) -> Rasterizer:
+        """The rasteriser through frame ``k``'s camera (the shot's own for a still camera)."""
+        if not self.moving or k == 0:
+            return self.rasterizer
+        return self.rasterizer.moved(self.camera_path(self.frame_times[k]))
+
     def plain_frame(self, k: int, labels: bool = False):
         """Frame ``k`` without any recording effect, at t_k exactly: ``(image, labels or None)``."""
-        return self.rasterizer.render(self.frame_poses[k], labels=labels)
+        return self.frame_rasterizer(k).render(self.frame_poses[k], labels=labels)
+
+    def exposure(self, k: int) -> Iterator[np.ndarray]:
+        """Frame ``k``'s sub-frames (BGR ``uint8``, no recording effect), each drawn at its time
+        through the camera then."""
+        if not self.moving:
+            for pose in self.poses[k]:
+                yield self.rasterizer.render(pose)[0]
+            return
+        frame = self.frame_rasterizer(k)
+        if self.n_subframes == 1:  # the sub-frame is the frame's own time
+            yield frame.render(self.poses[k, 0])[0]
+            return
+        for t, pose in zip(self.frame_times[k] + self.subframe_offsets, self.poses[k]):
+            yield frame.render_near(self.camera_path(t), pose)
 
     def frames(self, progress: bool = False) -> Iterator[np.ndarray]:
         """The clip's frames (BGR ``uint8``), rendered one at a time.
@@ -112,23 +154,33 @@ class Shot(Module):
         try:
             if self.recording.is_plain:
                 for k in range(self.n_frames):
-                    yield self.rasterizer.render(self.poses[k, 0])[0]
+                    yield next(self.exposure(k))  # one sub-frame, at the frame's time
                     bar.update()
                 return
             effects = self.effects()
             acc = np.empty((self.camera.height, self.camera.width, 3), np.float32)
             for k in range(self.n_frames):
                 acc[:] = 0.0
-                for pose in self.poses[k]:
-                    cv2.accumulate(self.rasterizer.render(pose)[0], acc)
+                for image in self.exposure(k):
+                    cv2.accumulate(image, acc)
                 yield effects.apply(k, acc / self.n_subframes)
                 bar.update()
         finally:
             bar.close()
 
     def marker_pixels(self) -> dict[str, Float[np.ndarray, "n 2"]]:
-        """Each marker centre's projection ``(u, v)`` at every frame time (no camera shake)."""
-        return {name: project_points(self.camera, self.marker_world(name)) for name in self.markers}
+        """Each marker centre's projection ``(u, v)`` at every frame time, through the camera
+        then (no camera shake)."""
+        if not self.moving:
+            return {
+                name: project_points(self.camera, self.marker_world(name)) for name in self.markers
+            }
+        cameras, n = self.frame_cameras, self.n_frames
+        # every frame camera projects every frame's point; frame k's own is entry (k, k)
+        return {
+            name: project_points(cameras, self.marker_world(name))[np.arange(n), np.arange(n)]
+            for name in self.markers
+        }
 
     def marker_world(self, name: str) -> Float[np.ndarray, "n 3"]:
         """A marker centre's position in {0} at every frame time, metres."""
@@ -156,8 +208,11 @@ class Shot(Module):
             source=self.source,
             recording=recording,
             state_names=STATE_NAMES,
+            frame_cameras=self.frame_cameras,
         )
         document["lighting"] = self.rasterizer.lighting.as_dict()
+        if self.moving:
+            document["camera_path"] = self.camera_path.describe()
         return document
 
     def write(self, path: str | os.PathLike, progress: bool = False):
@@ -217,6 +272,9 @@ def make_shot(
     glossy_markers: bool = False,
     supersample: int = DEFAULT_SUPERSAMPLE,
     source: dict | None = None,
+    camera_path: str | CameraPath = "still",
+    path_seed: int | None = None,
+    walk_deg: float | None = None,
 ) -> Shot:
     """Pose the gyroscope from a simulation or a trajectory and set up the camera.
 
@@ -243,6 +301,11 @@ def make_shot(
         glossy_markers: stickers with a specular highlight instead of matte ones.
         supersample: anti-aliasing factor (1..4).
         source: a description of the motion's origin for the sidecar.
+        camera_path: how the camera moves over the clip (:mod:`._paths`): ``still``,
+            ``elbows``, ``free-hand`` or ``walk-around`` about the camera the other arguments
+            place, or a :class:`CameraPath` (which then places the camera itself).
+        path_seed: seed of the path's hand (default ``seed``).
+        walk_deg: the walk-around's turn round z0, degrees (default 20).
 
     Returns:
         A :class:`Shot`.
@@ -269,6 +332,10 @@ def make_shot(
     lighting = lighting_preset(lighting) if isinstance(lighting, str) else lighting
     if not isinstance(lighting, Lighting):
         raise InputError(f"lighting must be a preset's name or a Lighting, got {lighting!r}")
+    if isinstance(camera_path, CameraPath):
+        if camera is not None:
+            raise InputError("give the camera either as camera or as camera_path, not both")
+        camera = camera_path.camera
     if camera is None and camera_preset is not None:
         camera = preset_camera(camera_preset, width, height, h_rod)
     if camera is None:
@@ -327,9 +394,17 @@ def make_shot(
         max_rate = float(np.abs(x0[4:]).sum())
         source = source or {"x0": x0.tolist()}
 
+    frame_times = t0 + np.arange(n) / fps
+    path = camera_path
+    if not isinstance(path, CameraPath):
+        path_seed = seed if path_seed is None else path_seed
+        path = _path(path, camera, frame_times, path_seed, walk_deg)
+    if path.moving:
+        for t in frame_times:
+            _check_camera_clearance(path(t), scene, params)
+        recording = recording.replace(jitter_px=0.0, jitter_deg=0.0)  # the path moves it
     n_sub = subframe_count(recording, fps, max_rate)
     offsets = subframe_offsets(recording, fps, n_sub)
-    frame_times = t0 + np.arange(n) / fps
     sub_times = frame_times[:, None] + offsets[None, :]
     times = np.concatenate([frame_times, sub_times.ravel()])
     motion = (
@@ -340,7 +415,7 @@ def make_shot(
     rotations = motion.body_rotations()
     poses = rotations[n:].reshape(n, n_sub, 3, 3, 3)
     rasterizer = Rasterizer(
-        scene, camera, supersample, shadow_radius_m=0.4 * h_rod, lighting=lighting
+        scene, path(frame_times[0]), supersample, shadow_radius_m=0.4 * h_rod, lighting=lighting
     )
     return Shot(
         rasterizer=rasterizer,
@@ -354,6 +429,18 @@ def make_shot(
         recording=recording,
         seed=int(seed),
         source=source,
+        camera_path=path,
+        subframe_offsets=offsets,
+    )
+
+
+def _path(kind, camera: Camera, frame_times, seed, walk_deg) -> CameraPath:
+    if not isinstance(kind, str):
+        raise InputError(
+            f"camera_path must be a path's name or a CameraPath, got {type(kind).__name__}"
+        )
+    return camera_path(
+        kind, camera, float(frame_times[0]), float(frame_times[-1]), seed=seed, walk_deg=walk_deg
     )
 
 
