@@ -3,7 +3,8 @@
 ``gyrofit render`` writes one beside every clip; ``gyrofit extract`` reads the camera, the markers
 and the shutter time from it when it is there (a real recording has none). Keys:
 
-    fps, n_frames, width, height   the clip (frame k shows t = k / fps)
+    fps, n_frames, width, height   the clip (frame k shows t = k / fps, or t[k] where timing
+                                   says the frames come at a phone's variable rate)
     view                           top, front, iso or custom
     camera                         K (3x3), R (3x3), t (3), dist (5): x_cam = R x_world + t,
                                    world = {0} in metres, origin at O (see gyrofit.camera);
@@ -13,6 +14,8 @@ and the shutter time from it when it is there (a real recording has none). Keys:
                                    entry per frame; absent for a still camera
     camera_path                    optional, a moving camera: how it moved (kind, seed, turn and
                                    shift RMS, walk; see gyrofit.render)
+    timing                         optional, a phone's frame clock: the nominal rate, the slots
+                                   kept and dropped, the video's time stamps (see gyrofit.render)
     markers                        name -> body ("frame" | "rotor"), position_m in that body's
                                    frame ({3} or {4}), bgr, radius_m (see gyrofit.markers)
     params                         the toy's parameters, SI

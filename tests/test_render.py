@@ -758,6 +758,93 @@ def test_camera_path_errors(params):
         gr.make_shot(gyrofit.preset("ccw_iso"), camera=camera, camera_path=path, params=params)
 
 
+# --- a phone's frame clock ------------------------------------------------------------------------
+
+
+def test_phone_clock_drops_and_jitters():
+    clock = gr.frame_clock(120, 30.0, drop=0.03, jitter_s=0.25e-3, seed=1)
+    assert clock.variable and clock.dropped.size == round(0.03 * 118) == 4
+    assert clock.slots.size == 116 and clock.slots[0] == 0 and clock.slots[-1] == 119
+    assert not set(clock.dropped) & set(clock.slots)
+    jitter = clock.offsets - clock.slots / 30.0
+    assert jitter[0] == 0.0 and np.max(np.abs(jitter)) <= 3 * 0.25e-3
+    assert np.std(jitter[1:]) == pytest.approx(0.25e-3, rel=0.25)
+    assert np.all(np.diff(clock.offsets) > 0.5 / 30)
+    from gyrofit.render._timing import CLOCK_HZ
+
+    assert clock.stamps()[0] == 0
+    np.testing.assert_allclose(clock.stamps() / CLOCK_HZ, clock.offsets, atol=0.5 / CLOCK_HZ)
+    again = gr.frame_clock(120, 30.0, drop=0.03, jitter_s=0.25e-3, seed=1)
+    np.testing.assert_array_equal(again.offsets, clock.offsets)
+    assert not np.array_equal(gr.frame_clock(120, 30.0, 0.03, 0.25e-3, seed=2).slots, clock.slots)
+    steady = gr.frame_clock(30, 30.0)
+    assert not steady.variable and steady.dropped.size == 0
+    np.testing.assert_array_equal(steady.offsets, np.arange(30) / 30.0)
+    with pytest.raises(gyrofit.InputError, match="at most 0.5"):
+        gr.frame_clock(30, 30.0, drop=0.6)
+    with pytest.raises(gyrofit.InputError, match="too large at 30 fps"):
+        gr.frame_clock(30, 30.0, jitter_s=0.01)
+    with pytest.raises(gyrofit.InputError, match="non-negative number"):
+        gr.frame_clock(30, 30.0, drop=-0.1)
+
+
+def test_phone_clock_is_written_and_read_back(tmp_path, params):
+    """An mp4 of dropped and jittered frames: OpenCV reads each frame's time back, the sidecar
+    holds the true times, the truth at them and the slots."""
+    pytest.importorskip("av")
+    from gyrofit.recording import read_sidecar
+    from gyrofit.vision._video_reader import VideoReader
+
+    shot = gr.make_shot(
+        gyrofit.preset("cw_top"),
+        view="top",
+        size=(160, 120),
+        t_end=33 / FPS,
+        params=params,
+        drop_frames=0.1,
+        frame_jitter_s=0.25e-3,
+        seed=3,
+    )
+    assert shot.n_frames == 33 - round(0.1 * 31) == 30
+    side = read_sidecar(shot.write(tmp_path / "phone.mp4"))
+    doc = side.document
+    assert side.n_frames == shot.n_frames and side.fps == FPS
+    assert doc["timing"]["kind"] == "phone" and doc["timing"]["dropped_slots"]
+    np.testing.assert_allclose(
+        doc["t"], np.asarray(doc["timing"]["slots"]) / FPS, atol=3 * 0.25e-3 + 1e-12
+    )
+    reader = VideoReader(tmp_path / "phone.mp4")
+    times = reader.read_all_times()
+    assert len(times) == shot.n_frames
+    np.testing.assert_allclose(times, np.asarray(doc["t"]) - doc["t"][0], atol=1e-5)
+    reference = np.asarray(
+        gyrofit.simulate(gyrofit.preset("cw_top"), np.asarray(doc["t"]), params).ys
+    )
+    np.testing.assert_allclose(doc["truth"], reference, atol=1e-6)
+    k, _, frame = next(iter(reader.frames()))
+    assert np.mean(np.abs(frame.astype(float) - shot.plain_frame(0)[0])) < 4.0
+    for name in ("clip.gif", "clip"):
+        with pytest.raises(gyrofit.InputError, match="only an .mp4 keeps each frame's time"):
+            shot.write(tmp_path / name)
+    assert sorted(os.listdir(tmp_path)) == ["phone.json", "phone.mp4"]
+
+
+def test_phone_clock_needs_pyav(tmp_path, params, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "av", None)  # import av fails
+    with pytest.raises(gyrofit.InputError, match=r"needs PyAV \(pip install av\)"):
+        gr.render_video(
+            tmp_path / "clip.mp4",
+            gyrofit.preset("cw_top"),
+            size=(160, 120),
+            t_end=3 / FPS,
+            params=params,
+            drop_frames=0.1,
+        )
+    assert os.listdir(tmp_path) == []
+
+
 # --- command line ---------------------------------------------------------------------------------
 
 

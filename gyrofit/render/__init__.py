@@ -9,7 +9,8 @@ The camera may move as a phone held by a person does (:func:`camera_path`, ``cam
 :func:`make_shot`): ``still`` (the default), ``elbows`` (resting on the elbows: 0.22 deg turn
 RMS, 0.6 mm shift RMS), ``free-hand`` (0.9 deg, 2.4 mm) or ``walk-around`` (a turn of
 ``walk_deg`` round the toy in a free hand), each seeded; it is placed anew for every sub-frame,
-so its motion blurs the picture.
+so its motion blurs the picture. A phone's variable frame rate (``drop_frames``,
+``frame_jitter_s``: :func:`frame_clock`) is written as an MP4 with each frame's time stamp.
 
 Quick use::
 
@@ -20,9 +21,9 @@ Quick use::
 The sidecar ``NAME.json`` (:mod:`gyrofit.recording`) holds the camera (:mod:`gyrofit.camera`),
 the markers (:mod:`gyrofit.markers`), the parameters, the true state per frame and what the
 recording preset did (shutter, noise, shake); for a moving camera also the camera at every frame
-(``frame_cameras``) and the path (``camera_path``). The markers are matte balls of the default
-colours (magenta tip, green ring, yellow rim); the body is grey steel, the rotor blue, the support
-dark grey, the floor neutral.
+(``frame_cameras``) and the path (``camera_path``), for a phone's clock its ``timing``. The
+markers are matte balls of the default colours (magenta tip, green ring, yellow rim); the body is
+grey steel, the rotor blue, the support dark grey, the floor neutral.
 """
 
 from .._runtime.lazy import lazy_names
@@ -36,6 +37,8 @@ _NAMES = {
     "CameraEffects": "._recording",
     "CameraPath": "._paths",
     "draw_hand": "._paths",
+    "frame_clock": "._timing",
+    "FrameClock": "._timing",
     "gyroscope_parts": "._mesh",
     "Hand": "._paths",
     "interpolated_motion": "._motion",

@@ -183,7 +183,10 @@ class CameraEffects:
         width: int,
         height: int,
         seed: int,
+        times: Float[np.ndarray, " n"] | None = None,
     ):
+        """Draw the clip's shake and flicker from ``seed``; ``times`` (s): the frames' times
+        where they are not at ``k / fps`` (the flicker follows them)."""
         self.settings = settings
         self.rng = np.random.default_rng(seed)
         rng, s, dt = self.rng, settings, 1.0 / fps
@@ -197,7 +200,7 @@ class CameraEffects:
         )  # (dx px, dy px, rotation deg) per frame
         period = rng.uniform(*FLICKER_PERIOD_S)
         phase = rng.uniform(0, 2 * np.pi)
-        t = np.arange(n_frames) * dt
+        t = np.arange(n_frames) * dt if times is None else np.asarray(times, float) - times[0]
         self.offset = s.brightness + s.flicker * np.sin(2 * np.pi * t / period + phase)
         self.center = ((width - 1) / 2.0, (height - 1) / 2.0)
         self.gain_map = None

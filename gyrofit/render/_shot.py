@@ -1,4 +1,5 @@
-"""A shot: the gyroscope posed from a trajectory and filmed by one camera, frame k at t = k / fps.
+"""A shot: the gyroscope posed from a trajectory and filmed by one camera, frame k at t = k / fps
+(or at a phone's times, :mod:`._timing`).
 
 :func:`make_shot` does all the physics up front (one simulation over every frame and sub-frame
 time, or one interpolation of a trajectory CSV); :meth:`Shot.frames` then only draws.
@@ -36,6 +37,7 @@ from ._motion import frame_count, interpolated_motion, read_trajectory, simulate
 from ._paths import CameraPath, camera_path
 from ._raster import NEAR_PLANE_M, Rasterizer, build_scene
 from ._recording import PLAIN, CameraEffects, RecordingSettings, subframe_count, subframe_offsets
+from ._timing import FrameClock, frame_clock
 from ._video import write_clip
 
 if TYPE_CHECKING:  # array shapes in annotations only
@@ -54,8 +56,8 @@ class Shot(Module):
         rasterizer: the scene (toy and markers) and the camera (at the first frame).
         markers: the markers drawn, by name.
         params: the gyroscope.
-        fps: frames per second.
-        frame_times: t_k = t_0 + k / fps, s.
+        fps: frames per second (the nominal rate).
+        frame_times: t_k = t_0 + k / fps (or the clock's times), s.
         truth: the study's state X at each frame time (SI).
         frame_poses: body orientations (world, frame, rotor) at each frame time.
         poses: body orientations (world, frame, rotor) at each frame's sub-frame times.
@@ -64,6 +66,7 @@ class Shot(Module):
         source: where the motion came from (for the sidecar).
         camera_path: the camera at any time (still: the rasterizer's camera).
         subframe_offsets: the sub-frames' times from their frame's time, s.
+        clock: when the frames are exposed (slots, drops, jitter).
     """
 
     rasterizer: Rasterizer
@@ -79,6 +82,7 @@ class Shot(Module):
     source: dict
     camera_path: CameraPath
     subframe_offsets: Float[np.ndarray, " s"]
+    clock: FrameClock
 
     @property
     def camera(self) -> Camera:
@@ -112,6 +116,7 @@ class Shot(Module):
             self.camera.width,
             self.camera.height,
             self.seed,
+            times=self.frame_times if self.clock.variable else None,
         )
 
     def frame_rasterizer(self, k: int) -> Rasterizer:
@@ -213,6 +218,8 @@ class Shot(Module):
         document["lighting"] = self.rasterizer.lighting.as_dict()
         if self.moving:
             document["camera_path"] = self.camera_path.describe()
+        if self.clock.variable:
+            document["timing"] = self.clock.describe()
         return document
 
     def write(self, path: str | os.PathLike, progress: bool = False):
@@ -226,6 +233,7 @@ class Shot(Module):
             height=self.camera.height,
             n_frames=self.n_frames,
             sidecar=self.sidecar(),
+            stamps=self.clock.stamps() if self.clock.variable else None,
         )
 
 
@@ -275,6 +283,8 @@ def make_shot(
     camera_path: str | CameraPath = "still",
     path_seed: int | None = None,
     walk_deg: float | None = None,
+    drop_frames: float = 0.0,
+    frame_jitter_s: float = 0.0,
 ) -> Shot:
     """Pose the gyroscope from a simulation or a trajectory and set up the camera.
 
@@ -306,6 +316,9 @@ def make_shot(
             place, or a :class:`CameraPath` (which then places the camera itself).
         path_seed: seed of the path's hand (default ``seed``).
         walk_deg: the walk-around's turn round z0, degrees (default 20).
+        drop_frames: the fraction of frame slots a phone drops (:mod:`._timing`; the clip then
+            has fewer frames and is written as an ``.mp4`` with each frame's time stamp).
+        frame_jitter_s: the standard deviation of each frame's time about its slot, s.
 
     Returns:
         A :class:`Shot`.
@@ -394,7 +407,9 @@ def make_shot(
         max_rate = float(np.abs(x0[4:]).sum())
         source = source or {"x0": x0.tolist()}
 
-    frame_times = t0 + np.arange(n) / fps
+    clock = frame_clock(n, fps, drop_frames, frame_jitter_s, int(seed))
+    frame_times = t0 + clock.offsets
+    n = clock.slots.size
     path = camera_path
     if not isinstance(path, CameraPath):
         path_seed = seed if path_seed is None else path_seed
@@ -431,6 +446,7 @@ def make_shot(
         source=source,
         camera_path=path,
         subframe_offsets=offsets,
+        clock=clock,
     )
 
 
@@ -456,9 +472,11 @@ def render_video(path: str | os.PathLike, x0=None, *, progress: bool = False, **
     Returns:
         The sidecar document.
     """
-    from ._video import check_output
+    from ._video import check_output, check_stamped_output
 
     check_output(path)  # before the simulation: a bad path fails fast and writes nothing
+    if kwargs.get("drop_frames") or kwargs.get("frame_jitter_s"):
+        check_stamped_output(path)
     shot = make_shot(x0, **kwargs)
     shot.write(path, progress=progress)
     return shot.sidecar()

@@ -4,6 +4,10 @@ each with its sidecar ``NAME.json``; all written atomically (nothing is left beh
 The kind of output follows the path: ``NAME.mp4``, ``NAME.gif``, ``NAME.png`` (a contact strip of
 evenly spaced frames, labelled with their times) or ``NAME`` without a suffix (a new folder of
 ``frame_00000.png`` ...). The sidecar is ``NAME.json`` beside it.
+
+A clip whose frames carry their own times (a phone's variable frame rate, :mod:`._timing`) is an
+MP4 only, written through PyAV (``pip install av``) with the same MPEG-4 part 2 codec as
+``mp4v``, each frame stamped with its time on a ``CLOCK_HZ`` clock, which OpenCV reads back.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import pathlib
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -21,6 +26,10 @@ import numpy as np
 from .._errors import InputError
 from .._runtime.io import atomic_path, check_writable, write_json
 from ..recording import sidecar_path
+from ._timing import CLOCK_HZ
+
+if TYPE_CHECKING:  # array shapes in annotations only
+    from jaxtyping import Int
 
 OUTPUT_SUFFIXES = (".mp4", ".gif", ".png")
 STRIP_FRAMES = 8
@@ -59,9 +68,30 @@ def check_output(path: str | os.PathLike) -> str:
     return kind
 
 
+def check_stamped_output(path: str | os.PathLike) -> None:
+    """Fail before any work if a clip with its own frame times cannot be written to ``path``
+    (it must be an ``.mp4``, and PyAV must be installed)."""
+    if output_kind(path) != "mp4":
+        raise InputError(
+            f"cannot write {str(path)!r} with dropped or jittered frames: only an .mp4 keeps "
+            "each frame's time (a GIF, strip or frame folder has a constant rate)"
+        )
+    try:
+        import av  # noqa: F401
+    except ImportError:
+        raise InputError(
+            "dropped or jittered frames are written with each frame's time stamp, which needs "
+            "PyAV (pip install av)"
+        ) from None
+
+
+def _mp4_bitrate(fps, width, height) -> int:
+    return int(max(MP4_MIN_BITRATE, MP4_BITS_PER_PIXEL * width * height * fps))
+
+
 class _Mp4:
     def __init__(self, path, fps, width, height):
-        bitrate = int(max(MP4_MIN_BITRATE, MP4_BITS_PER_PIXEL * width * height * fps))
+        bitrate = _mp4_bitrate(fps, width, height)
         self.writer = cv2.VideoWriter(
             str(path),
             cv2.CAP_FFMPEG,
@@ -78,6 +108,48 @@ class _Mp4:
 
     def close(self):
         self.writer.release()
+
+
+class _StampedMp4:
+    """MPEG-4 part 2 in MP4 through PyAV, frame k stamped ``stamps[k]`` ticks of ``CLOCK_HZ``."""
+
+    def __init__(self, path, fps, width, height, stamps):
+        import fractions
+
+        import av
+
+        self.av, self.stamps = av, np.asarray(stamps, np.int64)
+        self.container = av.open(str(path), "w", format="mp4")
+        try:
+            stream = self.container.add_stream(
+                "mpeg4", rate=fractions.Fraction(fps).limit_denominator(1001)
+            )
+            stream.width, stream.height = int(width), int(height)
+            stream.pix_fmt = "yuv420p"
+            stream.time_base = fractions.Fraction(1, CLOCK_HZ)
+            stream.codec_context.time_base = stream.time_base
+            stream.codec_context.thread_count = 1
+            stream.bit_rate = _mp4_bitrate(fps, width, height)
+        except BaseException:
+            self.container.close()
+            raise
+        self.stream = stream
+
+    def write(self, k, frame):
+        if k >= len(self.stamps):
+            raise InputError(f"frame {k} has no time stamp ({len(self.stamps)} given)")
+        picture = self.av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="bgr24")
+        picture.pts = int(self.stamps[k])
+        picture.time_base = self.stream.time_base
+        for packet in self.stream.encode(picture):
+            self.container.mux(packet)
+
+    def close(self):
+        try:
+            for packet in self.stream.encode():
+                self.container.mux(packet)
+        finally:
+            self.container.close()
 
 
 class _Gif:
@@ -179,16 +251,19 @@ def write_clip(
     n_frames: int,
     sidecar: Callable[[int], dict] | dict,
     strip_frames: int = STRIP_FRAMES,
+    stamps: Int[np.ndarray, " n"] | None = None,
 ) -> pathlib.Path:
     """Write frames and the sidecar atomically.
 
     Arguments:
         path: ``.mp4``, ``.gif``, ``.png`` (strip) or a folder name.
         frames: BGR ``uint8`` images of ``height x width``, ``n_frames`` of them.
-        fps: frames per second.
+        fps: frames per second (the nominal rate where ``stamps`` are given).
         width, height, n_frames: the clip's size and length.
         sidecar: the sidecar document, or a function of the number of frames written giving it.
         strip_frames: frames in a PNG strip.
+        stamps: each frame's time stamp, ticks of ``CLOCK_HZ`` (an ``.mp4`` only, through
+            PyAV); None for a constant rate.
 
     Returns:
         The sidecar's path.
@@ -197,11 +272,15 @@ def write_clip(
         InputError: unwritable path, unknown suffix, or a frame count or size other than promised.
     """
     kind = check_output(path)
+    if stamps is not None:
+        check_stamped_output(path)
     path = pathlib.Path(path)
     side = sidecar_path(path)
     target = _atomic_folder(path) if kind == "folder" else atomic_path(path)
     with target as tmp, atomic_path(side) as tmp_side:
-        if kind == "strip":
+        if stamps is not None:
+            sink = _StampedMp4(tmp, fps, width, height, stamps)
+        elif kind == "strip":
             sink = _Strip(tmp, fps, width, height, n_frames, strip_frames)
         else:
             sink = {"mp4": _Mp4, "gif": _Gif, "folder": _Folder}[kind](tmp, fps, width, height)
@@ -216,8 +295,9 @@ def write_clip(
                 sink.write(count, frame)
                 count += 1
         except BaseException:
-            if isinstance(sink, _Mp4):
-                sink.close()  # release the file before the temp name is removed
+            if isinstance(sink, (_Mp4, _StampedMp4)):
+                with contextlib.suppress(Exception):
+                    sink.close()  # release the file before the temp name is removed
             raise
         sink.close()
         if count != n_frames:
