@@ -981,6 +981,66 @@ def test_cli_render_unwritable(tmp_path, capsys, target, message):
         (tmp_path / "readonly").chmod(0o700)
 
 
+def test_cli_render_handheld_and_phone_clock(tmp_path, capsys):
+    from gyrofit.recording import read_sidecar
+
+    out = tmp_path / "walk.mp4"
+    args = ["render", "--preset", "cw_top", "--size", "160x120", "--out", str(out)]
+    walk = ["--camera-path", "walk-around", "--walk-deg", "15", "--path-seed", "4"]
+    assert run_cli([*args, *walk, "--fps", "60", "--t-end", "0.5"]) == 0
+    assert "walk-around camera" in capsys.readouterr().out
+    side = read_sidecar(tmp_path / "walk.json")
+    assert side.fps == 60.0 and side.n_frames == 30 and side.frame_cameras.R.shape == (30, 3, 3)
+    path = side.document["camera_path"]
+    assert (path["kind"], path["seed"], path["walk_deg"]) == ("walk-around", 4, 15.0)
+    assert path["turn_rms_deg"] == 0.9 and path["shift_rms_mm"] == 2.4
+    np.testing.assert_allclose(side.document["t"], np.arange(30) / 60.0, atol=1e-12)
+
+    pytest.importorskip("av")
+    from gyrofit.vision._video_reader import VideoReader
+
+    out = tmp_path / "phone.mp4"
+    phone = ["--drop-frames", "0.1", "--frame-jitter", "0.25", "--t-end", "1.1"]
+    assert run_cli([*args[:-1], str(out), *phone, "--camera-path", "elbows"]) == 0
+    assert "3 frames dropped" in capsys.readouterr().out
+    side = read_sidecar(tmp_path / "phone.json")
+    timing = side.document["timing"]
+    assert side.n_frames == 30 and len(timing["dropped_slots"]) == 3
+    assert timing["jitter_s"] == 0.25e-3 and side.frame_cameras.t.shape == (30, 3)
+    times = VideoReader(out).read_all_times()
+    np.testing.assert_allclose(times, np.asarray(side.document["t"]), atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--camera-path", "wobble"], "invalid choice: 'wobble'"),
+        (["--walk-deg", "20"], "--walk-deg applies to --camera-path walk-around only"),
+        (["--camera-path", "elbows", "--walk-deg", "20"], "--walk-deg applies to --camera-path"),
+        (["--path-seed", "3"], "--path-seed applies to a moving --camera-path"),
+        (["--camera-path", "elbows", "--path-seed", "-2"], "must be a non-negative integer"),
+        (["--camera-path", "walk-around", "--walk-deg", "400"], "a finite number in -180..180"),
+        (["--drop-frames", "0.7"], "the dropped fraction must be at most 0.5"),
+        (["--drop-frames", "-0.1"], "must be a non-negative number"),
+        (["--frame-jitter", "10"], "the frame time jitter 10 ms is too large at 30 fps"),
+        (["--drop-frames", "0.03", "GIF"], "only an .mp4 keeps each frame's time"),
+        (["--frame-jitter", "0.2", "FOLDER"], "only an .mp4 keeps each frame's time"),
+    ],
+)
+def test_cli_render_handheld_errors(tmp_path, capsys, args, message):
+    outputs = {"GIF": "video.gif", "FOLDER": "frames"}
+    name = next((outputs[a] for a in args if a in outputs), "video.mp4")
+    args = [a for a in args if a not in outputs]
+    out = tmp_path / "out" / name
+    out.parent.mkdir()
+    code = run_cli(["render", "--preset", "ccw_top", *args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert os.listdir(out.parent) == []
+
+
 # --- the shipped recordings -----------------------------------------------------------------------
 
 

@@ -6,12 +6,20 @@ import argparse
 import math
 import pathlib
 
-from .._constants import CAMERA_PRESET_NAMES, LIGHTING_NAMES, MARKER_COLORS, VIEW_NAMES, check_bgr
+from .._constants import (
+    CAMERA_PATH_NAMES,
+    CAMERA_PRESET_NAMES,
+    LIGHTING_NAMES,
+    MARKER_COLORS,
+    VIEW_NAMES,
+    check_bgr,
+)
 from .._errors import InputError
 from ._common import (
     add_state_arguments,
     finite_float,
     initial_state,
+    non_negative_float,
     non_negative_int,
     params_from_args,
     positive_float,
@@ -34,6 +42,20 @@ Markers (BGR): tip magenta {MARKER_COLORS["tip"]} on the top knob, ring green
 a 400 rad/s rotor blurs), lens softness, vignetting, brightness -6 and contrast 0.9 with a slow
 flicker, read and shot noise, JPEG quality 75 per frame, and a smooth camera shake of 0.5 px and
 0.05 deg (recorded per frame in the sidecar); --seed fixes its random draws.
+
+--camera-path moves the camera as a phone held by a person (about the camera that --view,
+--camera-preset or --camera-pos place, which is the hand's mean place): elbows (resting on the
+elbows on the table: turn 0.22 deg RMS, shift 0.6 mm RMS), free-hand (0.9 deg, 2.4 mm) or
+walk-around (--walk-deg round the toy's vertical axis, default 20, in a free hand); each a slow
+1/f drift (0.08 to 1.2 Hz) with an 8 to 12 Hz tremor, drawn from --path-seed (default --seed).
+The camera is placed anew for every sub-frame, so with --recording its motion blurs the picture
+(and the whole-image shake is off). The sidecar then holds the camera at every frame
+(frame_cameras: K, R, t, dist per frame) and the path (camera_path).
+
+--drop-frames and --frame-jitter write a phone's variable frame rate: that fraction of the frame
+slots dropped (never written), each frame's time jittered about its slot; the .mp4 (written
+through PyAV: pip install av) stamps every frame with its time, which OpenCV reads back, and the
+sidecar keeps the true times (t) and the slots (timing).
 """
 
 
@@ -195,6 +217,40 @@ def add_parser(subparsers) -> None:
         help="seed of the recording's random draws (default 0)",
     )
     parser.add_argument(
+        "--camera-path",
+        choices=CAMERA_PATH_NAMES,
+        default="still",
+        help="how the camera moves: still (default, a tripod), elbows (held resting on the "
+        "elbows), free-hand, walk-around (see above)",
+    )
+    parser.add_argument(
+        "--walk-deg",
+        type=finite_float,
+        metavar="DEG",
+        help="the walk-around's turn round the toy, degrees (default 20; positive: "
+        "counter-clockwise seen from above)",
+    )
+    parser.add_argument(
+        "--path-seed",
+        type=non_negative_int,
+        metavar="N",
+        help="seed of the moving camera's hand (default --seed)",
+    )
+    parser.add_argument(
+        "--drop-frames",
+        type=non_negative_float,
+        default=0.0,
+        metavar="FRACTION",
+        help="drop this fraction of the frames (0..0.5, e.g. 0.03), as a phone does; .mp4 only",
+    )
+    parser.add_argument(
+        "--frame-jitter",
+        type=non_negative_float,
+        default=0.0,
+        metavar="MS",
+        help="standard deviation of each frame's time about its slot, ms (e.g. 0.25); .mp4 only",
+    )
+    parser.add_argument(
         "--markers",
         default="tip,ring,rim",
         metavar="LIST",
@@ -244,12 +300,20 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.traj and not pathlib.Path(args.traj).is_file():
         raise InputError(f"cannot read trajectory {args.traj!r}: no such file")
+    if args.walk_deg is not None and args.camera_path != "walk-around":
+        raise InputError("--walk-deg applies to --camera-path walk-around only")
+    if args.path_seed is not None and args.camera_path == "still":
+        raise InputError(
+            "--path-seed applies to a moving --camera-path (elbows, free-hand, walk-around)"
+        )
     from ..markers import default_markers
     from ..model._presets import preset_view
     from ..render import RECORDING, make_shot
-    from ..render._video import check_output
+    from ..render._video import check_output, check_stamped_output
 
     check_output(args.out)  # before the work, so a bad path fails fast and writes nothing
+    if args.drop_frames or args.frame_jitter:
+        check_stamped_output(args.out)
     params = params_from_args(args)
     view = args.view or (preset_view(args.preset) if args.preset else "iso")
     names = (
@@ -294,12 +358,22 @@ def run(args: argparse.Namespace) -> int:
         glossy_markers=args.glossy_markers,
         supersample=args.supersample,
         source=source,
+        camera_path=args.camera_path,
+        path_seed=args.path_seed,
+        walk_deg=args.walk_deg,
+        drop_frames=args.drop_frames,
+        frame_jitter_s=args.frame_jitter / 1000.0,
     )
     side = shot.write(args.out, progress=True)
     width, height = args.size
+    extras = [
+        "recording preset" if args.recording else "",
+        f"{args.camera_path} camera" if args.camera_path != "still" else "",
+        f"{shot.clock.dropped.size} frames dropped" if args.drop_frames else "",
+    ]
     print(
         f"wrote {shot.n_frames} frames ({width}x{height}, {args.fps:g} fps, {view} view"
-        f"{', recording preset' if args.recording else ''}) to {args.out}"
+        f"{''.join(', ' + e for e in extras if e)}) to {args.out}"
     )
     print(f"wrote the sidecar {side}")
     return 0
