@@ -4,6 +4,7 @@ CLI."""
 import json
 import math
 import os
+import pathlib
 
 import cv2
 import numpy as np
@@ -1069,3 +1070,46 @@ def test_shipped_recordings(params):
         # the shot simulated on its sub-frame grid: equal to within the solver's dense output
         reference = np.asarray(gyrofit.simulate(gyrofit.preset(name), ts, params).ys)
         np.testing.assert_allclose(doc["truth"], reference, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "name, tilt_range", [("handheld_top", (0.0, 10.0)), ("handheld_oblique", (45.0, 55.0))]
+)
+def test_handheld_test_recordings(name, tilt_range):
+    """tests/data's hand-held recordings (tests/data/README.md): free-hand, 4 s at 30 fps,
+    640x480, the recording preset, each with its sidecar under 1 MB; every frame's markers where
+    its frame camera projects them."""
+    from gyrofit.markers import marker_position
+    from gyrofit.recording import read_sidecar
+
+    folder = pathlib.Path(__file__).parent / "data"
+    video, side_path = folder / f"{name}.mp4", folder / f"{name}.json"
+    assert video.stat().st_size + side_path.stat().st_size < 1_000_000
+    side = read_sidecar(side_path)
+    doc = side.document
+    assert (side.fps, side.n_frames, side.width, side.height) == (30.0, 120, 640, 480)
+    assert (
+        doc["recording"]["settings"]
+        == gr.RECORDING.replace(jitter_px=0.0, jitter_deg=0.0).as_dict()
+    )
+    assert doc["camera_path"]["kind"] == "free-hand" and side.truth.shape == (120, 8)
+    cameras = side.frame_cameras
+    assert cameras.R.shape == (120, 3, 3)
+    np.testing.assert_array_equal(cameras.R[0], side.camera.R)
+    tilt = np.degrees(np.arccos(-cameras.R[:, 2, 2]))
+    assert tilt_range[0] <= tilt.min() and tilt.max() <= tilt_range[1]
+    capture = cv2.VideoCapture(str(video))
+    k = 0
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        if k % 20 == 0:
+            tip = side.markers["tip"]
+            world = marker_position(tip, *side.truth[k, :3])
+            projected = project_points(cameras, world)[k]
+            centroid, area = blob(frame, tip.bgr)
+            assert area > 20 and np.linalg.norm(centroid - projected) < 1.5, (name, k)
+        k += 1
+    capture.release()
+    assert k == 120
