@@ -398,17 +398,24 @@ def test_failed_write_leaves_nothing(shots, tmp_path):
 # --- recording realism ----------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def recording(params):
+def preset_recording(params, seed, **extra):
+    """Six frames of ccw_top from the top through the recording preset (all with one
+    simulation grid's shape)."""
     return gr.make_shot(
         gyrofit.preset("ccw_top"),
         view="top",
         size=SIZE,
         t_end=6 / FPS,
         recording=gr.RECORDING,
-        seed=3,
+        seed=seed,
         params=params,
+        **extra,
     )
+
+
+@pytest.fixture(scope="module")
+def recording(params):
+    return preset_recording(params, seed=3)
 
 
 def test_recording_preset(recording, params):
@@ -417,15 +424,7 @@ def test_recording_preset(recording, params):
     assert len(frames) == 6 and shot.n_subframes >= 48  # a 400 rad/s rotor needs many sub-frames
     again = list(shot.frames())
     np.testing.assert_array_equal(frames[2], again[2])  # seeded
-    other = gr.make_shot(
-        gyrofit.preset("ccw_top"),
-        view="top",
-        size=SIZE,
-        t_end=6 / FPS,
-        recording=gr.RECORDING,
-        seed=4,
-        params=params,
-    )
+    other = preset_recording(params, seed=4)
     assert np.any(next(iter(other.frames())) != frames[0])
     doc = shot.sidecar()
     assert doc["recording"]["seed"] == 3 and len(doc["recording"]["shake"]) == 6
@@ -608,25 +607,15 @@ def test_still_render_is_unchanged(params):
 @pytest.fixture(scope="module")
 def handheld(params):
     """Plain 1 s clips filmed free-hand from the iso view and walking 20 deg round a top view."""
+    clips = {
+        "free-hand": ("ccw_iso", dict(view="iso", path_seed=5)),
+        "walk-around": ("cw_top", dict(view="top", walk_deg=20.0)),
+    }
     return {
-        "free-hand": gr.make_shot(
-            gyrofit.preset("ccw_iso"),
-            view="iso",
-            size=SIZE,
-            t_end=T_END,
-            params=params,
-            camera_path="free-hand",
-            path_seed=5,
-        ),
-        "walk-around": gr.make_shot(
-            gyrofit.preset("cw_top"),
-            view="top",
-            size=SIZE,
-            t_end=T_END,
-            params=params,
-            camera_path="walk-around",
-            walk_deg=20.0,
-        ),
+        kind: gr.make_shot(
+            gyrofit.preset(preset), size=SIZE, t_end=T_END, params=params, camera_path=kind, **extra
+        )
+        for kind, (preset, extra) in clips.items()
     }
 
 
@@ -717,16 +706,7 @@ def test_moving_camera_blurs_the_picture(params):
 def test_moving_recording_markers(params):
     """Through the recording preset, a camera held on the elbows keeps the markers on their
     frames' projections (within the blur), and the sidecar records every frame's camera."""
-    shot = gr.make_shot(
-        gyrofit.preset("ccw_top"),
-        view="top",
-        size=SIZE,
-        t_end=6 / FPS,
-        recording=gr.RECORDING,
-        seed=2,
-        params=params,
-        camera_path="elbows",
-    )
+    shot = preset_recording(params, seed=2, camera_path="elbows")
     assert shot.n_frames == 6 and np.ptp(shot.subframe_offsets) < 0.5 / FPS
     doc = shot.sidecar()
     assert np.all(np.asarray(doc["recording"]["shake"]) == 0.0)  # the path moves the camera

@@ -91,6 +91,7 @@ class Shot(Module):
 
     @property
     def moving(self) -> bool:
+        """True for a camera path other than still."""
         return self.camera_path.moving
 
     @property
@@ -129,7 +130,7 @@ class Shot(Module):
         """Frame ``k`` without any recording effect, at t_k exactly: ``(image, labels or None)``."""
         return self.frame_rasterizer(k).render(self.frame_poses[k], labels=labels)
 
-    def exposure(self, k: int) -> Iterator[np.ndarray]:
+    def subframe_images(self, k: int) -> Iterator[np.ndarray]:
         """Frame ``k``'s sub-frames (BGR ``uint8``, no recording effect), each drawn at its time
         through the camera then."""
         if not self.moving:
@@ -159,14 +160,14 @@ class Shot(Module):
         try:
             if self.recording.is_plain:
                 for k in range(self.n_frames):
-                    yield next(self.exposure(k))  # one sub-frame, at the frame's time
+                    yield next(self.subframe_images(k))  # one sub-frame, at the frame's time
                     bar.update()
                 return
             effects = self.effects()
             acc = np.empty((self.camera.height, self.camera.width, 3), np.float32)
             for k in range(self.n_frames):
                 acc[:] = 0.0
-                for image in self.exposure(k):
+                for image in self.subframe_images(k):
                     cv2.accumulate(image, acc)
                 yield effects.apply(k, acc / self.n_subframes)
                 bar.update()
