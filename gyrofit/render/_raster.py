@@ -149,20 +149,25 @@ def _clip_near(poly_cam: Float[np.ndarray, "k 3"], near: float) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
-def _fill_world_polygon(img, camera: Camera, poly_world, bgr) -> None:
-    cam = _clip_near(to_camera(camera, poly_world), NEAR_PLANE_M)
-    if len(cam) < 3:
-        return
-    uv = (cam[:, :2] / cam[:, 2:3]) * camera.K[[0, 1], [0, 1]] + camera.K[[0, 1], [2, 2]]
+def _fixed_point_pixels(camera: Camera, cam: Float[np.ndarray, "*k 3"]) -> np.ndarray:
+    """Pixels of camera-coordinate points in front of the camera, in fixed point (int32 with
+    ``SUBPIXEL_BITS`` fractional bits)."""
+    uv = (cam[..., :2] / cam[..., 2:3]) * camera.K[[0, 1], [0, 1]] + camera.K[[0, 1], [2, 2]]
     # Far-away corners can overflow int32 in fixed point; OpenCV clips to the image anyway.
     uv = np.clip(uv, -1e5, 1e5)
-    cv2.fillConvexPoly(
-        img,
-        np.round(uv * _SUBPIXEL).astype(np.int32),
-        tuple(float(c) for c in bgr),
-        cv2.LINE_AA,
-        SUBPIXEL_BITS,
-    )
+    return np.round(uv * _SUBPIXEL).astype(np.int32)
+
+
+def _fill_camera_polygon(img, camera: Camera, poly_cam, color) -> None:
+    """Fill a convex polygon given in camera coordinates, clipped to the near plane."""
+    cam = _clip_near(poly_cam, NEAR_PLANE_M)
+    if len(cam) < 3:
+        return
+    cv2.fillConvexPoly(img, _fixed_point_pixels(camera, cam), color, cv2.LINE_AA, SUBPIXEL_BITS)
+
+
+def _fill_world_polygon(img, camera: Camera, poly_world, bgr) -> None:
+    _fill_camera_polygon(img, camera, to_camera(camera, poly_world), tuple(float(c) for c in bgr))
 
 
 def render_background(
@@ -187,13 +192,22 @@ def render_background(
     )
     n = int(round(FLOOR_HALF_SIZE_M / FLOOR_TILE_M))
     edges = np.linspace(-FLOOR_HALF_SIZE_M, FLOOR_HALF_SIZE_M, 2 * n + 1)
-    for i in range(2 * n):
-        for j in range(2 * n):
-            x0, x1, y0, y1 = edges[i], edges[i + 1], edges[j], edges[j + 1]
-            tile = np.array(
-                [[x0, y0, floor_z], [x1, y0, floor_z], [x1, y1, floor_z], [x0, y1, floor_z]]
-            )
-            _fill_world_polygon(img, camera, tile, lighting.floor_bgr[(i + j) % 2])
+    # Every tile's corners (tile (i, j) at row 2n i + j) in camera coordinates at once; the
+    # tiles are then filled one by one in that order (their anti-aliased edges overlap).
+    i, j = (a.ravel() for a in np.meshgrid(np.arange(2 * n), np.arange(2 * n), indexing="ij"))
+    xs = np.stack([edges[i], edges[i + 1], edges[i + 1], edges[i]], axis=1)
+    ys = np.stack([edges[j], edges[j], edges[j + 1], edges[j + 1]], axis=1)
+    tiles = to_camera(camera, np.stack([xs, ys, np.full_like(xs, floor_z)], axis=-1))
+    depth = tiles[..., 2] >= NEAR_PLANE_M
+    whole = depth.all(axis=1)
+    pixels = _fixed_point_pixels(camera, np.where(whole[:, None, None], tiles, 1.0))
+    colors = [tuple(float(c) for c in bgr) for bgr in lighting.floor_bgr]
+    for k in np.flatnonzero(depth.any(axis=1)):
+        color = colors[(i[k] + j[k]) % 2]
+        if whole[k]:
+            cv2.fillConvexPoly(img, pixels[k], color, cv2.LINE_AA, SUBPIXEL_BITS)
+        else:  # crosses the near plane
+            _fill_camera_polygon(img, camera, tiles[k], color)
     if shadow_radius_m > 0:
         shade = np.zeros((h, w), np.float32)
         angles = np.linspace(0, 2 * np.pi, 48, endpoint=False)
@@ -223,6 +237,22 @@ def _cast(image, gain) -> np.ndarray:
     return np.clip(np.rint(cast), 0, 255).astype(np.uint8)
 
 
+def floor_homography(source: Camera, target: Camera, floor_z: float) -> Float[np.ndarray, "3 3"]:
+    """The map of pixels of the floor plane ``z = floor_z`` seen by ``source`` to the same floor
+    points' pixels in ``target`` (both pinhole cameras without a lens)."""
+
+    def plane(camera):  # floor coordinates (x, y, 1) -> pixel (homogeneous)
+        R, t = np.asarray(camera.R, float), np.asarray(camera.t, float)
+        return np.asarray(camera.K, float) @ np.stack([R[:, 0], R[:, 1], floor_z * R[:, 2] + t], 1)
+
+    return plane(target) @ np.linalg.inv(plane(source))
+
+
+def _light_directions(camera: Camera, lighting: Lighting) -> Float[np.ndarray, "2 3"]:
+    """The key and fill lights' directions (fixed in the world) in the camera's coordinates."""
+    return np.stack([camera.R @ _unit(lighting.key), camera.R @ _unit(lighting.fill)])
+
+
 class Rasterizer(Module):
     """Draws a :class:`Scene` through one camera, pose by pose.
 
@@ -232,6 +262,7 @@ class Rasterizer(Module):
         supersample: render on a finer grid and average down (1 = off).
         lighting: lights, colour cast, floor and backdrop.
         background: the static floor and backdrop at the render resolution.
+        shadow_radius_m: the soft contact shadow's radius on the floor, metres.
     """
 
     scene: Scene
@@ -239,6 +270,7 @@ class Rasterizer(Module):
     supersample: int = field(static=True)
     lighting: Lighting
     background: UInt8[np.ndarray, "h w 3"]
+    shadow_radius_m: float = field(static=True)
     _render_camera: Camera
     _light_cam: Float[np.ndarray, "2 3"]
 
@@ -256,13 +288,18 @@ class Rasterizer(Module):
         self.camera = camera
         self.supersample = int(supersample)
         self.lighting = lighting
+        self.shadow_radius_m = float(shadow_radius_m)
         self._render_camera = scaled_camera(camera, self.supersample)
         background = render_background(
             self._render_camera, scene.floor_z, shadow_radius_m, lighting
         )
         self.background = _cast(background, lighting.gain)
-        self._light_cam = np.stack(
-            [camera.R @ _unit(lighting.key), camera.R @ _unit(lighting.fill)]
+        self._light_cam = _light_directions(camera, lighting)
+
+    def moved(self, camera: Camera) -> Rasterizer:
+        """The same scene, supersampling and lighting through another camera."""
+        return Rasterizer(
+            self.scene, camera, self.supersample, self.shadow_radius_m, lighting=self.lighting
         )
 
     def render(
@@ -278,7 +315,38 @@ class Rasterizer(Module):
         Returns:
             ``(image, labels or None)`` at the camera's resolution.
         """
-        scene, cam = self.scene, self._render_camera
+        return self._draw(
+            body_rotations, self._render_camera, self._light_cam, self.background, labels
+        )
+
+    def render_near(
+        self, camera: Camera, body_rotations: Float[np.ndarray, "3 3 3"]
+    ) -> UInt8[np.ndarray, "h w 3"]:
+        """Draw one pose through ``camera``, a camera of the same image size close to this one's
+        (a moving camera during one exposure): the toy drawn through it (lit by the same lights,
+        fixed in the world), on this background moved as the floor moves between the two
+        cameras (:func:`floor_homography`; the picture's edge repeats its last pixels where the
+        move uncovers them).
+
+        Returns:
+            The image at the camera's resolution.
+        """
+        cam = scaled_camera(camera, self.supersample)
+        H = floor_homography(self._render_camera, cam, self.scene.floor_z)
+        background = cv2.warpPerspective(
+            self.background,
+            H,
+            (cam.width, cam.height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        return self._draw(
+            body_rotations, cam, _light_directions(camera, self.lighting), background, False
+        )[0]
+
+    def _draw(self, body_rotations, cam: Camera, light_cam, background, labels: bool):
+        """Draw one pose through the render-resolution camera ``cam`` onto ``background``."""
+        scene = self.scene
         Rc = cam.R
         verts = np.empty_like(scene.vertices)
         normals = np.empty_like(scene.normals)
@@ -308,7 +376,7 @@ class Rasterizer(Module):
 
         n = normals[order]
         view = -centres / np.linalg.norm(centres, axis=1, keepdims=True)
-        key, fill = self._light_cam
+        key, fill = light_cam
         fill_strength = self.lighting.fill_strength
         lambert = np.maximum(n @ key, 0.0) + fill_strength * np.maximum(n @ fill, 0.0)
         half = key + view
@@ -321,7 +389,7 @@ class Rasterizer(Module):
         color *= np.asarray(self.lighting.gain, float)
         color = np.clip(np.rint(color), 0, 255).astype(np.int32).tolist()
 
-        img = self.background.copy()
+        img = background.copy()
         points = np.rint(poly[order] * _SUBPIXEL).astype(np.int32)
         fill_poly = cv2.fillConvexPoly
         line, bits = cv2.LINE_8, SUBPIXEL_BITS
