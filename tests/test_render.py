@@ -1008,7 +1008,11 @@ def test_cli_render_handheld_and_phone_clock(tmp_path, capsys):
         (["--frame-jitter", "0.2", "FOLDER"], "only an .mp4 keeps each frame's time"),
     ],
 )
-def test_cli_render_handheld_errors(tmp_path, capsys, args, message):
+def test_cli_render_handheld_errors(tmp_path, capsys, monkeypatch, args, message):
+    import sys
+
+    # without PyAV, as after a plain install: a wrong value is still named as such
+    monkeypatch.setitem(sys.modules, "av", None)
     outputs = {"GIF": "video.gif", "FOLDER": "frames"}
     name = next((outputs[a] for a in args if a in outputs), "video.mp4")
     args = [a for a in args if a not in outputs]

@@ -309,10 +309,13 @@ def run(args: argparse.Namespace) -> int:
     from ..markers import default_markers
     from ..model._presets import preset_view
     from ..render import RECORDING, make_shot
+    from ..render._timing import check_clock_settings
     from ..render._video import check_output, check_stamped_output
 
     check_output(args.out)  # before the work, so a bad path fails fast and writes nothing
     if args.drop_frames or args.frame_jitter:
+        # the values first: a wrong number is the answer whether or not PyAV is installed
+        check_clock_settings(args.fps, args.drop_frames, args.frame_jitter / 1000.0)
         check_stamped_output(args.out)
     params = params_from_args(args)
     view = args.view or (preset_view(args.preset) if args.preset else "iso")

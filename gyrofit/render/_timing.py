@@ -75,18 +75,13 @@ class FrameClock(Module):
         }
 
 
-def frame_clock(
-    n_slots: int, fps: float, drop: float = 0.0, jitter_s: float = 0.0, seed: int = 0
-) -> FrameClock:
-    """The frame clock of a clip of ``n_slots`` slots at ``fps`` (see the module docstring).
+def check_clock_settings(fps: float, drop: float, jitter_s: float) -> None:
+    """Check a frame clock's settings before any work.
 
     Arguments:
-        n_slots: slots at the nominal rate (frames without drops).
         fps: the nominal rate.
         drop: the fraction of slots dropped, 0 .. ``MAX_DROP``.
-        jitter_s: the jitter's standard deviation, s; three of them stay under half a frame
-            interval (the frames keep their order).
-        seed: seed of the draws.
+        jitter_s: the jitter's standard deviation, s.
 
     Raises:
         InputError: a drop fraction or jitter out of range.
@@ -106,6 +101,25 @@ def frame_clock(
             f"the frame time jitter {1000 * jitter_s:g} ms is too large at {fps:g} fps (three of "
             f"it must stay under half a frame interval, {500 / fps:.3g} ms)"
         )
+
+
+def frame_clock(
+    n_slots: int, fps: float, drop: float = 0.0, jitter_s: float = 0.0, seed: int = 0
+) -> FrameClock:
+    """The frame clock of a clip of ``n_slots`` slots at ``fps`` (see the module docstring).
+
+    Arguments:
+        n_slots: slots at the nominal rate (frames without drops).
+        fps: the nominal rate.
+        drop: the fraction of slots dropped, 0 .. ``MAX_DROP``.
+        jitter_s: the jitter's standard deviation, s; three of them stay under half a frame
+            interval (the frames keep their order).
+        seed: seed of the draws.
+
+    Raises:
+        InputError: a drop fraction or jitter out of range.
+    """
+    check_clock_settings(fps, drop, jitter_s)
     rng = np.random.default_rng((_TIMING_STREAM, int(seed)))
     jitter = np.zeros(n_slots)
     if jitter_s > 0:
