@@ -8,7 +8,7 @@ import tempfile
 
 import numpy as np
 import pytest
-from conftest import GYROFIT, fresh_env
+from conftest import GYROFIT, REPO, first_and_second_run, fresh_env
 
 from gyrofit._runtime.io import read_csv
 from gyrofit.cli import main
@@ -165,6 +165,7 @@ def test_help_and_argument_errors_load_nothing_heavy(tmp_path):
         ["render", "--preset", "nope", "--out", "x.mp4"],
         ["sweep", "--preset", "ccw_top", "--x", "spin:1:2:3", "--out", "m"],
         ["fit", "obs.csv", "--out", "o", "--fix", "beta"],
+        ["fit", "v.mp4", "--out", "o", "--fit", "beta,gama_dot"],
         ["extract", "v.mp4", "--out", "o.csv", "--marker-hsv", "tip=1,2"],
         ["simulate", "--preset", "ccw_top", "--dt", "8", "--out", "x.csv"],
     ]
@@ -217,55 +218,20 @@ def test_negative_numbers_parse_as_written(tmp_path):
     assert args.x == "delta_dot:-600:-100:6"
 
 
-# The installed command's own entry point (run_command: main, then os._exit once the streams are
-# flushed), reporting on its way out which of the libraries that only tracing needs were really
-# imported (gyrofit imports them lazily: see gyrofit._runtime.lazy.lazy_module).
-COMMAND_REPORTING_IMPORTS = """
-import os
-import sys
-sys.argv[0] = "gyrofit"  # as the console script is named: the command's own settings
-from gyrofit.cli import run_command
-exit_now = os._exit
-
-
-def report_and_exit(code):
-    names = ("diffrax", "optimistix", "optax", "lineax", "equinox")
-    loaded = [m for m in names if type(sys.modules.get(m)).__name__ == "module"]
-    print("imported:", ",".join(loaded), flush=True)
-    exit_now(code)
-
-
-os._exit = report_and_exit
-run_command()
-"""
-
-
 def test_second_run_reuses_the_exported_program(tmp_path):
     """The command exports its traced programs into its cache folder; a second process loads
     them instead of tracing, gets the same numbers, and never imports diffrax, optimistix nor
-    optax (what tracing needs). The first run is ``python -m gyrofit``, which keeps its
-    programs as the console script does."""
-    env = fresh_env(GYROFIT_CACHE_DIR=str(tmp_path / "cache"))
-    tables, made, imported = [], [], []
-    for run in range(2):
-        out = tmp_path / f"run{run}.csv"
-        command = ["-m", "gyrofit"] if run == 0 else ["-c", COMMAND_REPORTING_IMPORTS]
-        done = subprocess.run(
-            [sys.executable, *command,
-             "simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(out)],
-            cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300,
-        )  # fmt: skip
-        assert done.returncode == 0, done.stderr
-        assert f"rows to {out}" in done.stdout  # flushed before the process ended
-        programs = sorted((tmp_path / "cache" / "programs").glob("simulate-*.jax"))
-        assert len(programs) == 1, programs  # exported by the first run, found by the second
-        made.append(programs[0].stat().st_ino)  # (its time is touched when used)
-        tables.append(out.read_bytes())
-        imported.append(done.stdout.splitlines()[-1])  # (the first run: its last line)
-    assert made[0] == made[1]  # loaded, not exported again (a new file)
+    optax (what tracing needs)."""
+    outs = [tmp_path / f"run{run}.csv" for run in range(2)]
+    runs = first_and_second_run(
+        lambda run: ["simulate", "--preset", "ccw_top", "--t-end", "0.5", "--out", str(outs[run])],
+        tmp_path, "simulate",
+    )  # fmt: skip
+    for run, out in zip(runs, outs):
+        assert f"rows to {out}" in run.done.stdout  # flushed before the process ended
     assert list((tmp_path / "cache" / "xla").iterdir())  # and its compilation kept by JAX
-    assert tables[0] == tables[1]
-    assert imported[1] == "imported: equinox"  # loaded: no library of tracing imported
+    assert outs[0].read_bytes() == outs[1].read_bytes()
+    assert runs[1].imported == "imported: equinox"  # loaded: no library of tracing imported
 
 
 def test_lazy_module_imports_on_first_use():
@@ -347,3 +313,55 @@ def test_the_suite_keeps_to_a_cache_of_its_own(suite_cache, tmp_path):
     assert state() == before
     assert suite_cache.is_relative_to(tempfile.gettempdir())
     assert list((suite_cache / "programs").glob("simulate-*.jax"))
+
+
+def test_a_simulation_too_long_to_write_is_refused_before_any_work(tmp_path, capsys):
+    out = tmp_path / "big.csv"
+    assert run_cli(["simulate", "--preset", "ccw_top", "--t-end", "1e6", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "33,333,334 rows" in err and "--dt" in err and "--t-end" in err
+    assert not out.exists()
+
+
+def test_a_step_budget_too_small_names_max_steps(tmp_path, capsys):
+    out = tmp_path / "traj.csv"
+    code = run_cli(
+        ["simulate", "--preset", "ccw_top", "--t-end", "1", "--max-steps", "10", "--out", str(out)]
+    )
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "max_steps=10" in err[0] and "--max-steps" in err[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["fit", "data/videos/cw_top.mp4"],
+        ["sweep", "--preset", "ccw_top", "--x", "delta_dot:100:600:4"],
+        ["demo"],
+    ],
+    ids=["fit", "sweep", "demo"],
+)
+def test_an_output_folder_on_a_read_only_file_system_is_refused_first(
+    argv, tmp_path, monkeypatch, capsys
+):
+    """Every command that writes a folder checks it can, before any work: one line and exit 2
+    (a read-only mount, which permission bits do not show, stood in for by the probe failing)."""
+    import errno
+
+    import gyrofit._runtime.io as io
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(io.tempfile, "TemporaryFile", read_only)
+    monkeypatch.chdir(REPO)
+    out = tmp_path / "out"
+    assert run_cli([*argv, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"gyrofit {argv[0]}: error: --out {str(out)!r}: cannot write in {str(tmp_path)!r} "
+        "(Read-only file system)"
+    ]
+    assert not out.exists()

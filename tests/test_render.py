@@ -4,6 +4,7 @@ CLI."""
 import json
 import math
 import os
+import pathlib
 
 import cv2
 import numpy as np
@@ -397,17 +398,24 @@ def test_failed_write_leaves_nothing(shots, tmp_path):
 # --- recording realism ----------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def recording(params):
+def preset_recording(params, seed, **extra):
+    """Six frames of ccw_top from the top through the recording preset (all with one
+    simulation grid's shape)."""
     return gr.make_shot(
         gyrofit.preset("ccw_top"),
         view="top",
         size=SIZE,
         t_end=6 / FPS,
         recording=gr.RECORDING,
-        seed=3,
+        seed=seed,
         params=params,
+        **extra,
     )
+
+
+@pytest.fixture(scope="module")
+def recording(params):
+    return preset_recording(params, seed=3)
 
 
 def test_recording_preset(recording, params):
@@ -416,15 +424,7 @@ def test_recording_preset(recording, params):
     assert len(frames) == 6 and shot.n_subframes >= 48  # a 400 rad/s rotor needs many sub-frames
     again = list(shot.frames())
     np.testing.assert_array_equal(frames[2], again[2])  # seeded
-    other = gr.make_shot(
-        gyrofit.preset("ccw_top"),
-        view="top",
-        size=SIZE,
-        t_end=6 / FPS,
-        recording=gr.RECORDING,
-        seed=4,
-        params=params,
-    )
+    other = preset_recording(params, seed=4)
     assert np.any(next(iter(other.frames())) != frames[0])
     doc = shot.sidecar()
     assert doc["recording"]["seed"] == 3 and len(doc["recording"]["shake"]) == 6
@@ -461,6 +461,369 @@ def test_blur_before_t0_uses_time_reversal(params):
     motion = gr.simulated_motion(x0, np.array([-0.01, 0.0]), params)
     back = np.asarray(gyrofit.simulate(motion.states[0], np.array([0.0, 0.01]), params).ys[-1])
     np.testing.assert_allclose(back, x0, atol=1e-8)
+
+
+# --- hand-held cameras ----------------------------------------------------------------------------
+
+HANDHELD_T_END = 4.0
+# The still renderer's frames, to the byte (sha256 of every frame's pixels, in order), for the
+# clips of test_still_render_is_unchanged. Its clips, and this section's, have the lengths of the
+# shots and recording fixtures' (1 s plain, 6 frames through the preset): their simulations
+# have those grids' shapes, compiled once.
+STILL_DIGESTS = {
+    "plain": "cacca6dea59b05d8c00c6f5254a9258babbb7c8f61ca3873a6559b7cc3797a00",
+    "recording": "ad76ce4eeaab5c1f6b4e56db5697332480a231bc75b5bb785653916281f3cb71",
+}
+
+
+def hand_motion(path, times):
+    """The hand's turn (deg) and shift (mm) of ``path``'s cameras at ``times``, measured from the
+    cameras against the nominal camera (carried round z0 by the walk)."""
+    cameras = path(times)
+    walk = rot_z(path.walk_turn_rad(times))
+    R_nominal = path.camera.R @ np.swapaxes(walk, -1, -2)
+    relative = cameras.R @ np.swapaxes(R_nominal, -1, -2)
+    cos = (np.trace(relative, axis1=1, axis2=2) - 1) / 2
+    turn = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    centres = -np.einsum("nji,nj->ni", cameras.R, cameras.t)
+    shift = 1000 * np.linalg.norm(centres - walk @ path.camera.center, axis=1)
+    return turn, shift, centres
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+@pytest.mark.parametrize(
+    "kind, turn_rms, shift_rms",
+    [("elbows", 0.22, 0.6), ("free-hand", 0.9, 2.4), ("walk-around", 0.9, 2.4)],
+)
+def test_camera_path_amplitudes(kind, turn_rms, shift_rms):
+    camera = gr.view_camera("iso", 640, 480, 0.088)
+    times = np.arange(int(HANDHELD_T_END * FPS)) / FPS
+    walk = 25.0 if kind == "walk-around" else None
+    path = gr.camera_path(kind, camera, times[0], times[-1], seed=7, walk_deg=walk)
+    assert path.moving
+    cameras = path(times)
+    assert cameras.K.shape == (times.size, 3, 3) and cameras.dist.shape == (times.size, 5)
+    np.testing.assert_allclose(
+        cameras.R @ np.swapaxes(cameras.R, -1, -2),
+        np.broadcast_to(np.eye(3), (times.size, 3, 3)),
+        atol=1e-12,
+    )
+    np.testing.assert_array_equal(cameras.K, np.broadcast_to(camera.K, cameras.K.shape))
+    turn, shift, centres = hand_motion(path, times)
+    # the RMS over the recording's frames is the path's (the hand's tremor is sampled at 30 Hz)
+    assert rms(turn) == pytest.approx(turn_rms, rel=0.03)
+    assert rms(shift) == pytest.approx(shift_rms, rel=0.03)
+    assert turn.max() < 3 * turn_rms and shift.max() < 3 * shift_rms
+    # the hand's mean place is the nominal camera's
+    turn_vectors, shift_vectors = path.hand(times)
+    assert np.linalg.norm(turn_vectors.mean(axis=0)) < 0.05 * turn_rms
+    assert np.linalg.norm(shift_vectors.mean(axis=0)) < 0.05 * shift_rms
+    # one camera for one time, the same as the stacked one's
+    single = path(times[40])
+    np.testing.assert_allclose(single.R, cameras.R[40], atol=1e-15)
+    np.testing.assert_allclose(single.t, cameras.t[40], atol=1e-15)
+    # seeded: the same seed gives the same path, another seed another
+    again = gr.camera_path(kind, camera, times[0], times[-1], seed=7, walk_deg=walk)(times)
+    np.testing.assert_array_equal(again.R, cameras.R)
+    other = gr.camera_path(kind, camera, times[0], times[-1], seed=8, walk_deg=walk)(times)
+    assert np.max(np.abs(other.R - cameras.R)) > 1e-3
+    if kind == "walk-around":  # 25 deg round z0, from the nominal camera's azimuth
+        azimuth = np.degrees(np.unwrap(np.arctan2(centres[:, 1], centres[:, 0])))
+        start = math.degrees(math.atan2(camera.center[1], camera.center[0]))
+        assert azimuth[0] - start == pytest.approx(0.0, abs=1.0)
+        assert azimuth[-1] - azimuth[0] == pytest.approx(25.0, abs=1.5)
+        assert np.all(np.diff(path.walk_turn_rad(times)) >= 0)
+
+
+def test_hand_drift_and_tremor():
+    """The hand's drift lies in 0.08..1.2 Hz with 1/f amplitudes, its tremor in 8..12 Hz at a
+    tenth of the drift's RMS."""
+    hand = gr.draw_hand(3, 0.9, 2.4, 0.0, HANDHELD_T_END)
+    tremor = hand.freq_hz >= 8.0
+    assert np.all((hand.freq_hz[~tremor] >= 0.08) & (hand.freq_hz[~tremor] <= 1.2))
+    assert np.all((hand.freq_hz[tremor] >= 8.0) & (hand.freq_hz[tremor] <= 12.0))
+    grid = np.linspace(0.0, HANDHELD_T_END, 8001)
+    zero = np.zeros(6)
+    for group in (slice(0, 3), slice(3, 6)):
+        parts = []
+        for tones in (~tremor, tremor):
+            k = tones[0]
+            only = gr.Hand(hand.freq_hz[:, k], hand.amplitude[:, k], hand.phase[:, k], zero)
+            parts.append(only.components(grid)[:, group])
+        drift, shake = (np.sqrt(np.mean(np.sum(p**2, axis=1))) for p in parts)
+        assert shake / drift == pytest.approx(0.1, rel=0.05)
+        amplitude = hand.amplitude[group][:, ~tremor[0]] * hand.freq_hz[group][:, ~tremor[0]]
+        assert amplitude.max() / amplitude.min() <= 2.0 + 1e-9  # 1/f times 0.5..1
+
+
+def test_still_path_is_the_still_camera(params):
+    camera = gr.view_camera("top", 320, 240, 0.088)
+    path = gr.camera_path("still", camera, 0.0, 1.0)
+    assert not path.moving and path(0.3) is camera
+    stacked = path(np.arange(4) / FPS)
+    np.testing.assert_array_equal(stacked.R, np.broadcast_to(camera.R, (4, 3, 3)))
+    np.testing.assert_array_equal(stacked.t, np.broadcast_to(camera.t, (4, 3)))
+
+
+def test_still_render_is_unchanged(params):
+    """A still camera's frames, plain and through the recording preset, to the byte; its
+    sidecar has no moving camera's keys."""
+    import hashlib
+
+    for name, (preset, t_end, kwargs) in {
+        "plain": ("cw_top", T_END, dict(view="top")),
+        "recording": (
+            "ccw_top",
+            6 / FPS,
+            dict(camera_preset="tilted-top", recording=gr.RECORDING, seed=5),
+        ),
+    }.items():
+        shot = gr.make_shot(
+            gyrofit.preset(preset), size=(160, 120), t_end=t_end, params=params, **kwargs
+        )
+        digest = hashlib.sha256()
+        for frame in shot.frames():
+            digest.update(frame.tobytes())
+        assert digest.hexdigest() == STILL_DIGESTS[name], name
+        assert shot.frame_cameras is None
+        assert not {"frame_cameras", "camera_path", "timing"} & set(shot.sidecar())
+    default, named = (
+        gr.make_shot(
+            gyrofit.preset("cw_top"),
+            view="top",
+            size=(160, 120),
+            t_end=T_END,
+            params=params,
+            **extra,
+        )
+        for extra in ({}, {"camera_path": "still", "path_seed": 4})
+    )
+    assert json.dumps(named.sidecar()) == json.dumps(default.sidecar())
+
+
+@pytest.fixture(scope="module")
+def handheld(params):
+    """Plain 1 s clips filmed free-hand from the iso view and walking 20 deg round a top view."""
+    clips = {
+        "free-hand": ("ccw_iso", dict(view="iso", path_seed=5)),
+        "walk-around": ("cw_top", dict(view="top", walk_deg=20.0)),
+    }
+    return {
+        kind: gr.make_shot(
+            gyrofit.preset(preset), size=SIZE, t_end=T_END, params=params, camera_path=kind, **extra
+        )
+        for kind, (preset, extra) in clips.items()
+    }
+
+
+@pytest.mark.parametrize("kind", ["free-hand", "walk-around"])
+def test_moving_camera_markers_at_each_frames_camera(handheld, kind):
+    """Every sampled frame shows each marker where that frame's camera (the sidecar's
+    frame_cameras) projects it, and the camera really moves."""
+    shot = handheld[kind]
+    doc = json.loads(json.dumps(shot.sidecar()))
+    cameras = {key: np.asarray(value) for key, value in doc["frame_cameras"].items()}
+    assert cameras["K"].shape == (shot.n_frames, 3, 3) and cameras["t"].shape == (shot.n_frames, 3)
+    assert cameras["dist"].shape == (shot.n_frames, 5)
+    np.testing.assert_allclose(cameras["R"][0], doc["camera"]["R"], atol=0)
+    assert doc["camera_path"]["kind"] == kind and doc["recording"] is None
+    compared, moved = 0, 0.0
+    for k in range(0, shot.n_frames, 6):
+        image, _ = shot.plain_frame(k)
+        frame = gyrofit.frame_matrix(*doc["truth"][k][:3])
+        K, R, t = cameras["K"][k], cameras["R"][k], cameras["t"][k]
+        for name in ("tip", "ring"):
+            entry = doc["markers"][name]
+            cam = R @ (np.asarray(frame) @ np.asarray(entry["position_m"])) + t
+            projected = (K @ (cam / cam[2]))[:2]
+            centroid, area = blob(image, entry["bgr"])
+            z = cam[2]
+            if area < 0.9 * np.pi * (K[0, 0] * shot.markers[name].radius_m / z) ** 2:
+                continue  # partly hidden in this frame
+            assert np.linalg.norm(centroid - projected) <= 1.0, (kind, k, name)
+            compared += 1
+            still = project_points(shot.camera, shot.marker_world(name)[k])
+            moved = max(moved, float(np.linalg.norm(still - projected)))
+    assert compared >= 6
+    assert moved > 3.0  # px: the first frame's camera would put them elsewhere
+    np.testing.assert_allclose(
+        shot.marker_pixels()["tip"][::6],
+        np.stack(
+            [
+                project_points(shot.camera_path(t), p)
+                for t, p in zip(shot.frame_times[::6], shot.marker_world("tip")[::6])
+            ]
+        ),
+        atol=1e-9,
+    )
+
+
+def test_sub_frame_camera_draws_the_moved_scene(handheld):
+    """A sub-frame's picture, drawn through its camera on the frame's floor moved by the floor's
+    homography, is the picture that camera takes."""
+    shot = handheld["free-hand"]
+    frame = shot.frame_rasterizer(10)
+    nearby = shot.camera_path(shot.frame_times[10] + 0.01)
+    pose = shot.frame_poses[10]
+    warped = frame.render_near(nearby, pose).astype(float)
+    direct = shot.rasterizer.moved(nearby).render(pose)[0].astype(float)
+    border = 4
+    inner = (slice(border, -border), slice(border, -border))
+    assert np.mean(np.abs(warped - direct)[inner]) < 1.0
+    for name in ("tip", "ring"):
+        bgr = shot.markers[name].bgr
+        a, b = blob(warped.astype(np.uint8), bgr)[0], blob(direct.astype(np.uint8), bgr)[0]
+        assert np.linalg.norm(a - b) < 0.05
+
+
+def test_moving_camera_blurs_the_picture(params):
+    """The camera is placed anew for every sub-frame: a fast walk smears the floor's tiles."""
+    blur_only = gr.PLAIN.replace(exposure=0.5)
+    kwargs = dict(size=SIZE, t_end=6 / FPS, params=params, recording=blur_only, view="iso")
+    walking = gr.make_shot(
+        gyrofit.preset("ccw_top"), camera_path="walk-around", walk_deg=60.0, **kwargs
+    )
+    assert walking.n_subframes > 8
+    k = 2
+    ends = walking.camera_path(walking.frame_times[k] + walking.subframe_offsets[[0, -1]])
+    assert np.max(np.abs(ends.R[0] - ends.R[1])) > 1e-3  # the camera turns during the exposure
+    for i, frame in enumerate(walking.frames()):
+        if i == k:
+            blurred = frame.astype(float)
+            break
+    sharp = walking.plain_frame(k)[0].astype(float)
+
+    def edges(image):
+        gray = image.mean(axis=2)
+        return np.mean(np.abs(np.diff(gray, axis=1))) + np.mean(np.abs(np.diff(gray, axis=0)))
+
+    assert edges(blurred) < 0.8 * edges(sharp)
+
+
+def test_moving_recording_markers(params):
+    """Through the recording preset, a camera held on the elbows keeps the markers on their
+    frames' projections (within the blur), and the sidecar records every frame's camera."""
+    shot = preset_recording(params, seed=2, camera_path="elbows")
+    assert shot.n_frames == 6 and np.ptp(shot.subframe_offsets) < 0.5 / FPS
+    doc = shot.sidecar()
+    assert np.all(np.asarray(doc["recording"]["shake"]) == 0.0)  # the path moves the camera
+    assert doc["recording"]["settings"]["jitter_px"] == 0.0
+    assert len(doc["frame_cameras"]["R"]) == 6 and doc["camera_path"]["turn_rms_deg"] == 0.22
+    pixels = shot.marker_pixels()
+    for k, frame in enumerate(shot.frames()):
+        if k == 3:
+            break
+        for name in ("tip", "ring"):
+            centroid, area = blob(frame, shot.markers[name].bgr)
+            assert area > 0.5 * expected_area(shot, name, k)
+            assert np.linalg.norm(centroid - pixels[name][k]) < 3.0
+
+
+def test_camera_path_errors(params):
+    camera = gr.view_camera("iso", 320, 240, 0.088)
+    with pytest.raises(gyrofit.InputError, match="unknown camera path 'wobble'"):
+        gr.camera_path("wobble", camera)
+    with pytest.raises(gyrofit.InputError, match="walk's turn applies to the walk-around"):
+        gr.camera_path("free-hand", camera, walk_deg=10.0)
+    with pytest.raises(gyrofit.InputError, match=r"must be a finite number in -180\.\.180"):
+        gr.camera_path("walk-around", camera, walk_deg=400.0)
+    with pytest.raises(gyrofit.InputError, match="seed must be a non-negative integer"):
+        gr.camera_path("elbows", camera, seed=-1)
+    with pytest.raises(gyrofit.InputError, match="runs backwards"):
+        gr.camera_path("elbows", camera, 1.0, 0.0)
+    path = gr.camera_path("elbows", camera, 0.0, 1.0)
+    with pytest.raises(gyrofit.InputError, match="either as camera or as camera_path"):
+        gr.make_shot(gyrofit.preset("ccw_iso"), camera=camera, camera_path=path, params=params)
+
+
+# --- a phone's frame clock ------------------------------------------------------------------------
+
+
+def test_phone_clock_drops_and_jitters():
+    clock = gr.frame_clock(120, 30.0, drop=0.03, jitter_s=0.25e-3, seed=1)
+    assert clock.variable and clock.dropped.size == round(0.03 * 118) == 4
+    assert clock.slots.size == 116 and clock.slots[0] == 0 and clock.slots[-1] == 119
+    assert not set(clock.dropped) & set(clock.slots)
+    jitter = clock.offsets - clock.slots / 30.0
+    assert jitter[0] == 0.0 and np.max(np.abs(jitter)) <= 3 * 0.25e-3
+    assert np.std(jitter[1:]) == pytest.approx(0.25e-3, rel=0.25)
+    assert np.all(np.diff(clock.offsets) > 0.5 / 30)
+    from gyrofit.render._timing import CLOCK_HZ
+
+    assert clock.stamps()[0] == 0
+    np.testing.assert_allclose(clock.stamps() / CLOCK_HZ, clock.offsets, atol=0.5 / CLOCK_HZ)
+    again = gr.frame_clock(120, 30.0, drop=0.03, jitter_s=0.25e-3, seed=1)
+    np.testing.assert_array_equal(again.offsets, clock.offsets)
+    assert not np.array_equal(gr.frame_clock(120, 30.0, 0.03, 0.25e-3, seed=2).slots, clock.slots)
+    steady = gr.frame_clock(30, 30.0)
+    assert not steady.variable and steady.dropped.size == 0
+    np.testing.assert_array_equal(steady.offsets, np.arange(30) / 30.0)
+    with pytest.raises(gyrofit.InputError, match="at most 0.5"):
+        gr.frame_clock(30, 30.0, drop=0.6)
+    with pytest.raises(gyrofit.InputError, match="too large at 30 fps"):
+        gr.frame_clock(30, 30.0, jitter_s=0.01)
+    with pytest.raises(gyrofit.InputError, match="non-negative number"):
+        gr.frame_clock(30, 30.0, drop=-0.1)
+
+
+def test_phone_clock_is_written_and_read_back(tmp_path, params):
+    """An mp4 of dropped and jittered frames: OpenCV reads each frame's time back, the sidecar
+    holds the true times, the truth at them and the slots."""
+    pytest.importorskip("av")
+    from gyrofit.recording import read_sidecar
+    from gyrofit.vision._video_reader import VideoReader
+
+    shot = gr.make_shot(
+        gyrofit.preset("cw_top"),
+        view="top",
+        size=(160, 120),
+        t_end=33 / FPS,
+        params=params,
+        drop_frames=0.1,
+        frame_jitter_s=0.25e-3,
+        seed=3,
+    )
+    assert shot.n_frames == 33 - round(0.1 * 31) == 30
+    side = read_sidecar(shot.write(tmp_path / "phone.mp4"))
+    doc = side.document
+    assert side.n_frames == shot.n_frames and side.fps == FPS
+    assert doc["timing"]["kind"] == "phone" and doc["timing"]["dropped_slots"]
+    np.testing.assert_allclose(
+        doc["t"], np.asarray(doc["timing"]["slots"]) / FPS, atol=3 * 0.25e-3 + 1e-12
+    )
+    reader = VideoReader(tmp_path / "phone.mp4")
+    times = reader.read_all_times()
+    assert len(times) == shot.n_frames
+    np.testing.assert_allclose(times, np.asarray(doc["t"]) - doc["t"][0], atol=1e-5)
+    reference = np.asarray(
+        gyrofit.simulate(gyrofit.preset("cw_top"), np.asarray(doc["t"]), params).ys
+    )
+    np.testing.assert_allclose(doc["truth"], reference, atol=1e-6)
+    k, _, frame = next(iter(reader.frames()))
+    assert np.mean(np.abs(frame.astype(float) - shot.plain_frame(0)[0])) < 4.0
+    for name in ("clip.gif", "clip"):
+        with pytest.raises(gyrofit.InputError, match="only an .mp4 keeps each frame's time"):
+            shot.write(tmp_path / name)
+    assert sorted(os.listdir(tmp_path)) == ["phone.json", "phone.mp4"]
+
+
+def test_phone_clock_needs_pyav(tmp_path, params, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "av", None)  # import av fails
+    with pytest.raises(gyrofit.InputError, match=r"needs PyAV \(pip install av\)"):
+        gr.render_video(
+            tmp_path / "clip.mp4",
+            gyrofit.preset("cw_top"),
+            size=(160, 120),
+            t_end=3 / FPS,
+            params=params,
+            drop_frames=0.1,
+        )
+    assert os.listdir(tmp_path) == []
 
 
 # --- command line ---------------------------------------------------------------------------------
@@ -599,6 +962,70 @@ def test_cli_render_unwritable(tmp_path, capsys, target, message):
         (tmp_path / "readonly").chmod(0o700)
 
 
+def test_cli_render_handheld_and_phone_clock(tmp_path, capsys):
+    from gyrofit.recording import read_sidecar
+
+    out = tmp_path / "walk.mp4"
+    args = ["render", "--preset", "cw_top", "--size", "160x120", "--out", str(out)]
+    walk = ["--camera-path", "walk-around", "--walk-deg", "15", "--path-seed", "4"]
+    assert run_cli([*args, *walk, "--fps", "60", "--t-end", "0.5"]) == 0
+    assert "walk-around camera" in capsys.readouterr().out
+    side = read_sidecar(tmp_path / "walk.json")
+    assert side.fps == 60.0 and side.n_frames == 30 and side.frame_cameras.R.shape == (30, 3, 3)
+    path = side.document["camera_path"]
+    assert (path["kind"], path["seed"], path["walk_deg"]) == ("walk-around", 4, 15.0)
+    assert path["turn_rms_deg"] == 0.9 and path["shift_rms_mm"] == 2.4
+    np.testing.assert_allclose(side.document["t"], np.arange(30) / 60.0, atol=1e-12)
+
+    pytest.importorskip("av")
+    from gyrofit.vision._video_reader import VideoReader
+
+    out = tmp_path / "phone.mp4"
+    phone = ["--drop-frames", "0.1", "--frame-jitter", "0.25", "--t-end", "1.1"]
+    assert run_cli([*args[:-1], str(out), *phone, "--camera-path", "elbows"]) == 0
+    assert "3 frames dropped" in capsys.readouterr().out
+    side = read_sidecar(tmp_path / "phone.json")
+    timing = side.document["timing"]
+    assert side.n_frames == 30 and len(timing["dropped_slots"]) == 3
+    assert timing["jitter_s"] == 0.25e-3 and side.frame_cameras.t.shape == (30, 3)
+    times = VideoReader(out).read_all_times()
+    np.testing.assert_allclose(times, np.asarray(side.document["t"]), atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--camera-path", "wobble"], "invalid choice: 'wobble'"),
+        (["--walk-deg", "20"], "--walk-deg applies to --camera-path walk-around only"),
+        (["--camera-path", "elbows", "--walk-deg", "20"], "--walk-deg applies to --camera-path"),
+        (["--path-seed", "3"], "--path-seed applies to a moving --camera-path"),
+        (["--camera-path", "elbows", "--path-seed", "-2"], "must be a non-negative integer"),
+        (["--camera-path", "walk-around", "--walk-deg", "400"], "a finite number in -180..180"),
+        (["--drop-frames", "0.7"], "the dropped fraction must be at most 0.5"),
+        (["--drop-frames", "-0.1"], "must be a non-negative number"),
+        (["--frame-jitter", "10"], "the frame time jitter 10 ms is too large at 30 fps"),
+        (["--drop-frames", "0.03", "GIF"], "only an .mp4 keeps each frame's time"),
+        (["--frame-jitter", "0.2", "FOLDER"], "only an .mp4 keeps each frame's time"),
+    ],
+)
+def test_cli_render_handheld_errors(tmp_path, capsys, monkeypatch, args, message):
+    import sys
+
+    # without PyAV, as after a plain install: a wrong value is still named as such
+    monkeypatch.setitem(sys.modules, "av", None)
+    outputs = {"GIF": "video.gif", "FOLDER": "frames"}
+    name = next((outputs[a] for a in args if a in outputs), "video.mp4")
+    args = [a for a in args if a not in outputs]
+    out = tmp_path / "out" / name
+    out.parent.mkdir()
+    code = run_cli(["render", "--preset", "ccw_top", *args, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+    assert os.listdir(out.parent) == []
+
+
 # --- the shipped recordings -----------------------------------------------------------------------
 
 
@@ -627,3 +1054,46 @@ def test_shipped_recordings(params):
         # the shot simulated on its sub-frame grid: equal to within the solver's dense output
         reference = np.asarray(gyrofit.simulate(gyrofit.preset(name), ts, params).ys)
         np.testing.assert_allclose(doc["truth"], reference, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "name, tilt_range", [("handheld_top", (0.0, 10.0)), ("handheld_oblique", (45.0, 55.0))]
+)
+def test_handheld_test_recordings(name, tilt_range):
+    """tests/data's hand-held recordings (tests/data/README.md): free-hand, 4 s at 30 fps,
+    640x480, the recording preset, each with its sidecar under 1 MB; every frame's markers where
+    its frame camera projects them."""
+    from gyrofit.markers import marker_position
+    from gyrofit.recording import read_sidecar
+
+    folder = pathlib.Path(__file__).parent / "data"
+    video, side_path = folder / f"{name}.mp4", folder / f"{name}.json"
+    assert video.stat().st_size + side_path.stat().st_size < 1_000_000
+    side = read_sidecar(side_path)
+    doc = side.document
+    assert (side.fps, side.n_frames, side.width, side.height) == (30.0, 120, 640, 480)
+    assert (
+        doc["recording"]["settings"]
+        == gr.RECORDING.replace(jitter_px=0.0, jitter_deg=0.0).as_dict()
+    )
+    assert doc["camera_path"]["kind"] == "free-hand" and side.truth.shape == (120, 8)
+    cameras = side.frame_cameras
+    assert cameras.R.shape == (120, 3, 3)
+    np.testing.assert_array_equal(cameras.R[0], side.camera.R)
+    tilt = np.degrees(np.arccos(-cameras.R[:, 2, 2]))
+    assert tilt_range[0] <= tilt.min() and tilt.max() <= tilt_range[1]
+    capture = cv2.VideoCapture(str(video))
+    k = 0
+    while True:
+        ok, frame = capture.read()
+        if not ok:
+            break
+        if k % 20 == 0:
+            tip = side.markers["tip"]
+            world = marker_position(tip, *side.truth[k, :3])
+            projected = project_points(cameras, world)[k]
+            centroid, area = blob(frame, tip.bgr)
+            assert area > 20 and np.linalg.norm(centroid - projected) < 1.5, (name, k)
+        k += 1
+    capture.release()
+    assert k == 120

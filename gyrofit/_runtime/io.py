@@ -8,7 +8,7 @@ import json
 import os
 import pathlib
 import tempfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
 import numpy as np
@@ -26,6 +26,30 @@ def check_writable(path: str | os.PathLike) -> pathlib.Path:
         raise InputError(f"cannot write {str(path)!r}: folder {str(folder)!r} does not exist")
     if not os.access(folder, os.W_OK):
         raise InputError(f"cannot write {str(path)!r}: folder {str(folder)!r} is not writable")
+    return path
+
+
+def check_output_folder(path: str | os.PathLike, option: str = "--out") -> pathlib.Path:
+    """Fail before any work where the folder ``path`` cannot be made or written in: it exists
+    and is not a folder, its parent does not exist, or that folder refuses a file (read-only,
+    no permission). Nothing is made here.
+
+    Raises:
+        InputError: one line naming ``option``, the path and why.
+    """
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{option} {str(path)!r} exists and is not a folder")
+    existing = path if path.is_dir() else path.parent if str(path.parent) else pathlib.Path(".")
+    if not existing.is_dir():
+        raise InputError(f"{option} {str(path)!r}: folder {str(existing)!r} does not exist")
+    try:  # (a probe: permission bits do not say whether a file system is mounted read-only)
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as err:
+        raise InputError(
+            f"{option} {str(path)!r}: cannot write in {str(existing)!r} ({err.strerror})"
+        ) from None
     return path
 
 
@@ -98,11 +122,20 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format:
 
     Booleans are written ``true``/``false``; NaN as an empty field.
     """
-    names = list(columns)
-    arrays = [np.asarray(columns[n]) for n in names]
-    n_rows = {len(a) for a in arrays}
-    if len(n_rows) > 1:
-        raise ValueError(f"columns differ in length: {dict(zip(names, map(len, arrays)))}")
+    write_csv_chunks(path, [columns], float_format)
+
+
+def write_csv_chunks(
+    path: str | os.PathLike, chunks: Iterable[Mapping[str, Any]], float_format: str = "%.12g"
+) -> int:
+    """Write a CSV whose rows come in chunks (each a mapping of equal-length columns, the same
+    names in every chunk, the header from the first), atomically: the file appears whole once
+    every chunk is written, or not at all. Booleans are written ``true``/``false``; NaN as an
+    empty field.
+
+    Returns:
+        The rows written.
+    """
 
     def fmt(value) -> str:
         if isinstance(value, (bool, np.bool_)):
@@ -112,12 +145,24 @@ def write_csv(path: str | os.PathLike, columns: Mapping[str, Any], float_format:
         value = float(value)
         return "" if np.isnan(value) else float_format % value
 
+    rows, names = 0, None
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="", encoding="utf-8") as fh:
             writer = csv.writer(fh)
-            writer.writerow(names)
-            for row in zip(*arrays):
-                writer.writerow([fmt(v) for v in row])
+            for columns in chunks:
+                if names is None:
+                    names = list(columns)
+                    writer.writerow(names)
+                arrays = [np.asarray(columns[n]) for n in names]
+                lengths = {len(a) for a in arrays}
+                if len(lengths) > 1:
+                    raise ValueError(
+                        f"columns differ in length: {dict(zip(names, map(len, arrays)))}"
+                    )
+                for row in zip(*arrays):
+                    writer.writerow([fmt(v) for v in row])
+                rows += lengths.pop() if lengths else 0
+    return rows
 
 
 def plain(obj: Any) -> Any:

@@ -5,6 +5,13 @@ vertical tori, rod and knobs, a support under O, a tiled floor and a backdrop), 
 simulation or a trajectory CSV, and drawn by a pinhole camera with OpenCV only (depth-sorted,
 culled quads, Phong shading). Frame k shows t = k / fps.
 
+The camera may move as a phone held by a person does (:func:`camera_path`, ``camera_path=`` of
+:func:`make_shot`): ``still`` (the default), ``elbows`` (resting on the elbows: 0.22 deg turn
+RMS, 0.6 mm shift RMS), ``free-hand`` (0.9 deg, 2.4 mm) or ``walk-around`` (a turn of
+``walk_deg`` round the toy in a free hand), each seeded; it is placed anew for every sub-frame,
+so its motion blurs the picture. A phone's variable frame rate (``drop_frames``,
+``frame_jitter_s``: :func:`frame_clock`) is written as an MP4 with each frame's time stamp.
+
 Quick use::
 
     import gyrofit, gyrofit.render as gr
@@ -13,9 +20,10 @@ Quick use::
 
 The sidecar ``NAME.json`` (:mod:`gyrofit.recording`) holds the camera (:mod:`gyrofit.camera`),
 the markers (:mod:`gyrofit.markers`), the parameters, the true state per frame and what the
-recording preset did (shutter, noise, shake). The markers are matte balls of the default colours
-(magenta tip, green ring, yellow rim); the body is grey steel, the rotor blue, the support dark
-grey, the floor neutral.
+recording preset did (shutter, noise, shake); for a moving camera also the camera at every frame
+(``frame_cameras``) and the path (``camera_path``), for a phone's clock its ``timing``. The
+markers are matte balls of the default colours (magenta tip, green ring, yellow rim); the body is
+grey steel, the rotor blue, the support dark grey, the floor neutral.
 """
 
 from .._runtime.lazy import lazy_names
@@ -23,9 +31,16 @@ from .._runtime.lazy import lazy_names
 # Public name -> the module that defines it (loaded on first use).
 _NAMES = {
     "build_scene": "._raster",
+    "camera_path": "._paths",
+    "CAMERA_PATH_NAMES": "._paths",
     "CAMERA_PRESET_NAMES": "._camera",
     "CameraEffects": "._recording",
+    "CameraPath": "._paths",
+    "draw_hand": "._paths",
+    "frame_clock": "._timing",
+    "FrameClock": "._timing",
     "gyroscope_parts": "._mesh",
+    "Hand": "._paths",
     "interpolated_motion": "._motion",
     "Lighting": "._lighting",
     "LIGHTING_NAMES": "._lighting",

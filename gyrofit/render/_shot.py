@@ -1,7 +1,14 @@
-"""A shot: the gyroscope posed from a trajectory and filmed by one camera, frame k at t = k / fps.
+"""A shot: the gyroscope posed from a trajectory and filmed by one camera, frame k at t = k / fps
+(or at a phone's times, :mod:`._timing`).
 
 :func:`make_shot` does all the physics up front (one simulation over every frame and sub-frame
 time, or one interpolation of a trajectory CSV); :meth:`Shot.frames` then only draws.
+
+The camera follows a camera path (:mod:`._paths`; still by default). A moving camera is placed
+anew for every sub-frame of the exposure, so its motion blurs the picture: the toy is drawn
+through each sub-frame's camera, on the frame camera's floor and backdrop moved as the floor
+moves between the two (:meth:`Rasterizer.render_near`). A moving camera replaces the recording
+preset's whole-image shake (off for it).
 """
 
 from __future__ import annotations
@@ -27,8 +34,10 @@ from ._lighting import Lighting, lighting_preset
 from ._markers import marker_part
 from ._mesh import gyroscope_parts, support_height
 from ._motion import frame_count, interpolated_motion, read_trajectory, simulated_motion
+from ._paths import CameraPath, camera_path
 from ._raster import NEAR_PLANE_M, Rasterizer, build_scene
 from ._recording import PLAIN, CameraEffects, RecordingSettings, subframe_count, subframe_offsets
+from ._timing import FrameClock, frame_clock
 from ._video import write_clip
 
 if TYPE_CHECKING:  # array shapes in annotations only
@@ -44,17 +53,20 @@ class Shot(Module):
     """Everything needed to draw a clip.
 
     Attributes:
-        rasterizer: the scene (toy and markers) and camera.
+        rasterizer: the scene (toy and markers) and the camera (at the first frame).
         markers: the markers drawn, by name.
         params: the gyroscope.
-        fps: frames per second.
-        frame_times: t_k = t_0 + k / fps, s.
+        fps: frames per second (the nominal rate).
+        frame_times: t_k = t_0 + k / fps (or the clock's times), s.
         truth: the study's state X at each frame time (SI).
         frame_poses: body orientations (world, frame, rotor) at each frame time.
         poses: body orientations (world, frame, rotor) at each frame's sub-frame times.
         recording: the camera realism settings.
         seed: the seed of the recording's random draws.
         source: where the motion came from (for the sidecar).
+        camera_path: the camera at any time (still: the rasterizer's camera).
+        subframe_offsets: the sub-frames' times from their frame's time, s.
+        clock: when the frames are exposed (slots, drops, jitter).
     """
 
     rasterizer: Rasterizer
@@ -68,10 +80,25 @@ class Shot(Module):
     recording: RecordingSettings
     seed: int
     source: dict
+    camera_path: CameraPath
+    subframe_offsets: Float[np.ndarray, " s"]
+    clock: FrameClock
 
     @property
     def camera(self) -> Camera:
+        """The camera (at the first frame, for a moving one)."""
         return self.rasterizer.camera
+
+    @property
+    def moving(self) -> bool:
+        """True for a camera path other than still."""
+        return self.camera_path.moving
+
+    @property
+    def frame_cameras(self) -> Camera | None:
+        """For a moving camera, the camera at each frame time, stacked (``K`` ``(n, 3, 3)``,
+        ``R`` ``(n, 3, 3)``, ``t`` ``(n, 3)``, ``dist`` ``(n, 5)``); None for a still one."""
+        return self.camera_path(self.frame_times) if self.moving else None
 
     @property
     def n_frames(self) -> int:
@@ -90,11 +117,32 @@ class Shot(Module):
             self.camera.width,
             self.camera.height,
             self.seed,
+            times=self.frame_times if self.clock.variable else None,
         )
+
+    def frame_rasterizer(self, k: int) -> Rasterizer:
+        """The rasteriser through frame ``k``'s camera (the shot's own for a still camera)."""
+        if not self.moving or k == 0:
+            return self.rasterizer
+        return self.rasterizer.moved(self.camera_path(self.frame_times[k]))
 
     def plain_frame(self, k: int, labels: bool = False):
         """Frame ``k`` without any recording effect, at t_k exactly: ``(image, labels or None)``."""
-        return self.rasterizer.render(self.frame_poses[k], labels=labels)
+        return self.frame_rasterizer(k).render(self.frame_poses[k], labels=labels)
+
+    def subframe_images(self, k: int) -> Iterator[np.ndarray]:
+        """Frame ``k``'s sub-frames (BGR ``uint8``, no recording effect), each drawn at its time
+        through the camera then."""
+        if not self.moving:
+            for pose in self.poses[k]:
+                yield self.rasterizer.render(pose)[0]
+            return
+        frame = self.frame_rasterizer(k)
+        if self.n_subframes == 1:  # the sub-frame is the frame's own time
+            yield frame.render(self.poses[k, 0])[0]
+            return
+        for t, pose in zip(self.frame_times[k] + self.subframe_offsets, self.poses[k]):
+            yield frame.render_near(self.camera_path(t), pose)
 
     def frames(self, progress: bool = False) -> Iterator[np.ndarray]:
         """The clip's frames (BGR ``uint8``), rendered one at a time.
@@ -112,23 +160,33 @@ class Shot(Module):
         try:
             if self.recording.is_plain:
                 for k in range(self.n_frames):
-                    yield self.rasterizer.render(self.poses[k, 0])[0]
+                    yield next(self.subframe_images(k))  # one sub-frame, at the frame's time
                     bar.update()
                 return
             effects = self.effects()
             acc = np.empty((self.camera.height, self.camera.width, 3), np.float32)
             for k in range(self.n_frames):
                 acc[:] = 0.0
-                for pose in self.poses[k]:
-                    cv2.accumulate(self.rasterizer.render(pose)[0], acc)
+                for image in self.subframe_images(k):
+                    cv2.accumulate(image, acc)
                 yield effects.apply(k, acc / self.n_subframes)
                 bar.update()
         finally:
             bar.close()
 
     def marker_pixels(self) -> dict[str, Float[np.ndarray, "n 2"]]:
-        """Each marker centre's projection ``(u, v)`` at every frame time (no camera shake)."""
-        return {name: project_points(self.camera, self.marker_world(name)) for name in self.markers}
+        """Each marker centre's projection ``(u, v)`` at every frame time, through the camera
+        then (no camera shake)."""
+        if not self.moving:
+            return {
+                name: project_points(self.camera, self.marker_world(name)) for name in self.markers
+            }
+        cameras, n = self.frame_cameras, self.n_frames
+        # every frame camera projects every frame's point; frame k's own is entry (k, k)
+        return {
+            name: project_points(cameras, self.marker_world(name))[np.arange(n), np.arange(n)]
+            for name in self.markers
+        }
 
     def marker_world(self, name: str) -> Float[np.ndarray, "n 3"]:
         """A marker centre's position in {0} at every frame time, metres."""
@@ -156,8 +214,13 @@ class Shot(Module):
             source=self.source,
             recording=recording,
             state_names=STATE_NAMES,
+            frame_cameras=self.frame_cameras,
         )
         document["lighting"] = self.rasterizer.lighting.as_dict()
+        if self.moving:
+            document["camera_path"] = self.camera_path.describe()
+        if self.clock.variable:
+            document["timing"] = self.clock.describe()
         return document
 
     def write(self, path: str | os.PathLike, progress: bool = False):
@@ -171,6 +234,7 @@ class Shot(Module):
             height=self.camera.height,
             n_frames=self.n_frames,
             sidecar=self.sidecar(),
+            stamps=self.clock.stamps() if self.clock.variable else None,
         )
 
 
@@ -217,6 +281,11 @@ def make_shot(
     glossy_markers: bool = False,
     supersample: int = DEFAULT_SUPERSAMPLE,
     source: dict | None = None,
+    camera_path: str | CameraPath = "still",
+    path_seed: int | None = None,
+    walk_deg: float | None = None,
+    drop_frames: float = 0.0,
+    frame_jitter_s: float = 0.0,
 ) -> Shot:
     """Pose the gyroscope from a simulation or a trajectory and set up the camera.
 
@@ -243,6 +312,14 @@ def make_shot(
         glossy_markers: stickers with a specular highlight instead of matte ones.
         supersample: anti-aliasing factor (1..4).
         source: a description of the motion's origin for the sidecar.
+        camera_path: how the camera moves over the clip (:mod:`._paths`): ``still``,
+            ``elbows``, ``free-hand`` or ``walk-around`` about the camera the other arguments
+            place, or a :class:`CameraPath` (which then places the camera itself).
+        path_seed: seed of the path's hand (default ``seed``).
+        walk_deg: the walk-around's turn round z0, degrees (default 20).
+        drop_frames: the fraction of frame slots a phone drops (:mod:`._timing`; the clip then
+            has fewer frames and is written as an ``.mp4`` with each frame's time stamp).
+        frame_jitter_s: the standard deviation of each frame's time about its slot, s.
 
     Returns:
         A :class:`Shot`.
@@ -269,6 +346,10 @@ def make_shot(
     lighting = lighting_preset(lighting) if isinstance(lighting, str) else lighting
     if not isinstance(lighting, Lighting):
         raise InputError(f"lighting must be a preset's name or a Lighting, got {lighting!r}")
+    if isinstance(camera_path, CameraPath):
+        if camera is not None:
+            raise InputError("give the camera either as camera or as camera_path, not both")
+        camera = camera_path.camera
     if camera is None and camera_preset is not None:
         camera = preset_camera(camera_preset, width, height, h_rod)
     if camera is None:
@@ -327,9 +408,19 @@ def make_shot(
         max_rate = float(np.abs(x0[4:]).sum())
         source = source or {"x0": x0.tolist()}
 
+    clock = frame_clock(n, fps, drop_frames, frame_jitter_s, int(seed))
+    frame_times = t0 + clock.offsets
+    n = clock.slots.size
+    path = camera_path
+    if not isinstance(path, CameraPath):
+        path_seed = seed if path_seed is None else path_seed
+        path = _path(path, camera, frame_times, path_seed, walk_deg)
+    if path.moving:
+        for t in frame_times:
+            _check_camera_clearance(path(t), scene, params)
+        recording = recording.replace(jitter_px=0.0, jitter_deg=0.0)  # the path moves it
     n_sub = subframe_count(recording, fps, max_rate)
     offsets = subframe_offsets(recording, fps, n_sub)
-    frame_times = t0 + np.arange(n) / fps
     sub_times = frame_times[:, None] + offsets[None, :]
     times = np.concatenate([frame_times, sub_times.ravel()])
     motion = (
@@ -340,7 +431,7 @@ def make_shot(
     rotations = motion.body_rotations()
     poses = rotations[n:].reshape(n, n_sub, 3, 3, 3)
     rasterizer = Rasterizer(
-        scene, camera, supersample, shadow_radius_m=0.4 * h_rod, lighting=lighting
+        scene, path(frame_times[0]), supersample, shadow_radius_m=0.4 * h_rod, lighting=lighting
     )
     return Shot(
         rasterizer=rasterizer,
@@ -354,6 +445,19 @@ def make_shot(
         recording=recording,
         seed=int(seed),
         source=source,
+        camera_path=path,
+        subframe_offsets=offsets,
+        clock=clock,
+    )
+
+
+def _path(kind, camera: Camera, frame_times, seed, walk_deg) -> CameraPath:
+    if not isinstance(kind, str):
+        raise InputError(
+            f"camera_path must be a path's name or a CameraPath, got {type(kind).__name__}"
+        )
+    return camera_path(
+        kind, camera, float(frame_times[0]), float(frame_times[-1]), seed=seed, walk_deg=walk_deg
     )
 
 
@@ -369,9 +473,11 @@ def render_video(path: str | os.PathLike, x0=None, *, progress: bool = False, **
     Returns:
         The sidecar document.
     """
-    from ._video import check_output
+    from ._video import check_output, check_stamped_output
 
     check_output(path)  # before the simulation: a bad path fails fast and writes nothing
+    if kwargs.get("drop_frames") or kwargs.get("frame_jitter_s"):
+        check_stamped_output(path)
     shot = make_shot(x0, **kwargs)
     shot.write(path, progress=progress)
     return shot.sidecar()
