@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import jax
@@ -226,7 +227,8 @@ def read_frame_cameras(
     height = doc.get("height", height) if height is None else height
     if width is None or height is None:
         raise InputError(f"camera file {str(path)!r}: the camera's image size is unknown")
-    return frame_cameras_from_dict(frames, int(width), int(height), where=f"camera file {path!s}")
+    where = f"camera file {str(path)!r}"
+    return frame_cameras_from_dict(frames, None, int(width), int(height), where=where)
 
 
 def intrinsics(focal_px: float, width: int, height: int) -> Float[np.ndarray, "3 3"]:
@@ -477,53 +479,67 @@ def relative_path(reference: Camera, cameras: Camera):
     return rotations, translations
 
 
+FRAME_CAMERA_KEYS = ("K", "R", "t", "dist")
+
+
 def frame_cameras_document(cameras: Camera) -> dict:
-    """A camera per frame as JSON: ``K`` (n, 3, 3), ``R`` (n, 3, 3), ``t`` (n, 3), ``dist``
-    (n, 5), as the camera file's ``frame_cameras`` holds it."""
-    return {key: np.asarray(getattr(cameras, key)).tolist() for key in ("K", "R", "t", "dist")}
+    """The sidecar's ``frame_cameras``: stacked cameras' ``K``, ``R``, ``t`` and ``dist`` as
+    lists, one entry per frame."""
+    return {key: np.asarray(getattr(cameras, key), float).tolist() for key in FRAME_CAMERA_KEYS}
 
 
 def frame_cameras_from_dict(
-    doc: dict, width: int, height: int, n_frames: int | None = None, where: str = "camera"
+    doc,
+    n_frames: int | None,
+    width: int,
+    height: int,
+    view: str = "custom",
+    where: str = "sidecar",
 ) -> Camera:
-    """A camera per frame from its JSON (:func:`frame_cameras_document`), validated.
+    """The stacked cameras of a sidecar's or camera file's ``frame_cameras``, each checked as a
+    camera file is (:func:`camera_from_dict`: shapes, finite numbers, ``K``'s form, ``R`` a
+    rotation).
+
+    Arguments:
+        doc: the ``frame_cameras`` object.
+        n_frames: the frames' count the lists must hold (None: as many as ``R`` holds).
+        width, height, view: the cameras' picture and view name.
+        where: what the messages name.
+
+    Returns:
+        One :class:`Camera` with a leading frame axis.
 
     Raises:
-        InputError: a missing key, shapes that disagree (or differ from ``n_frames``), a
-            non-rotation.
+        InputError: not an object of ``K``, ``R``, ``t`` (``dist`` optional) lists of
+            ``n_frames`` entries, or an entry that is not a camera (the message names it).
     """
-    if not isinstance(doc, dict):
-        raise InputError(f"{where}: frame_cameras must be a JSON object with K, R, t")
-    arrays = {}
-    for key, trailing in (("K", (3, 3)), ("R", (3, 3)), ("t", (3,)), ("dist", (5,))):
-        if key not in doc:
-            if key == "dist":
-                arrays[key] = np.zeros((len(arrays["t"]), 5))
-                continue
-            raise InputError(f"{where}: frame_cameras has no {key!r}")
-        try:
-            value = np.asarray(doc[key], float)
-        except (TypeError, ValueError):
-            raise InputError(f"{where}: frame_cameras {key} is not numeric") from None
-        if value.ndim != 1 + len(trailing) or value.shape[1:] != trailing:
+    if not isinstance(doc, Mapping):
+        raise InputError(f"{where}: frame_cameras must be an object with K, R, t, dist lists")
+    if n_frames is None and isinstance(doc.get("R"), list):
+        n_frames = len(doc["R"])
+    columns = {}
+    for key in FRAME_CAMERA_KEYS:
+        value = doc.get(key)
+        if value is None and key == "dist":
+            continue
+        if not isinstance(value, list) or len(value) != n_frames:
+            got = f"{len(value)} entries" if isinstance(value, list) else repr(type(value).__name__)
             raise InputError(
-                f"{where}: frame_cameras {key} must be one {'x'.join(map(str, trailing))} per "
-                f"frame, got shape {value.shape}"
+                f"{where}: frame_cameras {key} must be a list of one entry per frame "
+                f"({n_frames}), got {got}"
             )
-        if not np.all(np.isfinite(value)):
-            raise InputError(f"{where}: frame_cameras {key} holds a value that is not finite")
-        arrays[key] = value
-    counts = {len(v) for v in arrays.values()}
-    if len(counts) != 1 or (n_frames is not None and counts != {int(n_frames)}):
-        raise InputError(
-            f"{where}: frame_cameras must hold one camera per frame"
-            + (f" ({n_frames})" if n_frames is not None else "")
-            + f", got {sorted(counts)}"
+        columns[key] = value
+    cameras = [
+        camera_from_dict(
+            {key: column[k] for key, column in columns.items()},
+            width,
+            height,
+            view=view,
+            where=f"{where}: frame_cameras[{k}]",
         )
-    R = arrays["R"]
-    if np.max(np.abs(R @ np.swapaxes(R, 1, 2) - np.eye(3))) > ROTATION_TOLERANCE:
-        raise InputError(f"{where}: a frame camera's R is not a rotation matrix")
-    return Camera(**arrays, width=int(width), height=int(height), view="custom")
+        for k in range(n_frames)
+    ]
+    return stack_cameras(cameras)
 
 
 def view_rotation(azimuth_deg: float, elevation_deg: float, roll_deg: float = 0.0):

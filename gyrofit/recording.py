@@ -43,7 +43,7 @@ from equinox import Module, field
 from ._constants import VIEW_NAMES
 from ._errors import InputError
 from ._runtime.io import read_json, write_json
-from .camera import Camera, camera_from_dict, stack_cameras
+from .camera import Camera, camera_from_dict, frame_cameras_document, frame_cameras_from_dict
 from .markers import Marker, marker_from_dict
 
 if TYPE_CHECKING:  # array shapes in annotations only
@@ -106,53 +106,6 @@ def _positive(doc: Mapping, key: str, where: str, integer: bool = False):
         kind = "a positive integer" if integer else "a positive number"
         raise InputError(f"{where}: {key} must be {kind}, got {value!r}")
     return int(value) if integer else float(value)
-
-
-FRAME_CAMERA_KEYS = ("K", "R", "t", "dist")
-
-
-def frame_cameras_document(cameras: Camera) -> dict:
-    """The sidecar's ``frame_cameras``: stacked cameras' ``K``, ``R``, ``t`` and ``dist`` as
-    lists, one entry per frame."""
-    return {key: np.asarray(getattr(cameras, key), float).tolist() for key in FRAME_CAMERA_KEYS}
-
-
-def frame_cameras_from_dict(
-    doc, n_frames: int, width: int, height: int, view: str, where: str = "sidecar"
-) -> Camera:
-    """The stacked cameras of a sidecar's ``frame_cameras``, each checked as a camera file is
-    (:func:`gyrofit.camera.camera_from_dict`: shapes, finite numbers, ``K``'s form, ``R`` a
-    rotation).
-
-    Raises:
-        InputError: not an object of ``K``, ``R``, ``t`` (``dist`` optional) lists of
-            ``n_frames`` entries, or an entry that is not a camera (the message names it).
-    """
-    if not isinstance(doc, Mapping):
-        raise InputError(f"{where}: frame_cameras must be an object with K, R, t, dist lists")
-    columns = {}
-    for key in FRAME_CAMERA_KEYS:
-        value = doc.get(key)
-        if value is None and key == "dist":
-            continue
-        if not isinstance(value, list) or len(value) != n_frames:
-            got = f"{len(value)} entries" if isinstance(value, list) else repr(type(value).__name__)
-            raise InputError(
-                f"{where}: frame_cameras {key} must be a list of one entry per frame "
-                f"({n_frames}), got {got}"
-            )
-        columns[key] = value
-    cameras = [
-        camera_from_dict(
-            {key: column[k] for key, column in columns.items()},
-            width,
-            height,
-            view=view,
-            where=f"{where}: frame_cameras[{k}]",
-        )
-        for k in range(n_frames)
-    ]
-    return stack_cameras(cameras)
 
 
 def sidecar_from_dict(doc: Mapping[str, Any], where: str = "sidecar") -> Sidecar:

@@ -85,7 +85,7 @@ def sidecar_calibration(sidecar: Sidecar) -> Calibration:
         view=sidecar.view,
         source="sidecar",
         details={},
-        frame_cameras=getattr(sidecar, "frame_cameras", None),
+        frame_cameras=sidecar.frame_cameras,
     )
 
 

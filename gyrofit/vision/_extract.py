@@ -329,10 +329,13 @@ def extract(
                         start=start,
                     )
 
-                first = once(steady["tip"], steady.get("ring"))
                 if scene is None:
-                    return first
-                return _moving_calibration(once, first, scene, tracks)
+                    return once(steady["tip"], steady.get("ring"))
+                try:
+                    first = once(steady["tip"], steady.get("ring"))
+                    return _moving_calibration(once, first, scene, tracks)
+                except InputError as error:  # said with how the camera moved
+                    raise InputError(f"{_motion_words(moved, scene)}: {error}") from error
 
             calibration = calibrate()
             # Seen from the side, the tip is found by its outline (see _outline_pivot): with the
@@ -404,7 +407,9 @@ def _given_calibration(
         doc = dict(camera.get("camera", camera))
         cam, source = camera_from_dict(doc, width, height, view=view), "camera"
         if doc.get("frame_cameras") is not None:
-            frames = frame_cameras_from_dict(doc["frame_cameras"], width, height)
+            frames = frame_cameras_from_dict(
+                doc["frame_cameras"], None, width, height, view or "custom"
+            )
     else:
         return file_calibration(camera, width, height, markers, view)
     return Calibration(
@@ -439,17 +444,23 @@ def _check_scene(scene, moved: dict) -> None:
         InputError: the static scene was followed in too few frames (naming how far the camera
             turned and how many points it could be followed on).
     """
-    n = len(scene.keyframe)
-    tracked = int(scene.tracked.sum())
-    if tracked >= MIN_TRACKED_FRACTION * n:
+    if scene.tracked.sum() >= MIN_TRACKED_FRACTION * len(scene.tracked):
         return
-    points = int(np.median(scene.points[scene.tracked])) if tracked else 0
     raise InputError(
-        f"the camera moved (the picture by up to {moved['peak_px']:.0f} px, it "
-        f"turned {moved['turn_deg']:.1f} deg) and could be followed on the static scene in only "
-        f"{tracked} of {n} frames ({points} background points; need "
-        f"{100 * MIN_TRACKED_FRACTION:.0f}% of the frames): film a textured table with the "
-        "stand in view, or give a camera per frame (--camera FILE with frame_cameras)"
+        f"{_motion_words(moved, scene)}, too few (need {100 * MIN_TRACKED_FRACTION:.0f}% of "
+        "the frames): film a textured table with the stand in view, or give a camera per frame "
+        "(--camera FILE with frame_cameras)"
+    )
+
+
+def _motion_words(moved: dict, scene) -> str:
+    """How far a moving camera moved and on how many background points it was followed."""
+    tracked = scene.tracked
+    points = int(np.median(scene.points[tracked])) if tracked.any() else 0
+    return (
+        f"the camera moved (it turned {moved['turn_deg']:.1f} deg, the picture by up to "
+        f"{moved['peak_px']:.0f} px) and was followed on {points} background points in "
+        f"{int(tracked.sum())} of {len(tracked)} frames"
     )
 
 

@@ -761,11 +761,18 @@ def self_calibrate(
             camera, attitudes, tracks, used, model_of(camera, False)
         )
     camera, attitudes, tilt_stderr, arc = level(camera, attitudes, used)
-    if arc < MIN_ARC_DEG or tilt_stderr > MAX_TILT_STDERR_DEG:
+    if arc < MIN_ARC_DEG:
         raise InputError(
-            f"the tip traced {arc:.0f} degrees of precession (vertical uncertain by "
-            f"{tilt_stderr:.1f} deg), too little to find the vertical from the video (film at "
-            f"least {MIN_ARC_DEG:.0f} degrees); give the camera (--camera FILE)"
+            f"the tip traced {arc:.0f} degrees of precession, too little to find the vertical "
+            f"from the video (film at least {MIN_ARC_DEG:.0f} degrees); give the camera "
+            "(--camera FILE)"
+        )
+    if tilt_stderr > MAX_TILT_STDERR_DEG:
+        raise InputError(
+            f"the vertical is uncertain by {tilt_stderr:.1f} deg (at most "
+            f"{MAX_TILT_STDERR_DEG:.1f} deg is used) although the tip traced {arc:.0f} degrees "
+            "of precession: its track does not fix the camera's tilt; give the camera "
+            "(--camera FILE)"
         )
     stderr = np.sqrt(np.maximum(np.diag(covariance), 0.0))
     f = camera.focal_px
