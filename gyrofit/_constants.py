@@ -30,6 +30,9 @@ DEFAULT_FIT = ("beta", "gamma_dot", "delta_dot")  # the study's hand-tuned quant
 DEMO_FIT = ("beta", "alpha_dot", "gamma_dot", "delta_dot")
 SOLVER_NAMES = ("lm", "optimistix-lm", "lbfgs")
 RESIDUAL_KINDS = ("pixels", "angles")
+# A moving camera's table below the pivot, m, where the toy has not told it yet (the study's
+# stand holds the pivot 5-10 cm above the table).
+DEFAULT_TABLE_HEIGHT_M = 0.06
 
 
 def check_bgr(bgr, where: str) -> tuple[int, int, int]:

@@ -108,6 +108,9 @@ def _table() -> dict[str, Quantity]:
         Quantity("camera_z", "m", "nuisance"),
         Quantity("time_shift", "s", "nuisance"),
     ]
+    # A camera that moved while it filmed: the table's height below the pivot, which scales its
+    # path's translations (the toy's parallax against the table).
+    quantities.append(Quantity("table_height", "m", "nuisance"))
     return {q.name: q for q in quantities}
 
 
@@ -120,6 +123,7 @@ STATE_ANGLE_NAMES = tuple(n for n in STATE_NAMES if QUANTITIES[n].spec_unit == "
 # times against the release.
 CAMERA_NAMES = tuple(n for n in QUANTITIES if n.startswith("camera_"))
 TIME_SHIFT = "time_shift"
+TABLE_HEIGHT = "table_height"
 # The parameters a fit can adjust (GyroParams fields of those names): the lever arm, and the
 # two dampings; the masses and moments are measured, not fitted.
 FITTED_PARAMETER_NAMES = ("L", "bearing_damping", "pivot_damping")

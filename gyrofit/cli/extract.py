@@ -20,8 +20,11 @@ t,alpha,beta,gamma,valid,tip_x,tip_y,ring_x,ring_y (empty where not measured).
 
 Markers are found by colour (defaults: the render's tip magenta, ring green; --marker-hsv to
 change them, or 'auto' to find the dominant saturated blobs). Camera shake is measured on the
-static background and removed. Each tip position is turned into (alpha, beta) by intersecting its
-viewing ray with the sphere of radius ell_tip about the pivot; gamma comes from the ring marker.
+static background and removed; a camera that moved (held in the hand) is posed in every frame
+from the static scene (a textured table), and each frame is measured through its own camera
+(written as frame_cameras in NAME.camera.json). Each tip position is turned into (alpha, beta)
+by intersecting its viewing ray with the sphere of radius ell_tip about the pivot; gamma comes
+from the ring marker.
 
 The camera: --camera FILE (K, R, t, dist: a sidecar, or the NAME.camera.json an earlier
 extraction wrote), else the sidecar NAME.json beside NAME.mp4 (what `gyrofit render` wrote), else
@@ -176,12 +179,16 @@ def write_observations(obs, path, also=None) -> pathlib.Path:
     """The observations CSV and, beside it, the camera they were measured with (a camera file,
     reusable as --camera, with how it was obtained); ``also()`` writes more before either is
     renamed into place, so that a failure leaves none of them."""
+    from ..camera import frame_cameras_document
+
     side = camera_path(path)
     document = {
         **obs.camera.as_dict(),
         "source": obs.metadata.get("calibration"),
         "details": obs.metadata.get("calibration_details", {}),
     }
+    if obs.frame_cameras is not None:  # a camera that moved: each frame's, the first the above
+        document["frame_cameras"] = frame_cameras_document(obs.frame_cameras)
     with atomic_path(path) as tmp, atomic_path(side) as tmp_side:
         obs.to_csv(tmp)
         write_json(tmp_side, document)
@@ -226,6 +233,14 @@ def run(args: argparse.Namespace) -> int:
         f"{cam.tilt_from_vertical_deg:.2f} deg from straight down, "
         f"{1000 * float(np.linalg.norm(cam.center)):.0f} mm from the pivot"
     )
+    path = meta.get("calibration_details", {}).get("camera_path")
+    if obs.frame_cameras is not None and path:
+        print(
+            f"the camera moved: up to {path['turn_max_deg']:.2f} deg and {path['shift_max_mm']:.1f}"
+            f" mm from frame {path['reference_frame']}'s, posed in {path['frames_posed']} frames "
+            f"on {path['points_median']} background points; the table "
+            f"{100 * path['table_height_m']:.1f} cm below the pivot"
+        )
     warn_about_calibration(obs)
     print(f"wrote {args.out}, {side}" + (f" and {args.overlay}" if args.overlay else ""))
     return 0

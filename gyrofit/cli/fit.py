@@ -165,18 +165,24 @@ def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
     """Observations from a CSV (with --camera, the camera they were measured with), or extracted
     from a video (saved as obs.csv and obs.camera.json beside the fit; an identical earlier
     extraction, kept in the cache folder, is read back instead)."""
-    from ..camera import read_camera
+    from ..camera import read_camera, read_frame_cameras
     from ..markers import default_markers
     from ..observations import read_observations
 
     source = pathlib.Path(args.input)
     if source.suffix.lower() == ".csv":
         camera = None if args.camera is None else read_camera(args.camera)
+        frames, metadata = None, None
+        if camera is not None:
+            frames = read_frame_cameras(args.camera, camera.width, camera.height)
+            metadata = _camera_path_metadata(args.camera) if frames is not None else None
         return read_observations(
             source,
             view=args.view or "unknown",
             camera=camera,
             markers=default_markers(params) if camera is not None else None,
+            frame_cameras=frames,
+            metadata=metadata,
         )
     from ..vision import extract_reusing
     from ._common import cache_root
@@ -202,15 +208,34 @@ def load_input(args: argparse.Namespace, params, out_dir: pathlib.Path):
     return observations
 
 
+def _camera_path_metadata(camera_file) -> dict | None:
+    """The camera path's record a camera file holds (its table), as observations' metadata."""
+    from .._runtime.io import read_json
+
+    record = (read_json(camera_file, "camera file").get("details") or {}).get("camera_path")
+    return None if record is None else {"calibration_details": {"camera_path": record}}
+
+
 def camera_document(result) -> dict:
-    """The fitted camera as a camera file, with the standard errors of its unknowns."""
-    stderr = {n: v["stderr"] for n, v in result.nuisance.items() if n.startswith("camera_")}
-    return {
+    """The fitted camera as a camera file, with the standard errors of its unknowns (and a
+    moving camera's camera per frame)."""
+    from ..camera import frame_cameras_document
+    from ..quantities import TABLE_HEIGHT
+
+    stderr = {
+        n: v["stderr"]
+        for n, v in result.nuisance.items()
+        if n.startswith("camera_") or n == TABLE_HEIGHT
+    }
+    document = {
         **result.camera.as_dict(),
         "source": f"pixel-space fit of {result.observations.source or 'the observations'}",
         "unknowns_stderr": stderr,
         "rmse_px": result.rmse_px,
     }
+    if result.frame_cameras is not None:
+        document["frame_cameras"] = frame_cameras_document(result.frame_cameras)
+    return document
 
 
 def run(args: argparse.Namespace) -> int:

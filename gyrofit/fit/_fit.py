@@ -22,25 +22,25 @@ import numpy as np
 from equinox import is_array
 from tqdm.auto import tqdm
 
-from .._constants import DEFAULT_FIT
+from .._constants import DEFAULT_FIT, DEFAULT_TABLE_HEIGHT_M
 from .._runtime.programs import announcing_new_programs, program_seconds
-from ..camera import Camera
+from ..camera import Camera, camera_of_frame
 from ..model._params import GyroParams, load_params
 from ..observations import ANGLE_NAMES, Observations
-from ..quantities import CAMERA_NAMES, TIME_SHIFT, parse_fit_names
+from ..quantities import CAMERA_NAMES, TABLE_HEIGHT, TIME_SHIFT, parse_fit_names
 from ._friction import fit_friction_model
 from ._initial import initial_guess
 from ._options import FIT_MAX_STEPS, FIT_RTOL, FitOptions
-from ._problem import FitProblem, make_problem
+from ._problem import FitProblem, camera_path_record, make_problem
 from ._quantities import assemble
 from ._refine import Refined, continuation_windows, finite_costs, refine_over_windows
 from ._request import FitRequest, residual_kind, validate_request
-from ._residuals import fitted_camera
+from ._residuals import fitted_camera, path_cameras
 from ._result import FitResult, canonical_tilt, numpy_camera
 from ._shutter import Shutter, shutter_of
 from ._solvers import LevenbergMarquardt
 from ._starts import SCREEN_WINDOW, choose_starts, screen_costs, start_outcomes, start_points
-from ._systematic import systematic_spreads
+from ._systematic import FRAME_INDEPENDENT, systematic_spreads
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 from ._verdict import residual_checks, residual_rms_deg, residual_rms_px, verdict
 
@@ -217,6 +217,9 @@ def pose(
     guess = initial_guess(observations, params, request.fixed)
     guess.update({n: 0.0 for n in CAMERA_NAMES})  # the camera's unknowns move from its start
     guess[TIME_SHIFT] = 0.0
+    guess[TABLE_HEIGHT] = float(
+        camera_path_record(observations).get("table_height_m", DEFAULT_TABLE_HEIGHT_M)
+    )
     problem = make_problem(
         observations,
         params,
@@ -285,6 +288,7 @@ class Diagnosis:
         predicted: the simulated angles at the frames.
         rmse_deg, rmse_px: the residuals' RMS per angle, degrees, and per marker, px.
         camera: the camera as fitted (a pixel-space fit), else None.
+        frame_cameras: a moving camera's camera per frame as fitted, else None.
         converged, reason: the verdict (:func:`~._verdict.verdict`).
         warnings: identifiability warnings.
     """
@@ -300,6 +304,7 @@ class Diagnosis:
     converged: bool
     reason: str
     warnings: list[str]
+    frame_cameras: Camera | None = None
 
 
 def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
@@ -318,14 +323,18 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
         host.scale,
         systematic=refined.systematic[best],
         systematic_sd=systematic_spreads(posed.shutter, host, problem.kind),
+        frame_independent=FRAME_INDEPENDENT,
     )
     n = observations.n_frames  # the problem's frames are padded beyond this (masked)
     predicted = dict(zip(ANGLE_NAMES, refined.predicted[best][:, :n]))
     rmse = residual_rms_deg(observations, predicted)
-    rmse_px, camera = {}, None
+    rmse_px, camera, frames = {}, None, None
     if problem.kind == "pixels":
         rmse_px = residual_rms_px(problem, refined.residuals[best])
         camera = numpy_camera(fitted_camera(theta, host), like=observations.camera)
+        if host.pixels.path is not None:
+            every = path_cameras(theta, host, fitted_camera(theta, host))
+            frames = numpy_camera(camera_of_frame(every, slice(0, n)), like=observations.camera)
     checks = residual_checks(rmse, rmse_px, problem, request.sigma_deg, options.max_rmse_deg)
     converged, reason = verdict(
         bool(refined.succeeded[best]), bool(refined.out_of_budget[best]), costs[best], checks
@@ -352,6 +361,7 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
         converged,
         reason,
         warnings,
+        frames,
     )
 
 
@@ -408,6 +418,7 @@ def fit_result(
         residual_kind=problem.kind,
         rmse_px=diagnosis.rmse_px,
         camera=diagnosis.camera,
+        frame_cameras=diagnosis.frame_cameras,
         interval95={
             n: (float(values[index[n]] - half[index[n]]), float(values[index[n]] + half[index[n]]))
             for n in request.requested

@@ -15,9 +15,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 from equinox import Module, field
 
+from .._constants import DEFAULT_TABLE_HEIGHT_M
 from .._errors import InputError
 from .._runtime.arrays import on_device
-from ..camera import Camera
+from ..camera import Camera, relative_path
 from ..markers import default_markers
 from ..model._params import GyroParams
 from ..observations import ANGLE_NAMES, Observations
@@ -67,7 +68,10 @@ class PixelData(Module):
         mask: ``(2, n)`` where each was found.
         sigma: ``(2,)`` their expected noise, px (residual weights).
         body: ``(2, 3)`` their positions on the frame, {3}, m.
-        camera: the camera the unknowns ``camera_*`` move from.
+        camera: the camera the unknowns ``camera_*`` move from (a moving camera's reference
+            frame's).
+        path: a camera that moved while it filmed: its path against ``camera`` (None: it stood
+            still).
     """
 
     observed: Float[Array, "2 n 2"]
@@ -75,6 +79,27 @@ class PixelData(Module):
     sigma: Float[Array, "2"]
     body: Float[Array, "2 3"]
     camera: Camera
+    path: PixelPath | None = None
+
+
+class PixelPath(Module):
+    """A moving camera's path in a pixel-space fit: each frame's camera is the (moved) reference
+    camera turned by ``rotations`` and moved by ``translations`` scaled by the table's distance
+    from the reference camera over the one the path was posed with (``normal``, ``table``).
+
+    Attributes:
+        rotations: ``(n, 3, 3)`` each frame's rotation from the reference camera's coordinates.
+        translations: ``(n, 3)`` each frame's translation, m, as posed.
+        normal: the table's unit normal in the reference camera's coordinates (away from it).
+        table: the table's height below O the translations were made with, m.
+        estimated: whether the path was estimated from the video (not known, as a render's).
+    """
+
+    rotations: Float[Array, "n 3 3"]
+    translations: Float[Array, "n 3"]
+    normal: Float[Array, "3"]
+    table: Float[Array, ""]
+    estimated: Bool[Array, ""]
 
 
 class FitProblem(Module):
@@ -290,6 +315,9 @@ def pixel_data(
         raise InputError(f"{where}: no tip pixels to fit")
     camera = observations.camera
     n_padded = observations.n_frames if n_padded is None else n_padded
+    path = None
+    if observations.frame_cameras is not None:
+        path = pixel_path(observations, n_padded)
     return PixelData(
         observed=on_device(_pad(np.stack(observed), n_padded, 0.0, axis=1)),
         mask=on_device(_pad(np.stack(masks), n_padded, False)),
@@ -306,4 +334,34 @@ def pixel_data(
             height=0,
             view="fit",
         ),
+        path=path,
+    )
+
+
+def camera_path_record(observations: Observations) -> dict:
+    """What the extraction recorded of a moving camera's path (its table's height below O and
+    normal), or an empty dict."""
+    details = observations.metadata.get("calibration_details") or {}
+    return dict(details.get("camera_path") or {})
+
+
+def pixel_path(observations: Observations, n_padded: int) -> PixelPath:
+    """The observations' camera per frame as a path against their camera (padding frames
+    hold still); the table as extraction recorded it, else the camera's world down and
+    ``DEFAULT_TABLE_HEIGHT_M`` (which then scales nothing the fit moves: the table's height is
+    fitted only where it was recorded)."""
+    rotations, translations = relative_path(observations.camera, observations.frame_cameras)
+    record = camera_path_record(observations)
+    normal = record.get("table_normal")
+    if normal is None:
+        normal = -np.asarray(observations.camera.R, float)[:, 2]
+    table = record.get("table_height_m", DEFAULT_TABLE_HEIGHT_M)
+    extra = n_padded - len(rotations)
+    rotations = np.concatenate([rotations, np.broadcast_to(np.eye(3), (extra, 3, 3))])
+    return PixelPath(
+        rotations=on_device(rotations, np.float64),
+        translations=on_device(_pad(translations, n_padded, 0.0, axis=0), np.float64),
+        normal=on_device(np.asarray(normal, float), np.float64),
+        table=on_device(float(table), np.float64),
+        estimated=on_device(bool(record), bool),
     )

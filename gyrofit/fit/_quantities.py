@@ -42,6 +42,7 @@ FLOOR_SCALE = {
     "camera_y": 0.001,
     "camera_z": 0.005,
     "time_shift": 0.002,
+    "table_height": 0.005,
 }
 
 

@@ -8,8 +8,8 @@ from equinox import Module, field
 from .._constants import RESIDUAL_KINDS
 from .._errors import InputError
 from ..observations import ANGLE_NAMES, Observations
-from ..quantities import CAMERA_NAMES, TIME_SHIFT, check_quantity, parse_fit_names
-from ._problem import DEFAULT_SIGMA_DEG
+from ..quantities import CAMERA_NAMES, TABLE_HEIGHT, TIME_SHIFT, check_quantity, parse_fit_names
+from ._problem import DEFAULT_SIGMA_DEG, camera_path_record
 
 MIN_VALID_FRAMES = 10
 
@@ -65,8 +65,9 @@ def validate_request(
         refine_start: fit alpha0 (and gamma0, if the ring is observed) as nuisance unknowns
             unless they are fitted or fixed already.
         kind: ``angles`` or ``pixels``.
-        fit_camera: fit the camera's unknowns (pixels only); None: where the camera was
-            estimated from the video itself.
+        fit_camera: fit the camera's unknowns (pixels only; a moving camera's table height
+            with them, where extraction estimated it); None: where the camera was estimated from
+            the video itself.
         fit_time_shift: fit the frames' times against the release (nuisance ``time_shift``).
 
     Returns:
@@ -95,6 +96,9 @@ def validate_request(
             fit_camera = observations.metadata.get("calibration") == "self-calibrated"
         if fit_camera:
             nuisance += CAMERA_NAMES
+            # a moving camera's table, where extraction estimated it, scales its path
+            if observations.frame_cameras is not None and camera_path_record(observations):
+                nuisance += (TABLE_HEIGHT,)
     elif fit_camera:
         raise InputError("the camera can only be fitted in pixel space (residuals='pixels')")
     if fit_time_shift and "t_offset" not in requested and "t_offset" not in fixed:

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..camera import Camera, moved_camera, project_points
+from ..camera import Camera, along_path, moved_camera, project_points, with_arrays
 from ..model._rotation import (
     array_namespace,
     body_rates,
@@ -38,7 +38,7 @@ from ..model._rotation import (
 )
 from ..model._simulate import simulate_held, solve_sensitivities, trajectory_from_body
 from ..observations import ANGLE_NAMES, angle_difference
-from ..quantities import FITTED_PARAMETER_NAMES, STATE_NAMES, TIME_SHIFT
+from ..quantities import FITTED_PARAMETER_NAMES, STATE_NAMES, TABLE_HEIGHT, TIME_SHIFT
 from ._problem import FitProblem
 from ._quantities import assemble, camera_offsets
 
@@ -139,20 +139,27 @@ def moves_simulation(name: str) -> bool:
 
 def held_changes(problem: FitProblem) -> int:
     """How many changes of what the fit holds :func:`jacobian_by_parts` differentiates in: the
-    shutter time, a shift of the frames' times, and in a pixel fit every marker's position on
-    the toy (``x, y, z`` each): the columns of its ``held`` derivatives, in this order."""
-    return 2 + (problem.pixels.body.size if problem.kind == "pixels" else 0)
+    shutter time, a shift of the frames' times, in a pixel fit every marker's position on the
+    toy (``x, y, z`` each), and where the camera moved, the frames' cameras' error at the toy (a
+    shift of both markers' pixels, ``u`` and ``v``): the columns of its ``held`` derivatives,
+    in this order."""
+    if problem.kind != "pixels":
+        return 2
+    return 2 + problem.pixels.body.size + (0 if problem.pixels.path is None else 2)
 
 
 def _changed(sim: Simulated, problem: FitProblem, change):
-    """The instants' change of time and the markers' body positions for the changes ``change``
-    (:func:`held_changes`): the shutter time stretches each exposure's instants, the timestamps
-    shift them; neither moves the toy before its release."""
+    """The instants' change of time, the markers' body positions and the frames' pixel shift
+    for the changes ``change`` (:func:`held_changes`): the shutter time stretches each
+    exposure's instants, the timestamps shift them; neither moves the toy before its release."""
     dt = sim.after_release * (change[0] * sim.fractions + change[1])
-    body = None
+    body, shift = None, None
     if problem.kind == "pixels":
-        body = problem.pixels.body + change[2:].reshape(problem.pixels.body.shape)
-    return dt, body
+        size = problem.pixels.body.size
+        body = problem.pixels.body + change[2 : 2 + size].reshape(problem.pixels.body.shape)
+        if problem.pixels.path is not None:
+            shift = change[2 + size : 4 + size]
+    return dt, body, shift
 
 
 def solve_through(theta, through, problem: FitProblem):
@@ -238,8 +245,8 @@ def jacobian_by_parts(theta, problem: FitProblem, adjoint=None):
                 quaternion=trajectory.quaternion + d_quaternion @ moved,
             )
         held = simulated(full, problem, trajectory=linearised)
-        dt, body = _changed(held, problem, part[beside.size : beside.size + changes])
-        r, angles = model_residuals(full, held, problem, dt, body)
+        dt, body, shift = _changed(held, problem, part[beside.size : beside.size + changes])
+        r, angles = model_residuals(full, held, problem, dt, body, shift)
         return r, (r, angles)
 
     start = jnp.concatenate([theta[beside], jnp.zeros(changes + through.size, theta.dtype)])
@@ -273,7 +280,7 @@ def _frame_means(values, problem: FitProblem):
     return values.reshape(*values.shape[:-2], -1, samples, values.shape[-1]).mean(axis=-2)
 
 
-def model_residuals(theta, sim: Simulated, problem: FitProblem, dt=0.0, body=None):
+def model_residuals(theta, sim: Simulated, problem: FitProblem, dt=0.0, body=None, shift=None):
     """The weighted residuals and the frames' simulated angles ``(3, n)``, from a simulation.
 
     Arguments:
@@ -282,6 +289,8 @@ def model_residuals(theta, sim: Simulated, problem: FitProblem, dt=0.0, body=Non
         problem: the data.
         dt: a change of every instant's time, s (zero-valued: for derivatives).
         body: the markers' positions on the toy (default the problem's).
+        shift: a moving camera's error at the toy: every frame's predicted pixels moved by it,
+            px (zero-valued: for derivatives).
     """
     angles, quaternion = _at_moved_instants(sim, dt)
     # Unwrapped angles: their means over the exposure are safe.
@@ -290,7 +299,17 @@ def model_residuals(theta, sim: Simulated, problem: FitProblem, dt=0.0, body=Non
         data = problem.pixels
         body = data.body if body is None else body
         world = jnp.einsum("nij,mj->mni", quat_to_matrix(quaternion), body)  # (2, n s, 3)
-        uv = _frame_means(project_points(fitted_camera(theta, problem), world), problem)
+        camera = fitted_camera(theta, problem)
+        if data.path is None:
+            projected = project_points(camera, world)
+        else:  # each frame through its own camera, over its exposure's instants
+            samples = problem.exposure_offsets.shape[0]
+            frames = _with_instants_axis(path_cameras(theta, problem, camera))
+            each = world.reshape(world.shape[0], -1, samples, 3)
+            projected = project_points(frames, each, broadcast=True).reshape(*world.shape[:2], 2)
+        uv = _frame_means(projected, problem)
+        if shift is not None:
+            uv = uv + shift
         diff = (uv - data.observed) / data.sigma[:, None, None]
         r = jnp.where(data.mask[..., None], diff, 0.0).reshape(-1)
     else:
@@ -336,6 +355,27 @@ def residuals_and_angles(theta, problem: FitProblem, adjoint=None):
     """The weighted residuals and the simulated angles at the frames (as :func:`predict`), from
     one simulation."""
     return model_residuals(theta, simulated(theta, problem, adjoint), problem)
+
+
+def path_cameras(theta, problem: FitProblem, camera: Camera) -> Camera:
+    """A moving camera's camera per frame (padding frames included) at scaled unknowns
+    ``theta``: the fitted reference ``camera`` along the problem's path, its translations scaled
+    by the table's distance from the camera (``table_height`` fitted, or as posed) over the
+    distance they were posed at."""
+    path, start = problem.pixels.path, problem.pixels.camera
+    table = path.table
+    if TABLE_HEIGHT in problem.names:
+        table = problem.values(theta)[problem.names.index(TABLE_HEIGHT)]
+    posed = path.normal @ start.t + path.table
+    scale = (path.normal @ camera.t + table) / posed
+    return along_path(camera, path.rotations, scale * path.translations)
+
+
+def _with_instants_axis(camera: Camera) -> Camera:
+    """A camera per frame with a unit axis after the frames' (to broadcast over each frame's
+    exposure instants)."""
+    arrays = (camera.K, camera.R, camera.t, camera.dist)
+    return with_arrays(camera, *(a[:, None] for a in arrays))
 
 
 def fitted_camera(theta, problem: FitProblem) -> Camera:

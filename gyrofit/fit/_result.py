@@ -52,7 +52,10 @@ class FitResult:
         exposure_s: the shutter time the simulation was averaged over, s.
         residual_kind: what was compared: ``pixels`` or ``angles``.
         rmse_px: residual RMS per marker, px (a pixel-space fit).
-        camera: the camera as fitted (a pixel-space fit), else None.
+        camera: the camera as fitted (a pixel-space fit), else None; for a camera that moved,
+            the reference frame's.
+        frame_cameras: a moving camera's camera per frame as fitted (a pixel-space fit), else
+            None.
         timings: where the seconds went: ``tracing``, ``lowering``, ``compiling``,
             ``cache_loading`` (making the programs) and ``computing`` (the rest), s.
         interval95: each fitted quantity's 95% interval ``(low, high)``.
@@ -89,6 +92,7 @@ class FitResult:
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     interval95: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     friction: FrictionChoice | None = None
+    frame_cameras: Camera | None = None
 
     def summary(self) -> dict[str, Any]:
         """The JSON document ``fit.json`` holds."""

@@ -1,6 +1,7 @@
 """What the error bars carry beside the noise: quantities the fit holds at assumed values, each
-with its spread (the shutter time, where a timestamp lies in its exposure, and in a pixel fit
-where each marker's seen centre lies on the toy)."""
+with its spread (the shutter time, where a timestamp lies in its exposure, in a pixel fit where
+each marker's seen centre lies on the toy, and where the camera moved, each frame's camera's
+error at the toy)."""
 
 from __future__ import annotations
 
@@ -21,6 +22,15 @@ MARKER_AXES = ("markers/tip_z", "markers/ring_x", "markers/ring_y", "markers/rin
 # marker's body position is uncertain by this much (in pixels at its depth), in each direction
 # (experiments/coverage.py measures the shift on MuJoCo's renders).
 MARKER_BIAS_PX = {"tip": 0.15, "ring": 0.3}
+# A moving camera's frames are each posed from the table on their own, and each pose is off at
+# the toy by a fraction of a pixel, a frame's error its own (experiments/handheld_accuracy.py
+# --poses measures 0.1-0.5 px RMS at the tip on the tuning recordings, the reference camera
+# given): each frame's markers are moved together by this much, in each image direction, each
+# frame independently (FRAME_INDEPENDENT). The residuals hold the same errors, so the noise part
+# sees them too: the sum errs on the safe side.
+PATH_PX = 0.3
+PATH_NAMES = ("camera_path/u", "camera_path/v")
+FRAME_INDEPENDENT = ("camera_path/",)  # names whose quantity is drawn anew in every frame
 
 
 def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict[str, float]:
@@ -33,7 +43,9 @@ def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict
 
     Returns:
         Each name's standard deviation, s or m (0: known); each marker's body position
-        ``MARKER_BIAS_PX`` at the scale of its depth in the camera, along ``MARKER_AXES``.
+        ``MARKER_BIAS_PX`` at the scale of its depth in the camera, along ``MARKER_AXES``; a
+        moving camera's frames' error at the toy ``PATH_PX`` (px, each frame's own), where the
+        path was estimated (a rendered recording's camera per frame is known).
     """
     spreads = {"shutter": shutter.exposure_sd_s, "timestamps": shutter.time_shift_sd_s}
     if kind == "pixels":
@@ -46,4 +58,7 @@ def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict
                 name = f"markers/{marker}_{axis}"
                 spread = MARKER_BIAS_PX[marker] * depth / focal
                 spreads[name] = spread if name in MARKER_AXES else 0.0
+        if problem.pixels.path is not None:
+            estimated = bool(np.asarray(problem.pixels.path.estimated))
+            spreads.update({name: PATH_PX if estimated else 0.0 for name in PATH_NAMES})
     return spreads

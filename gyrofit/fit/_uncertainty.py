@@ -38,7 +38,8 @@ BANDWIDTH_FACTOR = 2.0
 # How the standard errors are made, in words (fit.json's uncertainty/method).
 METHOD = (
     "sandwich over frames: Newey-West (Bartlett) long-run covariance of the per-frame scores, "
-    "plus systematic terms (the shutter, the timestamps, the markers' seen centres)"
+    "plus systematic terms (the shutter, the timestamps, the markers' seen centres, a moving "
+    "camera's path)"
 )
 MAX_LAG_ONE = 0.97  # the scores' lag-one autocorrelation used to choose the bandwidth
 
@@ -257,6 +258,7 @@ def fit_uncertainty(
     scale,
     systematic=None,
     systematic_sd: dict[str, float] | None = None,
+    frame_independent: tuple[str, ...] = (),
 ) -> Uncertainty:
     """The unknowns' uncertainty: correlated measurement noise plus what the recording leaves
     unknown.
@@ -272,6 +274,8 @@ def fit_uncertainty(
         systematic_sd: each of those quantities' standard deviation, by name, in the order of
             ``systematic``'s columns (0: known); ``group/name`` names are reported together
             under ``group``.
+        frame_independent: prefixes of the names whose quantity is drawn anew in every frame
+            (the frames' shifts add in variance); the others hold one value over the record.
 
     Returns:
         An :class:`Uncertainty`.
@@ -303,10 +307,17 @@ def fit_uncertainty(
     for j, (name, sd) in enumerate((systematic_sd or {}).items()):
         if not sd:
             continue
-        shift = -(finite @ (J.T @ np.asarray(systematic, float)[:, j])) * scale * sd
         group = name.split("/")[0]  # "markers/tip_x" is reported with the markers
-        parts[group] = np.hypot(parts.get(group, 0.0), shift)
-        covariance = covariance + np.outer(shift, shift)
+        column = np.asarray(systematic, float)[:, j]
+        if name.startswith(frame_independent):  # drawn anew in each frame: their shifts add
+            shifts = -(frame_scores(J, column, frames) @ finite.T) * scale * sd  # (frames, k)
+            part = shifts.T @ shifts
+            spread = np.sqrt(np.abs(np.diag(part)))
+        else:
+            spread = -(finite @ (J.T @ column)) * scale * sd
+            part = np.outer(spread, spread)
+        parts[group] = np.hypot(parts.get(group, 0.0), spread)
+        covariance = covariance + part
     stderr, corr = _correlation(covariance)
     # A long-run covariance from T frames over lags up to L is about as certain as a variance
     # from T / (L + 1) independent ones: the intervals take Student's t at that many.

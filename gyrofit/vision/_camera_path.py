@@ -48,15 +48,19 @@ if TYPE_CHECKING:  # array shapes in annotations only
     from jaxtyping import Bool, Float, Int
 
 MAX_FEATURES = 300
-FEATURE_QUALITY = 0.005
+FEATURE_QUALITY = 0.001  # of the strongest corner: a table's grain has weak ones
 FEATURE_BLOCK = 7
 BORDER_PX = 12  # features nearer the picture's edge than this are not taken
 LK_WINDOW = 21
 LK_LEVELS = 2
 LK_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
-RANSAC_PX = 1.0
+RANSAC_PX = 1.5
 MIN_POINTS = 40  # fewer inliers than this: the frame is not posed
-KEEP_FRACTION = 0.5  # a keyframe is renewed when fewer of its features than this remain
+# A keyframe is renewed when fewer of its points than this fraction of those its first frame
+# matched remain; a frame becomes one only with this fraction of MAX_FEATURES or of the current
+# keyframe's features (a blurred frame has few corners: it waits for a sharper one).
+KEEP_FRACTION = 0.5
+NEW_KEY_FRACTION = 0.6
 MAX_DEFORMATION = 0.06  # ... or the picture turned or scaled this much since it (rad, relative)
 # The toy's region: its markers' farthest reach from the ring's centre, times this, plus a margin.
 TOY_REACH = 1.2
@@ -67,9 +71,6 @@ TOY_MARGIN_PX = 16
 MOVING_PX = 3.0
 MOVING_NOISE = 8.0
 PATH_ITERATIONS = 8
-# The start of the table's height below O where the toy has not told it yet (the study's stand
-# holds the pivot 5-10 cm above the table).
-DEFAULT_TABLE_HEIGHT_M = 0.06
 
 
 def toy_region(tracks, width: int, height: int) -> Bool[np.ndarray, "h w"]:
@@ -157,10 +158,11 @@ class SceneTracker:
         self.min_distance = max(6.0, 0.5 * math.sqrt(usable.sum() / max(max_features, 1)))
         self.frames: dict[int, tuple] = {}  # k -> (keyframe, source, target, H key->k, rms)
         self.key = None  # (k, grey image, its features, H ref->key)
+        self.matched_first = None
         self.last = np.eye(3)  # H key->previous frame: the next frame's start
         self.reference = None
 
-    def _new_keyframe(self, k: int, gray, from_reference) -> bool:
+    def _new_keyframe(self, k: int, gray, from_reference, at_least: int = MIN_POINTS) -> bool:
         features = cv2.goodFeaturesToTrack(
             gray,
             self.max_features,
@@ -169,10 +171,11 @@ class SceneTracker:
             mask=self.usable,
             blockSize=FEATURE_BLOCK,
         )
-        if features is None or len(features) < MIN_POINTS:
+        if features is None or len(features) < max(at_least, MIN_POINTS):
             return False
         self.key = (k, gray, features.astype(np.float32), from_reference)
         self.last = np.eye(3)
+        self.matched_first = None  # how many its first tracked frame matched
         return True
 
     def update(self, k: int, gray: np.ndarray) -> None:
@@ -215,8 +218,11 @@ class SceneTracker:
         self.last = H
         affine = H[:2, :2] / H[2, 2]
         deformation = float(np.max(np.abs(affine - np.eye(2))))
-        if inliers.sum() < KEEP_FRACTION * len(features) or deformation > MAX_DEFORMATION:
-            self._new_keyframe(k, gray, H @ key_from_ref)
+        if self.matched_first is None:
+            self.matched_first = int(inliers.sum())
+        if inliers.sum() < KEEP_FRACTION * self.matched_first or deformation > MAX_DEFORMATION:
+            enough = NEW_KEY_FRACTION * min(self.max_features, len(features))
+            self._new_keyframe(k, gray, H @ key_from_ref, at_least=int(enough))
 
     def tracks(self, n: int) -> SceneTracks:
         """What was followed in the ``n`` frames."""

@@ -28,6 +28,7 @@ import cv2
 import numpy as np
 from tqdm.auto import tqdm
 
+from .._constants import DEFAULT_TABLE_HEIGHT_M
 from .._errors import InputError
 from .._runtime.io import plain
 from ..camera import Camera, camera_from_dict, camera_of_frame, frame_axis, frame_cameras_from_dict
@@ -47,7 +48,6 @@ from ._calibration import (
     video_calibration,
 )
 from ._camera_path import (
-    DEFAULT_TABLE_HEIGHT_M,
     scene_motion,
     solve_path,
     steady_by_homography,
@@ -297,6 +297,7 @@ def extract(
         if stabilize and (calibration is None or calibration.frame_cameras is None):
             toy = toy_region(tracks, width, height)
             moved = scene_motion(track_scene(sorted(samples.items()), toy, n))
+            moved["frames_sampled"] = len(samples)
             if moved["moving"]:
                 scene = _scene_tracks(reader, toy, n, bar, grays)
                 _check_scene(scene, moved)
@@ -363,9 +364,11 @@ def extract(
         bar.close()
     exposure_s = None if sidecar is None else sidecar.exposure_s
     if scene is not None or moved:
-        calibration = calibration.replace(
-            details={**calibration.details, "camera_motion": plain(moved)}
-        )
+        details = {**calibration.details, "camera_motion": plain(moved)}
+        unchecked = _unchecked_motion(moved)
+        if unchecked:
+            details["warning"] = "; ".join(filter(None, (details.get("warning"), unchecked)))
+        calibration = calibration.replace(details=details)
     if calibration.frame_cameras is not None:
         steady = {name: tr.xy for name, tr in tracks.items()}  # each frame through its camera
     return _angles(
@@ -435,6 +438,22 @@ def _scene_tracks(reader: VideoReader, toy, n: int, bar, grays=None):
 
 
 MIN_TRACKED_FRACTION = 0.8
+# A still camera is taken on the first pass's word only where it followed the static scene in
+# at least this fraction of its sampled frames.
+MIN_CHECKED_FRACTION = 0.5
+
+
+def _unchecked_motion(moved: dict) -> str | None:
+    """What to warn of where the first pass could not tell whether the camera moved (the static
+    scene followed in too few of its sampled frames), else None."""
+    sampled = moved.get("frames_sampled", 0)
+    if moved.get("moving", True) or moved["frames_tracked"] >= MIN_CHECKED_FRACTION * sampled:
+        return None
+    return (
+        f"the static scene was followed in only {moved['frames_tracked']} of {sampled} sampled "
+        "frames, so a moving camera could not be seen; the camera is taken as still (hand-held: "
+        "film more of a textured table around the stand)"
+    )
 
 
 def _check_scene(scene, moved: dict) -> None:

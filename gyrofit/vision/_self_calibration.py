@@ -43,6 +43,7 @@ import math
 import cv2
 import numpy as np
 
+from .._constants import DEFAULT_TABLE_HEIGHT_M
 from .._errors import InputError
 from ..camera import (
     Camera,
@@ -59,7 +60,6 @@ from ..model._rotation import (
     rotation_vector_matrix,
     skew,
 )
-from ._camera_path import DEFAULT_TABLE_HEIGHT_M
 from ._geometry import unwrap_valid
 from ._least_squares import least_squares
 
