@@ -12,20 +12,41 @@ through each frame's estimated camera against the true one.
 
     python experiments/handheld_accuracy.py --poses [--recordings /work/handheld-recordings]
         [--set tuning|held-out|all]
+
+The benchmark (the default): every recording of the set extracted from the video alone (no
+camera given), then fitted in pixel space (``gyrofit.fit``'s defaults, friction ``auto``):
+alpha RMS after its constant (the camera's unknown turn about the vertical), beta RMS, whether
+the camera was seen to move, the fit's verdict, delta_dot0's and gamma_dot0's % error, beta0's
+error, and whether friction was reported (the recordings have none); a refusal is reported
+with its message. ``--timing`` adds the extraction time of a hand-held against a tripod 8 s
+1280x720 recording of the same motion (gyrofit's renderer, the same scene and seed, camera path
+free-hand or still), both extracted in the same run with their sidecars' cameras left out.
+
+    python experiments/handheld_accuracy.py --set held-out [--timing] [--json FILE]
+
+``--test-clips``: the unit tests' hand-held clips (``tests/data/handheld_*``): the first
+``CLIP_SECONDS`` of two tuning recordings, halved to 640x360 (``cv2.INTER_AREA``) and encoded
+again as H.264 with the original frames' time stamps (the 60 fps one keeping every other frame),
+with the truth of the frames kept (its cameras' intrinsics halved likewise).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import pathlib
 import time
 
 import cv2
 import numpy as np
 
+import gyrofit
+import gyrofit.vision as gv
+from gyrofit import fit as gf
 from gyrofit.camera import Camera, project_points
 from gyrofit.model._params import load_params
+from gyrofit.model._rotation import wrap_angle
 from gyrofit.vision import _camera_path as paths
 from gyrofit.vision._calibration import layout_from_params
 from gyrofit.vision._extract import _marker_colors, _track_markers
@@ -72,7 +93,7 @@ def score_poses(video: pathlib.Path) -> dict:
     info = probe_video(video, None)
     reader = VideoReader(video, None)
     colors, _ = _marker_colors(None, layout_from_params(load_params()))
-    tracks, _, _, _, grays = _track_markers(reader, colors, False, _NoBar())
+    tracks, _, _, _, grays, _ = _track_markers(reader, colors, False, _NoBar())
     n = len(reader.times)
     if grays is None or len(grays) != n:
         grays = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for _, _, f in reader.frames()]
@@ -115,12 +136,200 @@ def score_poses(video: pathlib.Path) -> dict:
     }
 
 
+def angle_errors(obs, truth) -> tuple[float, float]:
+    """alpha RMS after its constant offset (the camera's turn about the vertical), beta RMS,
+    degrees."""
+    d = wrap_angle(obs.alpha - truth[:, 0])
+    ok = np.isfinite(d)
+    offset = np.angle(np.mean(np.exp(1j * d[ok])))
+    alpha = math.degrees(np.sqrt(np.mean(wrap_angle(d[ok] - offset) ** 2)))
+    beta = math.degrees(np.sqrt(np.nanmean((obs.beta - truth[:, 1]) ** 2)))
+    return alpha, beta
+
+
+def measure(video: pathlib.Path, params) -> dict:
+    """Extraction from the video alone and the pixel fit, against the truth (see the module
+    docstring)."""
+    doc = truth_of(video)
+    truth = np.asarray(doc["truth"], float)
+    start = time.perf_counter()
+    try:
+        obs = gv.extract(video, progress=False, use_sidecar=False)
+    except gyrofit.InputError as err:
+        return {"refused": str(err), "extract_s": time.perf_counter() - start}
+    extract_s = time.perf_counter() - start
+    if obs.n_frames != len(truth):
+        raise SystemExit(f"{video}: {obs.n_frames} frames extracted, the truth has {len(truth)}")
+    alpha, beta = angle_errors(obs, truth)
+    record = obs.metadata.get("calibration_details", {}).get("camera_path") or {}
+    row = {
+        "view_tilt_deg": float(doc["camera_pose"]["tilt_from_vertical_deg"]),
+        "moving": obs.frame_cameras is not None,
+        "alpha_rms_deg": alpha,
+        "beta_rms_deg": beta,
+        "table_height_m": record.get("table_height_m"),
+        "true_table_height_m": float(doc["scene"]["pivot_height_above_table_m"]),
+        "extract_s": extract_s,
+    }
+    start = time.perf_counter()
+    result = gf.fit(obs, params, progress=False)
+    x0 = np.asarray(doc["x0"], float)
+    row.update(
+        {
+            "fit_s": time.perf_counter() - start,
+            "converged": result.converged,
+            "reason": result.reason,
+            "delta_dot_err_pct": 100 * (result.fitted["delta_dot"] / x0[7] - 1),
+            "beta0_err_deg": math.degrees(result.fitted["beta"] - x0[1]),
+            "gamma_dot_err_pct": 100 * (result.fitted["gamma_dot"] / x0[6] - 1),
+            "friction": list(result.friction.fitted) if result.friction is not None else [],
+            "stderr": result.stderr,
+            "inside95": {
+                name: bool(result.interval95[name][0] < x0[i] < result.interval95[name][1])
+                for name, i in (("beta", 1), ("gamma_dot", 6), ("delta_dot", 7))
+            },
+        }
+    )
+    return row
+
+
+TIMING_SECONDS = 8.0
+TIMING_SIZE = "1280x720"
+
+
+def timing(folder: pathlib.Path) -> dict:
+    """Extraction seconds of a still and a free-hand camera filming the same 8 s of motion at
+    1280x720 (gyrofit's renderer, ``--recording``; the videos are kept in ``folder``), each
+    extracted from the video alone."""
+    from gyrofit.cli import main as cli
+
+    folder.mkdir(parents=True, exist_ok=True)
+    seconds = {}
+    for path in ("still", "free-hand"):
+        video = folder / f"timing_{path}.mp4"
+        if not video.exists():
+            cli(
+                ["render", "--preset", "ccw_top", "--camera-preset", "tilted-top",
+                 "--camera-path", path, "--recording", "--seed", "31", "--fps", "30",
+                 "--t-end", f"{TIMING_SECONDS:g}", "--size", TIMING_SIZE, "--out", str(video)]
+            )  # fmt: skip
+        gv.extract(video, progress=False, use_sidecar=False)  # (warm: the file cached)
+        start = time.perf_counter()
+        obs = gv.extract(video, progress=False, use_sidecar=False)
+        seconds[path] = time.perf_counter() - start
+        seconds[f"{path}_moving"] = obs.frame_cameras is not None
+    seconds["ratio"] = seconds["free-hand"] / seconds["still"]
+    return seconds
+
+
+CLIP_SECONDS = 2.5
+CLIP_BITRATE = 2_500_000
+TEST_CLIPS = {  # test clip -> (tuning recording, keep every this many frames)
+    "handheld_top_free": ("tune_top_free_60", 2),
+    "handheld_oblique_free": ("tune_oblique55_free", 1),
+}
+
+
+def _halved(K) -> np.ndarray:
+    """Intrinsics of a picture halved in each direction (pixel centres at integers)."""
+    K = np.array(K, float)
+    K[0, 0] /= 2
+    K[1, 1] /= 2
+    K[0, 2] = (K[0, 2] + 0.5) / 2 - 0.5
+    K[1, 2] = (K[1, 2] + 0.5) / 2 - 0.5
+    return K
+
+
+def make_test_clip(source: pathlib.Path, out: pathlib.Path, every: int) -> None:
+    """A short, small copy of a tuning recording for the unit tests (see the module
+    docstring): ``out`` (.mp4) and its ``.truth.json``."""
+    import fractions
+
+    import av
+
+    doc = truth_of(source)
+    t = np.asarray(doc["t"], float)
+    keep = np.flatnonzero(t <= t[0] + CLIP_SECONDS)[::every]
+    stamps = np.asarray(doc["timing"]["stamps"])[keep]
+    clock = int(doc["timing"]["clock_hz"])
+    width, height = int(doc["width"]) // 2, int(doc["height"]) // 2
+    fps = float(doc["fps"]) / every
+    container = av.open(str(out), "w", format="mp4")
+    stream = container.add_stream("libx264", rate=fractions.Fraction(fps).limit_denominator(1001))
+    stream.width, stream.height, stream.pix_fmt = width, height, "yuv420p"
+    stream.time_base = fractions.Fraction(1, clock)
+    stream.codec_context.time_base = stream.time_base
+    stream.codec_context.thread_count = 1
+    stream.bit_rate = CLIP_BITRATE
+    stream.options = {"preset": "veryfast", "profile": "high", "g": str(round(fps)), "bf": "0"}
+    capture = cv2.VideoCapture(str(source))
+    stamp_of = dict(zip(keep.tolist(), stamps.tolist()))
+    for k in range(int(keep[-1]) + 1):
+        ok, frame = capture.read()
+        if not ok:
+            raise SystemExit(f"{source}: frame {k} does not decode")
+        if k in stamp_of:
+            small = cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
+            picture = av.VideoFrame.from_ndarray(small, format="bgr24")
+            picture.pts, picture.time_base = int(stamp_of[k]), stream.time_base
+            for packet in stream.encode(picture):
+                container.mux(packet)
+    for packet in stream.encode():
+        container.mux(packet)
+    container.close()
+    frames = doc["camera_frames"]
+    camera = dict(doc["camera"], K=_halved(doc["camera"]["K"]).tolist())
+    truth = {
+        "note": (
+            f"the first {CLIP_SECONDS:g} s of {source.name} (every {every} frame(s)), halved to "
+            f"{width}x{height} and encoded again (experiments/handheld_accuracy.py --test-clips)"
+        ),
+        "case": doc["case"],
+        "fps": fps,
+        "n_frames": len(keep),
+        "width": width,
+        "height": height,
+        "exposure_s": doc["exposure_s"],
+        "camera": camera,
+        "camera_pose": doc["camera_pose"],
+        "markers": doc["markers"],
+        "state_names": doc["state_names"],
+        "x0": doc["x0"],
+        "t": t[keep].tolist(),
+        "truth": np.asarray(doc["truth"])[keep].tolist(),
+        "damping": doc["damping"],
+        "scene": doc["scene"],
+        "params": doc["params"],
+        "camera_frames": {
+            "K": [_halved(K).tolist() for K in np.asarray(frames["K"])[keep]],
+            "R": np.asarray(frames["R"])[keep].tolist(),
+            "t": np.asarray(frames["t"])[keep].tolist(),
+            "note": frames["note"],
+        },
+    }
+    out.with_suffix("").with_suffix(".truth.json").write_text(json.dumps(truth))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--recordings", default="/work/handheld-recordings")
     parser.add_argument("--set", choices=tuple(SETS), default="tuning")
     parser.add_argument("--poses", action="store_true", help="score the camera path alone")
+    parser.add_argument("--timing", action="store_true", help="hand-held against tripod time")
+    parser.add_argument("--out", default="experiments/out/handheld", help="--timing's videos")
+    parser.add_argument("--json", default="", help="write the rows to this file")
+    parser.add_argument(
+        "--test-clips", action="store_true", help="write the unit tests' hand-held clips"
+    )
     args = parser.parse_args()
+    if args.test_clips:
+        data = pathlib.Path(__file__).resolve().parent.parent / "tests" / "data"
+        for name, (source, every) in TEST_CLIPS.items():
+            make_test_clip(
+                pathlib.Path(args.recordings) / f"{source}.mp4", data / f"{name}.mp4", every
+            )
+            print(f"wrote {data / name}.mp4 and its truth")
+        return
     videos = recordings(pathlib.Path(args.recordings), args.set)
     if args.poses:
         print(
@@ -139,7 +348,39 @@ def main():
                 flush=True,
             )
         return
-    raise SystemExit("give --poses (the full benchmark is not written yet)")
+    params = gyrofit.load_params()
+    rows = {}
+    for video in videos:
+        rows[video.stem] = measure(video, params)
+        print(video.stem, json.dumps(rows[video.stem], default=float), flush=True)
+    print(
+        f"\n{args.set} set: extraction from the video alone, then the pixel fit\n\n"
+        "| recording | moving | alpha RMS | beta RMS | table cm (true) | converged | delta_dot0 | "
+        "beta0 | gamma_dot0 | friction | extract s |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for name, r in rows.items():
+        if "refused" in r:
+            print(f"| {name} | refused: {r['refused']} |||||||||")
+            continue
+        table = "—" if r["table_height_m"] is None else f"{100 * r['table_height_m']:.1f}"
+        print(
+            f"| {name} | {'yes' if r['moving'] else 'no'} | {r['alpha_rms_deg']:.2f}° | "
+            f"{r['beta_rms_deg']:.3f}° | {table} ({100 * r['true_table_height_m']:.1f}) | "
+            f"{'yes' if r['converged'] else 'no: ' + r['reason']} | "
+            f"{r['delta_dot_err_pct']:+.3f}% | {r['beta0_err_deg']:+.3f}° | "
+            f"{r['gamma_dot_err_pct']:+.2f}% | {', '.join(r['friction']) or 'none'} | "
+            f"{r['extract_s']:.0f} |"
+        )
+    if args.timing:
+        rows["timing"] = timing(pathlib.Path(args.out))
+        t = rows["timing"]
+        print(
+            f"\nextraction, 8 s at 1280x720: tripod {t['still']:.1f} s, hand-held "
+            f"{t['free-hand']:.1f} s ({t['ratio']:.2f}x)"
+        )
+    if args.json:
+        pathlib.Path(args.json).write_text(json.dumps(rows, indent=1, default=float))
 
 
 if __name__ == "__main__":
