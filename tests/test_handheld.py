@@ -175,3 +175,23 @@ def test_an_uncertain_vertical_after_a_full_turn_says_so(monkeypatch):
     assert "although the tip traced 360 degrees of precession" in message
     assert "too little" not in message
     assert message.startswith("the camera moved (it turned ")
+
+
+def test_a_scene_that_cannot_be_followed_warns_that_motion_went_unseen(tmp_path):
+    """gyrofit's free-hand clip from above without its sidecar: the toy covers most of the
+    picture and the tiles are lost between the first pass's frames; the camera is taken as
+    still, with a warning that says why (the tripod's path)."""
+    import shutil
+
+    video = tmp_path / "handheld_top.mp4"
+    shutil.copy(DATA / "handheld_top.mp4", video)  # (no sidecar beside it)
+    obs = gv.extract(video, progress=False)
+    details = obs.metadata["calibration_details"]
+    assert obs.frame_cameras is None and not details["camera_motion"]["moving"]
+    sampled = details["camera_motion"]["frames_sampled"]
+    tracked = details["camera_motion"]["frames_tracked"]
+    assert tracked < sampled / 2
+    assert (
+        f"the static scene was followed in only {tracked} of {sampled} sampled frames, so a "
+        "moving camera could not be seen" in details["warning"]
+    )

@@ -365,7 +365,8 @@ def extract(
     exposure_s = None if sidecar is None else sidecar.exposure_s
     if scene is not None or moved:
         details = {**calibration.details, "camera_motion": plain(moved)}
-        unchecked = _unchecked_motion(moved)
+        # (a renderer's sidecar without frame cameras says that its camera stood still)
+        unchecked = None if calibration.source == "sidecar" else _unchecked_motion(moved)
         if unchecked:
             details["warning"] = "; ".join(filter(None, (details.get("warning"), unchecked)))
         calibration = calibration.replace(details=details)
