@@ -223,9 +223,13 @@ def run(args: argparse.Namespace) -> int:
 
     side = write_observations(obs, args.out, also=overlay)
     meta = obs.metadata
+    if obs.frame_cameras is not None:
+        motion = "each frame seen through its own camera"
+    else:
+        motion = f"camera shake {'removed' if meta['stabilized'] else 'not removed'}"
     print(
         f"{args.video}: {obs.summary()} ({obs.view} view, calibration: {meta['calibration']}, "
-        f"camera shake {'removed' if meta['stabilized'] else 'not removed'})"
+        f"{motion})"
     )
     cam = obs.camera
     print(
