@@ -18,11 +18,12 @@ camera given), then fitted in pixel space (``gyrofit.fit``'s defaults, friction 
 alpha RMS after its constant (the camera's unknown turn about the vertical), beta RMS, whether
 the camera was seen to move, the fit's verdict, delta_dot0's and gamma_dot0's % error, beta0's
 error, and whether friction was reported (the recordings have none); a refusal is reported
-with its message. ``--timing`` adds the extraction time of a hand-held against a tripod 8 s
-1280x720 recording of the same motion (gyrofit's renderer, the same scene and seed, camera path
-free-hand or still), both extracted in the same run with their sidecars' cameras left out.
+with its message. ``--timing`` (instead): the extraction time of each hand-held recording of
+the set (the walk-arounds aside) against the same video extracted as a tripod's (the scene's
+check answering 'still': the same pixels, decoding and marker tracking, without the scene's
+tracking in every frame and the path's calibration rounds), in the same run.
 
-    python experiments/handheld_accuracy.py --set held-out [--timing] [--json FILE]
+    python experiments/handheld_accuracy.py --set held-out|tuning [--timing] [--json FILE]
 
 ``--test-clips``: the unit tests' hand-held clips (``tests/data/handheld_*``): the first
 ``CLIP_SECONDS`` of two tuning recordings, halved to 640x360 (``cv2.INTER_AREA``) and encoded
@@ -193,33 +194,36 @@ def measure(video: pathlib.Path, params) -> dict:
     return row
 
 
-TIMING_SECONDS = 8.0
-TIMING_SIZE = "1280x720"
+def timing(videos: list[pathlib.Path]) -> dict:
+    """Extraction seconds of each hand-held recording (8 s, 1280x720) against the same video
+    extracted as a tripod's: the first pass's check of the scene answering 'still', so that the
+    shake registration replaces the scene's tracking in every frame and the calibration is made
+    once, without a path (the same pixels, decoding and marker tracking in both). Each is
+    extracted once beforehand (the file cached)."""
+    from unittest import mock
 
+    from gyrofit.vision import _extract
 
-def timing(folder: pathlib.Path) -> dict:
-    """Extraction seconds of a still and a free-hand camera filming the same 8 s of motion at
-    1280x720 (gyrofit's renderer, ``--recording``; the videos are kept in ``folder``), each
-    extracted from the video alone."""
-    from gyrofit.cli import main as cli
-
-    folder.mkdir(parents=True, exist_ok=True)
-    seconds = {}
-    for path in ("still", "free-hand"):
-        video = folder / f"timing_{path}.mp4"
-        if not video.exists():
-            cli(
-                ["render", "--preset", "ccw_top", "--camera-preset", "tilted-top",
-                 "--camera-path", path, "--recording", "--seed", "31", "--fps", "30",
-                 "--t-end", f"{TIMING_SECONDS:g}", "--size", TIMING_SIZE, "--out", str(video)]
-            )  # fmt: skip
-        gv.extract(video, progress=False, use_sidecar=False)  # (warm: the file cached)
+    measured = _extract.scene_motion
+    rows = {}
+    for video in videos:
+        gv.extract(video, progress=False, use_sidecar=False)
         start = time.perf_counter()
-        obs = gv.extract(video, progress=False, use_sidecar=False)
-        seconds[path] = time.perf_counter() - start
-        seconds[f"{path}_moving"] = obs.frame_cameras is not None
-    seconds["ratio"] = seconds["free-hand"] / seconds["still"]
-    return seconds
+        try:
+            gv.extract(video, progress=False, use_sidecar=False)
+        except gyrofit.InputError:
+            continue  # (refused: not timed)
+        moving = time.perf_counter() - start
+        still = lambda tracks: {**measured(tracks), "moving": False}  # noqa: E731
+        with mock.patch.object(_extract, "scene_motion", still):
+            start = time.perf_counter()
+            try:
+                gv.extract(video, progress=False, use_sidecar=False)
+            except gyrofit.InputError:
+                continue
+            tripod = time.perf_counter() - start
+        rows[video.stem] = {"hand_held_s": moving, "as_tripod_s": tripod, "ratio": moving / tripod}
+    return rows
 
 
 CLIP_SECONDS = 2.5
@@ -315,8 +319,9 @@ def main():
     parser.add_argument("--recordings", default="/work/handheld-recordings")
     parser.add_argument("--set", choices=tuple(SETS), default="tuning")
     parser.add_argument("--poses", action="store_true", help="score the camera path alone")
-    parser.add_argument("--timing", action="store_true", help="hand-held against tripod time")
-    parser.add_argument("--out", default="experiments/out/handheld", help="--timing's videos")
+    parser.add_argument(
+        "--timing", action="store_true", help="time hand-held against tripod extraction alone"
+    )
     parser.add_argument("--json", default="", help="write the rows to this file")
     parser.add_argument(
         "--test-clips", action="store_true", help="write the unit tests' hand-held clips"
@@ -348,6 +353,18 @@ def main():
                 flush=True,
             )
         return
+    if args.timing:
+        rows = {"timing": timing([v for v in videos if "walk" not in v.stem])}
+        print("\nextraction, hand-held against the same video extracted as a tripod's:")
+        for name, t in rows["timing"].items():
+            print(
+                f"{name}: hand-held {t['hand_held_s']:.1f} s, as a tripod's "
+                f"{t['as_tripod_s']:.1f} s ({t['ratio']:.2f}x)",
+                flush=True,
+            )
+        if args.json:
+            pathlib.Path(args.json).write_text(json.dumps(rows, indent=1, default=float))
+        return
     params = gyrofit.load_params()
     rows = {}
     for video in videos:
@@ -371,13 +388,6 @@ def main():
             f"{r['delta_dot_err_pct']:+.3f}% | {r['beta0_err_deg']:+.3f}° | "
             f"{r['gamma_dot_err_pct']:+.2f}% | {', '.join(r['friction']) or 'none'} | "
             f"{r['extract_s']:.0f} |"
-        )
-    if args.timing:
-        rows["timing"] = timing(pathlib.Path(args.out))
-        t = rows["timing"]
-        print(
-            f"\nextraction, 8 s at 1280x720: tripod {t['still']:.1f} s, hand-held "
-            f"{t['free-hand']:.1f} s ({t['ratio']:.2f}x)"
         )
     if args.json:
         pathlib.Path(args.json).write_text(json.dumps(rows, indent=1, default=float))
