@@ -207,12 +207,16 @@ def test_marker_colours_stand_apart_from_the_body(params, view):
 
 @pytest.mark.parametrize("view", ["top", "front", "iso"])
 def test_marker_pixels_at_projected_sidecar_position(shots, view):
+    """Every frame: the tip is the part seen at its projected pixel (nothing hides the top knob
+    from these views), and each marker seen whole has its centroid within 1 px of where the
+    sidecar alone projects it."""
     shot = shots[view]
     doc = shot.sidecar()
     K, R, t = (np.asarray(doc["camera"][k]) for k in ("K", "R", "t"))
+    part_names = shot.rasterizer.scene.part_names
     compared = {name: 0 for name in shot.markers}
-    for k in range(0, shot.n_frames, 2):
-        image, _ = shot.plain_frame(k)
+    for k in range(shot.n_frames):
+        image, labels = shot.plain_frame(k, labels=True)
         frame = gyrofit.frame_matrix(*doc["truth"][k][:3])
         rotor = np.asarray(frame) @ rot_z(np.asarray(doc["truth"][k][3]))
         for name, entry in doc["markers"].items():
@@ -220,15 +224,18 @@ def test_marker_pixels_at_projected_sidecar_position(shots, view):
             world = body @ np.asarray(entry["position_m"])  # from the sidecar alone
             cam = R @ world + t
             projected = (K @ (cam / cam[2]))[:2]
+            if name == "tip":
+                u, v = np.round(projected).astype(int)
+                assert part_names[labels[v, u] - 1] == "marker:tip", (view, k)
             centroid, area = blob(image, entry["bgr"])
             if area < 0.9 * expected_area(shot, name, k):
                 continue  # partly hidden behind another part in this frame
             assert np.linalg.norm(centroid - projected) <= 1.0, (view, k, name, centroid, projected)
             compared[name] += 1
     # The tip and the ring bead are in clear view in most frames of every view.
-    assert compared["tip"] >= 12 and compared["ring"] >= 5, compared
+    assert compared["tip"] >= 24 and compared["ring"] >= 10, compared
     if view == "top":
-        assert compared["rim"] >= 5, compared
+        assert compared["rim"] >= 10, compared
 
 
 def test_top_view_tip_traces_circle_of_radius_ell_sin_beta(shots):
