@@ -969,6 +969,28 @@ def test_cli_render_unwritable(tmp_path, capsys, target, message):
         (tmp_path / "readonly").chmod(0o700)
 
 
+def test_cli_render_shows_its_progress(tmp_path, monkeypatch):
+    """At a terminal, the render command shows a bar while it simulates the motion (where a
+    first run compiles the simulation, which it names) and then one over the frames."""
+    import io
+    import sys
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    terminal = Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    out = tmp_path / "clip.mp4"
+    # a frame rate of its own: a simulation shape no other test has made, so it is compiled here
+    args = ["render", "--preset", "cw_top", "--size", "96x72", "--fps", "23", "--t-end", "0.3"]
+    assert run_cli([*args, "--out", str(out)]) == 0
+    shown = terminal.getvalue()
+    assert "render: simulating the motion" in shown
+    assert "compiling the simulation (a first run only" in shown
+    assert "0/6 [" in shown and "frame/s" in shown
+
+
 def test_cli_render_handheld_and_phone_clock(tmp_path, capsys):
     from gyrofit.recording import read_sidecar
 

@@ -26,6 +26,9 @@ from ._common import (
     positive_int,
 )
 
+# the preparation bar's note while a first run compiles the simulation
+COMPILING = "compiling the simulation (a first run only: kept for the next)"
+
 DESCRIPTION = f"""\
 Render the gyroscope's motion (simulated from --preset or --ic, or read from a trajectory CSV
 written by `gyrofit simulate`) as seen by a pinhole camera, and write the video with a sidecar
@@ -306,9 +309,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(
             "--path-seed applies to a moving --camera-path (elbows, free-hand, walk-around)"
         )
+    from tqdm import tqdm
+
+    from .._runtime.programs import announcing_new_programs
     from ..markers import default_markers
     from ..model._presets import preset_view
-    from ..render import RECORDING, make_shot
     from ..render._timing import check_clock_settings
     from ..render._video import check_output, check_stamped_output
 
@@ -338,7 +343,36 @@ def run(args: argparse.Namespace) -> int:
     else:
         x0, label = initial_state(args)
         source = {"preset": args.preset} if args.preset else {"ic": [float(v) for v in x0]}
-    shot = make_shot(
+    # the simulation on the exposure's sub-frame grid comes first (a first run compiles it: tens
+    # of seconds), so the wait is shown before the frames' own progress bar
+    preparing = tqdm(
+        desc="render: simulating the motion",
+        bar_format="{desc} {elapsed}{postfix}",
+        leave=False,
+        disable=None,
+    )
+    with preparing, announcing_new_programs(lambda _: preparing.set_postfix_str(COMPILING)):
+        shot = _make_shot(args, x0, params, view, markers, source)
+    side = shot.write(args.out, progress=True)
+    width, height = args.size
+    extras = [
+        "recording preset" if args.recording else "",
+        f"{args.camera_path} camera" if args.camera_path != "still" else "",
+        f"{shot.clock.dropped.size} frames dropped" if args.drop_frames else "",
+    ]
+    print(
+        f"wrote {shot.n_frames} frames ({width}x{height}, {args.fps:g} fps, {view} view"
+        f"{''.join(', ' + e for e in extras if e)}) to {args.out}"
+    )
+    print(f"wrote the sidecar {side}")
+    return 0
+
+
+def _make_shot(args, x0, params, view, markers, source):
+    """The shot the arguments describe."""
+    from ..render import RECORDING, make_shot
+
+    return make_shot(
         x0,
         traj=args.traj,
         params=params,
@@ -367,16 +401,3 @@ def run(args: argparse.Namespace) -> int:
         drop_frames=args.drop_frames,
         frame_jitter_s=args.frame_jitter / 1000.0,
     )
-    side = shot.write(args.out, progress=True)
-    width, height = args.size
-    extras = [
-        "recording preset" if args.recording else "",
-        f"{args.camera_path} camera" if args.camera_path != "still" else "",
-        f"{shot.clock.dropped.size} frames dropped" if args.drop_frames else "",
-    ]
-    print(
-        f"wrote {shot.n_frames} frames ({width}x{height}, {args.fps:g} fps, {view} view"
-        f"{''.join(', ' + e for e in extras if e)}) to {args.out}"
-    )
-    print(f"wrote the sidecar {side}")
-    return 0
