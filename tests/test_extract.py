@@ -215,17 +215,28 @@ def test_hidden_markers_are_painted_out(clips):
         assert gv.default_marker_colors()[name].mask(hsv).sum() == 0
 
 
-def test_blank_frames_cost_only_themselves(clips, tmp_path):
-    """A dropped or flashed frame (uniform grey) in a side view: that frame is flagged, and the
-    front/back choice and the shake registration of the others are as without it."""
+@pytest.mark.parametrize(
+    "degraded",
+    [{}, dict(noise_std=5.0, blur_px=1.0, jpeg_quality=40)],
+    ids=["as-recorded", "blurred-noisy-compressed"],
+)
+def test_blank_frames_cost_only_themselves(clips, tmp_path, degraded):
+    """A dropped or flashed frame (uniform grey) in a side view, as recorded or also blurred,
+    noisy and compressed: that frame is flagged, and the front/back choice and the shake
+    registration of the others are as without it."""
     blank = list(range(10, 60, 20))
-    plain = gv.degrade_video(clips["front_ccw"], tmp_path / "plain.mp4")  # the same re-encoding
-    copy = gv.degrade_video(clips["front_ccw"], tmp_path / "blank.mp4", blank_frames=blank)
+    # the same re-encoding and degradation, without and with the blank frames
+    plain = gv.degrade_video(clips["front_ccw"], tmp_path / "plain.mp4", seed=3, **degraded)
+    copy = gv.degrade_video(
+        clips["front_ccw"], tmp_path / "blank.mp4", blank_frames=blank, seed=3, **degraded
+    )
     obs, reference = gv.extract(copy, progress=False), gv.extract(plain, progress=False)
     assert not obs.valid[blank].any()
     others = np.setdiff1d(np.arange(obs.n_frames), blank)
     assert obs.valid[others].mean() >= 0.95
-    assert obs.metadata["stabilized"] and obs.metadata["centring"]["centred"]
+    assert obs.metadata["stabilized"]
+    centred = obs.metadata["centring"]["centred"]
+    assert centred == reference.metadata["centring"]["centred"] and (centred or degraded)
     truth = truth_of(clips["front_ccw"])
     a_blank, a_plain = (
         rms_deg(wrap_angle(got.alpha[others] - truth[others, 0])) for got in (obs, reference)
