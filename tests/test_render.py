@@ -207,12 +207,16 @@ def test_marker_colours_stand_apart_from_the_body(params, view):
 
 @pytest.mark.parametrize("view", ["top", "front", "iso"])
 def test_marker_pixels_at_projected_sidecar_position(shots, view):
+    """Every frame: the tip is the part seen at its projected pixel (nothing hides the top knob
+    from these views), and each marker seen whole has its centroid within 1 px of where the
+    sidecar alone projects it."""
     shot = shots[view]
     doc = shot.sidecar()
     K, R, t = (np.asarray(doc["camera"][k]) for k in ("K", "R", "t"))
+    part_names = shot.rasterizer.scene.part_names
     compared = {name: 0 for name in shot.markers}
-    for k in range(0, shot.n_frames, 2):
-        image, _ = shot.plain_frame(k)
+    for k in range(shot.n_frames):
+        image, labels = shot.plain_frame(k, labels=True)
         frame = gyrofit.frame_matrix(*doc["truth"][k][:3])
         rotor = np.asarray(frame) @ rot_z(np.asarray(doc["truth"][k][3]))
         for name, entry in doc["markers"].items():
@@ -220,15 +224,18 @@ def test_marker_pixels_at_projected_sidecar_position(shots, view):
             world = body @ np.asarray(entry["position_m"])  # from the sidecar alone
             cam = R @ world + t
             projected = (K @ (cam / cam[2]))[:2]
+            if name == "tip":
+                u, v = np.round(projected).astype(int)
+                assert part_names[labels[v, u] - 1] == "marker:tip", (view, k)
             centroid, area = blob(image, entry["bgr"])
             if area < 0.9 * expected_area(shot, name, k):
                 continue  # partly hidden behind another part in this frame
             assert np.linalg.norm(centroid - projected) <= 1.0, (view, k, name, centroid, projected)
             compared[name] += 1
     # The tip and the ring bead are in clear view in most frames of every view.
-    assert compared["tip"] >= 12 and compared["ring"] >= 5, compared
+    assert compared["tip"] >= 24 and compared["ring"] >= 10, compared
     if view == "top":
-        assert compared["rim"] >= 5, compared
+        assert compared["rim"] >= 10, compared
 
 
 def test_top_view_tip_traces_circle_of_radius_ell_sin_beta(shots):
@@ -960,6 +967,28 @@ def test_cli_render_unwritable(tmp_path, capsys, target, message):
         assert os.listdir(tmp_path / "readonly") == []
     finally:
         (tmp_path / "readonly").chmod(0o700)
+
+
+def test_cli_render_shows_its_progress(tmp_path, monkeypatch):
+    """At a terminal, the render command shows a bar while it simulates the motion (where a
+    first run compiles the simulation, which it names) and then one over the frames."""
+    import io
+    import sys
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    terminal = Terminal()
+    monkeypatch.setattr(sys, "stderr", terminal)
+    out = tmp_path / "clip.mp4"
+    # a frame rate of its own: a simulation shape no other test has made, so it is compiled here
+    args = ["render", "--preset", "cw_top", "--size", "96x72", "--fps", "23", "--t-end", "0.3"]
+    assert run_cli([*args, "--out", str(out)]) == 0
+    shown = terminal.getvalue()
+    assert "render: simulating the motion" in shown
+    assert "compiling the simulation (a first run only" in shown
+    assert "0/6 [" in shown and "frame/s" in shown
 
 
 def test_cli_render_handheld_and_phone_clock(tmp_path, capsys):
