@@ -13,7 +13,7 @@ import os as _os
 import sys as _sys
 
 from ._constants import PRESET_NAMES
-from ._errors import GyrofitError, InputError, ParamsError, ParamsWarning, SimulationError
+from ._errors import FitError, GyrofitError, InputError, ParamsError, ParamsWarning, SimulationError
 from .quantities import STATE_NAMES
 
 
@@ -93,6 +93,7 @@ def __dir__():
 
 
 __all__ = [
+    "FitError",
     "Geometry",
     "GyroParams",
     "GyrofitError",

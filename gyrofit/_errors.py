@@ -17,6 +17,10 @@ class SimulationError(GyrofitError, RuntimeError):
     """The ODE solver failed (names the time it reached and why)."""
 
 
+class FitError(GyrofitError, RuntimeError):
+    """A fit that cannot start: the data and the model given do not match (names by how much)."""
+
+
 class ParamsWarning(UserWarning):
     """A parameter value that is possible but unlikely for a toy gyroscope (likely a slip of
     units); the message names the key, the value and the likely slip."""

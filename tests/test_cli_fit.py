@@ -174,3 +174,18 @@ def test_demo(tmp_path, capsys):
     assert "Table 2.1" in printed and printed.count("converged") >= 4
     for name in ("ccw_top", "cw_top", "ccw_front", "ccw_iso"):
         assert (tmp_path / "demo" / name / "fit.json").is_file()
+
+
+def test_a_camera_that_does_not_match_stops_the_fit_at_once(tmp_path, capsys):
+    """Another view's camera file for a recording: every screened start misses the markers by
+    tens of pixels, so the fit stops before refining any, with one line and exit 2 (the
+    screening's miss is 0.3-3 px where the camera is right)."""
+    out = tmp_path / "fit"
+    video, camera = data_path("videos/cw_top.mp4"), data_path("videos/ccw_front.json")
+    assert run_cli(["fit", str(video), "--camera", str(camera), "--out", str(out)]) == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error:" in line]
+    assert len(errors) == 1 and errors[0].startswith("gyrofit fit: error: the camera or the"), (
+        errors
+    )
+    assert "markers do not match the recording" in errors[0] and " px RMS" in errors[0]
+    assert not (out / "fit.json").exists()

@@ -39,7 +39,14 @@ from ._residuals import fitted_camera, path_cameras
 from ._result import FitResult, canonical_tilt, numpy_camera
 from ._shutter import Shutter, shutter_of
 from ._solvers import LevenbergMarquardt
-from ._starts import SCREEN_WINDOW, choose_starts, screen_costs, start_outcomes, start_points
+from ._starts import (
+    SCREEN_WINDOW,
+    check_hopeful,
+    choose_starts,
+    screen_costs,
+    start_outcomes,
+    start_points,
+)
 from ._systematic import FRAME_INDEPENDENT, systematic_spreads
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 from ._verdict import residual_checks, residual_rms_deg, residual_rms_px, verdict
@@ -156,13 +163,13 @@ def fit_model(
     t_start, programs_before = time.perf_counter(), program_seconds()
     posed = pose(observations, params, fit_names, fixed, options)
     bar = tqdm(total=3, desc="fit", unit="stage", disable=not options.progress, leave=False)
-    # (the seconds a first run waits are named: the program is made once, then kept)
-    with announcing_new_programs(lambda _: bar.set_postfix_str(PREPARING)):
+    # (the seconds a first run waits are named: the program is made once, then kept; the bar
+    # is closed before an error's line is printed)
+    with bar, announcing_new_programs(lambda _: bar.set_postfix_str(PREPARING)):
         screened, order, refined = solve(posed, options, bar)
-    bar.update(1)
-    diagnosis = diagnose(posed, refined, options)
-    bar.update(1)
-    bar.close()
+        bar.update(1)
+        diagnosis = diagnose(posed, refined, options)
+        bar.update(1)
     result = fit_result(posed, params, screened, order, refined, diagnosis, options.solver.name)
     elapsed = time.perf_counter() - t_start
     return dataclasses.replace(
@@ -266,7 +273,9 @@ def solve(
         first = dataclasses.replace(problem, scale=jax.device_put(held_scale))
         candidates[:, names.index(TIME_SHIFT)] = 0.0
     # the starts' basins differ within the first seconds: screened there, at that cost
-    screened = screen_costs(candidates, first.windowed(min(windows[0], SCREEN_WINDOW)), solver)
+    window = first.windowed(min(windows[0], SCREEN_WINDOW))
+    screened = screen_costs(candidates, window, solver)
+    check_hopeful(screened, window)
     order = choose_starts(screened, min(options.refine, options.starts))
     bar.set_postfix_str(f"{options.starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)

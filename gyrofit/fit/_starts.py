@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 import jax
 import numpy as np
 
-from .._errors import InputError
+from .._errors import FitError, InputError
 from ._problem import FitProblem
 from ._refine import Refined, finite_costs, refine_start, solver_tolerances
 from ._solvers import LevenbergMarquardt
@@ -20,6 +20,10 @@ if TYPE_CHECKING:
 
 SCREEN_MARGIN = 10.0  # refine only screened starts within this factor of the best cost
 SCREEN_WINDOW = 2.0  # s: the starts are screened on the record's first seconds, at most this
+# px: the best start's mean miss of the markers beyond which no refinement is tried (a start
+# from the data lands within 0.3-3 px where the camera and the markers are right; another
+# view's camera file, 56-74 px)
+HOPELESS_PX = 20.0
 
 
 def check_at_least_one(count: int, what: str) -> None:
@@ -81,6 +85,34 @@ def screen_costs(
         (jax.device_put(theta), problem, lm, first_only, own) for theta in thetas
     )
     return finite_costs(np.array([np.asarray(answer.cost) for answer in answers], dtype=float))
+
+
+def screened_miss_px(cost: float, problem: FitProblem) -> float:
+    """A pixel-space start's cost as the RMS distance, px, by which its markers miss theirs:
+    the cost is half the sum of the squared misses over each marker's noise squared."""
+    pixels = problem.pixels
+    counts = np.asarray(pixels.mask).sum(axis=1)
+    weight = float(np.sum(counts / np.asarray(pixels.sigma) ** 2))
+    return float(np.sqrt(2.0 * cost / weight)) if weight > 0 else float("nan")
+
+
+def check_hopeful(screened: Float[np.ndarray, " n"], problem: FitProblem) -> None:
+    """Stop a pixel-space fit whose every start misses the markers by ``HOPELESS_PX`` or more on
+    average (over the screened window ``problem`` sees): nothing refines from there, so the
+    camera or the markers do not match the recording.
+
+    Raises:
+        FitError: naming the best start's miss.
+    """
+    if problem.kind != "pixels" or not np.isfinite(screened).any():
+        return
+    miss = screened_miss_px(float(np.min(screened)), problem)
+    if miss >= HOPELESS_PX:
+        raise FitError(
+            f"the camera or the markers do not match the recording: the best of {screened.size} "
+            f"starts misses the markers by {miss:.0f} px RMS (a start from the data lands within "
+            "a few pixels): check the camera file (--camera) and the markers' colours"
+        )
 
 
 def choose_starts(screened: Float[np.ndarray, " n"], refine: int) -> Int[np.ndarray, " refine"]:
