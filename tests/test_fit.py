@@ -552,3 +552,38 @@ def test_time_derivatives_match_finite_differences(params):
         np.testing.assert_allclose(
             jacobian[:, j], central, rtol=1e-4, atol=1e-4 * float(jnp.abs(central).max())
         )
+
+
+def test_a_damping_below_zero_is_never_a_result():
+    """A damping is a loss: fitted below 0 beyond its 95% interval, the fit fails with why; below
+    0 within its interval, it carries a warning that no friction is seen in it."""
+    import dataclasses
+
+    from gyrofit.fit._friction import FrictionChoice, _with_choice
+
+    @dataclasses.dataclass(frozen=True)
+    class Fitted:  # the fields of a FitResult that the choice reads and writes
+        fitted: dict
+        interval95: dict
+        converged: bool = True
+        reason: str = "converged"
+        warnings: list = dataclasses.field(default_factory=list)
+        friction: object = None
+
+    choice = FrictionChoice("on", "friction='on'")
+    impossible = Fitted(
+        {"beta": 0.1, "pivot_damping": -2e-5},
+        {"beta": (0.09, 0.11), "pivot_damping": (-3e-5, -1e-5)},
+    )
+    failed = _with_choice(impossible, choice)
+    assert not failed.converged and "pivot_damping fitted below 0" in failed.reason
+    assert "do not match the recording" in failed.reason
+    within = Fitted({"bearing_damping": -1e-9}, {"bearing_damping": (-4e-9, 2e-9)})
+    warned = _with_choice(within, choice)
+    assert warned.converged and warned.friction.fitted == ("bearing_damping",)
+    assert warned.warnings == [
+        "bearing_damping fitted below 0 (-1e-09 N m s, its 95% interval holding 0): no friction "
+        "is seen in it"
+    ]
+    plain = Fitted({"bearing_damping": 2e-9}, {"bearing_damping": (1e-9, 3e-9)})
+    assert _with_choice(plain, choice).warnings == [] and _with_choice(plain, choice).converged

@@ -137,7 +137,8 @@ def _automatic(fit_model, observations, requested, damped_names) -> FitResult:
     frictionless = ModelFit(plain.converged, plain.reason, plain.loss)
     tried = FrictionChoice("auto", why, evidence, frictionless_fit=frictionless)
     damped = fit_model(damped_names)
-    significant = [n for n in FRICTION_NAMES if _excludes_zero(damped.interval95[n])]
+    # only a damping above 0 is friction seen; one below 0 is no physical answer
+    significant = [n for n in FRICTION_NAMES if damped.interval95[n][0] > 0]
     if damped.converged and plain.converged and not significant:
         not_kept = ModelFit(
             True,
@@ -159,8 +160,32 @@ def _excludes_zero(interval) -> bool:
 
 
 def _with_choice(result: FitResult, choice: FrictionChoice) -> FitResult:
-    """``result`` with ``choice``, completed by the dampings it fitted and their significance."""
+    """``result`` with ``choice``, completed by the dampings it fitted and their significance.
+
+    A damping is a loss, never a gain: one whose 95% interval lies below 0 makes the fit fail
+    (the camera, the markers or the model do not match), and one below 0 within its interval
+    gets a warning that no friction is seen in it.
+    """
     fitted = tuple(n for n in FRICTION_NAMES if n in result.fitted)
     significant = {n: _excludes_zero(result.interval95[n]) for n in fitted}
     choice = dataclasses.replace(choice, fitted=fitted, significant=significant)
-    return dataclasses.replace(result, friction=choice)
+    result = dataclasses.replace(result, friction=choice)
+    negative = [n for n in fitted if result.fitted[n] < 0]
+    warnings = [
+        f"{n} fitted below 0 ({result.fitted[n]:.3g} N m s, its 95% interval holding 0): "
+        "no friction is seen in it"
+        for n in negative
+        if not significant[n]
+    ]
+    impossible = [n for n in negative if significant[n]]
+    if impossible:
+        name = impossible[0]
+        low, high = result.interval95[name]
+        reason = (
+            f"{name} fitted below 0 ({low:.3g} .. {high:.3g} N m s at 95%), which no friction "
+            "does: the camera, the markers or the model do not match the recording"
+        )
+        return dataclasses.replace(
+            result, converged=False, reason=reason, warnings=result.warnings + warnings
+        )
+    return dataclasses.replace(result, warnings=result.warnings + warnings) if warnings else result
