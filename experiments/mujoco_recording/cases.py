@@ -7,7 +7,10 @@ The cases come in sets (``Case.set``, ``cases_in``):
   (within 10 deg of vertical) and oblique (40 to 60 deg from vertical), H.264 at a phone's
   variable frame rate (nominal 30 or 60 fps, 3 % of the frames dropped), 1280x720, 8 s;
 - ``held-out``: the same kinds of recording drawn with other seeds, other camera paths, other
-  views and other start states.
+  views and other start states;
+- ``coverage-tuning`` and ``coverage-held-out``: still cameras from above and obliquely, 5 s at
+  30 fps, in families (``Case.family``) of sticker size, key light, resolution and shutter; the
+  fit's error bars are decided on the first set, the second is reported as it comes.
 
 The held-out set is for measuring, never for tuning: no threshold, weight, prior or choice of
 method may be set by looking at how it does on a held-out case, or the held-out numbers stop
@@ -32,10 +35,15 @@ from .camera_paths import (
     walk_around,
 )
 from .exposure import PhoneTiming
+from .scene import KeyLight
 from .video import CODEC, H264
 
 TRIPOD, TUNING, HELD_OUT = "tripod", "tuning", "held-out"
-SETS = (TRIPOD, TUNING, HELD_OUT)
+# Still cameras in families of sticker size, light, resolution and shutter, for the coverage of
+# the fit's error bars (experiments/coverage.py): the fit's choices are made on the first set
+# alone, the second is reported as it comes.
+COVERAGE_TUNING, COVERAGE_HELD_OUT = "coverage-tuning", "coverage-held-out"
+SETS = (TRIPOD, TUNING, HELD_OUT, COVERAGE_TUNING, COVERAGE_HELD_OUT)
 
 
 @dataclasses.dataclass
@@ -64,6 +72,11 @@ class Case:
     set: str = TRIPOD  # one of SETS
     timing: PhoneTiming | None = None  # None: frame k at k / fps
     codec: str = CODEC  # CODEC (mp4v) or H264
+    sticker_scale: float = 1.0  # the stickers' radii, as a multiple of the toy's (Toy.markers)
+    light: KeyLight | None = None  # None: the lights drawn from the seed (scene._light_rig)
+    shutter: float = 0.5  # the exposure, as a fraction of the frame interval
+    opening: bool = False  # a frame's time marks its exposure's opening (else its middle)
+    family: str = ""  # the coverage family (the coverage sets)
 
     @property
     def x0(self):
@@ -243,7 +256,7 @@ def _cases():
             wall="grey",
         ),
     ]
-    return {c.name: c for c in cases + _handheld_cases()}
+    return {c.name: c for c in cases + _handheld_cases() + _coverage_cases()}
 
 
 def _phone(name, set_, description, view, path, focal_w, x0_deg, rates, seed, fps=30.0, **kw):
@@ -442,6 +455,98 @@ def _handheld_cases():
             wall="white",
         ),
     ]
+
+
+def _still(name, set_, family, description, view, size, focal_w, pose, x0_deg, rates, seed, **kw):
+    """A coverage family's still camera: 5 s at 30 fps; ``pose`` is ``aim_top``'s or ``orbit``'s
+    arguments after the size-dependent ones (a top view's: distance, tilt, tilt azimuth, turn,
+    pivot offset; an oblique's: distance, elevation, azimuth, look-at point, roll)."""
+    W, H = size
+    if view == "top":
+        distance, tilt, tilt_az, turn, offset = pose
+        path = Still(aim_top(distance, tilt, tilt_az, turn, focal_w * W, size, offset))
+        kw.setdefault("turn_deg", turn)
+    else:
+        distance, elevation, azimuth, look, roll = pose
+        path = Still(orbit(distance, elevation, azimuth, look, roll_deg=roll))
+    return Case(
+        name, description, view, size, path, focal_w * W, x0_deg, rates,
+        t_end=5.0, seed=seed, set=set_, family=family, **kw,
+    )  # fmt: skip
+
+
+def _coverage_cases():
+    """The coverage families (their seeds from 500): sticker size, light, resolution and shutter
+    varied across families, the view and the start state within one."""
+    T, H = COVERAGE_TUNING, COVERAGE_HELD_OUT
+    hd, vga, full_hd = (1280, 720), (640, 480), (1920, 1080)
+    look = (0.0, 0.0, 0.04)
+    soft = KeyLight(60.0, 65.0, diffuse=0.5, fill=0.35, ambient=0.3)
+    hard_high = KeyLight(200.0, 55.0, diffuse=0.85, ambient=0.08)
+    hard_low = KeyLight(320.0, 28.0, diffuse=0.9, ambient=0.06)
+    side = KeyLight(110.0, 40.0, diffuse=0.8, fill=0.12, ambient=0.12, shadows=False)
+    # fmt: off
+    return [
+        # tuning: small stickers in soft light; the drawn lights, full size; a hard high key
+        # light, the shutter opening at the frame's time; 480p, large stickers, a short shutter
+        _still("cov_small_soft_top", T, "small-soft", "stickers 0.5x (10-16 px), soft light",
+               "top", hd, 0.9, (0.30, 5.0, 30.0, 40.0, (40, -20)), (20, 6, 0, 0),
+               (0, 0, 3.5, 420.0), 501, sticker_scale=0.5, light=soft, wood="oak"),
+        _still("cov_small_soft_oblique", T, "small-soft", "stickers 0.5x, soft light, 50 deg "
+               "from vertical", "oblique", hd, 1.1, (0.34, 40.0, 120.0, look, 2.0),
+               (-60, 8, 0, 0), (0, 0, -4.0, -380.0), 502, sticker_scale=0.5, light=soft,
+               wood="walnut", wall="beige"),
+        _still("cov_hardkey_opening_top", T, "hardkey-opening", "a hard key light 55 deg up "
+               "with shadows, 1/60 s opening at the frame's time", "top", hd, 1.0,
+               (0.31, 7.0, 250.0, 160.0, (-50, 30)), (100, 5, 0, 0), (0, 0, -3.0, 440.0), 503,
+               light=hard_high, opening=True, wood="cherry", wall="grey"),
+        _still("cov_hardkey_opening_oblique", T, "hardkey-opening", "a hard key light 55 deg up "
+               "with shadows, 1/60 s opening, 45 deg from vertical", "oblique", hd, 1.05,
+               (0.32, 45.0, 300.0, look, -3.0), (40, 7, 0, 0), (0, 0, 4.5, -400.0), 504,
+               light=hard_high, opening=True, wood="maple", wall="white"),
+        _still("cov_vga_large_short_top", T, "vga-large-short", "640x480, stickers 1.4x, a 1/120 "
+               "s shutter", "top", vga, 1.0, (0.29, 4.0, 90.0, 300.0, (30, 20)), (-150, 9, 0, 0),
+               (0, 0, 5.0, 360.0), 505, sticker_scale=1.4, shutter=0.25, wood="walnut",
+               wall="bluegrey"),
+        _still("cov_vga_large_short_oblique", T, "vga-large-short", "640x480, stickers 1.4x, a "
+               "1/120 s shutter, 55 deg from vertical", "oblique", vga, 1.2,
+               (0.36, 35.0, 200.0, look, 4.0), (150, 6, 0, 0), (0, 0, -2.5, -460.0), 506,
+               sticker_scale=1.4, shutter=0.25, wood="oak", wall="beige"),
+        # held out: large stickers in a low hard light, the shutter opening at the frame's time
+        # (the issue's recordings); 1080p, a full-frame shutter in a side light; 480p, tiny
+        # stickers (5-7 px) in soft light, a short shutter opening at the frame's time
+        _still("held_large_lowkey_opening_top", H, "large-lowkey-opening", "stickers 1.3x (26-43 "
+               "px), a hard key light 28 deg up with shadows, 1/60 s opening", "top", hd, 0.95,
+               (0.30, 6.0, 140.0, 70.0, (60, 10)), (-30, 7, 0, 0), (0, 0, 4.0, 410.0), 511,
+               sticker_scale=1.3, light=hard_low, opening=True, wood="oak", wall="white"),
+        _still("held_large_lowkey_opening_oblique", H, "large-lowkey-opening", "stickers 1.3x, a "
+               "hard key light 28 deg up, 1/60 s opening, 48 deg from vertical", "oblique", hd,
+               1.0, (0.33, 42.0, 30.0, look, 0.0), (80, 5, 0, 0), (0, 0, -3.5, 430.0), 512,
+               sticker_scale=1.3, light=hard_low, opening=True, wood="cherry", wall="grey"),
+        _still("held_large_lowkey_opening_top_cw", H, "large-lowkey-opening", "stickers 1.3x, a "
+               "hard key light 28 deg up, 1/60 s opening, cw", "top", hd, 1.0,
+               (0.32, 3.0, 10.0, 210.0, (-30, -40)), (170, 8, 0, 0), (0, 0, 2.0, -450.0), 513,
+               sticker_scale=1.3, light=hard_low, opening=True, wood="walnut", wall="beige"),
+        _still("held_fullhd_full_side_top", H, "fullhd-fullshutter-sidelight", "1920x1080, a full "
+               "1/30 s shutter, a side light without shadows", "top", full_hd, 0.85,
+               (0.33, 8.0, 300.0, 20.0, (-80, 40)), (60, 6, 0, 0), (0, 0, -4.5, -420.0), 514,
+               shutter=1.0, light=side, wood="maple", wall="bluegrey"),
+        _still("held_fullhd_full_side_oblique", H, "fullhd-fullshutter-sidelight", "1920x1080, a "
+               "full 1/30 s shutter, a side light, 40 deg from vertical", "oblique", full_hd, 0.95,
+               (0.31, 50.0, 160.0, look, 1.0), (-100, 9, 0, 0), (0, 0, 3.0, 390.0), 515,
+               shutter=1.0, light=side, wood="oak", wall="white"),
+        _still("held_vga_tiny_opening_top", H, "vga-tiny-opening", "640x480, stickers 0.35x (5-7 "
+               "px), soft light, 1/120 s opening", "top", vga, 1.0,
+               (0.28, 5.0, 200.0, 120.0, (-20, 10)), (-80, 6, 0, 0), (0, 0, -3.0, 430.0), 516,
+               sticker_scale=0.35, light=soft, shutter=0.25, opening=True, wood="cherry",
+               wall="white"),
+        _still("held_vga_tiny_opening_oblique", H, "vga-tiny-opening", "640x480, stickers 0.35x, "
+               "soft light, 1/120 s opening, 50 deg from vertical", "oblique", vga, 1.1,
+               (0.30, 40.0, 250.0, look, -2.0), (10, 7, 0, 0), (0, 0, 4.0, -400.0), 517,
+               sticker_scale=0.35, light=soft, shutter=0.25, opening=True, wood="walnut",
+               wall="grey"),
+    ]
+    # fmt: on
 
 
 def cases_in(name: str) -> list[Case]:

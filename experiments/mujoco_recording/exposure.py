@@ -62,12 +62,12 @@ class Plan:
     exposure: float
 
 
-def make_plan(fps, t_end, subframes, shutter=0.5, frame_times=None):
+def make_plan(fps, t_end, subframes, shutter=0.5, frame_times=None, opening=False):
     """Sample times: every frame's time and its sub-frames for each count S in ``subframes``.
 
-    With S sub-frames, frame k averages t_k + exposure ((j + 0.5) / S - 0.5), j = 0 .. S - 1; the
-    exposure is ``shutter`` / fps. The frames are at k / fps up to ``t_end``, or at
-    ``frame_times``.
+    With S sub-frames, frame k averages t_k + exposure ((j + 0.5) / S - 0.5), j = 0 .. S - 1
+    (``opening``: t_k + exposure (j + 0.5) / S, the exposure opening at t_k); the exposure is
+    ``shutter`` / fps. The frames are at k / fps up to ``t_end``, or at ``frame_times``.
     """
     if frame_times is None:
         n = int(math.floor(t_end * fps + 1e-9)) + 1
@@ -75,7 +75,8 @@ def make_plan(fps, t_end, subframes, shutter=0.5, frame_times=None):
     n = len(frame_times)
     exposure = shutter / fps
     counts = range(subframes[0], subframes[1] + 1)
-    offsets = {S: exposure * ((np.arange(S) + 0.5) / S - 0.5) for S in counts}
+    centre = 0.0 if opening else 0.5
+    offsets = {S: exposure * ((np.arange(S) + 0.5) / S - centre) for S in counts}
     every = np.concatenate(
         [frame_times] + [(frame_times[:, None] + offsets[S][None]).ravel() for S in counts]
     )

@@ -85,7 +85,9 @@ def study_states(times, qpos, qvel, x0):
 def run_physics(case, toy, model, fps, t_end, subframes):
     """The plan of the case's frames (its ``timing``'s, else k / fps) and the motion at them."""
     frame_times = None if case.timing is None else case.timing.frames(fps, t_end)[0]
-    plan = make_plan(fps, t_end, subframes, frame_times=frame_times)
+    plan = make_plan(
+        fps, t_end, subframes, case.shutter, frame_times=frame_times, opening=case.opening
+    )
     qpos, qvel = simulate_mujoco(model, case.x0, plan.times)
     states = study_states(plan.times, qpos, qvel, case.x0)
     return plan, qpos, qvel, states

@@ -7,6 +7,7 @@ the wall and the varnish are the case's; ``mjcf.py`` writes it all out for MuJoC
 from __future__ import annotations
 
 import colorsys
+import dataclasses
 import math
 from typing import TYPE_CHECKING
 
@@ -67,6 +68,48 @@ def _light_rig(rng):
     return head, lights
 
 
+@dataclasses.dataclass(frozen=True)
+class KeyLight:
+    """One light that decides the look, placed by hand instead of drawn from the seed.
+
+    A directional lamp (the sun through a window, a desk lamp far off) from azimuth
+    ``azimuth_deg`` and ``elevation_deg`` above the table, casting shadows or not; ``fill``
+    (0: none) is a second, shadowless lamp from the other side, and the headlight's ``ambient``
+    lights every side alike. Hard light: no fill and little ambient, so each sticker is lit on
+    one side; soft light: a strong fill and ambient, so it is lit nearly evenly.
+    """
+
+    azimuth_deg: float
+    elevation_deg: float
+    diffuse: float = 0.8
+    fill: float = 0.0
+    ambient: float = 0.1
+    shadows: bool = True
+
+    def rig(self):
+        """``(headlight, lights)`` as :func:`_light_rig` gives them."""
+        lights = [
+            {
+                "kind": "directional",
+                "pos": _spherical(1.0, self.elevation_deg, self.azimuth_deg),
+                "diffuse": [self.diffuse] * 3,
+                "specular": [0.3, 0.3, 0.3],
+                "castshadow": self.shadows,
+            }
+        ]
+        if self.fill:
+            lights.append(
+                {
+                    "kind": "directional",
+                    "pos": _spherical(1.0, 45.0, self.azimuth_deg + 180.0),
+                    "diffuse": [self.fill] * 3,
+                    "specular": [0.1, 0.1, 0.1],
+                    "castshadow": False,
+                }
+            )
+        return {"ambient": self.ambient, "diffuse": 0.1}, lights
+
+
 def _spherical(d, el_deg, az_deg):
     el, az = math.radians(el_deg), math.radians(az_deg)
     return [d * math.cos(el) * math.cos(az), d * math.cos(el) * math.sin(az), d * math.sin(el)]
@@ -75,6 +118,8 @@ def _spherical(d, el_deg, az_deg):
 def scene_setup(case: Case, toy: Toy):
     rng = np.random.default_rng(1000 + case.seed)
     head, lights = _light_rig(rng)
+    if case.light is not None:  # (after the draws: the stickers' colours stay the seed's)
+        head, lights = case.light.rig()
     glossy = case.glossy
     stickers = {}
     for name, base_hue in (("tip", 300.0), ("ring", 120.0)):
@@ -83,6 +128,8 @@ def scene_setup(case: Case, toy: Toy):
         val = float(rng.uniform(0.88, 1.0))
         rgb = marker_rgb(base_hue, shift, sat, val)
         pos, radius = toy.markers()[name]
+        if case.sticker_scale != 1.0:
+            radius *= case.sticker_scale
         stickers[name] = {
             "body": "frame",
             "position_m": list(pos),

@@ -7,6 +7,7 @@ every frame's time).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -110,6 +111,14 @@ def truth_document(case, toy, renderer, plan, truth, fps, shake, counts):
     }
     if case.set != TRIPOD:
         doc["case"]["set"] = case.set
+    if case.opening:
+        doc["timestamps"] = "opening"
+        doc["subframes_note"] = doc["subframes_note"].replace("- 0.5) ", ") ")
+        doc["timestamps_note"] = "each frame's time t_k marks its exposure's opening"
+    if case.sticker_scale != 1.0:
+        doc["sticker_scale"] = case.sticker_scale
+    if case.light is not None:
+        doc["scene"]["key_light"] = dataclasses.asdict(case.light)
     if shake is not None:
         doc["shake_px"] = shake
         doc["shake_note"] = (
