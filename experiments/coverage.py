@@ -52,6 +52,7 @@ import self_calibration_accuracy as selfcal  # noqa: E402  (its cases and render
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 QUANTITIES = {"beta": 1, "gamma_dot": 6, "delta_dot": 7}  # index in the state
+RELEASE = {"alpha_dot": 4, "beta_dot": 5}  # fitted where the fit frees them
 DAMPING = ("bearing_damping", "pivot_damping")
 FRICTION = (2.7e-7, 1e-5)  # bearing, ball joint, N m s: the rotor loses ~10% of its spin in 10 s
 # name: (x0: alpha0 deg, beta0 deg, gamma_dot0, delta_dot0; make_shot options; damping; exposure)
@@ -90,6 +91,8 @@ def cases(args) -> list[tuple[str, pathlib.Path, dict | None]]:
         video = truth.with_name(truth.name.replace(".truth.json", ".mp4"))
         if video.exists():
             rows.append((f"mujoco {video.stem}", video, None))
+    if args.mujoco_only:
+        return rows
     names = list(selfcal.CASES)[:2] if args.quick else list(selfcal.CASES)
     selfcal_out = pathlib.Path(args.selfcal)
     selfcal_out.mkdir(parents=True, exist_ok=True)
@@ -151,11 +154,11 @@ def measure(entry, args, params) -> dict:
         calibration = f"camera given (self-calibration refused: {err})"
     extract_s = time.perf_counter() - start
     x0 = true_x0(truth)
-    # A release with a push (alpha_dot0 or beta_dot0 not 0) is outside the default model (the
-    # study's release from rest): fitted as a user who pushed it would, with those unknowns too.
+    # A release with a push (alpha_dot0 or beta_dot0 not 0): the default fit decides from the
+    # data whether to fit it (as a user's would, without the truth).
     pushed = tuple(n for n, i in (("alpha_dot", 4), ("beta_dot", 5)) if abs(x0[i]) > 1e-9)
     start = time.perf_counter()
-    result = gf.fit(obs, params, fit_names=gf.DEFAULT_FIT + pushed, progress=False)
+    result = gf.fit(obs, params, progress=False)
     row = {
         "calibration": calibration,
         "extract_s": extract_s,
@@ -168,11 +171,16 @@ def measure(entry, args, params) -> dict:
         "dof": result.uncertainty.dof,
         "n_frames": obs.n_frames,
         "pushed": list(pushed),
+        "freed": list(result.release.freed),
+        "trusted": result.trusted,
+        "untrusted": list(result.untrusted),
+        "widened_by_halves": bool(result.adequacy is not None and result.adequacy.widened),
+        "confounded": result.confounded,
         "friction": result.friction.as_dict(),
         "true_damping": true_damping(truth),
         "quantities": {},
     }
-    for q, i in QUANTITIES.items():
+    for q, i in {**QUANTITIES, **RELEASE}.items():
         if q not in result.fitted:
             continue
         row["quantities"][q] = {
@@ -212,7 +220,7 @@ def summarise(rows: dict) -> dict:
     """Coverage per quantity over the converged fits, for the reported and white errors; the
     widest interval against the RMS error of all fits and of the fits in its group."""
     summary = {}
-    for q in (*QUANTITIES, *DAMPING):
+    for q in (*QUANTITIES, *RELEASE, *DAMPING):
         named = [(n, r) for n, r in rows.items() if r.get("converged") and q in r["quantities"]]
         if not named:
             continue
@@ -271,7 +279,11 @@ def print_tables(rows: dict, summary: dict) -> None:
             else ("self" if r["calibration"] == "self-calibrated" else "camera given")
         )
         print(
-            f"| {name} | {cal} | {'yes' if r['converged'] else 'no'} | " + " | ".join(cells) + " |"
+            f"| {name} | {cal} | {'yes' if r['converged'] else 'no'}"
+            f"{'' if r.get('trusted', True) else ' (untrusted)'}"
+            f"{' freed ' + ','.join(r['freed']) if r.get('freed') else ''} | "
+            + " | ".join(cells)
+            + " |"
         )
     print(
         "\n| quantity | fits | RMS error | within 3 stderr (≥ 90%) | 68% interval holds | "
@@ -299,6 +311,9 @@ def main():
     parser.add_argument("--selfcal", default=str(REPO / "experiments" / "out" / "selfcal"))
     parser.add_argument("--independent", default=str(REPO / "experiments" / "out" / "independent"))
     parser.add_argument("--quick", action="store_true", help="a few cases of each kind")
+    parser.add_argument(
+        "--mujoco-only", action="store_true", help="only the MuJoCo recordings in --independent"
+    )
     parser.add_argument("--only", default="", help="comma-separated parts of row names to (re)run")
     parser.add_argument("--summary-only", action="store_true", help="print the last run's tables")
     args = parser.parse_args()

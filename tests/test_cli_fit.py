@@ -45,7 +45,10 @@ def test_fit_csv(tmp_path, params, capsys):
     doc = json.loads((out / "fit.json").read_text())
     for key in ("fitted", "stderr", "converged", "loss", "rmse_deg", "iterations", "seconds"):
         assert key in doc
-    assert set(doc["fitted"]) == {"beta", "gamma_dot", "delta_dot"} == set(doc["stderr"])
+    # the push at the release beside them where the data call for it (released from rest here)
+    asked = {"beta", "gamma_dot", "delta_dot"} | set(doc["release"]["freed"])
+    assert set(doc["fitted"]) == asked == set(doc["stderr"])
+    assert set(doc["held"]) >= {"delta", "t_offset", "L"} and "beta" not in doc["held"]
     assert doc["converged"] is True
     assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     low, high = doc["interval95"]["delta_dot"]

@@ -18,6 +18,9 @@ from gyrofit import fit as gf
 from gyrofit.observations import observations_from_arrays, read_observations
 
 N_FRAMES = 90
+# released from rest, as the cases are: held so, where the push at the release is not what a
+# test is about (one model fitted, not the two the default weighs)
+AT_REST = {"alpha_dot": 0.0, "beta_dot": 0.0}
 
 
 def observe(
@@ -84,7 +87,7 @@ def test_initial_guess_is_close(params):
 def test_hidden_frames_and_no_ring(params):
     truth = np.asarray(CASES["slow_ccw"])
     data = observe(truth, params, ring=False, hidden=range(20, 35))
-    result = gf.fit(data, params, progress=False)
+    result = gf.fit(data, params, fixed=AT_REST, progress=False)
     # Without the ring only the axial angular momentum is seen: frame and rotor spin trade off.
     I_fz, I_rz = float(params.I_frame[2]), float(params.I_rotor[2])
 
@@ -101,7 +104,8 @@ def test_hidden_frames_and_no_ring(params):
 
 def test_not_converged_is_reported(params):
     data = observe(CASES["slow_ccw"], params)
-    result = gf.fit(data, params, solver=gf.LevenbergMarquardt(max_iterations=1), progress=False)
+    lm = gf.LevenbergMarquardt(max_iterations=1)
+    result = gf.fit(data, params, fixed=AT_REST, solver=lm, progress=False)
     assert not result.converged
     assert "iteration budget ran out" in result.reason
     summary = result.summary()
@@ -152,8 +156,8 @@ def test_exposure_is_modelled(params):
     ys = np.asarray(gyrofit.simulate(jnp.asarray(truth), jnp.asarray(instants), params).ys)[index]
     blurred = ys[:, :3].reshape(N_FRAMES, 33, 3).mean(axis=1)
     data = observations_from_arrays(ts, *blurred.T, view="top", exposure_s=exposure)
-    modelled = gf.fit(data, params, progress=False)
-    instant = gf.fit(data, params, exposure_s=0.0, progress=False)
+    modelled = gf.fit(data, params, fixed=AT_REST, progress=False)
+    instant = gf.fit(data, params, fixed=AT_REST, exposure_s=0.0, progress=False)
     assert modelled.converged and modelled.exposure_s == exposure and instant.exposure_s == 0.0
     assert modelled.loss < 0.5 * instant.loss
     assert modelled.fitted["delta_dot"] == pytest.approx(truth[7], rel=1e-4)
@@ -336,7 +340,7 @@ def test_recordings_of_nearby_lengths_share_one_program(params, monkeypatch):
     screen_costs, refine_over_windows = _fit.screen_costs, _fit.refine_over_windows
     monkeypatch.setattr(_fit, "screen_costs", screen)
     monkeypatch.setattr(_fit, "refine_over_windows", refine)
-    result = gf.fit(short, params, progress=False)
+    result = gf.fit(short, params, fixed=AT_REST, progress=False)
     assert result.converged, result.reason
     assert result.predicted["alpha"].shape == (84,)
     # The start screen's costs, taken by the refine program allowed its start's evaluation

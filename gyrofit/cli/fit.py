@@ -24,6 +24,7 @@ from ._common import (
 )
 
 EXIT_NOT_CONVERGED = 3
+EXIT_UNTRUSTED = 4  # converged, but the adequacy checks do not support the error bars
 
 
 def _while_parsing(parse):
@@ -116,9 +117,11 @@ def add_parser(subparsers) -> None:
         description="Fit the gyroscope's initial conditions (default beta, gamma_dot, delta_dot) "
         "to the angles seen in a video, or to an observations CSV from `gyrofit extract`; write "
         "fit.json (values, standard errors, 95% intervals, convergence, and why friction was or "
-        "was not fitted) and fit.png into --out DIR. Exit status 3 when the fit did not converge "
-        "(fit.json then says why). A rerun of the same recording, read the same way, reads its "
-        "extraction back from the cache folder (GYROFIT_CACHE_DIR='' turns every cache off).",
+        "was not fitted) and fit.png into --out DIR. Exit status 3 when the fit did not converge, "
+        "4 when it converged but its error bars are not supported by the data (too short to "
+        "check against itself, or singular): fit.json then says why. A rerun of the same "
+        "recording, read the same way, reads its extraction back from the cache folder "
+        "(GYROFIT_CACHE_DIR='' turns every cache off).",
     )
     parser.add_argument("input", metavar="VIDEO|OBS.csv", help="a video, or observations CSV")
     parser.add_argument(
@@ -213,6 +216,21 @@ def camera_document(result) -> dict:
     }
 
 
+def print_holdings(result) -> None:
+    """The combinations of confounded pairs, the push at the release, and what was held."""
+    for pair in result.confounded:
+        low, high = pair["interval95"]
+        print(
+            f"{pair['label']:>16} = {pair['value']:+.6g} ± {pair['stderr']:.2g} "
+            f"(95%: {low:.6g} .. {high:.6g})  confounded: the data fix this, not each"
+        )
+    if result.release is not None and result.release.tried:
+        freed = ", ".join(result.release.freed) or "none"
+        print(f"push at the release fitted: {freed} ({result.release.why})")
+    held = ", ".join(f"{n} = {h['value']:.6g} {h['unit']}".rstrip() for n, h in result.held.items())
+    print(f"held: {held}")
+
+
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     from ..fit import SOLVERS, fit, write_fit_outputs
@@ -270,14 +288,20 @@ def run(args: argparse.Namespace) -> int:
         write_json(paths["camera"], camera_document(result))
     if args.animate:
         paths["animation"] = animate(result, out_dir)
+    statistical = result.uncertainty.stderr_noise
+    systematic = result.uncertainty.stderr_systematic_total
+    confounded = {n for pair in result.confounded for n in pair["names"]}
     for name in result.names:
         low, high = result.interval95[name]
+        note = "  confounded (below)" if name in confounded else ""
         print(
             f"{name:>16} = {describe(name, result.fitted[name], result.stderr[name])}"
-            f"  (95%: {low:.6g} .. {high:.6g})"
+            f"  (95%: {low:.6g} .. {high:.6g}; statistical {statistical[name]:.2g}, "
+            f"systematic {systematic[name]:.2g}){note}"
         )
     if result.friction.fitted:
         print(f"friction fitted: {result.friction.why}")
+    print_holdings(result)
     rmse = ", ".join(f"{k} {v:.3f}°" for k, v in result.rmse_deg.items())
     if result.residual_kind == "pixels":
         pixels = ", ".join(f"{k} {v:.2f} px" for k, v in result.rmse_px.items())
@@ -295,6 +319,10 @@ def run(args: argparse.Namespace) -> int:
     if not result.converged:
         print(f"gyrofit fit: not converged: {result.reason}", file=sys.stderr)
         return EXIT_NOT_CONVERGED
+    if not result.trusted:
+        why = "; ".join(result.untrusted) or "the adequacy checks were not made"
+        print(f"gyrofit fit: error bars not supported by the data: {why}", file=sys.stderr)
+        return EXIT_UNTRUSTED
     return 0
 
 

@@ -28,7 +28,9 @@ from ..camera import Camera
 from ..model._params import GyroParams, load_params
 from ..observations import ANGLE_NAMES, Observations
 from ..quantities import CAMERA_NAMES, TIME_SHIFT, parse_fit_names
+from ._adequacy import check_adequacy
 from ._friction import fit_friction_model
+from ._held import fit_release_model, whole_state_free, with_holdings
 from ._initial import initial_guess
 from ._options import FIT_MAX_STEPS, FIT_RTOL, FitOptions
 from ._problem import FitProblem, make_problem
@@ -76,12 +78,13 @@ def fit(
 ) -> FitResult:
     """Fit initial conditions to a recording's angles or its markers' pixels.
 
-    By default beta0, gamma_dot0 and delta_dot0 are fitted (the study's tuned quantities); alpha0
-    comes from the first valid observations, gamma0 from the first ring observations (0 if none),
-    and alpha_dot0 = beta_dot0 = 0 (the study's constraints: released without precession or
-    wobble). With ``refine_start`` (default) alpha0 and gamma0 are refined with the fit as
-    nuisance unknowns, reported under ``nuisance``. Any state entry, ``t_offset`` (release
-    before the first frame), ``L``, ``bearing_damping`` and ``pivot_damping`` can be fitted too.
+    By default beta0, gamma_dot0 and delta_dot0 are fitted (the study's tuned quantities), and
+    the push at the release (alpha_dot0, beta_dot0) beside them unless the data show it 0
+    (:func:`~._held.fit_release_model`); alpha0 comes from the first valid observations, gamma0
+    from the first ring observations (0 if none). With ``refine_start`` (default) alpha0 and
+    gamma0 are refined with the fit as nuisance unknowns, reported under ``nuisance``. Any state
+    entry, ``t_offset`` (release before the first frame), ``L``, ``bearing_damping`` and
+    ``pivot_damping`` can be fitted too.
 
     Arguments:
         observations: the measured angles (:func:`gyrofit.vision.extract`,
@@ -95,8 +98,9 @@ def fit(
             :class:`LevenbergMarquardt`).
 
     Returns:
-        A :class:`FitResult`; check ``converged`` and ``warnings``; ``friction`` says which
-        friction model was fitted and why.
+        A :class:`FitResult`; check ``converged``, ``trusted`` and ``warnings``; ``friction``
+        and ``release`` say which friction model and push were fitted and why, ``held`` what
+        was held at what value, ``confounded`` what the data fix of confounded pairs.
 
     Raises:
         InputError: a quantity, setting or recording the fit cannot take.
@@ -123,10 +127,16 @@ def fit(
     )
     params = load_params() if params is None else params
 
-    def fit_one(names: tuple[str, ...]) -> FitResult:
-        return fit_model(observations, params, names, fixed, options)
+    fits: dict[tuple[str, ...], FitResult] = {}
 
-    result = fit_friction_model(fit_one, observations, requested, fixed, options.friction)
+    def fit_one(names: tuple[str, ...]) -> FitResult:
+        if names not in fits:  # the release's choice and the friction's may ask for one twice
+            fits[names] = fit_model(observations, params, names, fixed, options)
+        return fits[names]
+
+    names, release = fit_release_model(fit_one, requested, fixed)
+    result = fit_friction_model(fit_one, observations, names, fixed, options.friction)
+    result = with_holdings(dataclasses.replace(result, release=release), fixed)
     total = time.perf_counter() - t_start
     return dataclasses.replace(result, seconds=total, timings=stage_timings(total, programs_before))
 
@@ -161,9 +171,20 @@ def fit_model(
         screened, order, refined = solve(posed, options, bar)
     bar.update(1)
     diagnosis = diagnose(posed, refined, options)
+    adequacy = None
+    if np.isfinite(diagnosis.loss):  # the halves fitted apart: the bars widened where they differ
+        uncertainty, adequacy = check_adequacy(
+            posed.problem,
+            refined.theta[diagnosis.best],
+            diagnosis.uncertainty,
+            posed.request.requested,
+            options.solver,
+        )
+        diagnosis = dataclasses.replace(diagnosis, uncertainty=uncertainty)
     bar.update(1)
     bar.close()
     result = fit_result(posed, params, screened, order, refined, diagnosis, options.solver.name)
+    result = dataclasses.replace(result, adequacy=adequacy)
     elapsed = time.perf_counter() - t_start
     return dataclasses.replace(
         result, seconds=elapsed, timings=stage_timings(elapsed, programs_before)
@@ -208,7 +229,9 @@ def pose(
         options.refine_start,
         kind,
         options.fit_camera,
-        fit_time_shift=shutter.time_shift_sd_s > 0,
+        # with the whole state free a shift of the frames' times is another start: held, and
+        # carried in the error bars
+        fit_time_shift=shutter.time_shift_sd_s > 0 and not whole_state_free(fit_names),
     )
     if TIME_SHIFT in request.nuisance:
         shutter = shutter.with_time_shift_fitted()

@@ -57,6 +57,12 @@ class FitResult:
             ``cache_loading`` (making the programs) and ``computing`` (the rest), s.
         interval95: each fitted quantity's 95% interval ``(low, high)``.
         friction: which friction model was fitted and why (None: one model fitted alone).
+        release: whether the push at the release was fitted and why (None: not decided).
+        held: every quantity the fit could adjust that it held: value, unit and why.
+        confounded: the combinations the data determine of confounded pairs
+            (:func:`~._held.confounded_combinations`).
+        adequacy: what the adequacy checks found (:class:`~._adequacy.Adequacy`; None: not
+            made, every solve failed).
     """
 
     names: tuple[str, ...]
@@ -89,6 +95,20 @@ class FitResult:
     timings: dict[str, float] = dataclasses.field(default_factory=dict)
     interval95: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     friction: FrictionChoice | None = None
+    release: Any = None
+    held: dict[str, dict] = dataclasses.field(default_factory=dict)
+    confounded: list[dict] = dataclasses.field(default_factory=list)
+    adequacy: Any = None
+
+    @property
+    def untrusted(self) -> tuple[str, ...]:
+        """Why the error bars are not supported by the data (empty: they are)."""
+        return () if self.adequacy is None else self.adequacy.untrusted
+
+    @property
+    def trusted(self) -> bool:
+        """Whether the adequacy checks support the error bars."""
+        return self.adequacy is not None and not self.untrusted
 
     def summary(self) -> dict[str, Any]:
         """The JSON document ``fit.json`` holds."""
@@ -100,6 +120,11 @@ class FitResult:
             "uncertainty": self.uncertainty.as_dict(),
             "shutter": self.shutter.as_dict(),
             "friction": {} if self.friction is None else self.friction.as_dict(),
+            "release": {} if self.release is None else self.release.as_dict(),
+            "held": self.held,
+            "confounded": self.confounded,
+            "adequacy": {} if self.adequacy is None else self.adequacy.as_dict(),
+            "trusted": self.trusted,
             "correlation": {
                 "names": list(self.names),
                 "matrix": np.round(self.correlation, 6).tolist(),

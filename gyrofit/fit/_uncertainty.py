@@ -117,14 +117,27 @@ class UncertaintyReport:
     stderr_systematic: dict[str, dict[str, float]]
     method: str = METHOD
 
+    @property
+    def stderr_systematic_total(self) -> dict[str, float]:
+        """Each quantity's systematic part, all terms together (the reported variance is the
+        noise's plus each term's)."""
+        return {
+            n: math.sqrt(sum(part[n] ** 2 for part in self.stderr_systematic.values()))
+            for n in self.stderr_noise
+        }
+
     def as_dict(self) -> dict[str, Any]:
-        """For fit.json."""
+        """For fit.json: ``stderr_statistical`` (the noise) and ``stderr_systematic_total``
+        (every systematic term) are the two parts of the reported standard error, in
+        quadrature."""
         return {
             "method": self.method,
             "bandwidth_frames": self.bandwidth_frames,
             "dof": self.dof,
             "stderr_white": self.stderr_white,
             "stderr_noise": self.stderr_noise,
+            "stderr_statistical": self.stderr_noise,
+            "stderr_systematic_total": self.stderr_systematic_total,
             "stderr_systematic": self.stderr_systematic,
         }
 

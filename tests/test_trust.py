@@ -1,0 +1,129 @@
+"""Nothing confidently wrong: the push at the release freed where the data call for it, what is
+held listed, confounded pairs reported by the combination the data fix, the halves of a record
+compared, and a fit whose error bars the data do not support reported so (exit status 4).
+
+The records are tests/test_fit.py's 90 simulated frames (its compiled fits serve)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from test_cli_fit import run_cli, write_obs
+from test_fit import observe
+
+from gyrofit import fit as gf
+from gyrofit.fit._adequacy import MAX_HALVES_Z, widen
+from gyrofit.fit._uncertainty import fit_uncertainty
+
+# a frame pushed round at the release (alpha_dot0 = 2 rad/s, as the study's cw_top row)
+PUSHED = [1.2, math.radians(5.0), 0.4, 0.0, 2.0, 0.0, -6.0, -420.0]
+
+
+@pytest.fixture(scope="module")
+def pushed(params):
+    return gf.fit(observe(PUSHED, params, seed=11), params, progress=False)
+
+
+def test_a_push_at_the_release_is_fitted_and_what_is_held_is_listed(pushed):
+    assert pushed.converged, pushed.reason
+    assert "alpha_dot" in pushed.release.tried and "alpha_dot" in pushed.release.freed
+    assert "alpha_dot" in pushed.names and "alpha_dot" not in pushed.held
+    low, high = pushed.interval95["alpha_dot"]
+    assert low < PUSHED[4] < high
+    for name, index in (("beta", 1), ("gamma_dot", 6), ("delta_dot", 7)):
+        low, high = pushed.interval95[name]
+        assert low < PUSHED[index] < high, name
+    # every quantity it could fit and did not is listed with its value
+    assert set(pushed.held) == {"delta", "t_offset", "L", "bearing_damping", "pivot_damping"}
+    assert pushed.held["L"]["value"] == pytest.approx(0.044)
+    summary = json.loads(json.dumps(pushed.summary()))
+    assert summary["held"] == pushed.held and summary["release"]["freed"] == list(
+        pushed.release.freed
+    )
+
+
+def test_statistical_and_systematic_parts_make_the_standard_error(pushed):
+    report = pushed.summary()["uncertainty"]
+    for name in pushed.names:
+        statistical = report["stderr_statistical"][name]
+        systematic = report["stderr_systematic_total"][name]
+        assert math.hypot(statistical, systematic) == pytest.approx(pushed.stderr[name], rel=1e-6)
+    assert pushed.adequacy.checked and set(pushed.adequacy.halves) == set(pushed.names)
+    assert pushed.trusted and pushed.summary()["trusted"] is True
+
+
+def test_confounded_pairs_report_the_combination(pushed):
+    # a pair made confounded by hand: the combination's interval comes from the covariance
+    names = pushed.names
+    i, j = names.index("gamma_dot"), names.index("alpha_dot")
+    corr = np.array(pushed.correlation)
+    corr[i, j] = corr[j, i] = -0.999
+    from gyrofit.fit._held import confounded_combinations
+
+    faked = type(pushed)(**{**pushed.__dict__, "correlation": corr})
+    (pair,) = [p for p in confounded_combinations(faked, 30.0) if "alpha_dot" in p["names"]]
+    assert pair["label"] == "gamma_dot + alpha_dot" and pair["sign"] == 1.0
+    sa, sb = pushed.stderr["gamma_dot"], pushed.stderr["alpha_dot"]
+    assert pair["stderr"] == pytest.approx(math.sqrt(sa**2 + sb**2 - 2 * 0.999 * sa * sb))
+    assert pair["value"] == pytest.approx(pushed.fitted["gamma_dot"] + pushed.fitted["alpha_dot"])
+
+
+def test_a_release_from_rest_holds_the_push_only_where_the_data_agree(params):
+    rest = [0.4, math.radians(6.0), 1.0, 0.0, 0.0, 0.0, 3.0, 250.0]
+    result = gf.fit(observe(rest, params, seed=3), params, progress=False)
+    assert result.release.tried == ("alpha_dot", "beta_dot")
+    for name in result.release.tried:
+        low, high = result.release.interval95[name]
+        assert low < 0 < high, name  # the data say 0 ...
+        # ... and the push is held only where freeing it would not widen the bars
+        assert (name in result.held) == all(w <= 1.5 for w in result.release.widening.values()), (
+            result.release.why
+        )
+    if "alpha_dot" in result.held:
+        assert result.held["alpha_dot"]["value"] == 0.0
+
+
+def test_a_fixed_push_is_held_as_given(params):
+    data = observe(PUSHED, params, seed=11)
+    result = gf.fit(data, params, fixed={"alpha_dot": 2.0, "beta_dot": 0.0}, progress=False)
+    assert result.release.tried == () and "alpha_dot" not in result.names
+    assert result.held["alpha_dot"] == {"value": 2.0, "unit": "rad/s", "why": "fixed by the caller"}
+
+
+def test_halves_that_disagree_widen_the_bars():
+    # the halves' difference is one more systematic term: each unknown moved by half of it
+    rng = np.random.default_rng(0)
+    J, r = rng.normal(size=(60, 2)), rng.normal(size=60)
+    base = fit_uncertainty(J, r, np.arange(60), 60, np.ones(2))
+    shift = np.array([3.0, -4.0])
+    wide = widen(base, shift, "halves")
+    assert wide.stderr == pytest.approx(np.sqrt(base.stderr**2 + shift**2))
+    assert wide.stderr_systematic["halves"] == pytest.approx(np.abs(shift))
+    assert MAX_HALVES_Z > 1
+
+
+def test_friction_left_out_is_caught_by_the_halves(params):
+    # a strongly damped top fitted without friction: the halves see different rates
+    damped = params.replace(bearing_damping=2e-6, pivot_damping=2e-5)
+    data = observe([0.4, math.radians(6.0), 1.0, 0.0, 0.0, 0.0, 3.0, 250.0], damped, seed=2)
+    result = gf.fit(data, params, friction="off", fixed={"beta_dot": 0.0}, progress=False)
+    assert result.adequacy.checked
+    z = {n: abs(h["z"]) for n, h in result.adequacy.halves.items()}
+    assert result.adequacy.widened == any(v > MAX_HALVES_Z for v in z.values())
+    assert result.adequacy.widened, z
+    assert "halves" in result.uncertainty.stderr_systematic
+    low, high = result.interval95["delta_dot"]
+    assert low < 250.0 < high
+
+
+def test_a_clip_too_short_to_check_exits_4(tmp_path, params, capsys):
+    data = observe(PUSHED, params, seed=11, n=14)
+    write_obs(tmp_path / "obs.csv", data)
+    args = ["fit", str(tmp_path / "obs.csv"), "--view", "top", "--exposure-ms", "0"]
+    code = run_cli([*args, "--out", str(tmp_path / "fit")])
+    doc = json.loads((tmp_path / "fit" / "fit.json").read_text())
+    assert code == 4, capsys.readouterr().err
+    assert doc["trusted"] is False and doc["adequacy"]["checked"] is False
+    assert any("too short" in reason for reason in doc["adequacy"]["untrusted"])
+    assert "error bars not supported" in capsys.readouterr().err
