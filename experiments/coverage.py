@@ -192,6 +192,19 @@ def measure(entry, args, params) -> dict:
             "stderr_noise": result.uncertainty.stderr_noise[q],
             "interval95": result.interval95[q],
         }
+    state = {**QUANTITIES, **RELEASE}
+    for pair in result.confounded:  # the combination the fit says the data fix, against the truth
+        a, b = pair["names"]
+        if a in state and b in state:
+            truth_value = float(x0[state[a]] + pair["sign"] * x0[state[b]])
+            row["combinations"] = row.get("combinations", {})
+            row["combinations"][pair["label"]] = {
+                "truth": truth_value,
+                "value": pair["value"],
+                "error": pair["value"] - truth_value,
+                "stderr": pair["stderr"],
+                "interval95": pair["interval95"],
+            }
     for j, q in enumerate(DAMPING):
         if q in result.fitted:
             row["quantities"][q] = {

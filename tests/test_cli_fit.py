@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 from conftest import first_and_second_run
-from test_fit import CASES, N_FRAMES, observe
+from test_fit import AT_REST, CASES, N_FRAMES, observe
 
 import gyrofit.render as gr
 from gyrofit import fit as gf
@@ -162,7 +162,9 @@ def test_fit_rendered_recording_of_opposite_spins(tmp_path, params):
         params=params,
     )
     shot.write(tmp_path / "clip.mp4")
-    result, observations = gf.fit_video(tmp_path / "clip.mp4", params, progress=False)
+    # released from rest, and held so: the extraction is what this test is about
+    video = tmp_path / "clip.mp4"
+    result, observations = gf.fit_video(video, params, fixed=AT_REST, progress=False)
     assert observations.n_frames == N_FRAMES
     assert result.converged, result.reason
     assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)

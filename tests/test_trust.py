@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 from test_cli_fit import run_cli, write_obs
-from test_fit import observe
+from test_fit import AT_REST, observe
 
 from gyrofit import fit as gf
 from gyrofit.fit._adequacy import MAX_HALVES_Z, widen
@@ -104,21 +104,25 @@ def test_halves_that_disagree_widen_the_bars():
 
 
 def test_friction_left_out_is_caught_by_the_halves(params):
-    # a strongly damped top fitted without friction: the halves see different rates
-    damped = params.replace(bearing_damping=2e-6, pivot_damping=2e-5)
+    # a top with a rubbing ball joint fitted without friction: the halves see different rates
+    damped = params.replace(bearing_damping=3e-7, pivot_damping=2e-5)
     data = observe([0.4, math.radians(6.0), 1.0, 0.0, 0.0, 0.0, 3.0, 250.0], damped, seed=2)
-    result = gf.fit(data, params, friction="off", fixed={"beta_dot": 0.0}, progress=False)
-    assert result.adequacy.checked
+    result = gf.fit(data, params, friction="off", fixed=AT_REST, progress=False)
+    assert result.converged and result.adequacy.checked, result.reason
     z = {n: abs(h["z"]) for n, h in result.adequacy.halves.items()}
     assert result.adequacy.widened == any(v > MAX_HALVES_Z for v in z.values())
     assert result.adequacy.widened, z
     assert "halves" in result.uncertainty.stderr_systematic
-    low, high = result.interval95["delta_dot"]
-    assert low < 250.0 < high
+    # the rotor's spin: 246.2, its noise alone +-2.4 (95%), now holds the truth. (gamma_dot0 does
+    # not: 3.57 against 3.0, its halves differing by 2.6 times their noise, 0.13 rad/s.)
+    for name, truth in (("beta", math.radians(6.0)), ("delta_dot", 250.0)):
+        low, high = result.interval95[name]
+        assert low < truth < high, name
 
 
 def test_a_clip_too_short_to_check_exits_4(tmp_path, params, capsys):
-    data = observe(PUSHED, params, seed=11, n=14)
+    # 14 frames seen (of the suite's 90, the rest invalid: its compiled fits serve)
+    data = observe(PUSHED, params, seed=11, hidden=range(14, 90))
     write_obs(tmp_path / "obs.csv", data)
     args = ["fit", str(tmp_path / "obs.csv"), "--view", "top", "--exposure-ms", "0"]
     code = run_cli([*args, "--out", str(tmp_path / "fit")])

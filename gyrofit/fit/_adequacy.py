@@ -6,9 +6,11 @@ camera or marker slightly wrong, or friction left out all bend the answer the sa
 whole record, and the residuals' noise does not show it. Two halves of the record see such a
 mismatch differently, so each is fitted alone (from the whole record's answer, the same compiled
 solver) and their answers compared with the noise of each: where an asked quantity differs by
-more than ``MAX_HALVES_Z`` of that noise, the halves' difference, halved, joins the systematic
-terms (``stderr_systematic["halves"]``) as one more held quantity would (its shift on every
-unknown), so the bars widen where the data disagree with themselves.
+more than ``MAX_HALVES_Z`` of that noise, the halves' difference joins the systematic terms
+(``stderr_systematic["halves"]``) as one more held quantity would (its shift on every unknown),
+so the bars widen where the data disagree with themselves. The whole difference, not half of
+it: a mismatch that grows along the record (friction left out) moves the whole record's answer
+as far as it moves the halves' apart.
 
 A record too short to be halved, a half that cannot be fitted, or a problem without full rank
 leaves the error bars unsupported: the fit reports why (``untrusted``) and the command line
@@ -44,7 +46,7 @@ class Adequacy:
     Attributes:
         checked: whether the halves could be fitted and compared.
         halves: each asked quantity's value in the first and second half, their difference
-            over its noise (``z``), and the widening it added (``stderr``).
+            over its noise (``z``), and the systematic part it added (``stderr``).
         widened: whether the halves disagreed beyond their noise (the bars widened).
         untrusted: why the error bars are not supported (empty: they are).
     """
@@ -152,7 +154,7 @@ def check_adequacy(
     index = [problem.names.index(n) for n in requested]
     asked_z = np.abs(z[index])
     widened = bool(np.any(~(asked_z <= MAX_HALVES_Z)))
-    shift = np.where(np.isfinite(difference), difference / 2, 0.0) if widened else None
+    shift = np.where(np.isfinite(difference), difference, 0.0) if widened else None
     if shift is not None:
         uncertainty = widen(uncertainty, shift, "halves")
     report = {
