@@ -195,7 +195,7 @@ def measure(entry, args, params) -> dict:
     state = {**QUANTITIES, **RELEASE}
     for pair in result.confounded:  # the combination the fit says the data fix, against the truth
         a, b = pair["names"]
-        if a in state and b in state:
+        if pair["label"] is not None and a in state and b in state:
             truth_value = float(x0[state[a]] + pair["sign"] * x0[state[b]])
             row["combinations"] = row.get("combinations", {})
             row["combinations"][pair["label"]] = {

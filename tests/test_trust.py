@@ -67,6 +67,12 @@ def test_confounded_pairs_report_the_combination(pushed):
     sa, sb = pushed.stderr["gamma_dot"], pushed.stderr["alpha_dot"]
     assert pair["stderr"] == pytest.approx(math.sqrt(sa**2 + sb**2 - 2 * 0.999 * sa * sb))
     assert pair["value"] == pytest.approx(pushed.fitted["gamma_dot"] + pushed.fitted["alpha_dot"])
+    # a pair whose sum means nothing (the rotor's spin and the tilt's rate) is named, not summed
+    k = names.index("delta_dot")
+    corr[j, k] = corr[k, j] = 0.99
+    faked = type(pushed)(**{**pushed.__dict__, "correlation": corr})
+    pairs = {tuple(p["names"]): p for p in confounded_combinations(faked, 30.0)}
+    assert pairs[("delta_dot", "alpha_dot")]["label"] is None
 
 
 def test_a_release_from_rest_holds_the_push_only_where_the_data_agree(params):

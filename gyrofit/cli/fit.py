@@ -219,6 +219,8 @@ def camera_document(result) -> dict:
 def print_holdings(result) -> None:
     """The combinations of confounded pairs, the push at the release, and what was held."""
     for pair in result.confounded:
+        if pair["label"] is None:  # (a warning names it)
+            continue
         low, high = pair["interval95"]
         print(
             f"{pair['label']:>16} = {pair['value']:+.6g} ± {pair['stderr']:.2g} "

@@ -34,6 +34,10 @@ if TYPE_CHECKING:
 RELEASE_NAMES = ("alpha_dot", "beta_dot")  # the push at the release
 MAX_WIDENING = 1.5  # freeing the push widens no asked quantity by more: it may be held
 CONFOUNDED_CORRELATION = 0.98
+# The pairs whose sum or difference means something: the frame's spin about the vertical and its
+# spin about its axis, the two angles about the vertical (near upright both turn about it). Any
+# other pair so correlated is named confounded without a combination.
+COMBINABLE = ({"alpha_dot", "gamma_dot"}, {"alpha", "gamma"})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,7 +191,8 @@ def held_quantities(result: FitResult, fixed: dict[str, float] | None) -> dict[s
 
 def confounded_combinations(result: FitResult, dof: float) -> list[dict[str, Any]]:
     """The combinations the data determine of pairs of fitted quantities confounded with each
-    other (correlated beyond ``CONFOUNDED_CORRELATION``, in the same unit).
+    other (correlated beyond ``CONFOUNDED_CORRELATION``; of those only the ``COMBINABLE`` pairs
+    have a combination, ``label`` None for the others).
 
     Arguments:
         result: the fit.
@@ -204,7 +209,10 @@ def confounded_combinations(result: FitResult, dof: float) -> list[dict[str, Any
         for j in range(i + 1, len(names)):
             b = names[j]
             rho = corr[i, j]
-            if not np.isfinite(rho) or abs(rho) < CONFOUNDED_CORRELATION or UNITS[a] != UNITS[b]:
+            if not np.isfinite(rho) or abs(rho) < CONFOUNDED_CORRELATION:
+                continue
+            if {a, b} not in COMBINABLE:
+                out.append({"names": [a, b], "label": None, "correlation": float(rho)})
                 continue
             sign = -1.0 if rho > 0 else 1.0
             sa, sb = result.stderr[a], result.stderr[b]
@@ -230,6 +238,12 @@ def with_holdings(result: FitResult, fixed: dict[str, float] | None) -> FitResul
     confounded = confounded_combinations(result, result.uncertainty.dof)
     warnings = list(result.warnings)
     for pair in confounded:
+        if pair["label"] is None:
+            warnings.append(
+                f"{' and '.join(pair['names'])} are confounded (correlation "
+                f"{pair['correlation']:+.3f}): the data fix a combination of them, not each"
+            )
+            continue
         low, high = pair["interval95"]
         warnings.append(
             f"{' and '.join(pair['names'])} are confounded (correlation {pair['correlation']:+.3f})"
