@@ -82,6 +82,20 @@ def oblique(tmp_path_factory):
     return path, shot
 
 
+def test_with_the_push_free_the_time_shift_is_held(oblique, params):
+    # The whole seen state free, a shift of the frames' times is another start: fitted beside it
+    # the problem is singular (every error bar infinite), so it is held, its spread in the bars.
+    path, _ = oblique
+    obs = gv.extract(path, progress=False)
+    result = gf.fit(obs, params, fit_names=gf.DEFAULT_FIT + ("alpha_dot", "beta_dot"),
+                    progress=False)  # fmt: skip
+    assert result.shutter.time_shift_sd_s > 0  # the timestamps are unknown ...
+    assert "time_shift" not in result.nuisance  # ... and held
+    assert result.converged and result.trusted, (result.reason, result.untrusted)
+    assert result.uncertainty.stderr_systematic["timestamps"]["beta"] > 0
+    assert all(np.isfinite(list(result.stderr.values())))
+
+
 def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monkeypatch):
     path, shot = oblique
     obs = gv.extract(path, progress=False)
@@ -98,7 +112,9 @@ def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monk
         return refined[-1][1]
 
     monkeypatch.setattr(_fit, "refine_over_windows", spied)
-    result = gf.fit(obs, params, progress=False)
+    # held at rest (as released): with the push free the frames' time shift is not fitted
+    at_rest = {"alpha_dot": 0.0, "beta_dot": 0.0}
+    result = gf.fit(obs, params, fixed=at_rest, progress=False)
     assert result.residual_kind == "pixels" and result.converged, result.reason
     # Its Jacobian, taken in two parts (through the ODE solve only for the unknowns that move
     # the simulation, the camera's and the time shift's with it held), is one jacfwd's

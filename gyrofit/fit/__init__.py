@@ -13,6 +13,7 @@ from .._runtime.lazy import lazy_names
 
 # Public name -> the module that defines it (loaded on first use).
 _NAMES = {
+    "Adequacy": "._adequacy",
     "choose_starts": "._starts",
     "continuation_windows": "._refine",
     "DEFAULT_FIT": ".._constants",
@@ -44,6 +45,7 @@ _NAMES = {
     "read_observations": "..observations",
     "refine_start": "._refine",
     "refine_starts": "._refine",
+    "ReleaseChoice": "._held",
     "Refined": "._refine",
     "residuals": "._residuals",
     "screen_costs": "._starts",
