@@ -6,6 +6,7 @@ The records are tests/test_fit.py's 90 simulated frames (its compiled fits serve
 
 import json
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,6 +15,7 @@ from test_fit import AT_REST, observe
 
 from gyrofit import fit as gf
 from gyrofit.fit._adequacy import MAX_HALVES_Z, widen
+from gyrofit.fit._held import RELEASE_NAMES, fit_release_model
 from gyrofit.fit._uncertainty import fit_uncertainty
 
 # a frame pushed round at the release (alpha_dot0 = 2 rad/s, as the study's cw_top row)
@@ -137,3 +139,43 @@ def test_a_clip_too_short_to_check_exits_4(tmp_path, params, capsys):
     assert doc["trusted"] is False and doc["adequacy"]["checked"] is False
     assert any("too short" in reason for reason in doc["adequacy"]["untrusted"])
     assert "error bars not supported" in capsys.readouterr().err
+
+
+def _outcome(names, converged, interval=(-1.0, 1.0), stderr=1.0):
+    """A stand-in for a fit's result, as the release's choice reads it."""
+    return SimpleNamespace(
+        names=names,
+        converged=converged,
+        reason="stopping test passed" if converged else "the iteration budget ran out",
+        interval95={n: interval for n in names},
+        stderr={n: stderr for n in names},
+        correlation=np.eye(len(names)),
+    )
+
+
+def test_the_push_is_held_only_with_the_datas_support():
+    asked = ("beta", "gamma_dot", "delta_dot")
+    freed = asked + RELEASE_NAMES
+
+    def fits(freed_passes, interval=(-1.0, 1.0)):
+        made = []
+
+        def fit_model(names):
+            made.append(names)
+            return _outcome(names, freed_passes or names == asked, interval)
+
+        return fit_model, made
+
+    # significant: freed, one fit
+    fit_model, made = fits(True, interval=(0.5, 1.5))
+    names, choice = fit_release_model(fit_model, asked, None)
+    assert names == freed and made == [freed] and not choice.assumed
+    # consistent with 0, uncorrelated (holding it narrows nothing): held, after a second fit
+    fit_model, made = fits(True)
+    names, choice = fit_release_model(fit_model, asked, None)
+    assert names == asked and made == [freed, asked] and not choice.assumed
+    assert choice.widening == {n: pytest.approx(1.0) for n in asked}
+    # the fit that frees it fails and the held one passes: held, but as an assumption
+    fit_model, made = fits(False)
+    names, choice = fit_release_model(fit_model, asked, None)
+    assert names == asked and choice.assumed and "did not pass" in choice.why

@@ -52,6 +52,8 @@ class ReleaseChoice:
         interval95: their 95% intervals in the fit that freed them.
         widening: each asked quantity's standard error with the push freed over that with it
             held.
+        assumed: whether it is held although the data could not say it is 0 (the fit that
+            freed it did not pass): the error bars then rest on the assumption.
     """
 
     tried: tuple[str, ...]
@@ -59,6 +61,7 @@ class ReleaseChoice:
     why: str
     interval95: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     widening: dict[str, float] = dataclasses.field(default_factory=dict)
+    assumed: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         """For fit.json."""
@@ -66,6 +69,7 @@ class ReleaseChoice:
             "tried": list(self.tried),
             "freed": list(self.freed),
             "why": self.why,
+            "assumed": self.assumed,
             "interval95": {n: list(v) for n, v in self.interval95.items()},
             "widening": self.widening,
         }
@@ -98,9 +102,9 @@ def fit_release_model(
     widening = held_widening(freed, requested, tried)
     wider = [n for n, w in widening.items() if not w <= MAX_WIDENING]
 
-    def choice(names, why):
+    def choice(names, why, assumed=False):
         freed = tuple(n for n in tried if n in names)
-        return names, ReleaseChoice(tried, freed, why, intervals, widening)
+        return names, ReleaseChoice(tried, freed, why, intervals, widening, assumed)
 
     if freed.converged and significant:
         return choice(freed_names, f"{', '.join(significant)} 95% interval excludes 0")
@@ -115,7 +119,7 @@ def fit_release_model(
     if not held.converged:
         return choice(freed_names, f"held at 0, the fit did not pass: {held.reason}")
     if not freed.converged:
-        return choice(requested, f"the fit with the push did not pass: {freed.reason}")
+        return choice(requested, f"the fit with the push did not pass: {freed.reason}", True)
     return choice(requested, "consistent with 0 and pinned down: held at 0 (released from rest)")
 
 
@@ -234,7 +238,9 @@ def confounded_combinations(result: FitResult, dof: float) -> list[dict[str, Any
 
 def with_holdings(result: FitResult, fixed: dict[str, float] | None) -> FitResult:
     """``result`` with what it held (:func:`held_quantities`) and the combinations its
-    confounded pairs determine (:func:`confounded_combinations`), each pair also a warning."""
+    confounded pairs determine (:func:`confounded_combinations`), each pair also a warning; a
+    push held only because the fit that freed it did not pass leaves the error bars
+    unsupported (a warning, and a reason in ``adequacy.untrusted``)."""
     confounded = confounded_combinations(result, result.uncertainty.dof)
     warnings = list(result.warnings)
     for pair in confounded:
@@ -250,6 +256,18 @@ def with_holdings(result: FitResult, fixed: dict[str, float] | None) -> FitResul
             f": the data fix {pair['label']} = {pair['value']:.6g} ± {pair['stderr']:.2g} "
             f"{UNITS[pair['names'][0]]} (95%: {low:.6g} .. {high:.6g}), not each"
         )
+    release, adequacy = result.release, result.adequacy
+    if release is not None and release.assumed and adequacy is not None:
+        reason = (
+            f"{', '.join(release.tried)} held at 0 without the data's support ({release.why}): "
+            "the error bars rest on that assumption (--fix alpha_dot=0 states it)"
+        )
+        warnings.append(reason)
+        adequacy = dataclasses.replace(adequacy, untrusted=adequacy.untrusted + (reason,))
     return dataclasses.replace(
-        result, held=held_quantities(result, fixed), confounded=confounded, warnings=warnings
+        result,
+        held=held_quantities(result, fixed),
+        confounded=confounded,
+        warnings=warnings,
+        adequacy=adequacy,
     )
