@@ -127,6 +127,21 @@ def fit(
     )
     params = load_params() if params is None else params
 
+    result = fit_chosen_models(observations, params, requested, fixed, options)
+    total = time.perf_counter() - t_start
+    return dataclasses.replace(result, seconds=total, timings=stage_timings(total, programs_before))
+
+
+def fit_chosen_models(
+    observations: Observations,
+    params: GyroParams,
+    requested: tuple[str, ...],
+    fixed: dict[str, float] | None,
+    options: FitOptions,
+) -> FitResult:
+    """The fit of the models the data choose: the push at the release
+    (:func:`~._held.fit_release_model`), then friction (:func:`~._friction.fit_friction_model`),
+    each model fitted once; with what it held (:func:`~._held.with_holdings`)."""
     fits: dict[tuple[str, ...], FitResult] = {}
 
     def fit_one(names: tuple[str, ...]) -> FitResult:
@@ -136,9 +151,7 @@ def fit(
 
     names, release = fit_release_model(fit_one, requested, fixed)
     result = fit_friction_model(fit_one, observations, names, fixed, options.friction)
-    result = with_holdings(dataclasses.replace(result, release=release), fixed)
-    total = time.perf_counter() - t_start
-    return dataclasses.replace(result, seconds=total, timings=stage_timings(total, programs_before))
+    return with_holdings(dataclasses.replace(result, release=release), fixed)
 
 
 def stage_timings(total_s: float, programs_before: dict[str, float]) -> dict[str, float]:
