@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 from conftest import first_and_second_run
-from test_fit import CASES, N_FRAMES, observe
+from test_fit import AT_REST, CASES, N_FRAMES, observe
 
 import gyrofit.render as gr
 from gyrofit import fit as gf
@@ -45,7 +45,10 @@ def test_fit_csv(tmp_path, params, capsys):
     doc = json.loads((out / "fit.json").read_text())
     for key in ("fitted", "stderr", "converged", "loss", "rmse_deg", "iterations", "seconds"):
         assert key in doc
-    assert set(doc["fitted"]) == {"beta", "gamma_dot", "delta_dot"} == set(doc["stderr"])
+    # the push at the release beside them where the data call for it (released from rest here)
+    asked = {"beta", "gamma_dot", "delta_dot"} | set(doc["release"]["freed"])
+    assert set(doc["fitted"]) == asked == set(doc["stderr"])
+    assert set(doc["held"]) >= {"delta", "t_offset", "L"} and "beta" not in doc["held"]
     assert doc["converged"] is True
     assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     low, high = doc["interval95"]["delta_dot"]
@@ -159,7 +162,9 @@ def test_fit_rendered_recording_of_opposite_spins(tmp_path, params):
         params=params,
     )
     shot.write(tmp_path / "clip.mp4")
-    result, observations = gf.fit_video(tmp_path / "clip.mp4", params, progress=False)
+    # released from rest, and held so: the extraction is what this test is about
+    video = tmp_path / "clip.mp4"
+    result, observations = gf.fit_video(video, params, fixed=AT_REST, progress=False)
     assert observations.n_frames == N_FRAMES
     assert result.converged, result.reason
     assert result.fitted["delta_dot"] == pytest.approx(truth[7], rel=0.01)
