@@ -79,7 +79,17 @@ def test_mujoco_handheld_fits_in_pixels_with_the_path_in_the_error_bars(mujoco_e
         x0 = doc["x0"]
         assert result.fitted["delta_dot"] == pytest.approx(x0[7], rel=0.01), name
         assert abs(math.degrees(result.fitted["beta"] - x0[1])) <= 0.3, name
-        assert result.fitted["gamma_dot"] == pytest.approx(x0[6], rel=0.10), name
+        # with the push free, gamma_dot0 may be confounded with alpha_dot0: then the sum the
+        # video fixes is what is reported and checked
+        pairs = [p for p in result.confounded if set(p["names"]) == {"alpha_dot", "gamma_dot"}]
+        if pairs:
+            (pair,) = pairs
+            index = {"alpha_dot": 4, "gamma_dot": 6}
+            first, second = (index[n] for n in pair["names"])
+            truth_sum = x0[first] + pair["sign"] * x0[second]
+            assert pair["value"] == pytest.approx(truth_sum, rel=0.10), (name, pair)
+        else:
+            assert result.fitted["gamma_dot"] == pytest.approx(x0[6], rel=0.10), name
         assert not result.friction.fitted, name  # the recordings have none
         low, high = result.interval95["beta"]
         assert low < x0[1] < high, name
