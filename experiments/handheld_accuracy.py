@@ -41,13 +41,13 @@ import time
 
 import cv2
 import numpy as np
+from self_calibration_accuracy import angle_errors  # (this folder: the same measure)
 
 import gyrofit
 import gyrofit.vision as gv
 from gyrofit import fit as gf
 from gyrofit.camera import Camera, project_points
 from gyrofit.model._params import load_params
-from gyrofit.model._rotation import wrap_angle
 from gyrofit.vision import _camera_path as paths
 from gyrofit.vision._calibration import layout_from_params
 from gyrofit.vision._extract import _marker_colors, _track_markers
@@ -135,17 +135,6 @@ def score_poses(video: pathlib.Path) -> dict:
         "track_ms_per_frame": 1000 * (tracked - start) / n,
         "solve_ms_per_frame": 1000 * (solved - tracked) / n,
     }
-
-
-def angle_errors(obs, truth) -> tuple[float, float]:
-    """alpha RMS after its constant offset (the camera's turn about the vertical), beta RMS,
-    degrees."""
-    d = wrap_angle(obs.alpha - truth[:, 0])
-    ok = np.isfinite(d)
-    offset = np.angle(np.mean(np.exp(1j * d[ok])))
-    alpha = math.degrees(np.sqrt(np.mean(wrap_angle(d[ok] - offset) ** 2)))
-    beta = math.degrees(np.sqrt(np.nanmean((obs.beta - truth[:, 1]) ** 2)))
-    return alpha, beta
 
 
 def measure(video: pathlib.Path, params) -> dict:

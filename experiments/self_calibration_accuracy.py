@@ -144,6 +144,17 @@ def degraded(src: pathlib.Path, label: str, out: pathlib.Path, truth: dict) -> p
     return dst
 
 
+def angle_errors(obs, truth) -> tuple[float, float]:
+    """alpha RMS after its constant offset (the camera's turn about the vertical, which a video
+    alone cannot see) and beta RMS, degrees."""
+    d = wrap_angle(obs.alpha - truth[:, 0])
+    ok = np.isfinite(d)
+    offset = np.angle(np.mean(np.exp(1j * d[ok])))
+    alpha = math.degrees(np.sqrt(np.mean(wrap_angle(d[ok] - offset) ** 2)))
+    beta = math.degrees(np.sqrt(np.nanmean((obs.beta - truth[:, 1]) ** 2)))
+    return alpha, beta
+
+
 def measure(path: pathlib.Path, truth_doc: dict, params) -> dict:
     truth = np.asarray(truth_doc["truth"], float)
     true = camera_from_dict(truth_doc["camera"], truth_doc["width"], truth_doc["height"])
@@ -156,13 +167,11 @@ def measure(path: pathlib.Path, truth_doc: dict, params) -> dict:
     except gyrofit.InputError as err:
         return {"error": str(err)}
     self_s = time.perf_counter() - start
-    d = wrap_angle(obs.alpha - truth[:, 0])
-    ok = np.isfinite(d)
-    offset = np.angle(np.mean(np.exp(1j * d[ok])))
+    alpha_rms, beta_rms = angle_errors(obs, truth)
     row = {
         "view_tilt_deg": true.tilt_from_vertical_deg,
-        "alpha_rms_deg": math.degrees(np.sqrt(np.mean(wrap_angle(d[ok] - offset) ** 2))),
-        "beta_rms_deg": math.degrees(np.sqrt(np.nanmean((obs.beta - truth[:, 1]) ** 2))),
+        "alpha_rms_deg": alpha_rms,
+        "beta_rms_deg": beta_rms,
         "alpha_rms_given_camera_deg": math.degrees(
             np.sqrt(np.nanmean(wrap_angle(given.alpha - truth[:, 0]) ** 2))
         ),

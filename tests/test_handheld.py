@@ -10,11 +10,11 @@ import pathlib
 
 import numpy as np
 import pytest
+from test_self_calibration import errors as self_calibration_errors
 
 import gyrofit.vision as gv
 from gyrofit import InputError
 from gyrofit import fit as gf
-from gyrofit.model._rotation import wrap_angle
 from gyrofit.recording import read_sidecar
 
 DATA = pathlib.Path(__file__).resolve().parent / "data"
@@ -22,12 +22,7 @@ DATA = pathlib.Path(__file__).resolve().parent / "data"
 
 def errors(obs, truth):
     """alpha RMS after the constant offset (the camera's unknown turn), beta RMS; degrees."""
-    d = wrap_angle(obs.alpha - truth[:, 0])
-    ok = np.isfinite(d)
-    offset = np.angle(np.mean(np.exp(1j * d[ok])))
-    alpha = math.degrees(np.sqrt(np.mean(wrap_angle(d[ok] - offset) ** 2)))
-    beta = math.degrees(np.sqrt(np.nanmean((obs.beta - truth[:, 1]) ** 2)))
-    return alpha, beta
+    return self_calibration_errors(obs, truth)[:2]
 
 
 def mujoco_truth(name):
