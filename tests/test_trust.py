@@ -75,6 +75,17 @@ def test_confounded_pairs_report_the_combination(pushed):
     faked = type(pushed)(**{**pushed.__dict__, "correlation": corr})
     pairs = {tuple(p["names"]): p for p in confounded_combinations(faked, 30.0)}
     assert pairs[("delta_dot", "alpha_dot")]["label"] is None
+    # each pair is warned of once: its confounded warning replaces the correlation's
+    from gyrofit.fit._held import with_holdings
+
+    correlated = "gamma_dot and alpha_dot are correlated -0.999: the data fix their combination"
+    faked = type(pushed)(**{**faked.__dict__, "warnings": [correlated, "another warning"]})
+    warned = with_holdings(faked, None).warnings
+    assert [w for w in warned if "gamma_dot and alpha_dot" in w] == [
+        w for w in warned if w.startswith("gamma_dot and alpha_dot are confounded")
+    ]
+    assert len([w for w in warned if "gamma_dot and alpha_dot" in w]) == 1
+    assert "another warning" in warned
 
 
 def test_a_release_from_rest_holds_the_push_only_where_the_data_agree(params):
