@@ -22,11 +22,10 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Any
 
-import jax
 import numpy as np
 
 from .._runtime.arrays import on_device
-from ._refine import finite_costs, refine_over_windows
+from ._refine import finite_costs, refine_on_each
 from ._request import MIN_VALID_FRAMES
 from ._uncertainty import Uncertainty, _correlation, fit_uncertainty
 
@@ -95,21 +94,25 @@ def fit_halves(problem: FitProblem, theta: Float[np.ndarray, " k"], solver):
     middle = frames[len(frames) // 2] if len(frames) else 0
     host_scale = np.asarray(problem.scale)
     early = np.arange(measured.size) < middle
+    keeps = (measured & early, measured & ~early)
+    halves = [masked_to(problem, keep) for keep in keeps]
+    # a half too short for its unknowns is not fitted; the others are refined side by side
+    # (one compiled solver, from the whole record's answer)
+    fitted = [
+        keep.sum() >= MIN_VALID_FRAMES and half.n_measured > 2 * len(theta)
+        for keep, half in zip(keeps, halves)
+    ]
+    refined_halves = iter(refine_on_each(theta, [h for h, ok in zip(halves, fitted) if ok], solver))
     out = []
-    for keep in (measured & early, measured & ~early):
-        half = masked_to(problem, keep)
-        n_measured = half.n_measured
-        if keep.sum() < MIN_VALID_FRAMES or n_measured <= 2 * len(theta):
-            out.append(None)
-            continue
-        span = float(np.asarray(problem.t_rel).max())
-        refined = refine_over_windows(np.asarray(theta)[None], half, [span], solver)
-        refined = jax.tree.map(np.asarray, refined)
-        if not (np.isfinite(finite_costs(refined.cost)[0]) and refined.succeeded[0]):
+    for half, ok in zip(halves, fitted):
+        refined = next(refined_halves) if ok else None
+        if refined is None or not (
+            np.isfinite(finite_costs(refined.cost)[0]) and refined.succeeded[0]
+        ):
             out.append(None)
             continue
         noise = fit_uncertainty(
-            refined.jacobian[0], refined.residuals[0], half.residual_frames(), n_measured,
+            refined.jacobian[0], refined.residuals[0], half.residual_frames(), half.n_measured,
             host_scale,
         )  # fmt: skip
         values = np.asarray(problem.start) + host_scale * refined.theta[0]

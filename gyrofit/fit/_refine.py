@@ -184,6 +184,21 @@ def refine_over_windows(
     return refined
 
 
+def refine_on_each(
+    theta: Float[np.ndarray, " k"], problems: list[FitProblem], solver
+) -> list[Refined]:
+    """One start refined on each of several problems of one shape (parts of one record), side
+    by side on the processors, each to the solver's own tolerances.
+
+    Returns:
+        A :class:`Refined` of host arrays, one row, for each problem.
+    """
+    whole = jax.device_put(np.int32(getattr(solver, "max_iterations", 0)))  # (its own limit)
+    own, start = jax.device_put(solver_tolerances(solver)), jax.device_put(np.asarray(theta))
+    answers = refine_start.map((start, problem, solver, whole, own) for problem in problems)
+    return [jax.tree.map(lambda field: np.asarray(field)[None], answer) for answer in answers]
+
+
 def _rows(answers: list[Refined], row_of: Int[np.ndarray, " n"]) -> Refined:
     """One :class:`Refined` of host arrays whose row ``i`` is ``answers[row_of[i]]``."""
     return jax.tree.map(lambda *fields: np.stack(fields)[row_of], *answers)
