@@ -75,11 +75,16 @@ def test_confounded_pairs_report_the_combination(pushed):
     faked = type(pushed)(**{**pushed.__dict__, "correlation": corr})
     pairs = {tuple(p["names"]): p for p in confounded_combinations(faked, 30.0)}
     assert pairs[("delta_dot", "alpha_dot")]["label"] is None
-    # each pair is warned of once: its confounded warning replaces the correlation's
+    # each pair is warned of once, by its confounded warning (the identifiability warnings of
+    # the same correlations name no pair)
     from gyrofit.fit._held import with_holdings
+    from gyrofit.fit._uncertainty import identifiability_warnings
 
-    correlated = "gamma_dot and alpha_dot are correlated -0.999: the data fix their combination"
-    faked = type(pushed)(**{**faked.__dict__, "warnings": [correlated, "another warning"]})
+    values = [faked.fitted[n] for n in names]
+    stderr = [faked.stderr[n] for n in names]
+    jacobian = np.eye(len(names))
+    identifiable = identifiability_warnings(names, values, stderr, jacobian, ["alpha", "gamma"])
+    faked = type(pushed)(**{**faked.__dict__, "warnings": [*identifiable, "another warning"]})
     warned = with_holdings(faked, None).warnings
     assert [w for w in warned if "gamma_dot and alpha_dot" in w] == [
         w for w in warned if w.startswith("gamma_dot and alpha_dot are confounded")

@@ -390,7 +390,6 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
         request.names,
         values,
         uncertainty.stderr,
-        uncertainty.correlation,
         refined.jacobian[best],
         observed,
         request.requested,

@@ -242,9 +242,7 @@ def with_holdings(result: FitResult, fixed: dict[str, float] | None) -> FitResul
     push held only because the fit that freed it did not pass leaves the error bars
     unsupported (a warning, and a reason in ``adequacy.untrusted``)."""
     confounded = confounded_combinations(result, result.uncertainty.dof)
-    # a pair's confounded warning below says what its correlation warning said, and more
-    correlated = tuple(f"{' and '.join(pair['names'])} are correlated " for pair in confounded)
-    warnings = [w for w in result.warnings if not w.startswith(correlated)]
+    warnings = list(result.warnings)
     for pair in confounded:
         if pair["label"] is None:
             warnings.append(

@@ -349,11 +349,13 @@ def fit_uncertainty(
 
 
 def identifiability_warnings(
-    names, values, stderr, corr, jacobian, observed_angles, requested=None
+    names, values, stderr, jacobian, observed_angles, requested=None
 ) -> list[str]:
     """Plain-language warnings for unknowns the data do not pin down (``requested``: those
     whose standard error is weighed against their value; default all. A nuisance unknown that
-    moves from its start, such as a camera offset, has no value to weigh it against)."""
+    moves from its start, such as a camera offset, has no value to weigh it against). Pairs
+    the data do not tell apart are named, with what they do fix, by
+    :func:`~._held.confounded_combinations`."""
     warnings = []
     J = np.asarray(jacobian)
     column = np.linalg.norm(J, axis=0)
@@ -372,11 +374,4 @@ def identifiability_warnings(
             "gamma_dot is not identifiable without the ring marker: frame spin and rotor spin "
             "enter alpha only through their total axial momentum"
         )
-    for i in range(len(names)):
-        for j in range(i + 1, len(names)):
-            if np.isfinite(corr[i, j]) and abs(corr[i, j]) > 0.995:
-                warnings.append(
-                    f"{names[i]} and {names[j]} are correlated {corr[i, j]:+.3f}: the data fix "
-                    "their combination, not each"
-                )
     return warnings
