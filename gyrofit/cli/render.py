@@ -338,8 +338,6 @@ def run(args: argparse.Namespace) -> int:
     markers = default_markers(params, colors=colors, names=tuple(names))
     if args.traj:
         x0, source = None, {"traj": str(args.traj)}
-        if not pathlib.Path(args.traj).is_file():
-            raise InputError(f"cannot read trajectory {args.traj!r}: no such file")
     else:
         x0, label = initial_state(args)
         source = {"preset": args.preset} if args.preset else {"ic": [float(v) for v in x0]}
