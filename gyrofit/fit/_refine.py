@@ -82,6 +82,11 @@ def solver_tolerances(solver) -> Float[np.ndarray, "2"]:
     return np.array([lm.ftol, lm.xtol])
 
 
+def iteration_limit(solver):
+    """The solver's own iteration limit, as the refine program takes it (on the device)."""
+    return jax.device_put(np.int32(getattr(solver, "max_iterations", 0)))
+
+
 def _refine_start(
     theta: Float[Array, " k"], problem: FitProblem, solver, budget=None, tolerances=None
 ) -> tuple:
@@ -168,7 +173,7 @@ def refine_over_windows(
         :class:`Refined` of host arrays, a row for each row of ``thetas``.
     """
     thetas = np.asarray(thetas)
-    whole = jax.device_put(np.int32(getattr(solver, "max_iterations", 0)))  # (its own limit)
+    whole = iteration_limit(solver)
     leading, own = (jax.device_put(t) for t in (LEADING, solver_tolerances(solver)))
     for stage, limit in enumerate(windows):
         distinct, row_of = np.unique(thetas, axis=0, return_inverse=True)
@@ -193,10 +198,10 @@ def refine_on_each(
     Returns:
         A :class:`Refined` of host arrays, one row, for each problem.
     """
-    whole = jax.device_put(np.int32(getattr(solver, "max_iterations", 0)))  # (its own limit)
-    own, start = jax.device_put(solver_tolerances(solver)), jax.device_put(np.asarray(theta))
+    whole, own = iteration_limit(solver), jax.device_put(solver_tolerances(solver))
+    start = jax.device_put(np.asarray(theta))
     answers = refine_start.map((start, problem, solver, whole, own) for problem in problems)
-    return [jax.tree.map(lambda field: np.asarray(field)[None], answer) for answer in answers]
+    return [_rows([answer], np.zeros(1, int)) for answer in answers]
 
 
 def _rows(answers: list[Refined], row_of: Int[np.ndarray, " n"]) -> Refined:
