@@ -8,15 +8,20 @@ import json
 import math
 from types import SimpleNamespace
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 from test_cli_fit import run_cli, write_obs
 from test_fit import AT_REST, observe
 
+import gyrofit
 from gyrofit import fit as gf
 from gyrofit.fit._adequacy import MAX_HALVES_Z, widen
 from gyrofit.fit._held import RELEASE_NAMES, fit_release_model
+from gyrofit.fit._shutter import Shutter
+from gyrofit.fit._systematic import BLUR, BLUR_SHARE, systematic_columns, systematic_spreads
 from gyrofit.fit._uncertainty import fit_uncertainty
+from gyrofit.observations import observations_from_arrays
 
 # a frame pushed round at the release (alpha_dot0 = 2 rad/s, as the study's cw_top row)
 PUSHED = [1.2, math.radians(5.0), 0.4, 0.0, 2.0, 0.0, -6.0, -420.0]
@@ -142,6 +147,45 @@ def test_friction_left_out_is_caught_by_the_halves(params):
     for name, truth in (("beta", math.radians(6.0)), ("delta_dot", 250.0)):
         low, high = result.interval95[name]
         assert low < truth < high, name
+
+
+def test_the_seen_exposure_is_uncertain_along_the_shutter_times_derivative():
+    known = Shutter(1 / 60, 0.0, 0.0, 0.0, "sidecar", "middle")
+    unknown = Shutter(1 / 60, (1 / 30) / math.sqrt(12), 0.0, 0.0, "assumed", "unknown")
+    instants = Shutter(0.0, 0.0, 0.0, 0.0, "given", "middle")
+    spread = {s: systematic_spreads(s, None, "angles")[BLUR] for s in (known, unknown, instants)}
+    assert spread[known] == pytest.approx(BLUR_SHARE / 60)
+    assert spread[unknown] == pytest.approx(BLUR_SHARE / 30)  # the longest a frame allows
+    assert spread[instants] == 0.0
+    derivatives = np.arange(12.0).reshape(6, 2)  # the shutter time's, then the timestamps'
+    columns = systematic_columns(derivatives, "angles")
+    assert list(systematic_spreads(known, None, "angles")) == ["shutter", "timestamps", BLUR]
+    np.testing.assert_array_equal(columns, np.column_stack([derivatives, derivatives[:, 0]]))
+
+
+def test_a_blurred_stickers_streak_middle_is_inside_the_bars(params):
+    # Each frame shows the middle of the path over a half-frame exposure (a binary mask's centre,
+    # the far end of what an extraction sees), not the mean over it that the model takes: the
+    # nutation that splits gamma_dot0 from alpha_dot0 is seen larger than it is.
+    n, exposure = 90, 0.5 / 30
+    ts = np.arange(n) / 30.0
+    ends = np.concatenate([np.maximum(ts - exposure / 2, 0.0), ts + exposure / 2])
+    instants, where = np.unique(ends, return_inverse=True)
+    ys = np.asarray(gyrofit.simulate(jnp.asarray(PUSHED), jnp.asarray(instants), params).ys)
+    middle = 0.5 * (ys[where][:n] + ys[where][n:])
+    rng = np.random.default_rng(3)
+    noisy = [middle[:, i] + rng.normal(0, math.radians(s), n) for i, s in enumerate((0.3, 0.2, 1))]
+    data = observations_from_arrays(
+        ts, *noisy, np.ones(n, bool), view="top", exposure_s=exposure, source="streak middles"
+    )
+    result = gf.fit(data, params, progress=False)
+    assert result.converged, result.reason
+    blur = result.uncertainty.stderr_systematic[BLUR]
+    for name, index in (("beta", 1), ("gamma_dot", 6), ("delta_dot", 7), ("alpha_dot", 4)):
+        error = result.fitted[name] - PUSHED[index]
+        assert abs(error) < 3 * result.stderr[name], name
+        if name == "gamma_dot":  # without the term, the split would be far outside its bars
+            assert abs(error) > 4 * math.sqrt(result.stderr[name] ** 2 - blur[name] ** 2)
 
 
 def test_a_clip_too_short_to_check_exits_4(tmp_path, params, capsys):

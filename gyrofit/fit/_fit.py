@@ -49,7 +49,7 @@ from ._starts import (
     start_outcomes,
     start_points,
 )
-from ._systematic import FRAME_INDEPENDENT, systematic_spreads
+from ._systematic import FRAME_INDEPENDENT, systematic_columns, systematic_spreads
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 from ._verdict import residual_checks, residual_rms_deg, residual_rms_px, verdict
 
@@ -367,7 +367,7 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
         host.residual_frames(),
         problem.n_measured,
         host.scale,
-        systematic=refined.systematic[best],
+        systematic=systematic_columns(refined.systematic[best], problem.kind),
         systematic_sd=systematic_spreads(posed.shutter, host, problem.kind),
         frame_independent=FRAME_INDEPENDENT,
     )

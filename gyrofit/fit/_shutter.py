@@ -36,6 +36,12 @@ class Shutter:
     exposure_from: str
     timestamps_from: str
 
+    @property
+    def longest_exposure_s(self) -> float:
+        """The longest shutter time the assumption allows, s: the known one, or the top of the
+        uniform spread whose mean and standard deviation are assumed."""
+        return self.exposure_s + math.sqrt(3.0) * self.exposure_sd_s
+
     def as_dict(self) -> dict[str, Any]:
         """For fit.json."""
         return dataclasses.asdict(self)

@@ -1,7 +1,7 @@
 """What the error bars carry beside the noise: quantities the fit holds at assumed values, each
-with its spread (the shutter time, where a timestamp lies in its exposure, in a pixel fit where
-each marker's seen centre lies on the toy, and where the camera moved, each frame's camera's
-error at the toy)."""
+with its spread (the shutter time, how long a blurred sticker's seen centre averages over, where
+a timestamp lies in its exposure, in a pixel fit where each marker's seen centre lies on the
+toy, and where the camera moved, each frame's camera's error at the toy)."""
 
 from __future__ import annotations
 
@@ -30,6 +30,16 @@ MARKER_BIAS_PX = {"tip": 0.15, "ring": 0.3}
 # sees them too: the sum errs on the safe side.
 PATH_PX = 0.3
 PATH_NAMES = ("camera_path/u", "camera_path/v")
+# A blurred sticker's seen centre is not its mean position over the exposure, which the model
+# averages: the extraction weighs the streak's pixels by a colour weight that saturates, so its
+# centre lies between that mean (a weight linear in the time the sticker covered a pixel) and
+# the middle of the streak (a binary mask). To second order in the motion across the exposure,
+# the streak's middle is the mean over an exposure sqrt(3) times as long, a change the residuals'
+# derivative in the shutter time carries as one whole exposure: the seen exposure is uncertain
+# by this share of the longest one the shutter allows (0 for instants), along that derivative.
+BLUR_SHARE = 0.5
+BLUR = "blur"  # its name; its column is the shutter time's (SHARED_COLUMNS)
+SHARED_COLUMNS = {BLUR: "shutter"}
 FRAME_INDEPENDENT = ("camera_path/",)  # names whose quantity is drawn anew in every frame
 
 
@@ -42,12 +52,16 @@ def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict
         kind: ``angles`` or ``pixels``.
 
     Returns:
-        Each name's standard deviation, s or m (0: known); each marker's body position
+        Each name's standard deviation, s or m (0: known), in the order of
+        :func:`systematic_columns`; the seen exposure ``BLUR_SHARE`` of the longest one the
+        shutter allows; each marker's body position
         ``MARKER_BIAS_PX`` at the scale of its depth in the camera, along ``MARKER_AXES``; a
         moving camera's frames' error at the toy ``PATH_PX`` (px, each frame's own), where the
         path was estimated (a rendered recording's camera per frame is known).
     """
     spreads = {"shutter": shutter.exposure_sd_s, "timestamps": shutter.time_shift_sd_s}
+    # appended after the held changes' columns, in the order of systematic_columns
+    blur = {BLUR: BLUR_SHARE * shutter.longest_exposure_s}
     if kind == "pixels":
         camera = problem.pixels.camera
         focal = float(np.asarray(camera.K)[0, 0])
@@ -61,4 +75,13 @@ def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict
         if problem.pixels.path is not None:
             estimated = bool(np.asarray(problem.pixels.path.estimated))
             spreads.update({name: PATH_PX if estimated else 0.0 for name in PATH_NAMES})
-    return spreads
+    return {**spreads, **blur}
+
+
+def systematic_columns(derivatives, kind: str):
+    """The residuals' derivatives in every name of :func:`systematic_spreads`, in its order: the
+    held changes' own (``(m, q)``, in ``SYSTEMATIC_NAMES[kind]``'s order and any path after
+    them), then a copy of the column each of ``SHARED_COLUMNS`` shares."""
+    derivatives = np.asarray(derivatives, float)
+    shared = [SYSTEMATIC_NAMES[kind].index(of) for of in SHARED_COLUMNS.values()]
+    return np.concatenate([derivatives, derivatives[:, shared]], axis=1)
