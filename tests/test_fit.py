@@ -444,7 +444,10 @@ def test_levenberg_marquardt_budget_may_be_traced():
     np.testing.assert_allclose(
         first.stats["jacobian"], jax.jacfwd(decay_residual)(start), rtol=1e-14
     )
-    whole, plain = traced(jnp.int32(40)), solve_decay(LevenbergMarquardtSolver(), start)
+    whole, plain = (
+        traced(jnp.int32(40)),
+        solve_decay(LevenbergMarquardtSolver(damping0=lm.damping0), start),
+    )
     assert whole.result == optx.RESULTS.successful
     assert int(whole.stats["num_steps"]) == int(plain.stats["num_steps"])
     np.testing.assert_allclose(whole.value, plain.value, rtol=1e-14)
@@ -452,39 +455,43 @@ def test_levenberg_marquardt_budget_may_be_traced():
 
 def test_levenberg_marquardt_tolerances_may_be_traced():
     # One compiled program for a stage fitted loosely and the last, fitted tightly: the loose
-    # one stops sooner, near the same minimum; the tight one is the static tolerances' answer.
-    # From next to the answer, a small first damping takes fewer steps to the same minimum.
+    # one stops sooner, near the same minimum; the tight one is the static tolerances' answer
     import optimistix as optx
 
     from gyrofit.fit._levenberg_marquardt import LevenbergMarquardtSolver
 
     start = jnp.array([1.0, 1.0, 0.0])
     lm = gf.LevenbergMarquardt()
-    traced = jax.jit(lambda tol, y: solve_decay(lm.optimistix_solver(tolerances=tol), y))
-    loose = traced(jnp.array([1e-2, 1e-2, 1e-3]), start)
-    tight = traced(jnp.array([1e-8, 1e-8, 1e-3]), start)
-    plain = solve_decay(LevenbergMarquardtSolver(), start)
+    traced = jax.jit(lambda tol: solve_decay(lm.optimistix_solver(tolerances=tol), start))
+    loose, tight = traced(jnp.array([1e-2, 1e-2])), traced(jnp.array([1e-8, 1e-8]))
+    plain = solve_decay(LevenbergMarquardtSolver(damping0=lm.damping0), start)
     assert loose.result == optx.RESULTS.successful
     assert int(loose.stats["num_steps"]) < int(tight.stats["num_steps"])
     assert int(tight.stats["num_steps"]) == int(plain.stats["num_steps"])
     np.testing.assert_allclose(tight.value, plain.value, rtol=1e-14)
     np.testing.assert_allclose(loose.value, plain.value, rtol=0.05)
-    # two unknowns the data hardly tell apart (as alpha_dot0 and gamma_dot0 from above)
+
+
+def test_a_small_first_damping_goes_the_whole_way_along_a_flat_direction():
+    # two unknowns the data hardly tell apart (as alpha_dot0 and gamma_dot0 from above), from
+    # near the answer: the default's small first damping reaches it in fewer steps, where a
+    # cautious one (1e-3) takes more, or from nearer still stops at once, short of it
+    import optimistix as optx
+
     mixing = jnp.array([[1.0, 1.0, 0.0], [1.0, 1.0 + 1e-3, 0.0], [0.0, 0.0, 1.0]])
     answer = jnp.linalg.solve(mixing, jnp.array([2.0, 1.3, 0.1]))
-    flat = jax.jit(
-        lambda tol, y: solve_decay(
-            lm.optimistix_solver(tolerances=tol), y, lambda phi: decay_residual(mixing @ phi)
-        )
-    )
-    cautious, bold = jnp.array([1e-8, 1e-8, 1e-3]), jnp.array([1e-8, 1e-8, 1e-6])
     off = jnp.array([0.5, -0.5, 0.0])
-    slow, quick = flat(cautious, answer + off), flat(bold, answer + off)
+
+    def solved(damping0, start):
+        solver = gf.LevenbergMarquardt(damping0=damping0).optimistix_solver()
+        return solve_decay(solver, start, lambda phi: decay_residual(mixing @ phi))
+
+    default = gf.LevenbergMarquardt().damping0
+    slow, quick = solved(1e-3, answer + off), solved(default, answer + off)
     assert quick.result == optx.RESULTS.successful
     assert int(quick.stats["num_steps"]) < int(slow.stats["num_steps"])
     np.testing.assert_allclose(quick.value, answer, atol=1e-7)
-    # a start nearer still: the cautious damping stops at once, short along the flat direction
-    short, reached = flat(cautious, answer + 0.1 * off), flat(bold, answer + 0.1 * off)
+    short, reached = solved(1e-3, answer + 0.1 * off), solved(default, answer + 0.1 * off)
     assert float(jnp.abs(short.value - answer).max()) > 0.01
     np.testing.assert_allclose(reached.value, answer, atol=1e-7)
 

@@ -76,8 +76,7 @@ class LevenbergMarquardtSolver(optx.AbstractLeastSquaresSolver):
             (the cosine, as in MINPACK: free of the unknowns' units).
         max_evaluations: evaluations allowed, the start's included; may be traced (at most
             ``optimistix.least_squares``'s ``max_steps``, which bounds the loop).
-        damping0: the first step's damping, relative to the scaled Hessian's diagonal; may be
-            traced.
+        damping0: the first step's damping, relative to the scaled Hessian's diagonal.
 
     ``options["jac"]``: ``"fwd"`` (default), the Jacobian by ``jax.jacfwd`` of the residual
     function; ``"aux"``, the residual function returns ``(residuals, (jacobian, aux))``.
@@ -87,7 +86,7 @@ class LevenbergMarquardtSolver(optx.AbstractLeastSquaresSolver):
     xtol: float | Float[Array, ""] = 1e-8
     gtol: float = 1e-8
     max_evaluations: int | Int[Array, ""] = 40
-    damping0: float | Float[Array, ""] = 1e-3
+    damping0: float = 1e-3
 
     @property
     def rtol(self):

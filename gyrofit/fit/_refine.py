@@ -33,11 +33,6 @@ FIRST_WINDOW = 2.0  # s: the first window of a continuation
 # (ftol, xtol) of a stage that only leads the next one's start (a continuation window, the stage
 # with the frames' times held): far below a standard error, and fewer iterations
 LEADING = np.array([1e-4, 1e-4])
-# The first damping of a solve that starts next to its answer (a part of the record, from the
-# whole record's answer): nearly the Gauss-Newton step at once. The default's caution, needed
-# far from the answer, costs an iteration for every threefold of damping lost along a
-# direction the data hardly fix (alpha_dot0 against gamma_dot0 from above).
-NEAR_DAMPING = 1e-6
 
 
 class Refined(Module):
@@ -80,11 +75,11 @@ def finite_costs(costs: Float[np.ndarray, "*n"]) -> Float[np.ndarray, "*n"]:
     return np.where(np.isfinite(costs), costs, np.inf)
 
 
-def solver_tolerances(solver, damping0=None) -> Float[np.ndarray, "3"]:
-    """``(ftol, xtol, damping0)`` of gyrofit's Levenberg–Marquardt (its defaults for another
-    solver, which does not use them), the first damping ``damping0`` where given."""
+def solver_tolerances(solver) -> Float[np.ndarray, "2"]:
+    """``(ftol, xtol)`` of gyrofit's Levenberg–Marquardt (its defaults for another solver, which
+    does not use them)."""
     lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
-    return np.array([lm.ftol, lm.xtol, lm.damping0 if damping0 is None else damping0])
+    return np.array([lm.ftol, lm.xtol])
 
 
 def iteration_limit(solver):
@@ -111,9 +106,8 @@ def _refine_start(
             Levenberg–Marquardt within its ``max_iterations`` (1: the start's evaluation alone,
             as :func:`~._starts.screen_costs` asks); traced, so one program serves every
             budget. None (default): ``max_iterations``. Other solvers run to their own limit.
-        tolerances: an array ``(ftol, xtol, damping0)`` for gyrofit's Levenberg–Marquardt
-            instead of its own (looser for a stage that only leads the next one's start:
-            :data:`LEADING`; a smaller first damping next to the answer: :data:`NEAR_DAMPING`);
+        tolerances: an array ``(ftol, xtol)`` for gyrofit's Levenberg–Marquardt instead of its
+            own (looser for a stage that only leads the next one's start: :data:`LEADING`);
             traced, like ``budget``. None (default): the solver's own.
     """
 
@@ -180,8 +174,7 @@ def refine_over_windows(
     """
     thetas = np.asarray(thetas)
     whole = iteration_limit(solver)
-    own = solver_tolerances(solver)
-    leading, own = (jax.device_put(t) for t in (np.array([*LEADING, own[2]]), own))
+    leading, own = (jax.device_put(t) for t in (LEADING, solver_tolerances(solver)))
     for stage, limit in enumerate(windows):
         distinct, row_of = np.unique(thetas, axis=0, return_inverse=True)
         windowed = problem.windowed(limit)
@@ -200,14 +193,12 @@ def refine_on_each(
     theta: Float[np.ndarray, " k"], problems: list[FitProblem], solver
 ) -> list[Refined]:
     """One start refined on each of several problems of one shape (parts of one record), side
-    by side on the processors, each to the solver's own tolerances, from a first damping of
-    :data:`NEAR_DAMPING` (the start is the whole record's answer).
+    by side on the processors, each to the solver's own tolerances.
 
     Returns:
         A :class:`Refined` of host arrays, one row, for each problem.
     """
-    whole = iteration_limit(solver)
-    own = jax.device_put(solver_tolerances(solver, NEAR_DAMPING))
+    whole, own = iteration_limit(solver), jax.device_put(solver_tolerances(solver))
     start = jax.device_put(np.asarray(theta))
     answers = refine_start.map((start, problem, solver, whole, own) for problem in problems)
     return [_rows([answer], np.zeros(1, int)) for answer in answers]

@@ -76,14 +76,18 @@ class LevenbergMarquardt(Module):
         max_iterations: Jacobian evaluations allowed per start, the start's included.
         ftol, xtol, gtol: the stopping tests on the cost, the step and the gradient
             (:class:`~._levenberg_marquardt.LevenbergMarquardtSolver`).
-        damping0: the first step's damping, relative to the scaled Hessian's diagonal.
+        damping0: the first step's damping, relative to the scaled Hessian's diagonal. Small:
+            the fit's starts are screened, so a solve begins in its answer's basin, where a
+            cautious damping costs an iteration for every threefold it sheds along a direction
+            the data hardly fix (alpha_dot0 against gamma_dot0 from above), or stops short along
+            it; a step that fails raises it fourfold.
     """
 
     max_iterations: int = field(static=True, default=40)
     ftol: float = field(static=True, default=1e-8)
     xtol: float = field(static=True, default=1e-8)
     gtol: float = field(static=True, default=1e-8)
-    damping0: float = field(static=True, default=1e-3)
+    damping0: float = field(static=True, default=1e-6)
 
     name: ClassVar[str] = "lm"
     # takes the problem's Jacobian, and hands back the answer's Jacobian, residuals and aux
@@ -97,16 +101,15 @@ class LevenbergMarquardt(Module):
     def optimistix_solver(self, budget=None, tolerances=None):
         """The solver, within ``budget`` evaluations (an integer array, at most
         ``max_iterations``; None: ``max_iterations``) to ``tolerances`` (an array ``(ftol,
-        xtol, damping0)``; None: the settings'). Both may be traced."""
+        xtol)``; None: the settings'). Both may be traced."""
         from ._levenberg_marquardt import LevenbergMarquardtSolver
 
-        settings = (self.ftol, self.xtol, self.damping0)
-        ftol, xtol, damping0 = settings if tolerances is None else tolerances
+        ftol, xtol = (self.ftol, self.xtol) if tolerances is None else tolerances
         limit = self.max_iterations
         return LevenbergMarquardtSolver(
             ftol=ftol,
             xtol=xtol,
-            damping0=damping0,
+            damping0=self.damping0,
             gtol=self.gtol,
             max_evaluations=limit if budget is None else jnp.minimum(budget, limit),
         )
