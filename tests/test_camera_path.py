@@ -78,9 +78,10 @@ def _film(camera: Camera, rotations, translations, toy_centre, seed: int = 2):
     return frames
 
 
-def _toy_tracks(centre):
-    """Marker tracks round the toy's centre (what toy_region reads)."""
-    angles = 2 * math.pi * np.arange(N) / 12
+def _toy_tracks(centre, turn=2 * math.pi):
+    """Marker tracks round the toy's centre (what toy_region reads), turning ``turn`` rad in
+    12 frames."""
+    angles = turn * np.arange(N) / 12
     ring = centre + 60 * np.stack([np.cos(angles), np.sin(angles)], 1)
     tip = centre + 30 * np.stack([np.sin(angles), np.cos(angles)], 1)
     area = np.full(N, 50.0)
@@ -142,6 +143,20 @@ def test_a_still_camera_has_no_path():
     toy = toy_region(_toy_tracks(centre), W, H)
     motion = scene_motion(track_scene(enumerate(frames), toy, N))
     assert not motion["moving"] and motion["peak_px"] < 0.2
+
+
+def test_the_toy_over_part_of_a_turn_is_all_of_the_toy():
+    """A clip that sees the ring marker over a quarter turn: the toy's region is the whole
+    circle the ring traces about the pivot, not a disc about the arc it was seen on (where the
+    rest of the spinning toy would be taken for the table, and the camera for moving)."""
+    centre = np.array([W / 2, H / 2])
+    angles = np.linspace(0, 2 * math.pi, 72, endpoint=False)
+    circle = centre + 60 * np.stack([np.cos(angles), np.sin(angles)], 1)
+    for turn in (0.25 * math.pi, 2 * math.pi):  # over the 24 frames: a quarter turn, two turns
+        toy = toy_region(_toy_tracks(centre, turn), W, H)
+        assert toy[int(centre[1]), int(centre[0])], turn
+        assert all(toy[int(v), int(u)] for u, v in circle), turn
+        assert not toy[5, 5]
 
 
 def test_camera_per_frame_projection():

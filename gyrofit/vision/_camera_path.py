@@ -42,6 +42,7 @@ from equinox import Module, field
 
 from ..camera import Camera, along_path, normalized_coordinates
 from ..model._rotation import rotation_vector_matrix, skew
+from ._geometry import fit_circle
 from ._least_squares import least_squares
 
 if TYPE_CHECKING:  # array shapes in annotations only
@@ -65,6 +66,7 @@ MAX_DEFORMATION = 0.06  # ... or the picture turned or scaled this much since it
 # The toy's region: its markers' farthest reach from the ring's centre, times this, plus a margin.
 TOY_REACH = 1.2
 TOY_MARGIN_PX = 16
+FULL_ARC = 1.5 * math.pi  # the ring seen over less of a turn: its circle fitted for the centre
 # The camera moved when the scene's points moved farther than this (95th percentile over the
 # frames), which a 2-D registration of a still camera's shake would not follow, and than
 # MOVING_NOISE times the measurement's noise.
@@ -87,12 +89,21 @@ def toy_region(tracks, width: int, height: int) -> Bool[np.ndarray, "h w"]:
     if not seen:
         return region
     ring = tracks.get("ring")
+    circle_radius = 0.0
     if ring is not None and ring.valid.sum() >= 3:
         centre = np.median(ring.xy[ring.valid], axis=0)
+        # Seen over part of a turn (a short clip), the ring's positions gather on one side of
+        # the pivot: its circle's centre, and the whole circle, are the toy's.
+        circle_centre, circle_radius, _, arc = fit_circle(ring.xy[ring.valid])
+        if arc < FULL_ARC and np.all(np.isfinite(circle_centre)):
+            centre = circle_centre
+        else:
+            circle_radius = 0.0
     else:
         centre = np.median(np.concatenate(seen), axis=0)
     points = np.concatenate(seen)
     reach = float(np.percentile(np.linalg.norm(points - centre, axis=1), 99.5))
+    reach = max(reach, float(circle_radius))
     areas = np.concatenate([tr.area[tr.valid] for tr in tracks.values() if tr.valid.any()])
     blob = math.sqrt(float(np.nanmax(areas)) / math.pi) if areas.size else 0.0
     radius = TOY_REACH * reach + blob + TOY_MARGIN_PX
