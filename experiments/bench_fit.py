@@ -114,14 +114,17 @@ def main():
     params = gyrofit.load_params()
     data = synthetic(params)
 
+    # the same five unknowns as SciPy's: the push at the release held at 0 (the record was
+    # released from rest), not weighed against a freed one as the default does
+    at_rest = {"alpha_dot": 0.0, "beta_dot": 0.0}
     start = time.perf_counter()
-    gf.fit(data, params, progress=False)
+    gf.fit(data, params, fixed=at_rest, progress=False)
     cold = time.perf_counter() - start
     runs = {}
     for starts in (1, 8):
-        gf.fit(data, params, starts=starts, progress=False)  # compile for this batch size
+        gf.fit(data, params, starts=starts, fixed=at_rest, progress=False)  # compile for it
         begin = time.perf_counter()
-        result = gf.fit(data, params, starts=starts, progress=False)
+        result = gf.fit(data, params, starts=starts, fixed=at_rest, progress=False)
         runs[starts] = (time.perf_counter() - begin, result)
     guess = gf.initial_guess(data, params)
     values, scipy_s, n_eval, ok = scipy_fit(data, params, guess, FIT_RTOL)
