@@ -194,3 +194,39 @@ def test_a_camera_that_does_not_match_stops_the_fit_at_once(tmp_path, capsys):
     )
     assert "markers do not match the recording" in errors[0] and " px RMS" in errors[0]
     assert not (out / "fit.json").exists()
+
+
+def test_an_assumption_that_makes_most_of_an_error_bar_is_named_with_its_option():
+    from types import SimpleNamespace
+
+    from gyrofit.cli.fit import assumption_notes
+    from gyrofit.fit._shutter import Shutter
+
+    def result(exposure_sd, shift_sd, shutter_beta=0.1):
+        parts = {
+            "timestamps": {"beta": 0.1, "gamma_dot": 0.9},
+            "shutter": {"beta": shutter_beta, "gamma_dot": 0.1},
+            "blur": {"beta": 0.15, "gamma_dot": 0.2},
+        }
+        return SimpleNamespace(
+            names=("beta", "gamma_dot"),
+            stderr={"beta": 0.3, "gamma_dot": 1.0},
+            uncertainty=SimpleNamespace(stderr_systematic=parts),
+            shutter=Shutter(1 / 60, exposure_sd, 0.0, shift_sd, "assumed", "assumed"),
+        )
+
+    notes = assumption_notes(result(0.01, 0.01))
+    # gamma_dot's bar is mostly the timestamps' (0.81 of 1.0); beta's is mostly nothing alone
+    assert notes == [
+        "the unknown where a frame's time lies in its exposure makes most of the error bar of "
+        "gamma_dot: give --timestamps middle|opening if you know it"
+    ]
+    # known, they are not named, even where their part is large
+    assert assumption_notes(result(0.0, 0.0)) == []
+    # the shutter with the seen exposure it scales: 0.01 + 0.0225 of beta's 0.09 is under half,
+    # 0.04 + 0.0225 is over
+    assert not any("shutter" in note for note in notes)
+    assert assumption_notes(result(0.01, 0.0, shutter_beta=0.2)) == [
+        "the unknown shutter time makes most of the error bar of beta: give --exposure-ms if you "
+        "know it"
+    ]

@@ -258,6 +258,43 @@ def print_holdings(result) -> None:
     print(f"held: {held}")
 
 
+# What the user may know that the fit had to assume, by the systematic terms it makes: the
+# options that give it, and in words.
+GIVEN_BY = {
+    "timestamps": ("--timestamps middle|opening", "where a frame's time lies in its exposure"),
+    "shutter": ("--exposure-ms", "shutter time"),
+}
+MOSTLY = 0.5  # of a quantity's variance: an assumption that makes more is named
+
+
+def assumption_notes(result) -> list[str]:
+    """One line for each assumption that makes most of some quantity's error bar, naming the
+    option that gives it: the timestamps' place in the exposure where it was assumed, the
+    shutter time where it was (with the seen exposure, which scales with it)."""
+    parts = result.uncertainty.stderr_systematic
+    unknown = {
+        "timestamps": result.shutter.time_shift_sd_s > 0,
+        "shutter": result.shutter.exposure_sd_s > 0,
+    }
+    terms = {"timestamps": ("timestamps",), "shutter": ("shutter", "blur")}
+    notes = []
+    for source, (option, what) in GIVEN_BY.items():
+        if not unknown[source]:
+            continue
+        mostly = [
+            name
+            for name in result.names
+            if sum(parts.get(t, {}).get(name, 0.0) ** 2 for t in terms[source])
+            > MOSTLY * result.stderr[name] ** 2
+        ]
+        if mostly:
+            notes.append(
+                f"the unknown {what} makes most of the error bar of {', '.join(mostly)}: "
+                f"give {option} if you know it"
+            )
+    return notes
+
+
 def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     from ..fit import SOLVERS, fit, write_fit_outputs
@@ -340,6 +377,8 @@ def run(args: argparse.Namespace) -> int:
             f"camera: focal {cam.focal_px:.1f} px, {cam.tilt_from_vertical_deg:.2f} deg from "
             f"straight down, {1000 * float(np.linalg.norm(cam.center)):.0f} mm from the pivot"
         )
+    for note in assumption_notes(result):
+        print(f"note: {note}")
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     print("wrote " + ", ".join(str(p) for p in paths.values()))

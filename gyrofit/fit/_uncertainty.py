@@ -106,8 +106,8 @@ class UncertaintyReport:
         dof: the degrees of freedom of the intervals' t quantile.
         stderr_white: the standard errors if every residual were independent.
         stderr_noise: the correlated-noise part alone.
-        stderr_systematic: each systematic term's part alone, by term (``shutter``,
-            ``timestamps``, ``markers``).
+        stderr_systematic: each systematic term's part alone, by term (``shutter``, ``blur``,
+            ``timestamps``, ``markers``, ``camera_path``, ``halves``).
         method: how, in words.
     """
 
