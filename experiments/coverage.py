@@ -346,7 +346,7 @@ def main():
                 continue
             try:
                 rows[entry[0]] = measure(entry, args, params)
-            except gyrofit.InputError as err:
+            except gyrofit.GyrofitError as err:  # refused: by the extraction, or the fit's start
                 rows[entry[0]] = {"error": str(err)}
             print(entry[0], json.dumps(rows[entry[0]], default=float), flush=True)
             write_json(saved, {"rows": rows, "summary": summarise(rows), "bars": BARS})

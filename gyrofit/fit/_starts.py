@@ -111,7 +111,8 @@ def check_hopeful(screened: Float[np.ndarray, " n"], problem: FitProblem) -> Non
         raise FitError(
             f"the camera or the markers do not match the recording: the best of {screened.size} "
             f"starts misses the markers by {miss:.0f} px RMS (a start from the data lands within "
-            "a few pixels): check the camera file (--camera) and the markers' colours"
+            "a few pixels): check the camera (a camera file's, --camera, or the video's own: the "
+            "extraction's --overlay draws it) and the markers' colours"
         )
 
 
