@@ -183,8 +183,9 @@ def test_demo(tmp_path, capsys):
 
 def test_a_camera_that_does_not_match_stops_the_fit_at_once(tmp_path, capsys):
     """Another view's camera file for a recording: every screened start misses the markers by
-    tens of pixels, so the fit stops before refining any, with one line and exit 2 (the
-    screening's miss is 0.3-3 px where the camera is right)."""
+    tens of pixels, and the best still does after a few steps, so the fit stops before
+    refining, with one line and exit 2 (the screening's miss is 0.3-3 px where the camera is
+    right)."""
     out = tmp_path / "fit"
     video, camera = data_path("videos/cw_top.mp4"), data_path("videos/ccw_front.json")
     assert run_cli(["fit", str(video), "--camera", str(camera), "--out", str(out)]) == 2

@@ -618,3 +618,33 @@ def test_a_damping_below_zero_is_never_a_result():
     ]
     plain = Fitted({"bearing_damping": 2e-9}, {"bearing_damping": (1e-9, 3e-9)})
     assert _with_choice(plain, choice).warnings == [] and _with_choice(plain, choice).converged
+
+
+def test_a_rough_start_is_refined_before_the_fit_is_called_hopeless():
+    # A screened start that misses the markers by tens of pixels stops the fit only where a few
+    # refining steps leave it as far (another view's camera), not where they close in on the
+    # markers (a start from a toy that rubs, whose early precession is faster than its mean)
+    from types import SimpleNamespace
+
+    from gyrofit.fit._starts import HOPELESS_PX, check_hopeful, screened_miss_px
+
+    pixels = SimpleNamespace(mask=np.ones((2, 100), bool), sigma=np.array([0.5, 1.0]))
+    window = SimpleNamespace(kind="pixels", pixels=pixels)
+    weight = 100 / 0.5**2 + 100 / 1.0**2
+
+    def cost_of(miss_px):  # the cost whose RMS miss is miss_px
+        return 0.5 * weight * miss_px**2
+
+    assert screened_miss_px(cost_of(30.0), window) == pytest.approx(30.0)
+    screened = np.array([cost_of(60.0), cost_of(2 * HOPELESS_PX), np.inf])
+    probed = []
+
+    def closes_in(i):
+        probed.append(i)
+        return cost_of(2.0)
+
+    check_hopeful(screened, window, closes_in)  # no stop
+    assert probed == [1]  # the best start alone was probed
+    with pytest.raises(gyrofit.FitError, match="misses the markers by 40 px RMS, and by 39 px"):
+        check_hopeful(screened, window, lambda i: cost_of(39.0))
+    check_hopeful(np.array([cost_of(3.0)]), window, lambda i: pytest.fail("probed"))

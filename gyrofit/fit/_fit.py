@@ -45,6 +45,7 @@ from ._starts import (
     SCREEN_WINDOW,
     check_hopeful,
     choose_starts,
+    probe_cost,
     screen_costs,
     start_outcomes,
     start_points,
@@ -312,7 +313,7 @@ def solve(
     # the starts' basins differ within the first seconds: screened there, at that cost
     window = first.windowed(min(windows[0], SCREEN_WINDOW))
     screened = screen_costs(candidates, window, solver)
-    check_hopeful(screened, window)
+    check_hopeful(screened, window, probe_cost(candidates, window, solver))
     order = choose_starts(screened, min(options.refine, options.starts))
     bar.set_postfix_str(f"{options.starts} starts screened, {len(order)} refined by {solver.name}")
     bar.update(1)

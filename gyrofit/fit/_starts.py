@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import jax
@@ -24,6 +25,7 @@ SCREEN_WINDOW = 2.0  # s: the starts are screened on the record's first seconds,
 # from the data lands within 0.3-3 px where the camera and the markers are right; another
 # view's camera file, 56-74 px)
 HOPELESS_PX = 20.0
+PROBE_EVALUATIONS = 6  # refining steps a start that misses so far is given before the stop
 
 
 def check_at_least_one(count: int, what: str) -> None:
@@ -96,24 +98,52 @@ def screened_miss_px(cost: float, problem: FitProblem) -> float:
     return float(np.sqrt(2.0 * cost / weight)) if weight > 0 else float("nan")
 
 
-def check_hopeful(screened: Float[np.ndarray, " n"], problem: FitProblem) -> None:
-    """Stop a pixel-space fit whose every start misses the markers by ``HOPELESS_PX`` or more on
-    average (over the screened window ``problem`` sees): nothing refines from there, so the
-    camera or the markers do not match the recording.
+def check_hopeful(
+    screened: Float[np.ndarray, " n"], problem: FitProblem, probe: Callable[[int], float]
+) -> None:
+    """Stop a pixel-space fit whose best start misses the markers by ``HOPELESS_PX`` or more on
+    average (over the screened window ``problem`` sees) and still does after
+    ``PROBE_EVALUATIONS`` of refining: the camera or the markers do not match the recording. A
+    rough start from the data (a toy that rubs, a close side view) misses by tens of pixels too,
+    but refines to a few within those evaluations, as another view's camera does not.
+
+    Arguments:
+        screened: every start's screened cost.
+        problem: the screened window's problem.
+        probe: the cost of the start of a given index refined within ``PROBE_EVALUATIONS``.
 
     Raises:
-        FitError: naming the best start's miss.
+        FitError: naming the best start's miss, screened and probed.
     """
     if problem.kind != "pixels" or not np.isfinite(screened).any():
         return
-    miss = screened_miss_px(float(np.min(screened)), problem)
-    if miss >= HOPELESS_PX:
+    best = int(np.argmin(screened))
+    miss = screened_miss_px(float(screened[best]), problem)
+    if not miss >= HOPELESS_PX:
+        return
+    probed = screened_miss_px(float(probe(best)), problem)
+    if probed >= HOPELESS_PX or not np.isfinite(probed):
         raise FitError(
             f"the camera or the markers do not match the recording: the best of {screened.size} "
-            f"starts misses the markers by {miss:.0f} px RMS (a start from the data lands within "
-            "a few pixels): check the camera (a camera file's, --camera, or the video's own: the "
-            "extraction's --overlay draws it) and the markers' colours"
+            f"starts misses the markers by {miss:.0f} px RMS, and by {probed:.0f} px after "
+            f"{PROBE_EVALUATIONS} steps (a start from the data lands within a few pixels): check "
+            "the camera (a camera file's, --camera, or the video's own: the extraction's "
+            "--overlay draws it) and the markers' colours"
         )
+
+
+def probe_cost(thetas: Float[np.ndarray, "n k"], problem: FitProblem, solver) -> Callable:
+    """For :func:`check_hopeful`: the cost of start ``i`` of ``thetas`` on ``problem`` after
+    ``PROBE_EVALUATIONS`` of the refine program (gyrofit's Levenberg–Marquardt, as the screen's)."""
+    lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
+
+    def probe(i: int) -> float:
+        budget = jax.device_put(np.int32(PROBE_EVALUATIONS))
+        own = jax.device_put(solver_tolerances(solver))
+        (answer,) = refine_start.map([(jax.device_put(thetas[i]), problem, lm, budget, own)])
+        return float(finite_costs(np.array([float(np.asarray(answer.cost))]))[0])
+
+    return probe
 
 
 def choose_starts(screened: Float[np.ndarray, " n"], refine: int) -> Int[np.ndarray, " refine"]:
