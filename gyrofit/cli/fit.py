@@ -258,33 +258,34 @@ def print_holdings(result) -> None:
     print(f"held: {held}")
 
 
-# What the user may know that the fit had to assume, by the systematic terms it makes: the
-# options that give it, and in words.
-GIVEN_BY = {
-    "timestamps": ("--timestamps middle|opening", "where a frame's time lies in its exposure"),
-    "shutter": ("--exposure-ms", "shutter time"),
+# What the user may know that the fit had to assume: the systematic terms it makes, the
+# shutter's spread that says it was assumed, the option that gives it, and in words.
+ASSUMED = {
+    "timestamps": (
+        ("timestamps",),
+        "time_shift_sd_s",
+        "--timestamps middle|opening",
+        "where a frame's time lies in its exposure",
+    ),
+    # the seen exposure scales with the shutter time
+    "shutter": (("shutter", "blur"), "exposure_sd_s", "--exposure-ms", "shutter time"),
 }
 MOSTLY = 0.5  # of a quantity's variance: an assumption that makes more is named
 
 
 def assumption_notes(result) -> list[str]:
     """One line for each assumption that makes most of some quantity's error bar, naming the
-    option that gives it: the timestamps' place in the exposure where it was assumed, the
-    shutter time where it was (with the seen exposure, which scales with it)."""
+    option that gives it (:data:`ASSUMED`: where a timestamp lies in its exposure, the shutter
+    time), where the fit assumed it."""
     parts = result.uncertainty.stderr_systematic
-    unknown = {
-        "timestamps": result.shutter.time_shift_sd_s > 0,
-        "shutter": result.shutter.exposure_sd_s > 0,
-    }
-    terms = {"timestamps": ("timestamps",), "shutter": ("shutter", "blur")}
     notes = []
-    for source, (option, what) in GIVEN_BY.items():
-        if not unknown[source]:
+    for terms, spread, option, what in ASSUMED.values():
+        if not getattr(result.shutter, spread) > 0:
             continue
         mostly = [
             name
             for name in result.names
-            if sum(parts.get(t, {}).get(name, 0.0) ** 2 for t in terms[source])
+            if sum(parts.get(t, {}).get(name, 0.0) ** 2 for t in terms)
             > MOSTLY * result.stderr[name] ** 2
         ]
         if mostly:

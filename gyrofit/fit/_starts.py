@@ -64,27 +64,29 @@ def start_points(n_starts: int, k: int, spread: float = 1.5) -> Float[np.ndarray
 
 
 def screen_costs(
-    thetas: Float[np.ndarray, "n k"], problem: FitProblem, solver=None
+    thetas: Float[np.ndarray, "n k"], problem: FitProblem, solver=None, evaluations: int = 1
 ) -> Float[np.ndarray, " n"]:
     """The cost at every start, each from the refine program (:data:`~._refine.refine_start`,
-    gyrofit's Levenberg–Marquardt) allowed its start's evaluation alone, the starts side by side
-    on the processors (:meth:`~gyrofit._runtime.programs.Program.map`): one compiled program
-    serves both the screen and the refinement.
+    gyrofit's Levenberg–Marquardt) allowed ``evaluations`` (1: its start's evaluation alone),
+    the starts side by side on the processors
+    (:meth:`~gyrofit._runtime.programs.Program.map`): one compiled program serves the screen,
+    the probe of a start that misses (:func:`check_hopeful`) and the refinement.
 
     Arguments:
         thetas: ``(n, k)`` scaled starts.
         problem: the problem (windowed as the first stage fits it).
         solver: the fit's solver: its program where it is gyrofit's Levenberg–Marquardt, else
             that solver's default.
+        evaluations: the Jacobian evaluations each start is allowed.
 
     Returns:
         ``(n,)`` host costs (inf where the start's solve failed).
     """
     lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
-    first_only = jax.device_put(np.int32(1))
+    budget = jax.device_put(np.int32(evaluations))
     own = jax.device_put(solver_tolerances(solver))  # (unused at one evaluation: one program)
     answers = refine_start.map(
-        (jax.device_put(theta), problem, lm, first_only, own) for theta in thetas
+        (jax.device_put(theta), problem, lm, budget, own) for theta in thetas
     )
     return finite_costs(np.array([np.asarray(answer.cost) for answer in answers], dtype=float))
 
@@ -134,16 +136,8 @@ def check_hopeful(
 
 def probe_cost(thetas: Float[np.ndarray, "n k"], problem: FitProblem, solver) -> Callable:
     """For :func:`check_hopeful`: the cost of start ``i`` of ``thetas`` on ``problem`` after
-    ``PROBE_EVALUATIONS`` of the refine program (gyrofit's Levenberg–Marquardt, as the screen's)."""
-    lm = solver if isinstance(solver, LevenbergMarquardt) else LevenbergMarquardt()
-
-    def probe(i: int) -> float:
-        budget = jax.device_put(np.int32(PROBE_EVALUATIONS))
-        own = jax.device_put(solver_tolerances(solver))
-        (answer,) = refine_start.map([(jax.device_put(thetas[i]), problem, lm, budget, own)])
-        return float(finite_costs(np.array([float(np.asarray(answer.cost))]))[0])
-
-    return probe
+    ``PROBE_EVALUATIONS`` of the refine program (:func:`screen_costs`)."""
+    return lambda i: float(screen_costs(thetas[i : i + 1], problem, solver, PROBE_EVALUATIONS)[0])
 
 
 def choose_starts(screened: Float[np.ndarray, " n"], refine: int) -> Int[np.ndarray, " refine"]:

@@ -60,8 +60,6 @@ def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict
         path was estimated (a rendered recording's camera per frame is known).
     """
     spreads = {"shutter": shutter.exposure_sd_s, "timestamps": shutter.time_shift_sd_s}
-    # appended after the held changes' columns, in the order of systematic_columns
-    blur = {BLUR: BLUR_SHARE * shutter.longest_exposure_s}
     if kind == "pixels":
         camera = problem.pixels.camera
         focal = float(np.asarray(camera.K)[0, 0])
@@ -75,7 +73,9 @@ def systematic_spreads(shutter: Shutter, problem: FitProblem, kind: str) -> dict
         if problem.pixels.path is not None:
             estimated = bool(np.asarray(problem.pixels.path.estimated))
             spreads.update({name: PATH_PX if estimated else 0.0 for name in PATH_NAMES})
-    return {**spreads, **blur}
+    # last, as systematic_columns appends the column it shares
+    spreads[BLUR] = BLUR_SHARE * shutter.longest_exposure_s
+    return spreads
 
 
 def systematic_columns(derivatives, kind: str):

@@ -89,21 +89,19 @@ def toy_region(tracks, width: int, height: int) -> Bool[np.ndarray, "h w"]:
     if not seen:
         return region
     ring = tracks.get("ring")
-    circle_radius = 0.0
+    least_reach = 0.0
     if ring is not None and ring.valid.sum() >= 3:
         centre = np.median(ring.xy[ring.valid], axis=0)
         # Seen over part of a turn (a short clip), the ring's positions gather on one side of
         # the pivot: its circle's centre, and the whole circle, are the toy's.
         circle_centre, circle_radius, _, arc = fit_circle(ring.xy[ring.valid])
         if arc < FULL_ARC and np.all(np.isfinite(circle_centre)):
-            centre = circle_centre
-        else:
-            circle_radius = 0.0
+            centre, least_reach = circle_centre, float(circle_radius)
     else:
         centre = np.median(np.concatenate(seen), axis=0)
     points = np.concatenate(seen)
     reach = float(np.percentile(np.linalg.norm(points - centre, axis=1), 99.5))
-    reach = max(reach, float(circle_radius))
+    reach = max(reach, least_reach)
     areas = np.concatenate([tr.area[tr.valid] for tr in tracks.values() if tr.valid.any()])
     blob = math.sqrt(float(np.nanmax(areas)) / math.pi) if areas.size else 0.0
     radius = TOY_REACH * reach + blob + TOY_MARGIN_PX
