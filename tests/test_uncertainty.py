@@ -114,6 +114,22 @@ def test_shutter_known_given_or_assumed():
         gf.shutter_of(unknown, None, "start")
 
 
+def test_the_timestamps_may_lie_anywhere_from_the_opening_to_the_close():
+    t = np.arange(60) / 30.0
+    unknown = observations_from_arrays(t, 0.1 * t)
+    given = gf.shutter_of(unknown, 0.01, None)  # up to half the given shutter time either way
+    assumed = gf.shutter_of(unknown, None, None)  # up to half a frame interval either way
+    for shutter, half in ((given, 0.005), (assumed, 1 / 60)):
+        shifts, weights = shutter.timestamp_shifts()
+        assert np.all(np.abs(shifts) < half) and weights.sum() == pytest.approx(1.0)
+        np.testing.assert_allclose(shifts, -shifts[::-1])  # either way alike
+        assert weights @ shifts**6 == pytest.approx(half**6 / 7)  # uniform, exact to degree 7
+        # the linearised term carries their root mean square
+        assert shutter.time_shift_sd_s == pytest.approx(math.sqrt(weights @ shifts**2))
+    for known in (gf.shutter_of(unknown, 0.01, "opening"), gf.shutter_of(unknown, None, "middle")):
+        assert known.timestamp_shifts()[0].size == 0 and known.time_shift_sd_s == 0
+
+
 def test_friction_is_seen_in_a_drifting_precession():
     t = np.arange(300) / 30.0
     rng = np.random.default_rng(4)

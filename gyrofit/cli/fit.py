@@ -97,7 +97,8 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         choices=("middle", "opening"),
         default=None,
         help="where a frame's time lies in its exposure (default: a sidecar's middle; else "
-        "unknown, and the frames' times against the release are fitted)",
+        "unknown: the middle assumed, anything to the opening or the close in the error bars, "
+        "or the frames' times fitted where the push at the release is held)",
     )
     parser.add_argument(
         "--friction",

@@ -27,7 +27,7 @@ import numpy as np
 from .._runtime.arrays import on_device
 from ._refine import finite_costs, refine_on_each
 from ._request import MIN_VALID_FRAMES
-from ._uncertainty import Uncertainty, _correlation, fit_uncertainty
+from ._uncertainty import Uncertainty, fit_uncertainty, with_systematic
 
 if TYPE_CHECKING:
     from jaxtyping import Float
@@ -175,16 +175,7 @@ def check_adequacy(
 def widen(uncertainty: Uncertainty, shift: np.ndarray, part: str) -> Uncertainty:
     """``uncertainty`` with one more systematic term: the shift ``shift`` of every unknown over
     one standard deviation, reported as ``part``."""
-    covariance = uncertainty.covariance + np.outer(shift, shift)
-    stderr, corr = _correlation(covariance)
-    parts = {**uncertainty.stderr_systematic, part: np.abs(shift)}
-    return dataclasses.replace(
-        uncertainty,
-        covariance=covariance,
-        stderr=stderr,
-        correlation=corr,
-        stderr_systematic=parts,
-    )
+    return with_systematic(uncertainty, np.outer(shift, shift), part)
 
 
 def _ill_posed(names, uncertainty: Uncertainty, requested) -> list[str]:

@@ -51,6 +51,7 @@ from ._starts import (
     start_points,
 )
 from ._systematic import FRAME_INDEPENDENT, systematic_columns, systematic_spreads
+from ._timestamps import carry_timestamps
 from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
 from ._verdict import residual_checks, residual_rms_deg, residual_rms_px, verdict
 
@@ -372,6 +373,17 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
         systematic_sd=systematic_spreads(posed.shutter, host, problem.kind),
         frame_independent=FRAME_INDEPENDENT,
     )
+    carried = []
+    if np.isfinite(costs[best]):  # the fit made again where the timestamps would put the frames
+        uncertainty, carried = carry_timestamps(
+            problem,
+            theta,
+            posed.shutter,
+            uncertainty,
+            refined.jacobian[best],
+            refined.systematic[best],
+            options.solver,
+        )
     n = observations.n_frames  # the problem's frames are padded beyond this (masked)
     predicted = dict(zip(ANGLE_NAMES, refined.predicted[best][:, :n]))
     rmse = residual_rms_deg(observations, predicted)
@@ -387,13 +399,16 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
         bool(refined.succeeded[best]), bool(refined.out_of_budget[best]), costs[best], checks
     )
     observed = [n for n in ANGLE_NAMES if observations.observed(n)]
-    warnings = identifiability_warnings(
-        request.names,
-        values,
-        uncertainty.stderr,
-        refined.jacobian[best],
-        observed,
-        request.requested,
+    warnings = (
+        identifiability_warnings(
+            request.names,
+            values,
+            uncertainty.stderr,
+            refined.jacobian[best],
+            observed,
+            request.requested,
+        )
+        + carried
     )
     return Diagnosis(
         best,

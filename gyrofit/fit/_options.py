@@ -57,7 +57,7 @@ class FitOptions(Module):
         sigma_px: the markers' expected pixel noise, ``{"tip": .., "ring": ..}`` (weights).
         timestamps: where a frame's time lies in its exposure, ``middle`` or ``opening``;
             default ``middle`` for the recording's own exposure, else unknown (the middle
-            assumed, the opening in the error bars).
+            assumed, the opening or the close in the error bars).
         progress: show a progress bar.
 
     Raises:

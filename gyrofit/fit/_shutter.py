@@ -13,6 +13,7 @@ from .._errors import InputError
 from ..observations import Observations
 
 TIMESTAMPS = ("middle", "opening")
+NODES = 4  # Gauss-Legendre nodes over the timestamps' shifts (exact to degree 7)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,7 +26,8 @@ class Shutter:
         exposure_sd_s: its standard deviation (0: known).
         time_shift_s: added to every frame's time (a timestamp at the opening of an exposure
             marks a moment half the exposure before its middle).
-        time_shift_sd_s: its standard deviation (0: known, or fitted).
+        time_shift_sd_s: its root mean square about ``time_shift_s`` over
+            :meth:`timestamp_shifts` (0: known, or fitted).
         exposure_from, timestamps_from: where each came from, in words (for fit.json).
     """
 
@@ -41,6 +43,21 @@ class Shutter:
         """The longest shutter time the assumption allows, s: the known one, or the top of the
         uniform spread whose mean and standard deviation are assumed."""
         return self.exposure_s + math.sqrt(3.0) * self.exposure_sd_s
+
+    def timestamp_shifts(self) -> tuple[np.ndarray, np.ndarray]:
+        """The shifts of the frames' times that the timestamps' unknown place allows about the
+        assumed middle, with their probabilities: anything up to half the longest shutter time
+        either way (a timestamp at the opening, or at the close, of an exposure up to that
+        long), uniform, as Gauss-Legendre nodes.
+
+        Returns:
+            ``(shifts, weights)``, s: empty where the timestamps are known or fitted; else the
+            weights sum to 1.
+        """
+        if self.time_shift_sd_s == 0:
+            return np.zeros(0), np.zeros(0)
+        nodes, weights = np.polynomial.legendre.leggauss(NODES)
+        return 0.5 * self.longest_exposure_s * nodes, weights / 2
 
     def as_dict(self) -> dict[str, Any]:
         """For fit.json."""
@@ -69,8 +86,9 @@ def shutter_of(observations: Observations, exposure_s, timestamps) -> Shutter:
     The recording's own exposure (a sidecar's) is known, and its timestamps mark the middle of
     each exposure (as :class:`~gyrofit.observations.Observations` defines). A shutter time given
     by the caller is known, but a real camera does not say where its timestamp lies: the
-    middle is assumed with a spread of half the exposure (which :func:`~gyrofit.fit.fit`
-    replaces by fitting the frames' times, nuisance ``time_shift``, where it can). With neither,
+    middle is assumed, and anything up to the opening or the close of the exposure is as likely
+    (:meth:`Shutter.timestamp_shifts`; :func:`~gyrofit.fit.fit` fits the frames' times instead,
+    nuisance ``time_shift``, where it can). With neither,
     the exposure is taken as half the frame interval (the middle of what a camera can do) and
     its spread over 0 .. 1 frame interval, uniform, goes into the error bars.
 
@@ -103,8 +121,12 @@ def shutter_of(observations: Observations, exposure_s, timestamps) -> Shutter:
     elif timestamps == "opening":
         shift, shift_sd, when = 0.5 * exposure, 0.0, "the opening of each exposure"
     else:
-        # the middle assumed; the opening (half the longest exposure later) is as likely
+        # the middle assumed; the opening or the close, up to half the longest exposure either
+        # way, as likely as anything between (the root mean square of Shutter.timestamp_shifts)
         longest = exposure if exposure_sd == 0 else interval
         shift, shift_sd = 0.0, 0.5 * longest / math.sqrt(3.0)
-        when = "unknown: the middle of each exposure assumed, the opening in the error bars"
+        when = (
+            "unknown: the middle of each exposure assumed, the opening or the close in the "
+            "error bars"
+        )
     return Shutter(exposure, exposure_sd, shift, shift_sd, source, when)

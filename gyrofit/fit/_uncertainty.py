@@ -17,7 +17,8 @@ Beside the noise, what the recording does not say or no noise model sees, each h
 assumed value: the shutter time, where a frame's timestamp lies in its exposure, and where the
 markers' seen centres lie on the toy. Each moves the optimum by -A^-1 J^T (dr/dq) dq (the
 residuals' derivative with respect to the quantity q); the spread of q enters the covariance as
-the outer product of that shift.
+the outer product of that shift. The timestamps' term is then made again without the
+linearisation, by refitting (:mod:`._timestamps`).
 
 A parameter the data do not constrain shows as a near-zero Jacobian column, a huge standard
 error, or a correlation of +-1 with another.
@@ -38,8 +39,8 @@ BANDWIDTH_FACTOR = 2.0
 # How the standard errors are made, in words (fit.json's uncertainty/method).
 METHOD = (
     "sandwich over frames: Newey-West (Bartlett) long-run covariance of the per-frame scores, "
-    "plus systematic terms (the shutter, the timestamps, the markers' seen centres, a moving "
-    "camera's path)"
+    "plus systematic terms (the shutter, the seen exposure, the markers' seen centres, a moving "
+    "camera's path; the timestamps' place in the exposure by refitting under its shifts)"
 )
 MAX_LAG_ONE = 0.97  # the scores' lag-one autocorrelation used to choose the bandwidth
 
@@ -304,7 +305,7 @@ def fit_uncertainty(
     bandwidth = bartlett_bandwidth(scores)
     n_frames = int(np.any(scores != 0, axis=1).sum())
     correction = n_observations / max(n_observations - k, 1)  # as s^2's m - k
-    finite = np.where(np.isfinite(bread), bread, 0.0)
+    finite = _finite(bread)
     with np.errstate(invalid="ignore"):
         noise = finite @ long_run_covariance(scores, bandwidth) @ finite * correction
     noise = np.where(np.isfinite(bread), noise, np.inf) * np.outer(scale, scale)
@@ -327,7 +328,7 @@ def fit_uncertainty(
             part = shifts.T @ shifts
             spread = np.sqrt(np.abs(np.diag(part)))
         else:
-            spread = -(finite @ (J.T @ column)) * scale * sd
+            spread = systematic_shift(finite, J, column, scale, sd)
             part = np.outer(spread, spread)
         parts[group] = np.hypot(parts.get(group, 0.0), spread)
         covariance = covariance + part
@@ -345,6 +346,53 @@ def fit_uncertainty(
         bandwidth_frames=int(bandwidth),
         dof=float(max(dof, 2.0)),
         rank_ok=rank_ok,
+    )
+
+
+def finite_bread(jacobian) -> np.ndarray:
+    """``(J^T J)^-1`` by :func:`_pseudo_inverse`, its infinite entries (along null directions)
+    zeroed: what the sandwich and the systematic shifts multiply by."""
+    J = np.asarray(jacobian, float)
+    return _finite(_pseudo_inverse(J.T @ J)[0])
+
+
+def _finite(bread: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(bread), bread, 0.0)
+
+
+def systematic_shift(bread, jacobian, column, scale, sd: float) -> np.ndarray:
+    """The unknowns' shift (physical units) over one standard deviation ``sd`` of a quantity
+    held over the record, linearised: ``-A^-1 J^T (dr/dq) sd``.
+
+    Arguments:
+        bread: ``A^-1`` (its infinite entries zeroed), ``(k, k)``.
+        jacobian: ``(m, k)``, scaled unknowns.
+        column: ``(m,)``: the residuals' derivative in the quantity.
+        scale: the unknowns' scales.
+        sd: its standard deviation.
+    """
+    return -(bread @ (np.asarray(jacobian).T @ np.asarray(column))) * np.asarray(scale) * sd
+
+
+def with_systematic(
+    uncertainty: Uncertainty, part: np.ndarray, name: str, replacing=None
+) -> Uncertainty:
+    """``uncertainty`` with one more systematic term, reported as ``name``.
+
+    Arguments:
+        uncertainty: the uncertainty.
+        part: the term's covariance, ``(k, k)``, physical units.
+        name: its name (a term of that name already there is replaced).
+        replacing: the shift ``(k,)`` the covariance already holds for ``name``, taken out
+            (its outer product), or None.
+    """
+    covariance = uncertainty.covariance + part
+    if replacing is not None:
+        covariance = covariance - np.outer(replacing, replacing)
+    stderr, corr = _correlation(covariance)
+    parts = {**uncertainty.stderr_systematic, name: np.sqrt(np.abs(np.diag(part)))}
+    return dataclasses.replace(
+        uncertainty, covariance=covariance, stderr=stderr, correlation=corr, stderr_systematic=parts
     )
 
 
