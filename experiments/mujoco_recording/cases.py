@@ -41,9 +41,11 @@ from .video import CODEC, H264
 TRIPOD, TUNING, HELD_OUT = "tripod", "tuning", "held-out"
 # Still cameras in families of sticker size, light, resolution and shutter, for the coverage of
 # the fit's error bars (experiments/coverage.py): the fit's choices are made on the first set
-# alone, the second is reported as it comes.
+# alone, the second is reported as it comes. The third is a further held-out split in other
+# families, for a method checked on the second (its recordings fitted once, the method fixed).
 COVERAGE_TUNING, COVERAGE_HELD_OUT = "coverage-tuning", "coverage-held-out"
-SETS = (TRIPOD, TUNING, HELD_OUT, COVERAGE_TUNING, COVERAGE_HELD_OUT)
+COVERAGE_CHECK = "coverage-check"
+SETS = (TRIPOD, TUNING, HELD_OUT, COVERAGE_TUNING, COVERAGE_HELD_OUT, COVERAGE_CHECK)
 
 
 @dataclasses.dataclass
@@ -478,13 +480,16 @@ def _still(name, set_, family, description, view, size, focal_w, pose, x0_deg, r
 def _coverage_cases():
     """The coverage families (their seeds from 500): sticker size, light, resolution and shutter
     varied across families, the view and the start state within one."""
-    T, H = COVERAGE_TUNING, COVERAGE_HELD_OUT
-    hd, vga, full_hd = (1280, 720), (640, 480), (1920, 1080)
+    T, H, C = COVERAGE_TUNING, COVERAGE_HELD_OUT, COVERAGE_CHECK
+    hd, vga, full_hd, qhd = (1280, 720), (640, 480), (1920, 1080), (960, 540)
     look = (0.0, 0.0, 0.04)
     soft = KeyLight(60.0, 65.0, diffuse=0.5, fill=0.35, ambient=0.3)
     hard_high = KeyLight(200.0, 55.0, diffuse=0.85, ambient=0.08)
     hard_low = KeyLight(320.0, 28.0, diffuse=0.9, ambient=0.06)
     side = KeyLight(110.0, 40.0, diffuse=0.8, fill=0.12, ambient=0.12, shadows=False)
+    warm = KeyLight(20.0, 40.0, diffuse=0.7, fill=0.25, ambient=0.2)
+    overhead = KeyLight(280.0, 75.0, diffuse=0.9, ambient=0.07)
+    side_low = KeyLight(160.0, 30.0, diffuse=0.85, fill=0.08, ambient=0.1)
     # fmt: off
     return [
         # tuning: small stickers in soft light; the drawn lights, full size; a hard high key
@@ -545,6 +550,36 @@ def _coverage_cases():
                (0.30, 40.0, 250.0, look, -2.0), (10, 7, 0, 0), (0, 0, 4.0, -400.0), 517,
                sticker_scale=0.35, light=soft, shutter=0.25, opening=True, wood="walnut",
                wall="grey"),
+        # the check: 960x540 with mid-size stickers in a warm key light, 1/60 s at the middle;
+        # 1080p, a hard overhead light, 1/90 s opening, pushed at the release; 720p, large
+        # stickers in a shadowed side light, a full 1/30 s shutter opening at the frame's time
+        _still("check_qhd_mid_warm_top", C, "qhd-mid-warm", "960x540, stickers 0.75x, a key light "
+               "40 deg up with a fill, 1/60 s", "top", qhd, 0.95,
+               (0.30, 4.0, 60.0, 250.0, (25, -30)), (-120, 6, 0, 0), (0, 0, 3.8, 400.0), 521,
+               sticker_scale=0.75, light=warm, wood="maple", wall="beige"),
+        _still("check_qhd_mid_warm_oblique", C, "qhd-mid-warm", "960x540, stickers 0.75x, a key "
+               "light 40 deg up with a fill, 1/60 s, 38 deg from vertical", "oblique", qhd, 1.0,
+               (0.32, 52.0, 80.0, look, -1.5), (20, 8, 0, 0), (0, 0, -3.2, -440.0), 522,
+               sticker_scale=0.75, light=warm, wood="oak", wall="grey"),
+        _still("check_fullhd_overhead_opening_top", C, "fullhd-overhead-opening", "1920x1080, a "
+               "hard light 75 deg up, 1/90 s opening, pushed", "top", full_hd, 0.9,
+               (0.31, 5.0, 330.0, 100.0, (-40, -25)), (45, 5, 0, 0), (1.5, 0, 5.5, -380.0), 523,
+               shutter=1 / 3, light=overhead, opening=True, wood="walnut", wall="white"),
+        _still("check_fullhd_overhead_opening_oblique", C, "fullhd-overhead-opening", "1920x1080, "
+               "a hard light 75 deg up, 1/90 s opening, pushed, 46 deg from vertical", "oblique",
+               full_hd, 1.05, (0.33, 44.0, 220.0, look, 2.5), (-150, 7, 0, 0),
+               (-1.2, 0, -2.8, 420.0), 524, shutter=1 / 3, light=overhead, opening=True,
+               wood="cherry", wall="bluegrey"),
+        _still("check_large_side_full_opening_top", C, "large-side-full-opening", "stickers 1.5x, "
+               "a side light 30 deg up with shadows, a full 1/30 s shutter opening", "top", hd,
+               1.0, (0.30, 7.0, 170.0, 330.0, (10, 35)), (90, 9, 0, 0), (0, 0, -5.0, 370.0), 525,
+               sticker_scale=1.5, shutter=1.0, light=side_low, opening=True, wood="oak",
+               wall="white"),
+        _still("check_large_side_full_opening_oblique", C, "large-side-full-opening", "stickers "
+               "1.5x, a side light 30 deg up with shadows, a full 1/30 s shutter opening, 55 deg "
+               "from vertical", "oblique", hd, 1.1, (0.35, 35.0, 340.0, look, -3.0),
+               (130, 6, 0, 0), (0, 0, 4.2, -410.0), 526, sticker_scale=1.5, shutter=1.0,
+               light=side_low, opening=True, wood="maple", wall="beige"),
     ]
     # fmt: on
 
