@@ -12,8 +12,9 @@ import gyrofit
 import gyrofit.render as gr
 import gyrofit.vision as gv
 from gyrofit import fit as gf
-from gyrofit.camera import camera_from_dict
+from gyrofit.camera import camera_from_dict, moved_camera
 from gyrofit.cli import main
+from gyrofit.fit._adequacy import MAX_HALVES_Z
 from gyrofit.model._rotation import wrap_angle
 
 DATA = pathlib.Path(__file__).resolve().parent / "data"
@@ -94,6 +95,33 @@ def test_with_the_push_free_the_time_shift_is_held(oblique, params):
     assert result.converged and result.trusted, (result.reason, result.untrusted)
     assert result.uncertainty.stderr_systematic["timestamps"]["beta"] > 0
     assert all(np.isfinite(list(result.stderr.values())))
+    # the camera refined with the motion against the camera as calibrated: the bars widened
+    # exactly where the two differ beyond the noise
+    camera = result.adequacy.camera
+    assert set(camera) == set(result.names)
+    assert result.adequacy.camera_widened == any(
+        abs(c["z"]) > MAX_HALVES_Z for c in camera.values()
+    )
+    assert ("camera" in result.uncertainty.stderr_systematic) == result.adequacy.camera_widened
+
+
+def test_a_camera_calibrated_off_the_vertical_widens_the_bars(oblique, params):
+    # The calibration tilted by 0.6 deg: the dynamics, which know where down is, tilt the
+    # refined camera back; held where it was calibrated, the fit's tilt follows the camera's.
+    path, shot = oblique
+    obs = gv.extract(path, progress=False)
+    tilted = obs.replace(camera=moved_camera(obs.camera, tilt=(0.01, 0.0)))
+    result = gf.fit(tilted, params, fit_names=gf.DEFAULT_FIT + ("alpha_dot", "beta_dot"),
+                    progress=False)  # fmt: skip
+    assert result.converged and result.trusted, (result.reason, result.untrusted)
+    beta = result.adequacy.camera["beta"]
+    assert result.adequacy.camera_widened and abs(beta["z"]) > 2 * MAX_HALVES_Z
+    beta0 = shot.truth[0, 1]  # (the truth at the first frame, the release)
+    assert abs(beta["calibrated"] - beta0) > abs(beta["refined"] - beta0)
+    part = result.uncertainty.stderr_systematic["camera"]["beta"]
+    assert part == pytest.approx(abs(beta["refined"] - beta["calibrated"]))
+    low, high = result.interval95["beta"]
+    assert low < beta0 < high
 
 
 def test_oblique_view_calibrates_itself_and_fits_in_pixels(oblique, params, monkeypatch):

@@ -12,9 +12,15 @@ so the bars widen where the data disagree with themselves. The whole difference,
 it: a mismatch that grows along the record (friction left out) moves the whole record's answer
 as far as it moves the halves' apart.
 
-A record too short to be halved, a half that cannot be fitted, or a problem without full rank
-leaves the error bars unsupported: the fit reports why (``untrusted``) and the command line
-exits non-zero.
+Where the camera's unknowns are fitted (a camera calibrated from the video itself, refined with
+the motion), the fit is made again with the camera held as calibrated from the scene: two
+estimates of the camera that must agree. Where an asked quantity moves by more than
+``MAX_HALVES_Z`` of its noise between them, the difference joins the systematic terms
+(``stderr_systematic["camera"]``), as the halves' does.
+
+A record too short to be halved, a half or a held-camera fit that cannot be made, or a problem
+without full rank leaves the error bars unsupported: the fit reports why (``untrusted``) and
+the command line exits non-zero.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._runtime.arrays import on_device
+from ..quantities import CAMERA_NAMES
 from ._refine import finite_costs, refine_on_each
 from ._request import MIN_VALID_FRAMES
 from ._uncertainty import Uncertainty, fit_uncertainty, with_systematic
@@ -48,12 +55,18 @@ class Adequacy:
             over its noise (``z``), and the systematic part it added (``stderr``).
         widened: whether the halves disagreed beyond their noise (the bars widened).
         untrusted: why the error bars are not supported (empty: they are).
+        camera: where the camera is fitted, each asked quantity's value with the camera
+            refined and held as calibrated, their difference over its noise (``z``) and the
+            systematic part it added (``stderr``); empty where the camera is not fitted.
+        camera_widened: whether the two disagreed beyond the noise (the bars widened).
     """
 
     checked: bool
     halves: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     widened: bool = False
     untrusted: tuple[str, ...] = ()
+    camera: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    camera_widened: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         """For fit.json."""
@@ -62,6 +75,8 @@ class Adequacy:
             "halves": self.halves,
             "widened": self.widened,
             "max_halves_z": MAX_HALVES_Z,
+            "camera": self.camera,
+            "camera_widened": self.camera_widened,
             "untrusted": list(self.untrusted),
         }
 
@@ -81,43 +96,78 @@ def _measured_frames(problem: FitProblem) -> np.ndarray:
     return np.asarray(mask).any(axis=0)
 
 
-def fit_halves(problem: FitProblem, theta: Float[np.ndarray, " k"], solver):
-    """The first and the second half of the record's measured frames, each fitted from
-    ``theta``.
-
-    Returns:
-        ``[(values, stderr_noise) or None, ..]`` for each half (None: too few frames, or its
-        solve failed).
-    """
+def halves_of(problem: FitProblem, theta_size: int) -> list[FitProblem | None]:
+    """The record's first and second half of its measured frames, each as a problem (None: too
+    few frames for ``theta_size`` unknowns)."""
     measured = _measured_frames(problem)
     frames = np.flatnonzero(measured)
     middle = frames[len(frames) // 2] if len(frames) else 0
-    host_scale = np.asarray(problem.scale)
     early = np.arange(measured.size) < middle
-    keeps = (measured & early, measured & ~early)
-    halves = [masked_to(problem, keep) for keep in keeps]
-    # a half too short for its unknowns is not fitted; the others are refined side by side
-    # (one compiled solver, from the whole record's answer)
-    fitted = [
-        keep.sum() >= MIN_VALID_FRAMES and half.n_measured > 2 * len(theta)
-        for keep, half in zip(keeps, halves)
-    ]
-    refined_halves = iter(refine_on_each(theta, [h for h, ok in zip(halves, fitted) if ok], solver))
+    halves = []
+    for keep in (measured & early, measured & ~early):
+        half = masked_to(problem, keep)
+        enough = keep.sum() >= MIN_VALID_FRAMES and half.n_measured > 2 * theta_size
+        halves.append(half if enough else None)
+    return halves
+
+
+def camera_held(problem: FitProblem) -> FitProblem | None:
+    """``problem`` with its camera held where it started, as calibrated from the video (the
+    camera's unknowns' scales 0: one compiled solver serves both); None where the camera is
+    not fitted."""
+    held = [i for i, name in enumerate(problem.names) if name in CAMERA_NAMES]
+    if not held:
+        return None
+    scale = np.asarray(problem.scale).copy()
+    scale[held] = 0.0
+    return dataclasses.replace(problem, scale=on_device(scale))
+
+
+def fit_parts(problem: FitProblem, theta: Float[np.ndarray, " k"], parts, solver):
+    """Each problem of ``parts`` (the record's, masked or held; None: not fitted) refined from
+    ``theta``, side by side (one compiled solver, from the whole record's answer).
+
+    Returns:
+        ``[(values, refined) or None, ..]`` for each part (None: not fitted, or its solve
+        failed): the values in physical units, as ``problem`` reads its unknowns, and the
+        :class:`~._refine.Refined` answer.
+    """
+    answers = iter(refine_on_each(theta, [p for p in parts if p is not None], solver))
     out = []
-    for half, ok in zip(halves, fitted):
-        refined = next(refined_halves) if ok else None
+    for part in parts:
+        refined = next(answers) if part is not None else None
         if refined is None or not (
             np.isfinite(finite_costs(refined.cost)[0]) and refined.succeeded[0]
         ):
             out.append(None)
             continue
-        noise = fit_uncertainty(
-            refined.jacobian[0], refined.residuals[0], half.residual_frames(), half.n_measured,
-            host_scale,
-        )  # fmt: skip
-        values = np.asarray(problem.start) + host_scale * refined.theta[0]
-        out.append((values, noise.stderr))
+        values = np.asarray(problem.start) + np.asarray(part.scale) * refined.theta[0]
+        out.append((values, refined))
     return out
+
+
+def _noise(part: FitProblem, refined) -> np.ndarray:
+    """A part's answer's noise standard errors (physical units)."""
+    return fit_uncertainty(
+        refined.jacobian[0], refined.residuals[0], part.residual_frames(), part.n_measured,
+        np.asarray(part.scale),
+    ).stderr  # fmt: skip
+
+
+def _compared(values, other, sd, index, names) -> tuple[np.ndarray | None, dict]:
+    """Two answers' difference over ``sd``: the shift that widens the bars where an asked
+    quantity's exceeds ``MAX_HALVES_Z`` (None: none does), and each asked quantity's ``z``
+    and the part it added (``stderr``)."""
+    difference = other - values
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z = difference / sd
+    widened = bool(np.any(~(np.abs(z[index]) <= MAX_HALVES_Z)))
+    shift = np.where(np.isfinite(difference), difference, 0.0) if widened else None
+    report = {
+        n: {"z": float(z[i]), "stderr": float(abs(shift[i])) if shift is not None else 0.0}
+        for n, i in zip(names, index)
+    }
+    return shift, report
 
 
 def check_adequacy(
@@ -127,21 +177,22 @@ def check_adequacy(
     requested: tuple[str, ...],
     solver,
 ) -> tuple[Uncertainty, Adequacy]:
-    """The halves compared, the bars widened where they disagree, and whether the bars are
-    supported (see the module's notes).
+    """The halves compared, and a fitted camera against the camera as calibrated: the bars
+    widened where they disagree, and whether the bars are supported (see the module's notes).
 
     Arguments:
         problem: the whole record's problem.
         theta: ``(k,)`` its answer, scaled.
         uncertainty: its uncertainty.
-        requested: the quantities asked for (those the halves are compared on).
+        requested: the quantities asked for (those compared).
         solver: the solver choice.
 
     Returns:
-        ``(uncertainty, adequacy)``: the uncertainty, widened where the halves disagree.
+        ``(uncertainty, adequacy)``: the uncertainty, widened where the checks disagree.
     """
     untrusted = _ill_posed(problem.names, uncertainty, requested)
-    halves = fit_halves(problem, theta, solver)
+    held, parts = camera_held(problem), halves_of(problem, len(theta))
+    *halves, camera = fit_parts(problem, theta, [*parts, held], solver)
     if any(h is None for h in halves):
         reason = (
             "the record is too short to fit its halves apart"
@@ -150,26 +201,30 @@ def check_adequacy(
         )
         untrusted.append(f"the fit could not be checked against itself: {reason}")
         return uncertainty, Adequacy(False, untrusted=tuple(untrusted))
-    (first, sd1), (second, sd2) = halves
-    difference = second - first
-    with np.errstate(invalid="ignore", divide="ignore"):
-        z = difference / np.hypot(sd1, sd2)
     index = [problem.names.index(n) for n in requested]
-    asked_z = np.abs(z[index])
-    widened = bool(np.any(~(asked_z <= MAX_HALVES_Z)))
-    shift = np.where(np.isfinite(difference), difference, 0.0) if widened else None
+    (first, sd1), (second, sd2) = [(v, _noise(p, r)) for p, (v, r) in zip(parts, halves)]
+    shift, report = _compared(first, second, np.hypot(sd1, sd2), index, requested)
+    for n, i in zip(requested, index):
+        report[n].update({HALVES[0]: float(first[i]), HALVES[1]: float(second[i])})
     if shift is not None:
         uncertainty = widen(uncertainty, shift, "halves")
-    report = {
-        n: {
-            HALVES[0]: float(first[i]),
-            HALVES[1]: float(second[i]),
-            "z": float(z[i]),
-            "stderr": float(abs(shift[i])) if shift is not None else 0.0,
-        }
-        for n, i in zip(requested, index)
-    }
-    return uncertainty, Adequacy(True, report, widened, tuple(untrusted))
+    camera_shift, camera_report = None, {}
+    if held is not None and camera is None:
+        untrusted.append(
+            "the fit could not be checked against its camera as calibrated from the video: "
+            "held there, the fit did not converge"
+        )
+    elif held is not None:
+        whole = np.asarray(problem.start) + np.asarray(problem.scale) * np.asarray(theta)
+        noise = uncertainty.stderr_noise
+        camera_shift, camera_report = _compared(whole, camera[0], noise, index, requested)
+        for n, i in zip(requested, index):
+            camera_report[n].update({"refined": float(whole[i]), "calibrated": float(camera[0][i])})
+        if camera_shift is not None:
+            uncertainty = widen(uncertainty, camera_shift, "camera")
+    widened = (shift is not None, camera_shift is not None)
+    adequacy = Adequacy(True, report, widened[0], tuple(untrusted), camera_report, widened[1])
+    return uncertainty, adequacy
 
 
 def widen(uncertainty: Uncertainty, shift: np.ndarray, part: str) -> Uncertainty:
