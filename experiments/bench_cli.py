@@ -7,12 +7,8 @@ with its own empty cache folder for the first run; the second run reuses it. ``g
 also run on a copy of the recording under a new name each time: its programs are shared, but
 its extraction is not (a rerun of the same recording reads its extraction back). ``gyrofit
 fit`` writes where its seconds went into ``fit.json`` (``timings_s``: start-up, imports,
-extraction, the fit's tracing, lowering, compiling, cache loading, unpacking an installed
-program and computing, and drawing ``fit.png``); the rest of the wall time is the other files
-and the process's exit. A first run finds the fit's program among those installed with gyrofit
-(``gyrofit/_programs``, compiled without tracing) where the recording is of a kind and length
-they cover; the last ``fit`` row turns them off (``GYROFIT_SHIPPED_PROGRAMS=0``), as for a
-recording they do not cover.
+extraction, the fit's tracing, lowering, compiling, cache loading and computing, and drawing
+``fit.png``); the rest of the wall time is the other files and the process's exit.
 
     python experiments/bench_cli.py [--video data/videos/cw_top.mp4] [--repeats 3] [--first-runs 1]
 """

@@ -210,7 +210,7 @@ def test_timestamps_at_the_opening_are_inside_the_bars_they_carry(params):
     # what the shifts move: the motion as fitted (the truth half an exposure on), read earlier
     tiny = 1e-5
     answer_at = exposure / 2
-    reads = np.sort(np.concatenate([[0.0, answer_at, answer_at + tiny], answer_at - shifts]))
+    reads = np.unique(np.concatenate([[0.0, answer_at, answer_at + tiny], answer_at - shifts]))
     motion = gyrofit.simulate(jnp.asarray(PUSHED), jnp.asarray(reads), params)
     at = dict(zip(reads, np.asarray(motion.ys)))
     answer = at[answer_at]

@@ -123,7 +123,7 @@ def test_the_timestamps_may_lie_anywhere_from_the_opening_to_the_close():
         shifts, weights = shutter.timestamp_shifts()
         assert np.all(np.abs(shifts) < half) and weights.sum() == pytest.approx(1.0)
         np.testing.assert_allclose(shifts, -shifts[::-1])  # either way alike
-        assert weights @ shifts**6 == pytest.approx(half**6 / 7)  # uniform, exact to degree 7
+        assert weights @ shifts**8 == pytest.approx(half**8 / 9)  # uniform, exact to degree 9
         # the linearised term carries their root mean square
         assert shutter.time_shift_sd_s == pytest.approx(math.sqrt(weights @ shifts**2))
     for known in (gf.shutter_of(unknown, 0.01, "opening"), gf.shutter_of(unknown, None, "middle")):

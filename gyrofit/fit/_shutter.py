@@ -13,7 +13,9 @@ from .._errors import InputError
 from ..observations import Observations
 
 TIMESTAMPS = ("middle", "opening")
-NODES = 4  # Gauss-Legendre nodes over the timestamps' shifts (exact to degree 7)
+# Gauss-Legendre nodes over the timestamps' shifts (exact to degree 9; the middle one moves
+# nothing, so four refits)
+NODES = 5
 
 
 @dataclasses.dataclass(frozen=True)

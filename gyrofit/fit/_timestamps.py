@@ -56,6 +56,8 @@ def timestamps_covariance(
         failed.
     """
     shifts, weights = shutter.timestamp_shifts()
+    moving = shifts != 0  # (the assumed place itself moves nothing)
+    shifts, weights = shifts[moving], weights[moving]
     if not shifts.size:
         return None
     base = float(np.asarray(problem.time_shift))
