@@ -190,15 +190,17 @@ def refine_over_windows(
 
 
 def refine_on_each(
-    theta: Float[np.ndarray, " k"], problems: list[FitProblem], solver
+    theta: Float[np.ndarray, " k"], problems: list[FitProblem], solver, tolerances=None
 ) -> list[Refined]:
     """One start refined on each of several problems of one shape (parts of one record), side
-    by side on the processors, each to the solver's own tolerances.
+    by side on the processors, each to the solver's own tolerances (or ``tolerances``, as
+    :data:`LEADING`: the same compiled program).
 
     Returns:
         A :class:`Refined` of host arrays, one row, for each problem.
     """
-    whole, own = iteration_limit(solver), jax.device_put(solver_tolerances(solver))
+    whole = iteration_limit(solver)
+    own = jax.device_put(solver_tolerances(solver) if tolerances is None else tolerances)
     start = jax.device_put(np.asarray(theta))
     answers = refine_start.map((start, problem, solver, whole, own) for problem in problems)
     return [_rows([answer], np.zeros(1, int)) for answer in answers]

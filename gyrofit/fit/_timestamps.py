@@ -9,7 +9,8 @@ which no residual tells apart. Over a shift of a sixth of the nutation's period 
 far from linear in time (the rates swing and turn back), so the derivative at the answer times
 the shift's spread misstates what it moves, too much or too little. The fit is made again
 under each of the shifts' Gauss-Legendre nodes instead, from its answer (the same compiled
-solver), and the answers' second moment about the assumed one is the term ``timestamps``. A
+solver, to the leading stages' tolerances), and the answers' second moment about the assumed
+one is the term ``timestamps``. A
 refit that fails leaves the term linearised, as the other systematic terms are, with a
 warning.
 """
@@ -22,7 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._runtime.arrays import on_device
-from ._refine import finite_costs, refine_on_each
+from ._refine import LEADING, finite_costs, refine_on_each
 from ._systematic import SYSTEMATIC_NAMES
 from ._uncertainty import Uncertainty, finite_bread, systematic_shift, with_systematic
 
@@ -66,7 +67,8 @@ def timestamps_covariance(
     ]
     scale = np.asarray(problem.scale)
     moves = []
-    for refined in refine_on_each(theta, shifted, solver):
+    # (to the leading stages' tolerances: a spread needs no more digits than they give)
+    for refined in refine_on_each(theta, shifted, solver, LEADING):
         if not (np.isfinite(finite_costs(refined.cost)[0]) and refined.succeeded[0]):
             return None
         moves.append((np.asarray(refined.theta[0]) - theta) * scale)
