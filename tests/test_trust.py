@@ -188,16 +188,27 @@ def test_a_blurred_stickers_streak_middle_is_inside_the_bars(params):
             assert abs(error) > 4 * math.sqrt(result.stderr[name] ** 2 - blur[name] ** 2)
 
 
+def _earlier(state, dt: float, params) -> np.ndarray:
+    """The frictionless motion through ``state``, ``dt`` earlier (it runs backward as the motion
+    from the same attitude with every rate reversed)."""
+    reversed_rates = np.asarray(state, float) * np.r_[np.ones(4), -np.ones(4)]
+    reads = jnp.array([0.0, dt])
+    back = np.asarray(gyrofit.simulate(jnp.asarray(reversed_rates), reads, params).ys)[1]
+    return back * np.r_[np.ones(4), -np.ones(4)]
+
+
 def test_timestamps_at_the_opening_are_inside_the_bars_they_carry(params):
     # Each frame is the mean over a 1/30 s exposure that opens at its time; the shutter time is
     # given, where its timestamp lies is not. The fit assumes the middle and reports the motion
-    # half an exposure on; anything from the opening to the close is as likely. Over a third of
-    # the nutation's period the motion is far from linear in time: the term is the fit made
-    # again at each shift, not the derivative times the shift's spread.
+    # half an exposure on: here PUSHED, where the nutation turns (gamma_dot's rate is nearly 0).
+    # Anything from the opening to the close is as likely, and over a third of the nutation's
+    # period the motion is far from linear in time: the term is the fit made again at each
+    # shift. The derivative at the answer times the shift's spread would be nearly 0.
     n, exposure = 90, 1 / 30
+    truth = _earlier(PUSHED, exposure / 2, params)
     ts = np.arange(n) / 30.0
     fine = (ts[:, None] + exposure * (np.arange(32)[None, :] + 0.5) / 32).reshape(-1)
-    ys = np.asarray(gyrofit.simulate(jnp.asarray(PUSHED), jnp.asarray(fine), params).ys)
+    ys = np.asarray(gyrofit.simulate(jnp.asarray(truth), jnp.asarray(fine), params).ys)
     opened = ys.reshape(n, 32, -1).mean(axis=1)
     rng = np.random.default_rng(5)
     noisy = [opened[:, i] + rng.normal(0, math.radians(s), n) for i, s in enumerate((0.3, 0.2, 1))]
@@ -211,21 +222,22 @@ def test_timestamps_at_the_opening_are_inside_the_bars_they_carry(params):
     tiny = 1e-5
     answer_at = exposure / 2
     reads = np.unique(np.concatenate([[0.0, answer_at, answer_at + tiny], answer_at - shifts]))
-    motion = gyrofit.simulate(jnp.asarray(PUSHED), jnp.asarray(reads), params)
+    motion = gyrofit.simulate(jnp.asarray(truth), jnp.asarray(reads), params)
     at = dict(zip(reads, np.asarray(motion.ys)))
     answer = at[answer_at]
+    np.testing.assert_allclose(answer, PUSHED, atol=1e-6)
     moves = np.array([at[answer_at - s] - answer for s in shifts])
     expected = np.sqrt(weights @ moves**2)
     tangent = result.shutter.time_shift_sd_s * np.abs(at[answer_at + tiny] - answer) / tiny
     for name, index in (("beta", 1), ("gamma_dot", 6), ("alpha_dot", 4)):
-        error = result.fitted[name] - PUSHED[index]
+        error = result.fitted[name] - truth[index]
         assert abs(error) < 3 * result.stderr[name], name
-        moved = answer[index] - PUSHED[index]  # the error, but for the noise
+        moved = answer[index] - truth[index]  # the error, but for the noise
         assert abs(error - moved) < 0.2 * abs(moved) + 2 * result.uncertainty.stderr_noise[name]
         assert carried[name] == pytest.approx(expected[index], rel=0.08), name
-    # the tangent at the answer, which a linearised term takes, would miss the moves' spread
-    for index in (1, 6):
-        assert abs(tangent[index] / expected[index] - 1) > 0.1, index
+    # a linearised term would carry under a tenth of gamma_dot0's error (0.05 of 2.9 rad/s):
+    # a tight bar round a wrong value
+    assert tangent[6] < 0.1 * abs(result.fitted["gamma_dot"] - truth[6])
 
 
 def test_a_clip_too_short_to_check_exits_4(tmp_path, params, capsys):
