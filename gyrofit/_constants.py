@@ -30,6 +30,8 @@ DEFAULT_FIT = ("beta", "gamma_dot", "delta_dot")  # the study's hand-tuned quant
 DEMO_FIT = ("beta", "alpha_dot", "gamma_dot", "delta_dot")
 SOLVER_NAMES = ("lm", "optimistix-lm", "lbfgs")
 RESIDUAL_KINDS = ("pixels", "angles")
+# Where a frame's timestamp may lie in its exposure (the fit's --timestamps).
+TIMESTAMPS = ("middle", "opening", "close")
 # A moving camera's table below the pivot, m, where the toy has not told it yet (the study's
 # stand holds the pivot 5-10 cm above the table).
 DEFAULT_TABLE_HEIGHT_M = 0.06

@@ -220,7 +220,7 @@ def test_an_assumption_that_makes_most_of_an_error_bar_is_named_with_its_option(
     # gamma_dot's bar is mostly the timestamps' (0.81 of 1.0); beta's is mostly nothing alone
     assert notes == [
         "the unknown where a frame's time lies in its exposure makes most of the error bar of "
-        "gamma_dot: give --timestamps middle|opening if you know it"
+        "gamma_dot: give --timestamps middle|opening|close if you know it"
     ]
     # known, they are not named, even where their part is large
     assert assumption_notes(result(0.0, 0.0)) == []

@@ -110,6 +110,9 @@ def test_shutter_known_given_or_assumed():
     assert shutter.time_shift_sd_s > 0 and "unknown" in shutter.timestamps_from
     given = gf.shutter_of(unknown, 0.004, "opening")
     assert given.exposure_sd_s == 0.0 and given.time_shift_s == pytest.approx(0.002)
+    closed = gf.shutter_of(unknown, 0.004, "close")  # the middle half an exposure earlier
+    assert closed.time_shift_s == pytest.approx(-0.002) and closed.time_shift_sd_s == 0.0
+    assert "close" in closed.timestamps_from
     with pytest.raises(gyrofit.InputError, match="middle"):
         gf.shutter_of(unknown, None, "start")
 
@@ -126,7 +129,7 @@ def test_the_timestamps_may_lie_anywhere_from_the_opening_to_the_close():
         assert weights @ shifts**8 == pytest.approx(half**8 / 9)  # uniform, exact to degree 9
         # the linearised term carries their root mean square
         assert shutter.time_shift_sd_s == pytest.approx(math.sqrt(weights @ shifts**2))
-    for known in (gf.shutter_of(unknown, 0.01, "opening"), gf.shutter_of(unknown, None, "middle")):
+    for known in (gf.shutter_of(unknown, 0.01, "close"), gf.shutter_of(unknown, None, "middle")):
         assert known.timestamp_shifts()[0].size == 0 and known.time_shift_sd_s == 0
 
 

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from .._constants import DEFAULT_FIT, SOLVER_NAMES
+from .._constants import DEFAULT_FIT, SOLVER_NAMES, TIMESTAMPS
 from .._errors import InputError
 from .._runtime.io import check_output_folder, write_json
 from ..quantities import FITTABLE, parse_fit_names, parse_fixed_item
@@ -94,7 +94,7 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--timestamps",
-        choices=("middle", "opening"),
+        choices=TIMESTAMPS,
         default=None,
         help="where a frame's time lies in its exposure (default: a sidecar's middle; else "
         "unknown: the middle assumed, anything to the opening or the close in the error bars, "
@@ -265,7 +265,7 @@ ASSUMED = {
     "timestamps": (
         ("timestamps",),
         "time_shift_sd_s",
-        "--timestamps middle|opening",
+        "--timestamps middle|opening|close",
         "where a frame's time lies in its exposure",
     ),
     # the seen exposure scales with the shutter time

@@ -55,7 +55,8 @@ class FitOptions(Module):
         fit_camera: fit the camera's unknowns with the motion (pixels only); default where the
             camera was estimated from the video itself.
         sigma_px: the markers' expected pixel noise, ``{"tip": .., "ring": ..}`` (weights).
-        timestamps: where a frame's time lies in its exposure, ``middle`` or ``opening``;
+        timestamps: where a frame's time lies in its exposure, ``middle``, ``opening`` or
+            ``close``;
             default ``middle`` for the recording's own exposure, else unknown (the middle
             assumed, the opening or the close in the error bars).
         progress: show a progress bar.

@@ -9,10 +9,10 @@ from typing import Any
 
 import numpy as np
 
+from .._constants import TIMESTAMPS
 from .._errors import InputError
 from ..observations import Observations
 
-TIMESTAMPS = ("middle", "opening")
 # Gauss-Legendre nodes over the timestamps' shifts (exact to degree 9; the middle one moves
 # nothing, so four refits)
 NODES = 5
@@ -27,7 +27,7 @@ class Shutter:
         exposure_s: the shutter time the model averages each frame over, s.
         exposure_sd_s: its standard deviation (0: known).
         time_shift_s: added to every frame's time (a timestamp at the opening of an exposure
-            marks a moment half the exposure before its middle).
+            marks a moment half the exposure before its middle; at the close, after it).
         time_shift_sd_s: its root mean square about ``time_shift_s`` over
             :meth:`timestamp_shifts` (0: known, or fitted).
         exposure_from, timestamps_from: where each came from, in words (for fit.json).
@@ -97,14 +97,14 @@ def shutter_of(observations: Observations, exposure_s, timestamps) -> Shutter:
     Arguments:
         observations: the recording (its frames' times and exposure, if known).
         exposure_s: the shutter time the caller gives, s, or None.
-        timestamps: ``middle`` or ``opening``, where the caller says a frame's time lies, or
-            None.
+        timestamps: ``middle``, ``opening`` or ``close``, where the caller says a frame's time
+            lies in its exposure, or None.
 
     Returns:
         The :class:`Shutter`.
 
     Raises:
-        InputError: ``timestamps`` is neither.
+        InputError: ``timestamps`` is none of those.
     """
     check_timestamps(timestamps)
     t = observations.t
@@ -120,8 +120,9 @@ def shutter_of(observations: Observations, exposure_s, timestamps) -> Shutter:
         source = "unknown: half the frame interval assumed, 0 .. 1 interval in the error bars"
     if timestamps == "middle":
         shift, shift_sd, when = 0.0, 0.0, "the middle of each exposure"
-    elif timestamps == "opening":
-        shift, shift_sd, when = 0.5 * exposure, 0.0, "the opening of each exposure"
+    elif timestamps in ("opening", "close"):  # the middle half an exposure later, or earlier
+        sign = 1.0 if timestamps == "opening" else -1.0
+        shift, shift_sd, when = sign * 0.5 * exposure, 0.0, f"the {timestamps} of each exposure"
     else:
         # the middle assumed; the opening or the close, up to half the longest exposure either
         # way, as likely as anything between (the root mean square of Shutter.timestamp_shifts)

@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from ._problem import FitProblem
     from ._shutter import Shutter
 
-TIMESTAMPS = "timestamps"  # the term's name (SYSTEMATIC_NAMES)
+TERM = "timestamps"  # the term's name (SYSTEMATIC_NAMES)
 
 
 def timestamps_covariance(
@@ -112,6 +112,6 @@ def carry_timestamps(
         ]
     J = np.asarray(jacobian, float)
     bread = finite_bread(J)
-    column = np.asarray(systematic, float)[:, SYSTEMATIC_NAMES[problem.kind].index(TIMESTAMPS)]
+    column = np.asarray(systematic, float)[:, SYSTEMATIC_NAMES[problem.kind].index(TERM)]
     linear = systematic_shift(bread, J, column, problem.scale, shutter.time_shift_sd_s)
-    return with_systematic(uncertainty, covariance, TIMESTAMPS, replacing=linear), []
+    return with_systematic(uncertainty, covariance, TERM, replacing=linear), []
