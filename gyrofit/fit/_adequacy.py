@@ -32,7 +32,7 @@ import numpy as np
 
 from .._runtime.arrays import on_device
 from ..quantities import CAMERA_NAMES
-from ._refine import LEADING, finite_costs, refine_on_each
+from ._refine import LEADING, refined_parts
 from ._request import MIN_VALID_FRAMES
 from ._uncertainty import Uncertainty, fit_uncertainty, with_systematic
 
@@ -123,30 +123,6 @@ def camera_held(problem: FitProblem) -> FitProblem | None:
     return dataclasses.replace(problem, scale=on_device(scale))
 
 
-def fit_parts(problem: FitProblem, theta: Float[np.ndarray, " k"], parts, solver, tolerances=None):
-    """Each problem of ``parts`` (the record's, masked or held; None: not fitted) refined from
-    ``theta``, side by side (one compiled solver, from the whole record's answer; to
-    ``tolerances`` where given, else the solver's own).
-
-    Returns:
-        ``[(values, refined) or None, ..]`` for each part (None: not fitted, or its solve
-        failed): the values in physical units, as ``problem`` reads its unknowns, and the
-        :class:`~._refine.Refined` answer.
-    """
-    answers = iter(refine_on_each(theta, [p for p in parts if p is not None], solver, tolerances))
-    out = []
-    for part in parts:
-        refined = next(answers) if part is not None else None
-        if refined is None or not (
-            np.isfinite(finite_costs(refined.cost)[0]) and refined.succeeded[0]
-        ):
-            out.append(None)
-            continue
-        values = np.asarray(problem.start) + np.asarray(part.scale) * refined.theta[0]
-        out.append((values, refined))
-    return out
-
-
 def _noise(part: FitProblem, refined) -> np.ndarray:
     """A part's answer's noise standard errors (physical units)."""
     return fit_uncertainty(
@@ -193,10 +169,10 @@ def check_adequacy(
     """
     untrusted = _ill_posed(problem.names, uncertainty, requested)
     held, parts = camera_held(problem), halves_of(problem, len(theta))
-    halves = fit_parts(problem, theta, parts, solver)
+    halves = refined_parts(problem, theta, parts, solver)
     # (the camera's check to the leading stages' tolerances: its moves are weighed against the
     # noise, far above them)
-    (camera,) = fit_parts(problem, theta, [held], solver, LEADING)
+    (camera,) = refined_parts(problem, theta, [held], solver, LEADING)
     if any(h is None for h in halves):
         reason = (
             "the record is too short to fit its halves apart"

@@ -51,8 +51,14 @@ from ._starts import (
     start_points,
 )
 from ._systematic import FRAME_INDEPENDENT, systematic_columns, systematic_spreads
-from ._timestamps import carry_timestamps
-from ._uncertainty import Uncertainty, fit_uncertainty, identifiability_warnings
+from ._timestamps import TERM as TIMESTAMPS_TERM
+from ._timestamps import timestamps_term
+from ._uncertainty import (
+    Uncertainty,
+    fit_uncertainty,
+    identifiability_warnings,
+    with_systematic,
+)
 from ._verdict import residual_checks, residual_rms_deg, residual_rms_px, verdict
 
 if TYPE_CHECKING:
@@ -363,6 +369,12 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
     theta = refined.theta[best]
     host = jax.tree.map(lambda leaf: np.asarray(leaf) if is_array(leaf) else leaf, problem)
     values = host.values(theta)
+    spreads = systematic_spreads(posed.shutter, host, problem.kind)
+    timestamps, carried = None, []
+    if np.isfinite(costs[best]):  # the fit made again where the timestamps would put the frames
+        timestamps, carried = timestamps_term(problem, theta, posed.shutter, options.solver)
+    if timestamps is not None:  # in place of the linearised term
+        spreads[TIMESTAMPS_TERM] = 0.0
     uncertainty = fit_uncertainty(
         refined.jacobian[best],
         refined.residuals[best],
@@ -370,20 +382,11 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
         problem.n_measured,
         host.scale,
         systematic=systematic_columns(refined.systematic[best], problem.kind),
-        systematic_sd=systematic_spreads(posed.shutter, host, problem.kind),
+        systematic_sd=spreads,
         frame_independent=FRAME_INDEPENDENT,
     )
-    carried = []
-    if np.isfinite(costs[best]):  # the fit made again where the timestamps would put the frames
-        uncertainty, carried = carry_timestamps(
-            problem,
-            theta,
-            posed.shutter,
-            uncertainty,
-            refined.jacobian[best],
-            refined.systematic[best],
-            options.solver,
-        )
+    if timestamps is not None:
+        uncertainty = with_systematic(uncertainty, timestamps, TIMESTAMPS_TERM)
     n = observations.n_frames  # the problem's frames are padded beyond this (masked)
     predicted = dict(zip(ANGLE_NAMES, refined.predicted[best][:, :n]))
     rmse = residual_rms_deg(observations, predicted)

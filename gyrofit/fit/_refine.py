@@ -206,6 +206,31 @@ def refine_on_each(
     return [_rows([answer], np.zeros(1, int)) for answer in answers]
 
 
+def refined_parts(
+    problem: FitProblem, theta: Float[np.ndarray, " k"], parts, solver, tolerances=None
+) -> list[tuple[np.ndarray, Refined] | None]:
+    """Each problem of ``parts`` (the record's, masked, held or shifted; None: not fitted)
+    refined from ``theta`` (:func:`refine_on_each`).
+
+    Returns:
+        ``[(values, refined) or None, ..]`` for each part (None: not fitted, or its solve
+        failed): the values in physical units, as ``problem`` reads its unknowns, and the
+        :class:`Refined` answer.
+    """
+    answers = iter(refine_on_each(theta, [p for p in parts if p is not None], solver, tolerances))
+    out = []
+    for part in parts:
+        refined = next(answers) if part is not None else None
+        if refined is None or not (
+            np.isfinite(finite_costs(refined.cost)[0]) and refined.succeeded[0]
+        ):
+            out.append(None)
+            continue
+        values = np.asarray(problem.start) + np.asarray(part.scale) * refined.theta[0]
+        out.append((values, refined))
+    return out
+
+
 def _rows(answers: list[Refined], row_of: Int[np.ndarray, " n"]) -> Refined:
     """One :class:`Refined` of host arrays whose row ``i`` is ``answers[row_of[i]]``."""
     return jax.tree.map(lambda *fields: np.stack(fields)[row_of], *answers)

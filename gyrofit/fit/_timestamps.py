@@ -23,9 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._runtime.arrays import on_device
-from ._refine import LEADING, finite_costs, refine_on_each
-from ._systematic import SYSTEMATIC_NAMES
-from ._uncertainty import Uncertainty, finite_bread, systematic_shift, with_systematic
+from ._refine import LEADING, refined_parts
 
 if TYPE_CHECKING:
     from jaxtyping import Float
@@ -33,15 +31,15 @@ if TYPE_CHECKING:
     from ._problem import FitProblem
     from ._shutter import Shutter
 
-TERM = "timestamps"  # the term's name (SYSTEMATIC_NAMES)
+TERM = "timestamps"  # the term's name (in :data:`~._systematic.SYSTEMATIC_NAMES`)
 
 
-def timestamps_covariance(
+def timestamps_term(
     problem: FitProblem,
     theta: Float[np.ndarray, " k"],
     shutter: Shutter,
     solver,
-) -> Float[np.ndarray, "k k"] | None:
+) -> tuple[Float[np.ndarray, "k k"] | None, list[str]]:
     """The unknowns' covariance from the timestamps' unknown place: the fit made again from
     ``theta`` under each of the shutter's :meth:`~._shutter.Shutter.timestamp_shifts`, the
     answers' second moment about ``theta``.
@@ -53,65 +51,26 @@ def timestamps_covariance(
         solver: the solver choice.
 
     Returns:
-        ``(k, k)`` in physical units; None where the timestamps are known or fitted, or a refit
-        failed.
+        ``(covariance, warnings)``: ``(k, k)`` in physical units, to carry in place of the
+        linearised term; None where the timestamps are known or fitted, or where a refit failed
+        (then a warning says so, and the linearised term stays).
     """
     shifts, weights = shutter.timestamp_shifts()
     moving = shifts != 0  # (the assumed place itself moves nothing)
     shifts, weights = shifts[moving], weights[moving]
     if not shifts.size:
-        return None
+        return None, []
     base = float(np.asarray(problem.time_shift))
     shifted = [
         dataclasses.replace(problem, time_shift=on_device(base + s, np.float64)) for s in shifts
     ]
-    scale = np.asarray(problem.scale)
-    moves = []
     # (to the leading stages' tolerances: a spread needs no more digits than they give)
-    for refined in refine_on_each(theta, shifted, solver, LEADING):
-        if not (np.isfinite(finite_costs(refined.cost)[0]) and refined.succeeded[0]):
-            return None
-        moves.append((np.asarray(refined.theta[0]) - theta) * scale)
-    moves = np.asarray(moves)
-    return (moves.T * weights) @ moves
-
-
-def carry_timestamps(
-    problem: FitProblem,
-    theta: Float[np.ndarray, " k"],
-    shutter: Shutter,
-    uncertainty: Uncertainty,
-    jacobian,
-    systematic,
-    solver,
-) -> tuple[Uncertainty, list[str]]:
-    """``uncertainty`` with its linearised ``timestamps`` term replaced by the refits'
-    (:func:`timestamps_covariance`).
-
-    Arguments:
-        problem: the whole record's problem, on the host or the device.
-        theta: ``(k,)`` its answer, scaled.
-        shutter: the shutter as assumed.
-        uncertainty: the answer's uncertainty, the timestamps' term linearised.
-        jacobian: ``(m, k)`` the answer's Jacobian.
-        systematic: the residuals' derivatives in the held quantities
-            (:data:`~._systematic.SYSTEMATIC_NAMES`' order).
-        solver: the solver choice.
-
-    Returns:
-        ``(uncertainty, warnings)``: a warning where a refit failed and the term stays
-        linearised.
-    """
-    if not shutter.timestamp_shifts()[0].size:
-        return uncertainty, []
-    covariance = timestamps_covariance(problem, np.asarray(theta), shutter, solver)
-    if covariance is None:
-        return uncertainty, [
+    refits = refined_parts(problem, theta, shifted, solver, LEADING)
+    if any(refit is None for refit in refits):
+        return None, [
             "the timestamps' unknown place is carried linearised: the fit made again under the "
             "timestamps' shifts did not converge"
         ]
-    J = np.asarray(jacobian, float)
-    bread = finite_bread(J)
-    column = np.asarray(systematic, float)[:, SYSTEMATIC_NAMES[problem.kind].index(TERM)]
-    linear = systematic_shift(bread, J, column, problem.scale, shutter.time_shift_sd_s)
-    return with_systematic(uncertainty, covariance, TERM, replacing=linear), []
+    answer = np.asarray(problem.start) + np.asarray(problem.scale) * np.asarray(theta)
+    moves = np.array([values - answer for values, _ in refits])
+    return (moves.T * weights) @ moves, []

@@ -305,7 +305,7 @@ def fit_uncertainty(
     bandwidth = bartlett_bandwidth(scores)
     n_frames = int(np.any(scores != 0, axis=1).sum())
     correction = n_observations / max(n_observations - k, 1)  # as s^2's m - k
-    finite = _finite(bread)
+    finite = np.where(np.isfinite(bread), bread, 0.0)
     with np.errstate(invalid="ignore"):
         noise = finite @ long_run_covariance(scores, bandwidth) @ finite * correction
     noise = np.where(np.isfinite(bread), noise, np.inf) * np.outer(scale, scale)
@@ -328,7 +328,7 @@ def fit_uncertainty(
             part = shifts.T @ shifts
             spread = np.sqrt(np.abs(np.diag(part)))
         else:
-            spread = systematic_shift(finite, J, column, scale, sd)
+            spread = -(finite @ (J.T @ column)) * scale * sd
             part = np.outer(spread, spread)
         parts[group] = np.hypot(parts.get(group, 0.0), spread)
         covariance = covariance + part
@@ -349,46 +349,15 @@ def fit_uncertainty(
     )
 
 
-def finite_bread(jacobian) -> np.ndarray:
-    """``(J^T J)^-1`` by :func:`_pseudo_inverse`, its infinite entries (along null directions)
-    zeroed: what the sandwich and the systematic shifts multiply by."""
-    J = np.asarray(jacobian, float)
-    return _finite(_pseudo_inverse(J.T @ J)[0])
-
-
-def _finite(bread: np.ndarray) -> np.ndarray:
-    return np.where(np.isfinite(bread), bread, 0.0)
-
-
-def systematic_shift(bread, jacobian, column, scale, sd: float) -> np.ndarray:
-    """The unknowns' shift (physical units) over one standard deviation ``sd`` of a quantity
-    held over the record, linearised: ``-A^-1 J^T (dr/dq) sd``.
-
-    Arguments:
-        bread: ``A^-1`` (its infinite entries zeroed), ``(k, k)``.
-        jacobian: ``(m, k)``, scaled unknowns.
-        column: ``(m,)``: the residuals' derivative in the quantity.
-        scale: the unknowns' scales.
-        sd: its standard deviation.
-    """
-    return -(bread @ (np.asarray(jacobian).T @ np.asarray(column))) * np.asarray(scale) * sd
-
-
-def with_systematic(
-    uncertainty: Uncertainty, part: np.ndarray, name: str, replacing=None
-) -> Uncertainty:
+def with_systematic(uncertainty: Uncertainty, part: np.ndarray, name: str) -> Uncertainty:
     """``uncertainty`` with one more systematic term, reported as ``name``.
 
     Arguments:
         uncertainty: the uncertainty.
         part: the term's covariance, ``(k, k)``, physical units.
-        name: its name (a term of that name already there is replaced).
-        replacing: the shift ``(k,)`` the covariance already holds for ``name``, taken out
-            (its outer product), or None.
+        name: its name.
     """
     covariance = uncertainty.covariance + part
-    if replacing is not None:
-        covariance = covariance - np.outer(replacing, replacing)
     stderr, corr = _correlation(covariance)
     parts = {**uncertainty.stderr_systematic, name: np.sqrt(np.abs(np.diag(part)))}
     return dataclasses.replace(
