@@ -316,22 +316,10 @@ def fit_uncertainty(
         lift = np.where(noise_sd < white_sd, white_sd / noise_sd, 1.0)
     lift = np.where(np.isfinite(lift), lift, 1.0)
     noise = noise * np.outer(lift, lift)
-    covariance = noise
-    parts = {}
-    for j, (name, sd) in enumerate((systematic_sd or {}).items()):
-        if not sd:
-            continue
-        group = name.split("/")[0]  # "markers/tip_x" is reported with the markers
-        column = np.asarray(systematic, float)[:, j]
-        if name.startswith(frame_independent):  # drawn anew in each frame: their shifts add
-            shifts = -(frame_scores(J, column, frames) @ finite.T) * scale * sd  # (frames, k)
-            part = shifts.T @ shifts
-            spread = np.sqrt(np.abs(np.diag(part)))
-        else:
-            spread = -(finite @ (J.T @ column)) * scale * sd
-            part = np.outer(spread, spread)
-        parts[group] = np.hypot(parts.get(group, 0.0), spread)
-        covariance = covariance + part
+    held, parts = _systematic_parts(
+        J, finite, scale, frames, systematic, systematic_sd or {}, frame_independent
+    )
+    covariance = noise + held
     stderr, corr = _correlation(covariance)
     # A long-run covariance from T frames over lags up to L is about as certain as a variance
     # from T / (L + 1) independent ones: the intervals take Student's t at that many.
@@ -347,6 +335,30 @@ def fit_uncertainty(
         dof=float(max(dof, 2.0)),
         rank_ok=rank_ok,
     )
+
+
+def _systematic_parts(
+    J, bread, scale, frames, systematic, systematic_sd: dict[str, float], frame_independent
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The covariance that the quantities held at assumed values add (``(k, k)``, physical
+    units), and each group's standard errors, as :func:`fit_uncertainty` describes them."""
+    k = J.shape[1]
+    covariance, parts = np.zeros((k, k)), {}
+    for j, (name, sd) in enumerate(systematic_sd.items()):
+        if not sd:
+            continue
+        group = name.split("/")[0]  # "markers/tip_x" is reported with the markers
+        column = np.asarray(systematic, float)[:, j]
+        if name.startswith(frame_independent):  # drawn anew in each frame: their shifts add
+            shifts = -(frame_scores(J, column, frames) @ bread.T) * scale * sd  # (frames, k)
+            part = shifts.T @ shifts
+            spread = np.sqrt(np.abs(np.diag(part)))
+        else:
+            spread = -(bread @ (J.T @ column)) * scale * sd
+            part = np.outer(spread, spread)
+        parts[group] = np.hypot(parts.get(group, 0.0), spread)
+        covariance = covariance + part
+    return covariance, parts
 
 
 def with_systematic(uncertainty: Uncertainty, part: np.ndarray, name: str) -> Uncertainty:
