@@ -45,7 +45,11 @@ TRIPOD, TUNING, HELD_OUT = "tripod", "tuning", "held-out"
 # families, for a method checked on the second (its recordings fitted once, the method fixed).
 COVERAGE_TUNING, COVERAGE_HELD_OUT = "coverage-tuning", "coverage-held-out"
 COVERAGE_CHECK = "coverage-check"
-SETS = (TRIPOD, TUNING, HELD_OUT, COVERAGE_TUNING, COVERAGE_HELD_OUT, COVERAGE_CHECK)
+# The fourth, final split: rendered and fitted once, after the method was fixed on the others.
+COVERAGE_FINAL = "coverage-final"
+SETS = (
+    TRIPOD, TUNING, HELD_OUT, COVERAGE_TUNING, COVERAGE_HELD_OUT, COVERAGE_CHECK, COVERAGE_FINAL
+)  # fmt: skip
 
 
 @dataclasses.dataclass
@@ -480,7 +484,7 @@ def _still(name, set_, family, description, view, size, focal_w, pose, x0_deg, r
 def _coverage_cases():
     """The coverage families (their seeds from 500): sticker size, light, resolution and shutter
     varied across families, the view and the start state within one."""
-    T, H, C = COVERAGE_TUNING, COVERAGE_HELD_OUT, COVERAGE_CHECK
+    T, H, C, F = COVERAGE_TUNING, COVERAGE_HELD_OUT, COVERAGE_CHECK, COVERAGE_FINAL
     hd, vga, full_hd, qhd = (1280, 720), (640, 480), (1920, 1080), (960, 540)
     look = (0.0, 0.0, 0.04)
     soft = KeyLight(60.0, 65.0, diffuse=0.5, fill=0.35, ambient=0.3)
@@ -490,6 +494,9 @@ def _coverage_cases():
     warm = KeyLight(20.0, 40.0, diffuse=0.7, fill=0.25, ambient=0.2)
     overhead = KeyLight(280.0, 75.0, diffuse=0.9, ambient=0.07)
     side_low = KeyLight(160.0, 30.0, diffuse=0.85, fill=0.08, ambient=0.1)
+    window = KeyLight(240.0, 35.0, diffuse=0.75, fill=0.2, ambient=0.15)
+    hard_side = KeyLight(70.0, 35.0, diffuse=0.9, ambient=0.05)
+    dim = KeyLight(300.0, 60.0, diffuse=0.45, fill=0.15, ambient=0.12)
     # fmt: off
     return [
         # tuning: small stickers in soft light; the drawn lights, full size; a hard high key
@@ -518,8 +525,9 @@ def _coverage_cases():
                (0.36, 35.0, 200.0, look, 4.0), (150, 6, 0, 0), (0, 0, -2.5, -460.0), 506,
                sticker_scale=1.4, shutter=0.25, wood="oak", wall="beige"),
         # held out: large stickers in a low hard light, the shutter opening at the frame's time
-        # (the issue's recordings); 1080p, a full-frame shutter in a side light; 480p, tiny
-        # stickers (5-7 px) in soft light, a short shutter opening at the frame's time
+        # (the issue's recordings); 1080p, a full-frame shutter in a side light; 480p, stickers
+        # at 0.35x in soft light, a short shutter opening at the frame's time (so small that
+        # both are hidden, inside the tip's ball and the ring's torus: no sticker is seen)
         _still("held_large_lowkey_opening_top", H, "large-lowkey-opening", "stickers 1.3x (26-43 "
                "px), a hard key light 28 deg up with shadows, 1/60 s opening", "top", hd, 0.95,
                (0.30, 6.0, 140.0, 70.0, (60, 10)), (-30, 7, 0, 0), (0, 0, 4.0, 410.0), 511,
@@ -540,8 +548,8 @@ def _coverage_cases():
                "full 1/30 s shutter, a side light, 40 deg from vertical", "oblique", full_hd, 0.95,
                (0.31, 50.0, 160.0, look, 1.0), (-100, 9, 0, 0), (0, 0, 3.0, 390.0), 515,
                shutter=1.0, light=side, wood="oak", wall="white"),
-        _still("held_vga_tiny_opening_top", H, "vga-tiny-opening", "640x480, stickers 0.35x (5-7 "
-               "px), soft light, 1/120 s opening", "top", vga, 1.0,
+        _still("held_vga_tiny_opening_top", H, "vga-tiny-opening", "640x480, stickers 0.35x "
+               "(hidden in the toy), soft light, 1/120 s opening", "top", vga, 1.0,
                (0.28, 5.0, 200.0, 120.0, (-20, 10)), (-80, 6, 0, 0), (0, 0, -3.0, 430.0), 516,
                sticker_scale=0.35, light=soft, shutter=0.25, opening=True, wood="cherry",
                wall="white"),
@@ -580,6 +588,54 @@ def _coverage_cases():
                "from vertical", "oblique", hd, 1.1, (0.35, 35.0, 340.0, look, -3.0),
                (130, 6, 0, 0), (0, 0, 4.2, -410.0), 526, sticker_scale=1.5, shutter=1.0,
                light=side_low, opening=True, wood="maple", wall="beige"),
+        # the final split: 1080p from 50 cm, stickers 0.8x in a window light, 1/120 s at the
+        # middle; 720p, a hard side light with shadows, 1/45 s opening; 480p, a dim room, a full
+        # 1/30 s at the middle; 960x540 from far, 1/60 s opening, pushed at the release; 480p
+        # from far, stickers of 5-9 px. (Stickers below 0.75x are smaller than the ball the
+        # tip's sits on, and hidden inside it, as the ring's is inside its torus: small stickers
+        # in pixels come from a camera farther off.)
+        _still("final_fullhd_far_window_top", F, "fullhd-far-window", "1920x1080 from 50 cm, "
+               "stickers 0.8x, a window light 35 deg up with a fill, 1/120 s", "top", full_hd,
+               0.9, (0.50, 6.0, 80.0, 190.0, (50, -35)), (130, 7, 0, 0), (0, 0, -4.2, 410.0),
+               531, sticker_scale=0.8, shutter=0.25, light=window, wood="cherry", wall="white"),
+        _still("final_fullhd_far_window_oblique", F, "fullhd-far-window", "1920x1080 from 55 "
+               "cm, stickers 0.8x, a window light, 1/120 s, 42 deg from vertical", "oblique",
+               full_hd, 1.0, (0.55, 48.0, 280.0, look, 1.5), (-40, 6, 0, 0), (0, 0, 3.6, -390.0),
+               532, sticker_scale=0.8, shutter=0.25, light=window, wood="oak", wall="beige"),
+        _still("final_hd_hardside_opening_top", F, "hd-hardside-opening", "a hard side light 35 "
+               "deg up with shadows, 1/45 s opening", "top", hd, 0.95,
+               (0.30, 5.0, 160.0, 280.0, (-60, 25)), (-160, 8, 0, 0), (0, 0, 4.4, -420.0), 533,
+               sticker_scale=0.9, shutter=2 / 3, light=hard_side, opening=True, wood="maple",
+               wall="grey"),
+        _still("final_hd_hardside_opening_oblique", F, "hd-hardside-opening", "a hard side light "
+               "35 deg up, 1/45 s opening, 50 deg from vertical", "oblique", hd, 1.1,
+               (0.34, 40.0, 60.0, look, -2.0), (70, 5, 0, 0), (0, 0, -3.8, 440.0), 534,
+               sticker_scale=0.9, shutter=2 / 3, light=hard_side, opening=True, wood="walnut",
+               wall="white"),
+        _still("final_vga_dim_full_top", F, "vga-dim-full", "640x480, a dim room, a full 1/30 s "
+               "shutter", "top", vga, 1.0, (0.29, 3.0, 300.0, 60.0, (15, -25)), (10, 6, 0, 0),
+               (0, 0, 3.2, 380.0), 535, shutter=1.0, light=dim, wood="oak", wall="bluegrey"),
+        _still("final_vga_dim_full_oblique", F, "vga-dim-full", "640x480, a dim room, a full 1/30 "
+               "s shutter, 45 deg from vertical", "oblique", vga, 1.15,
+               (0.32, 45.0, 190.0, look, 3.0), (-110, 9, 0, 0), (0, 0, -4.6, -400.0), 536,
+               shutter=1.0, light=dim, wood="cherry", wall="beige"),
+        _still("final_qhd_far_opening_top", F, "qhd-far-opening-pushed", "960x540 from 42 "
+               "cm, stickers 0.8x, the drawn lights, 1/60 s opening, pushed", "top", qhd, 1.0,
+               (0.42, 4.0, 20.0, 120.0, (-30, 15)), (-70, 6, 0, 0), (-1.8, 0, 4.8, 430.0), 537,
+               sticker_scale=0.8, opening=True, wood="walnut", wall="white"),
+        _still("final_qhd_far_opening_oblique", F, "qhd-far-opening-pushed", "960x540 from "
+               "48 cm, stickers 0.8x, the drawn lights, 1/60 s opening, pushed, 40 deg from "
+               "vertical", "oblique", qhd, 1.05, (0.48, 50.0, 100.0, look, -1.0), (160, 7, 0, 0),
+               (1.4, 0, -3.4, 410.0), 538, sticker_scale=0.8, opening=True, wood="maple",
+               wall="grey"),
+        _still("final_vga_far_tiny_top", F, "vga-far-tiny", "640x480 from 55 cm, stickers 0.8x "
+               "(5-9 px), a key light 40 deg up with a fill, 1/60 s", "top", vga, 1.0,
+               (0.55, 5.0, 240.0, 330.0, (20, 15)), (60, 7, 0, 0), (0, 0, -3.6, -430.0), 539,
+               sticker_scale=0.8, light=warm, wood="oak", wall="white"),
+        _still("final_vga_far_tiny_oblique", F, "vga-far-tiny", "640x480 from 60 cm, stickers "
+               "0.8x, a key light 40 deg up with a fill, 1/60 s, 45 deg from vertical", "oblique",
+               vga, 1.1, (0.60, 45.0, 20.0, look, 2.0), (-20, 8, 0, 0), (0, 0, 4.1, 400.0), 540,
+               sticker_scale=0.8, light=warm, wood="walnut", wall="grey"),
     ]
     # fmt: on
 
