@@ -341,7 +341,10 @@ def main():
     )
     if not args.summary_only:
         params = gyrofit.load_params()
-        for entry in cases(args):
+        entries = cases(args)
+        # a recording no longer there (removed, or renamed) leaves no row behind
+        rows = {name: row for name, row in rows.items() if name in {e[0] for e in entries}}
+        for entry in entries:
             if only and not any(part in entry[0] for part in only):
                 continue
             try:
