@@ -385,7 +385,7 @@ def bad_inputs(clips, tmp_path_factory):
         ("truncated", "cannot open"),
         ("corrupt", "truncated or corrupt"),
         ("zero frames", "zero frames"),
-        ("no markers", "no markers found"),
+        ("no markers", "not hidden by the toy"),
         ("no fps", "no frame rate"),
     ],
 )

@@ -55,7 +55,13 @@ from ._camera_path import (
     toy_region,
     track_scene,
 )
-from ._colors import MarkerColor, auto_marker_colors, marker_color_from_bgr, parse_marker_hsv
+from ._colors import (
+    MIN_AREA_PX,
+    MarkerColor,
+    auto_marker_colors,
+    marker_color_from_bgr,
+    parse_marker_hsv,
+)
 from ._geometry import ring_gamma, unwrap_valid
 from ._stabilize import (
     BackgroundRegistration,
@@ -290,7 +296,8 @@ def extract(
             spec = colors["tip"].spec() if "tip" in colors else "automatic colours"
             raise InputError(
                 f"no markers found: the tip marker ({spec}) is in none of the {n} frames "
-                "(check --marker-hsv)"
+                f"(check --marker-hsv, and that the sticker shows: at least {MIN_AREA_PX} px of "
+                "its colour, not hidden by the toy)"
             )
         stab = no_stabilization(n, width, height)
         scene, moved = None, {}
