@@ -4,9 +4,12 @@ gyrofit's own renders from cameras that are not aimed at the pivot; the pixel-sp
 import json
 import math
 import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
+from conftest import fresh_env
 
 import gyrofit
 import gyrofit.render as gr
@@ -39,6 +42,23 @@ def mujoco():
     doc = json.loads(MUJOCO_CLIP.with_suffix("").with_suffix(".truth.json").read_text())
     camera = camera_from_dict(doc["camera"], doc["width"], doc["height"])
     return doc, camera, np.asarray(doc["truth"], float)
+
+
+def test_the_verdict_does_not_hang_on_xlas_rounding(tmp_path):
+    """Under XLA's default fusion emitters (a notebook's, where the command compiles with the
+    loop emitters) the fit's numbers differ in their last digits. At the solver's own
+    tolerances, one half of this clip then stalls where the cost's rounding hides its last
+    decrease, and the fit reads as unchecked (exit 4); the halves are fitted to the leading
+    stages' tolerances, far below their noise, and the fit is checked and trusted."""
+    out = tmp_path / "fit"
+    done = subprocess.run(
+        [sys.executable, "-m", "gyrofit", "fit", str(MUJOCO_CLIP), "--out", str(out)],
+        env=fresh_env(XLA_FLAGS="--xla_cpu_use_fusion_emitters=true"),
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    adequacy = json.loads((out / "fit.json").read_text())["adequacy"]
+    assert adequacy["checked"] and not adequacy["untrusted"]
 
 
 def test_independent_recording_calibrates_itself(mujoco, tmp_path):
