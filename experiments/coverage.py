@@ -343,7 +343,8 @@ def main():
         params = gyrofit.load_params()
         entries = cases(args)
         # a recording no longer there (removed, or renamed) leaves no row behind
-        rows = {name: row for name, row in rows.items() if name in {e[0] for e in entries}}
+        present = {entry[0] for entry in entries}
+        rows = {name: row for name, row in rows.items() if name in present}
         for entry in entries:
             if only and not any(part in entry[0] for part in only):
                 continue
