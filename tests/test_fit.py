@@ -513,6 +513,31 @@ def test_a_start_that_fails_has_no_cost():
     assert np.all(np.isnan(failed.stats["jacobian"]))
 
 
+def test_the_cost_s_rounding_at_the_answer_stops_the_solver_there():
+    # Residuals rounded to 1e-6 with exact derivatives, as an ODE solve's tolerances round the
+    # fit's: at the answer no trial lowers the cost, though the linear model still promises a
+    # little. MINPACK's test stops it there, at the best point; without it the damping blew up
+    # and a good answer read as a failed fit.
+    import optimistix as optx
+
+    from gyrofit.fit._levenberg_marquardt import LevenbergMarquardtSolver
+
+    noise = 0.05 * jnp.asarray(np.random.default_rng(0).standard_normal(30))
+
+    def exact(theta):
+        return decay_residual(theta) - noise
+
+    def rounded(theta):
+        r = exact(theta)
+        return r + jax.lax.stop_gradient(jnp.round(r / 1e-6) * 1e-6 - r)
+
+    start = jnp.array([1.0, 1.0, 0.0])
+    answer = solve_decay(LevenbergMarquardtSolver(), start, exact)
+    stopped = solve_decay(LevenbergMarquardtSolver(), start, rounded)
+    assert stopped.result == optx.RESULTS.successful and not bool(stopped.state.stalled)
+    np.testing.assert_allclose(stopped.value, answer.value, atol=1e-5)
+
+
 def test_levenberg_marquardt_and_optimistix_are_interchangeable():
     # gyrofit's solver and optimistix's own, each handed to optimistix.least_squares as it is,
     # reach the same minimum

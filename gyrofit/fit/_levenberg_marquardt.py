@@ -69,8 +69,9 @@ class LevenbergMarquardtSolver(optx.AbstractLeastSquaresSolver):
     """gyrofit's Levenberg–Marquardt (see the module's notes).
 
     Attributes:
-        ftol: stop when an accepted step lowers the cost by less than ``ftol * cost`` (and the
-            linear model promised no more); may be traced.
+        ftol: stop when a trial changes the cost by less than ``ftol * cost`` either way and
+            the linear model promised no more (a trial rejected there stops it too: the answer
+            is the best point); may be traced.
         xtol: stop when an accepted step is below ``xtol * (|theta| + xtol)``; may be traced.
         gtol: stop when every Jacobian column is orthogonal to the residuals to within ``gtol``
             (the cosine, as in MINPACK: free of the unknowns' units).
@@ -140,7 +141,10 @@ class LevenbergMarquardtSolver(optx.AbstractLeastSquaresSolver):
                 state.damping * 4.0,
             ),
         )
-        small_decrease = (state.cost - cost <= self.ftol * state.cost) & (
+        # As MINPACK's test, on a rejected trial too: at the answer the cost's own rounding (the
+        # ODE solves' tolerances) can hide the last decrease the linear model promises, and no
+        # trial is then accepted; the damping would otherwise blow up there, at the answer.
+        small_change = (jnp.abs(state.cost - cost) <= self.ftol * state.cost) & (
             state.predicted <= self.ftol * state.cost
         )
         small_step = self.norm(state.trial - y) <= self.xtol * (self.norm(y) + self.xtol)
@@ -152,7 +156,7 @@ class LevenbergMarquardtSolver(optx.AbstractLeastSquaresSolver):
             (state.trial, residuals, jacobian, aux, cost),
             (y, state.residuals, state.jacobian, state.aux, state.cost),
         )
-        converged = (accept & ~first & (small_decrease | small_step)) | (
+        converged = (~first & (small_change | (accept & small_step))) | (
             jnp.isfinite(cost) & _gradient_small(jacobian, residuals, self.gtol)
         )
         step, predicted = _damped_step(jacobian, residuals, damping)
