@@ -22,9 +22,15 @@ Recordings (all held out: their truth lives in files the code under test does no
   a short (0.1 frame interval) and a full (1.0) shutter;
 * the study's four recordings in ``data/videos`` with their sidecars (camera and shutter known).
 
+``--shutter-known`` gives each MuJoCo recording's fit its shutter time and where its timestamps
+lie in the exposure, from its truth file, as a user who knows them would (``--exposure-ms``,
+``--timestamps``): whether the bars still hold, and how much narrower they are, when the
+shutter is no longer among the unknowns.
+
 Both spins, both signs of the frame's spin, every view.
 
     python experiments/coverage.py [--out experiments/out/coverage] [--only NAME,..] [--quick]
+        [--shutter-known]
 """
 
 from __future__ import annotations
@@ -157,8 +163,13 @@ def measure(entry, args, params) -> dict:
     # A release with a push (alpha_dot0 or beta_dot0 not 0): the default fit decides from the
     # data whether to fit it (as a user's would, without the truth).
     pushed = tuple(n for n, i in (("alpha_dot", 4), ("beta_dot", 5)) if abs(x0[i]) > 1e-9)
+    shutter = {}
+    if args.shutter_known and "exposure_s" in truth:  # as --exposure-ms and --timestamps give it
+        shutter = dict(
+            exposure_s=float(truth["exposure_s"]), timestamps=truth.get("timestamps") or "middle"
+        )
     start = time.perf_counter()
-    result = gf.fit(obs, params, progress=False)
+    result = gf.fit(obs, params, progress=False, **shutter)
     row = {
         "calibration": calibration,
         "extract_s": extract_s,
@@ -167,6 +178,7 @@ def measure(entry, args, params) -> dict:
         "reason": result.reason,
         "names": list(result.names),
         "shutter": result.shutter.as_dict(),
+        "shutter_given": bool(shutter),
         "bandwidth_frames": result.uncertainty.bandwidth_frames,
         "dof": result.uncertainty.dof,
         "n_frames": obs.n_frames,
@@ -326,6 +338,12 @@ def main():
     parser.add_argument("--quick", action="store_true", help="a few cases of each kind")
     parser.add_argument(
         "--mujoco-only", action="store_true", help="only the MuJoCo recordings in --independent"
+    )
+    parser.add_argument(
+        "--shutter-known",
+        action="store_true",
+        help="give the fit each recording's shutter time and timestamps from its truth (as a "
+        "user's --exposure-ms and --timestamps would): the bars where the user knows them",
     )
     parser.add_argument("--only", default="", help="comma-separated parts of row names to (re)run")
     parser.add_argument("--summary-only", action="store_true", help="print the last run's tables")
