@@ -22,15 +22,17 @@ Recordings (all held out: their truth lives in files the code under test does no
   a short (0.1 frame interval) and a full (1.0) shutter;
 * the study's four recordings in ``data/videos`` with their sidecars (camera and shutter known).
 
-``--shutter-known`` gives each MuJoCo recording's fit its shutter time and where its timestamps
-lie in the exposure, from its truth file, as a user who knows them would (``--exposure-ms``,
-``--timestamps``): whether the bars still hold, and how much narrower they are, when the
-shutter is no longer among the unknowns.
+``--camera-known`` gives each MuJoCo recording's extraction its exact camera from its truth file
+(``--camera FILE``) instead of calibrating it from the video. ``--shutter-known`` gives each
+MuJoCo recording's fit its shutter time and where its timestamps lie in the exposure, from its
+truth file, as a user who knows them would (``--exposure-ms``, ``--timestamps``): whether the
+bars still hold, and how much narrower they are, when the shutter is no longer among the
+unknowns.
 
 Both spins, both signs of the frame's spin, every view.
 
     python experiments/coverage.py [--out experiments/out/coverage] [--only NAME,..] [--quick]
-        [--shutter-known]
+        [--camera-known] [--shutter-known]
 """
 
 from __future__ import annotations
@@ -153,7 +155,12 @@ def measure(entry, args, params) -> dict:
     calibration = "sidecar" if sidecar else "self-calibrated"
     start = time.perf_counter()
     try:
-        obs = gv.extract(video, progress=False, use_sidecar=sidecar)
+        if args.camera_known and not sidecar:  # as a user's --camera FILE gives it
+            camera = camera_from_dict(truth["camera"], truth["width"], truth["height"])
+            obs = gv.extract(video, camera=camera, progress=False, use_sidecar=False)
+            calibration = "camera given"
+        else:
+            obs = gv.extract(video, progress=False, use_sidecar=sidecar)
     except gyrofit.InputError as err:
         camera = camera_from_dict(truth["camera"], truth["width"], truth["height"])
         obs = gv.extract(video, camera=camera, progress=False, use_sidecar=False)
@@ -338,6 +345,12 @@ def main():
     parser.add_argument("--quick", action="store_true", help="a few cases of each kind")
     parser.add_argument(
         "--mujoco-only", action="store_true", help="only the MuJoCo recordings in --independent"
+    )
+    parser.add_argument(
+        "--camera-known",
+        action="store_true",
+        help="give each MuJoCo recording's extraction its exact camera from its truth (as a "
+        "user's --camera FILE would) instead of calibrating it from the video",
     )
     parser.add_argument(
         "--shutter-known",
