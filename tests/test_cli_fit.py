@@ -12,7 +12,7 @@ import gyrofit.render as gr
 from gyrofit import fit as gf
 from gyrofit._runtime.data import data_path
 from gyrofit._runtime.io import write_csv
-from gyrofit.cli import main
+from gyrofit.cli import build_parser, main
 
 
 def run_cli(args):
@@ -146,6 +146,29 @@ def test_fit_video(tmp_path):
     assert doc["fitted"]["delta_dot"] == pytest.approx(truth[7], rel=0.01)
     assert abs(math.degrees(doc["fitted"]["beta"] - truth[1])) < 0.3
     assert (out / "obs.csv").read_text().startswith("t,alpha,beta,gamma,valid")
+
+
+def test_a_sticker_seen_off_its_mark_is_absorbed_by_a_refined_camera(params):
+    # A hard light moves a sticker's seen centre off its mark by a few pixels (3-9 px on
+    # MuJoCo's renders): with the sidecar's camera held the fit misses and says how to refine
+    # the camera; refined with the motion, the camera absorbs it and the bars hold the truth.
+    import gyrofit.vision as gv
+
+    video = data_path("videos/ccw_iso.mp4")
+    truth = json.loads(video.with_suffix(".json").read_text())["truth"][0]
+    observations = gv.extract(video, progress=False)
+    offsets = {"tip": np.array([-3.0, 8.0]), "ring": np.array([-2.0, 5.0])}
+    pixels = {name: seen + offsets.get(name, 0.0) for name, seen in observations.pixels.items()}
+    lit = observations.replace(pixels=pixels)
+    held = gf.fit(lit, params, progress=False)
+    assert not held.converged and "--refine-camera" in held.reason, held.reason
+    refined = gf.fit(lit, params, fit_camera=True, progress=False)
+    assert refined.converged and refined.trusted, refined.reason
+    for name, index in (("beta", 1), ("delta_dot", 7)):
+        low, high = refined.interval95[name]
+        assert low <= truth[index] <= high, (name, refined.interval95[name], truth[index])
+    parsed = build_parser().parse_args(["fit", str(video), "--out", "fit", "--refine-camera"])
+    assert parsed.refine_camera is True
 
 
 def test_fit_rendered_recording_of_opposite_spins(tmp_path, params):

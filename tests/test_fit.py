@@ -652,9 +652,10 @@ def test_a_rough_start_is_refined_before_the_fit_is_called_hopeless():
     from types import SimpleNamespace
 
     from gyrofit.fit._starts import HOPELESS_PX, check_hopeful, screened_miss_px
+    from gyrofit.quantities import CAMERA_NAMES
 
     pixels = SimpleNamespace(mask=np.ones((2, 100), bool), sigma=np.array([0.5, 1.0]))
-    window = SimpleNamespace(kind="pixels", pixels=pixels)
+    window = SimpleNamespace(kind="pixels", pixels=pixels, names=("beta", *CAMERA_NAMES))
     weight = 100 / 0.5**2 + 100 / 1.0**2
 
     def cost_of(miss_px):  # the cost whose RMS miss is miss_px
@@ -672,4 +673,11 @@ def test_a_rough_start_is_refined_before_the_fit_is_called_hopeless():
     assert probed == [1]  # the best start alone was probed
     with pytest.raises(gyrofit.FitError, match="misses the markers by 40 px RMS, and by 39 px"):
         check_hopeful(screened, window, lambda i: cost_of(39.0))
+    with pytest.raises(gyrofit.FitError) as refined_camera:
+        check_hopeful(screened, window, lambda i: cost_of(39.0))
+    assert "--refine-camera" not in str(refined_camera.value)
+    # a camera held as given (none of its unknowns fitted): the error names its refinement
+    held = SimpleNamespace(kind="pixels", pixels=pixels, names=("beta",))
+    with pytest.raises(gyrofit.FitError, match="--refine-camera"):
+        check_hopeful(screened, held, lambda i: cost_of(39.0))
     check_hopeful(np.array([cost_of(3.0)]), window, lambda i: pytest.fail("probed"))

@@ -108,6 +108,13 @@ def add_fit_options(parser: argparse.ArgumentParser) -> None:
         "precession or the frame's spin drifts or the frictionless fit fails its checks, and "
         "kept only if that fit passes them; on: always; off: never",
     )
+    parser.add_argument(
+        "--refine-camera",
+        action="store_true",
+        help="refine a camera given by --camera or a sidecar with the motion, as a calibration "
+        "from the video is, and check the fit against the camera held as given (default: held "
+        "as given). For stickers whose seen centres a hard light moves off their marks",
+    )
     add_params_argument(parser)
 
 
@@ -334,6 +341,7 @@ def run(args: argparse.Namespace) -> int:
                 timestamps=args.timestamps,
                 friction=args.friction,
                 residuals=args.residuals,
+                fit_camera=True if args.refine_camera else None,
                 progress=True,
             )
     finally:

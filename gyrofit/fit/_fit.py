@@ -59,7 +59,13 @@ from ._uncertainty import (
     identifiability_warnings,
     with_systematic,
 )
-from ._verdict import residual_checks, residual_rms_deg, residual_rms_px, verdict
+from ._verdict import (
+    HELD_CAMERA_HINT,
+    residual_checks,
+    residual_rms_deg,
+    residual_rms_px,
+    verdict,
+)
 
 if TYPE_CHECKING:
     from jaxtyping import Float, Int
@@ -401,6 +407,8 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
     converged, reason = verdict(
         bool(refined.succeeded[best]), bool(refined.out_of_budget[best]), costs[best], checks
     )
+    if not converged and problem.kind == "pixels" and not set(CAMERA_NAMES) & set(problem.names):
+        reason += f" ({HELD_CAMERA_HINT})"
     observed = [n for n in ANGLE_NAMES if observations.observed(n)]
     warnings = (
         identifiability_warnings(

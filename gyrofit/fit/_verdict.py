@@ -14,6 +14,14 @@ from ._solvers import result_message
 if TYPE_CHECKING:
     from jaxtyping import Float
 
+# Where a pixel fit holds its camera as given and misses: a hard light moves a sticker's seen
+# centre pixels off its mark (3-9 px on MuJoCo's renders), which a camera refined from the
+# motion absorbs and a held one cannot.
+HELD_CAMERA_HINT = (
+    "the camera is held as given: under a hard light a sticker's seen centre can lie pixels "
+    "off its mark; --refine-camera (fit_camera=True) refines the camera with the motion"
+)
+
 
 def residual_rms_deg(observations: Observations, predicted: dict) -> dict[str, float]:
     """The RMS of each observed angle's residual, degrees."""
