@@ -171,6 +171,14 @@ def test_a_sticker_seen_off_its_mark_is_absorbed_by_a_refined_camera(params):
     assert parsed.refine_camera is True
 
 
+def test_refining_the_camera_in_angles_is_refused_before_anything_is_written(tmp_path, capsys):
+    out = tmp_path / "fit"
+    args = ["fit", str(data_path("videos/cw_top.mp4")), "--residuals", "angles"]
+    assert run_cli([*args, "--refine-camera", "--out", str(out)]) == 2
+    assert "--refine-camera" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_fit_rendered_recording_of_opposite_spins(tmp_path, params):
     # Not a Table 2.1 row: frame and rotor spinning opposite ways, filmed as a lab camera would
     # (motion blur, noise, compression, shake), extracted with OpenCV and fitted. The same frame

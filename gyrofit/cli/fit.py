@@ -311,6 +311,11 @@ def run(args: argparse.Namespace) -> int:
 
     imported = time.perf_counter()
 
+    if args.refine_camera and args.residuals == "angles":  # (before any output is written)
+        raise InputError(
+            "--refine-camera refines the camera with the markers' pixels: it cannot go with "
+            "--residuals angles"
+        )
     out_dir = check_output_folder(args.out)  # before the extraction and the fit
     params = params_from_args(args)
     fixed = dict(args.fix)
