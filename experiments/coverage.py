@@ -153,17 +153,19 @@ def measure(entry, args, params) -> dict:
     video, truth = resolve(entry, args)
     sidecar = how == "sidecar"
     calibration = "sidecar" if sidecar else "self-calibrated"
+
+    def with_true_camera():  # as a user's --camera FILE gives it
+        camera = camera_from_dict(truth["camera"], truth["width"], truth["height"])
+        return gv.extract(video, camera=camera, progress=False, use_sidecar=False)
+
     start = time.perf_counter()
     try:
-        if args.camera_known and not sidecar:  # as a user's --camera FILE gives it
-            camera = camera_from_dict(truth["camera"], truth["width"], truth["height"])
-            obs = gv.extract(video, camera=camera, progress=False, use_sidecar=False)
-            calibration = "camera given"
+        if args.camera_known and not sidecar:
+            obs, calibration = with_true_camera(), "camera given"
         else:
             obs = gv.extract(video, progress=False, use_sidecar=sidecar)
     except gyrofit.InputError as err:
-        camera = camera_from_dict(truth["camera"], truth["width"], truth["height"])
-        obs = gv.extract(video, camera=camera, progress=False, use_sidecar=False)
+        obs = with_true_camera()
         calibration = f"camera given (self-calibration refused: {err})"
     extract_s = time.perf_counter() - start
     x0 = true_x0(truth)

@@ -46,10 +46,9 @@ def mujoco():
 
 def test_the_verdict_does_not_hang_on_xlas_rounding(tmp_path):
     """Under XLA's default fusion emitters (a notebook's, where the command compiles with the
-    loop emitters) the fit's numbers differ in their last digits. At the solver's own
-    tolerances, one half of this clip then stalls where the cost's rounding hides its last
-    decrease, and the fit reads as unchecked (exit 4); the halves are fitted to the leading
-    stages' tolerances, far below their noise, and the fit is checked and trusted."""
+    loop emitters) the fit's numbers differ in their last digits, and where the cost's rounding
+    hides a half's last decrease, that half must still end at its answer: a half that reads as
+    not fitted would leave the fit unchecked (exit 4). The fit is checked and trusted."""
     out = tmp_path / "fit"
     done = subprocess.run(
         [sys.executable, "-m", "gyrofit", "fit", str(MUJOCO_CLIP), "--out", str(out)],

@@ -170,8 +170,7 @@ def check_adequacy(
     untrusted = _ill_posed(problem.names, uncertainty, requested)
     held, parts = camera_held(problem), halves_of(problem, len(theta))
     # (side by side, to the leading stages' tolerances: their moves are weighed against the
-    # noise, far above them; at the solver's own, a half's solve may stall where the cost's
-    # rounding hides its last decrease, and read as a half that could not be fitted)
+    # noise, far above them)
     *halves, camera = refined_parts(problem, theta, [*parts, held], solver, LEADING)
     if any(h is None for h in halves):
         reason = (

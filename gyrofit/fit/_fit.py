@@ -60,7 +60,7 @@ from ._uncertainty import (
     with_systematic,
 )
 from ._verdict import (
-    HELD_CAMERA_HINT,
+    held_camera_hint,
     residual_checks,
     residual_rms_deg,
     residual_rms_px,
@@ -407,8 +407,9 @@ def diagnose(posed: Posed, refined: Refined, options: FitOptions) -> Diagnosis:
     converged, reason = verdict(
         bool(refined.succeeded[best]), bool(refined.out_of_budget[best]), costs[best], checks
     )
-    if not converged and problem.kind == "pixels" and not set(CAMERA_NAMES) & set(problem.names):
-        reason += f" ({HELD_CAMERA_HINT})"
+    hint = held_camera_hint(problem)
+    if not converged and hint:
+        reason += f" ({hint})"
     observed = [n for n in ANGLE_NAMES if observations.observed(n)]
     warnings = (
         identifiability_warnings(

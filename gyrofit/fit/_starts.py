@@ -12,11 +12,10 @@ import jax
 import numpy as np
 
 from .._errors import FitError, InputError
-from ..quantities import CAMERA_NAMES
 from ._problem import FitProblem
 from ._refine import Refined, finite_costs, refine_start, solver_tolerances
 from ._solvers import LevenbergMarquardt
-from ._verdict import HELD_CAMERA_HINT
+from ._verdict import held_camera_hint
 
 if TYPE_CHECKING:
     from jaxtyping import Float, Int
@@ -127,7 +126,8 @@ def check_hopeful(
         return
     probed = screened_miss_px(float(probe(best)), problem)
     if probed >= HOPELESS_PX or not np.isfinite(probed):
-        held = "" if set(CAMERA_NAMES) & set(problem.names) else f"; {HELD_CAMERA_HINT}"
+        hint = held_camera_hint(problem)
+        held = f"; {hint}" if hint else ""
         raise FitError(
             f"the camera or the markers do not match the recording: the best of {screened.size} "
             f"starts misses the markers by {miss:.0f} px RMS, and by {probed:.0f} px after "

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..observations import ANGLE_NAMES, Observations, angle_difference
+from ..quantities import CAMERA_NAMES
 from ._problem import PIXEL_MARKERS, FitProblem
 from ._solvers import result_message
 
@@ -21,6 +22,14 @@ HELD_CAMERA_HINT = (
     "the camera is held as given: under a hard light a sticker's seen centre can lie pixels "
     "off its mark; --refine-camera (fit_camera=True) refines the camera with the motion"
 )
+
+
+def held_camera_hint(problem: FitProblem) -> str | None:
+    """:data:`HELD_CAMERA_HINT` for a pixel fit that holds its camera as given (none of its
+    unknowns fitted), for the message of a fit that misses; None for any other fit."""
+    if problem.kind != "pixels" or set(CAMERA_NAMES) & set(problem.names):
+        return None
+    return HELD_CAMERA_HINT
 
 
 def residual_rms_deg(observations: Observations, predicted: dict) -> dict[str, float]:
